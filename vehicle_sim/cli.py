@@ -21,9 +21,18 @@ one process gives a timed encounter; ``SIM_INTR_PATH=1`` flies the tracking
 scenario's path (:data:`gcs.scenarios_loop.TRACKING_BEHAVIOUR_WAYPOINTS`) with the
 controlled vehicle starting behind the intruder.
 
+``--signing-key-file FILE`` (or ``DELAYGCS_SIGNING_KEY_FILE`` /
+``DELAYGCS_SIGNING_KEY``, see :func:`gcs.link.signing.key_from_environment`)
+turns MAVLink 2 signing on for every vehicle: the file holds a passphrase, the
+key is its SHA-256 as MAVProxy's ``signing setup PASSPHRASE`` derives it.
+Unsigned, wrongly signed and replayed frames are refused and counted. Without
+a key a vehicle can still be provisioned at run time with SETUP_SIGNING
+(MAVProxy ``signing setup PASSPHRASE``). Only the key's id is ever printed.
+
 On start it prints one line per vehicle (``sim: sysid=1 role=controlled
-autopilot=px4 udp=127.0.0.1:18570 gcs=127.0.0.1:14550``) and then
-``sim: ready``; SIGINT/SIGTERM stop it cleanly and it prints its counters.
+autopilot=px4 udp=127.0.0.1:18570 gcs=127.0.0.1:14550``), ``sim: signing
+key_id=1a2b3c4d`` or ``sim: signing off``, and then ``sim: ready``;
+SIGINT/SIGTERM stop it cleanly and it prints its counters.
 """
 
 from __future__ import annotations
@@ -138,6 +147,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start value of a parameter of one vehicle only (repeatable), "
                         "e.g. 4:SIM_TELEM_OFF=1")
     parser.add_argument("--seed", type=int, default=0, help="seed of all random draws")
+    add_signing_argument(parser)
+
+
+def add_signing_argument(parser: argparse.ArgumentParser) -> None:
+    """``--signing-key-file`` (shared by ``delaygcs sim`` and ``delaygcs proxy``)."""
+    parser.add_argument("--signing-key-file", default=None, metavar="FILE",
+                        help="MAVLink 2 signing passphrase file (key = SHA-256 of the "
+                        "passphrase, as MAVProxy); default $DELAYGCS_SIGNING_KEY_FILE, "
+                        "then $DELAYGCS_SIGNING_KEY")
+
+
+def signing_key(args: argparse.Namespace) -> bytes | None:
+    """The signing key the arguments and environment give (None: signing off).
+
+    Raises
+    ------
+    ValueError
+        An unreadable file or a bad passphrase (message names the source, never the key).
+    """
+    from gcs.link.signing import key_from_environment
+
+    return key_from_environment(getattr(args, "signing_key_file", None))
 
 
 def build_config(args: argparse.Namespace) -> Any:
@@ -179,7 +210,8 @@ def build_config(args: argparse.Namespace) -> Any:
     home = Home() if args.home is None else Home(
         lat_deg=args.home[0], lon_deg=args.home[1], alt_m=args.home[2])
     return SimConfig(vehicles=vehicles, bind_host=args.bind, gcs_addr=args.gcs,
-                     speedup=args.speedup, home=home, truth_path=args.truth, seed=args.seed)
+                     speedup=args.speedup, home=home, truth_path=args.truth, seed=args.seed,
+                     signing_key=signing_key(args))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -188,6 +220,7 @@ def run(args: argparse.Namespace) -> int:
     import signal
 
     from gcs.console import emit, emit_json
+    from gcs.link.signing import key_id
     from vehicle_sim.runner import SimRunner
 
     try:
@@ -211,6 +244,8 @@ def run(args: argparse.Namespace) -> int:
         for spec, (_sysid, (host, port)) in zip(config.vehicles, bound, strict=True):
             emit(f"sim: sysid={spec.sysid} role={spec.role} autopilot={spec.kind} "
                  f"udp={host}:{port} gcs={gcs}")
+        key = config.signing_key
+        emit("sim: signing off" if key is None else f"sim: signing key_id={key_id(key)}")
         emit(f"sim: ready speedup={config.speedup:g}")
         await runner.run(stop)
         emit_json({"sim_stats": runner.stats()})

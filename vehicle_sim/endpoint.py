@@ -19,7 +19,28 @@ What a GCS sees is modelled on PX4/ArduPilot SITL (see
   mean "default";
 * parameter protocol over :class:`~vehicle_sim.params.ParamStore`;
 * TIMESYNC and PING replies; HEARTBEATs of type GCS feed the autopilot's
-  GCS failsafe.
+  GCS failsafe;
+* MAVLink 2 message signing (optional, :mod:`gcs.link.signing`): with a key,
+  every frame is checked *before* it is parsed or handled and everything
+  outgoing is signed. Rejected frames are counted as ``sign_unsigned``,
+  ``sign_bad_signature``, ``sign_replay``, ``sign_stale_timestamp`` or
+  ``sign_malformed`` (a frame whose CRC is wrong is ``bad_crc`` as before, as
+  ArduPilot checks the CRC before the signature) and never reach a handler, so
+  a foreign heartbeat does not feed the GCS failsafe and a foreign setpoint
+  does not move the vehicle; the autopilot keeps its last valid setpoint and
+  its setpoint timeout. Only :data:`UNSIGNED_ALLOWED_MSG_IDS` (RADIO_STATUS,
+  RADIO: what an inline telemetry radio injects; ArduPilot's
+  ``accept_unsigned_callback`` and MAVProxy's ``allow_unsigned`` accept
+  exactly these) pass unsigned; they reach no handler here. ArduPilot also
+  accepts everything unsigned on its USB channel; a UDP simulator has none;
+* SETUP_SIGNING (message 256) sets, changes or removes the key at run time as
+  ArduPilot's ``GCS_MAVLINK::handle_setup_signing`` does (key and
+  initial_timestamp taken at once; an all-zero key with timestamp 0 turns
+  signing off). It must name our sysid (no broadcast). When signing is off it
+  is accepted unsigned, which is how MAVProxy's ``signing setup PASSPHRASE``
+  provisions a fresh vehicle; when signing is on it must be signed with the
+  current key like everything else. An all-zero key with a non-zero timestamp
+  (which ArduPilot would take as a real key everyone knows) is refused.
 
 Anything that cannot be used -- bad CRC, garbage, unknown message ids,
 packets for another system, handler errors -- is counted in
@@ -45,6 +66,16 @@ from gcs.geo import EARTH_RADIUS_M as EARTH_RADIUS_M
 from gcs.geo import Home as Home
 from gcs.geo import global_to_ned as global_to_ned
 from gcs.geo import ned_to_global as ned_to_global
+from gcs.link.codec import split_frames
+from gcs.link.signing import (
+    KEY_LEN,
+    SignatureVerifier,
+    Verdict,
+    advance_outgoing,
+    configure_outgoing,
+    key_id,
+    signing_timestamp,
+)
 from vehicle_sim.adsb import AdsbOut, Traffic
 from vehicle_sim.autopilot import (
     Autopilot,
@@ -119,6 +150,16 @@ CAPABILITIES = (
     | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
 )
 """AUTOPILOT_VERSION.capabilities."""
+
+UNSIGNED_ALLOWED_MSG_IDS: frozenset[int] = frozenset({
+    M.MAVLINK_MSG_ID_RADIO_STATUS,  # 109
+    166,  # RADIO (ardupilotmega dialect), the older SiK radio report
+})
+"""Message ids accepted unsigned while signing is on (ArduPilot GCS_Signing.cpp accept_list)."""
+
+SIGN_REJECT_COUNTERS = ("sign_unsigned", "sign_bad_signature", "sign_replay",
+                        "sign_stale_timestamp", "sign_malformed")
+"""Counters of frames refused by the signature check, one per rejecting verdict."""
 
 FORCE_ARM_MAGIC = 21196
 """MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming/disarming (MAVLink spec)."""
@@ -209,6 +250,9 @@ class VehicleEndpoint:
         Parameter memory served by the parameter protocol.
     rng : numpy.random.Generator
         Source of the reported-position noise (SIM_POS_NOISE).
+    signing_key : bytes or None
+        32-byte MAVLink 2 signing key (:func:`gcs.link.signing.key_from_passphrase`);
+        None: signing off until a SETUP_SIGNING provisions one.
     """
 
     def __init__(
@@ -218,6 +262,7 @@ class VehicleEndpoint:
         autopilot: Autopilot,
         params: ParamStore,
         rng: np.random.Generator,
+        signing_key: bytes | None = None,
     ) -> None:
         self.config = config
         self.autopilot = autopilot
@@ -234,15 +279,69 @@ class VehicleEndpoint:
         self._handler_map = self._handlers()
         for msg_id in self._builder_map:
             self._set_interval(msg_id, 0.0)
+        self._now_unix_s = 0.0  # the latest wall clock handed in; stamps signed frames
+        self._verifier: SignatureVerifier | None = None
+        self._checker = self._new_parser()  # CRC check of refused frames only
+        self._set_signing_key(signing_key)
+
+    # ---------------------------------------------------------------- signing
+
+    @property
+    def signing_enabled(self) -> bool:
+        """Whether incoming frames must be signed and outgoing ones are."""
+        return self._verifier is not None
+
+    @property
+    def signing_key_id(self) -> str | None:
+        """:func:`gcs.link.signing.key_id` of the current key (None: signing off)."""
+        return None if self._verifier is None else key_id(self._verifier.key)
+
+    @property
+    def signing_rejected_count(self) -> int:
+        """Frames refused by the signature check so far (all ``sign_*`` reasons)."""
+        return sum(self.counters[k] for k in SIGN_REJECT_COUNTERS)
+
+    def _set_signing_key(self, key: bytes | None, initial_timestamp: int = 0) -> None:
+        """Use ``key`` from now on (None: off); outgoing timestamps start at ``initial_timestamp``.
+
+        The replay state is kept when the key does not change, so re-sending the
+        same key does not reopen a window for replaying frames already accepted.
+        """
+        if key is None:
+            self._verifier = None
+            configure_outgoing(self._tx, None, now_unix_s=self._now_unix_s)
+            return
+        if self._verifier is None or self._verifier.key != key:
+            self._verifier = SignatureVerifier(key)
+        configure_outgoing(self._tx, key, now_unix_s=self._now_unix_s)
+        self._tx.signing.timestamp = max(int(self._tx.signing.timestamp), initial_timestamp)
 
     # ------------------------------------------------------------------ input
 
     def receive(self, data: bytes, now_unix_s: float) -> list[bytes]:
         """Handle one received datagram; returns the packets to send in reply.
 
-        Never raises on bad input: everything unusable is counted.
+        Never raises on bad input: everything unusable is counted. With signing
+        on, each frame of the datagram is verified before it is parsed.
         """
         self.counters["datagrams"] += 1
+        self._now_unix_s = now_unix_s
+        if self._verifier is None:
+            return self._parse_and_handle(data, now_unix_s)
+        spans, rest = split_frames(data)
+        out: list[bytes] = []
+        for start, end, is_frame in spans:
+            chunk = data[start:end]
+            if is_frame:
+                out += self._receive_signed_frame(chunk, now_unix_s)
+            else:  # no magic byte in it: the parser can only count it as junk
+                out += self._parse_and_handle(chunk, now_unix_s)
+        if rest < len(data):
+            self.counters["truncated"] += 1
+        return out
+
+    def _parse_and_handle(self, data: bytes, now_unix_s: float, *,
+                          max_msgs: int | None = None) -> list[bytes]:
         try:
             msgs = self._rx.parse_buffer(data) or []
         except Exception:  # a parser failure must never stop the vehicle
@@ -255,7 +354,7 @@ class VehicleEndpoint:
             self.counters["truncated"] += 1
             self._rx = self._new_parser()
         out: list[bytes] = []
-        for msg in msgs:
+        for msg in msgs[:max_msgs]:
             try:
                 out += self._handle(msg, now_unix_s)
             except Exception:
@@ -263,11 +362,40 @@ class VehicleEndpoint:
                 self.counters["handler_error"] += 1
         return out
 
+    def _receive_signed_frame(self, frame: bytes, now_unix_s: float) -> list[bytes]:
+        """Verify one complete frame; parse and handle it only if it may pass."""
+        assert self._verifier is not None
+        verdict = self._verifier.check(frame, now_unix_s)
+        if verdict == "ok":
+            self.counters["sign_ok"] += 1
+        elif verdict == "unsigned" and _msg_id(frame) in UNSIGNED_ALLOWED_MSG_IDS:
+            self.counters["sign_unsigned_allowed"] += 1
+        else:
+            self.counters[self._refusal_reason(frame, verdict)] += 1
+            return []
+        # one frame, one message: bytes a robust parser might find inside a frame
+        # after a CRC failure were never verified
+        return self._parse_and_handle(frame, now_unix_s, max_msgs=1)
+
+    def _refusal_reason(self, frame: bytes, verdict: Verdict) -> str:
+        """Counter of a refused frame: ``bad_crc`` for line noise, else ``sign_<verdict>``."""
+        if verdict in ("unsigned", "bad_signature"):
+            try:
+                msgs = self._checker.parse_buffer(frame) or []
+            except Exception:
+                msgs = []
+            if self._checker.buf_len() > 0:
+                self._checker = self._new_parser()
+            if msgs and msgs[0].get_type() == "BAD_DATA" and "CRC" in str(
+                    getattr(msgs[0], "reason", "")):
+                return "bad_crc"
+        return f"sign_{verdict}"
+
     @property
     def bad_datagram_count(self) -> int:
         """Total of the error counters (reported as SYS_STATUS.errors_comm)."""
         keys = ("parse_error", "truncated", "bad_crc", "bad_data", "unknown_msg",
-                "wrong_target", "bad_setpoint", "handler_error")
+                "wrong_target", "bad_setpoint", "handler_error", *SIGN_REJECT_COUNTERS)
         return sum(self.counters[k] for k in keys)
 
     def _new_parser(self) -> Any:
@@ -319,6 +447,7 @@ class VehicleEndpoint:
             "TIMESYNC": self._on_timesync,
             "PING": self._on_ping,
             "FILE_TRANSFER_PROTOCOL": self._on_ftp,
+            "SETUP_SIGNING": self._on_setup_signing,
         }
 
     # --------------------------------------------------------------- handlers
@@ -326,6 +455,37 @@ class VehicleEndpoint:
     def _on_heartbeat(self, msg: Any, now_unix_s: float) -> list[bytes]:
         if msg.type == M.MAV_TYPE_GCS:
             self.autopilot.gcs_heartbeat()
+        return []
+
+    def _on_setup_signing(self, msg: Any, now_unix_s: float) -> list[bytes]:
+        """SETUP_SIGNING: new key and initial timestamp, or all zeros to turn signing off.
+
+        It only gets here unsigned while signing is off, else verified with the
+        current key (see module notes). No reply: ArduPilot sends none.
+        """
+        if msg.target_system != self.config.sysid:  # never a broadcast key change
+            self.counters["wrong_target"] += 1
+            return []
+        key = bytes(bytearray(msg.secret_key))
+        timestamp = int(msg.initial_timestamp)
+        if len(key) != KEY_LEN:
+            self.counters["bad_data"] += 1
+            return []
+        if key == bytes(KEY_LEN):
+            if timestamp != 0:
+                self.counters["setup_signing_refused"] += 1
+                log.warning("sysid %d: SETUP_SIGNING with an all-zero key refused",
+                            self.config.sysid)
+                return []
+            self._set_signing_key(None)
+            self.counters["setup_signing_off"] += 1
+            log.info("sysid %d: signing turned off by SETUP_SIGNING", self.config.sysid)
+            return []
+        self._set_signing_key(key, timestamp)
+        self.counters["setup_signing_on"] += 1
+        log.info("sysid %d: signing key %s set by SETUP_SIGNING (initial timestamp %d, "
+                 "clock %d)", self.config.sysid, key_id(key), timestamp,
+                 signing_timestamp(now_unix_s))
         return []
 
     def _on_timesync(self, msg: Any, now_unix_s: float) -> list[bytes]:
@@ -529,6 +689,7 @@ class VehicleEndpoint:
 
     def poll(self, now_unix_s: float) -> list[bytes]:
         """Stream messages due at the autopilot's current time, packed ([] if SIM_TELEM_OFF)."""
+        self._now_unix_s = now_unix_s
         if self.params.get("SIM_TELEM_OFF") >= 0.5:
             return []
         t = self.autopilot.time_s
@@ -543,11 +704,15 @@ class VehicleEndpoint:
                 out.append(self._pack(built))
         return out
 
-    def poll_traffic(self, traffic: Sequence[Traffic]) -> list[bytes]:
+    def poll_traffic(self, traffic: Sequence[Traffic],
+                     now_unix_s: float | None = None) -> list[bytes]:
         """ADSB_VEHICLE reports of ``traffic`` due now, packed (SIM_ADSB_OUT, SIM_ADSB_HZ).
 
         [] unless SIM_ADSB_OUT is 1, or when SIM_TELEM_OFF silences the vehicle.
+        ``now_unix_s`` (wall clock, s) stamps signed frames; None: the last one given.
         """
+        if now_unix_s is not None:
+            self._now_unix_s = now_unix_s
         if self.params.get("SIM_ADSB_OUT") < 0.5 or self.params.get("SIM_TELEM_OFF") >= 0.5:
             return []
         msgs = self._adsb_out.poll(
@@ -729,9 +894,19 @@ class VehicleEndpoint:
             self.params.count, index))
 
     def _pack(self, msg: Any) -> bytes:
+        if self._verifier is not None:
+            # pymavlink adds one per frame; keep the signing timestamp on the wall clock
+            advance_outgoing(self._tx, self._now_unix_s)
         buf = bytes(msg.pack(self._tx))
         self._tx.seq = (self._tx.seq + 1) % 256  # pack() does not advance the sequence
         return buf
+
+
+def _msg_id(frame: bytes) -> int:
+    """Message id from a complete frame's header (MAVLink 2: 24 bits at 7..9; 1: byte 5)."""
+    if frame[0] == 0xFD:
+        return frame[7] | (frame[8] << 8) | (frame[9] << 16)
+    return frame[5]
 
 
 def _finite(v: float) -> bool:

@@ -18,6 +18,14 @@ Delays, jitter, loss, reordering and duplication per direction are
 A link cut (both directions drop everything for ``cut_for_s``) is scheduled
 ``cut_at_s`` after :meth:`LatencyProxy.start`, or started at once by
 :meth:`LatencyProxy.cut_now` (``delaygcs proxy`` does that on SIGUSR1).
+
+With ``signing_key`` set the proxy still forwards every byte untouched (it
+never re-signs, so a signed link stays signed end to end, timestamps
+included); it only checks each frame it receives with its own
+:class:`~vehicle_sim.proxy.SigningAudit` per direction and reports how many
+were signed with that key, unsigned or wrongly signed -- so a user can see
+that a link really is signed. The audit keeps its own replay state; a
+datagram the proxy duplicates is forwarded twice but audited once.
 """
 
 from __future__ import annotations
@@ -25,12 +33,15 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from gcs.link.codec import split_frames
+from gcs.link.signing import KEY_LEN, SignatureVerifier, key_id
 from vehicle_sim.latency import AsyncDelayLine, DelayConfig, DelayLine
 
 log = logging.getLogger(__name__)
@@ -62,6 +73,9 @@ class ProxyConfig:
         Start a link cut this long after start, s (None: no scheduled cut).
     cut_for_s : float
         Length of a cut, s (>= 0).
+    signing_key : bytes or None
+        32-byte MAVLink 2 key to *audit* frames with (never to sign); None: no audit.
+        Kept out of ``repr``.
     """
 
     listen: Addr
@@ -74,8 +88,11 @@ class ProxyConfig:
     peer_timeout_s: float = 10.0
     cut_at_s: float | None = None
     cut_for_s: float = 5.0
+    signing_key: bytes | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
+        if self.signing_key is not None and len(self.signing_key) != KEY_LEN:
+            raise ValueError(f"signing_key must be {KEY_LEN} bytes")
         if self.cut_at_s is not None and not (0 <= self.cut_at_s < float("inf")):
             raise ValueError(f"cut_at_s must be finite and >= 0, got {self.cut_at_s!r}")
         if not 0 <= self.cut_for_s < float("inf"):
@@ -92,6 +109,42 @@ class ProxyStats:
     down_out: int = 0
     up_no_vehicle: int = 0
     """Uplink datagrams released before any vehicle address was known (discarded)."""
+
+
+class SigningAudit:
+    """Counts the MAVLink frames of one direction by signature verdict; changes nothing.
+
+    Parameters
+    ----------
+    key : bytes
+        The 32-byte key the link is expected to be signed with.
+
+    Attributes
+    ----------
+    counts : dict[str, int]
+        ``signed_ok``, ``unsigned``, ``bad_signature``, ``replay``,
+        ``stale_timestamp``, ``malformed`` (frames) and ``junk`` (bytes runs
+        that are no frame, and incomplete frames at a datagram's end).
+    """
+
+    def __init__(self, key: bytes) -> None:
+        self._verifier = SignatureVerifier(key)
+        self.counts: dict[str, int] = {}
+
+    def audit(self, data: bytes, now_unix_s: float) -> None:
+        """Check every frame of one datagram received at Unix time ``now_unix_s``."""
+        spans, rest = split_frames(data)
+        for start, end, is_frame in spans:
+            if is_frame:
+                verdict = self._verifier.check(data[start:end], now_unix_s)
+                self._count("signed_ok" if verdict == "ok" else verdict)
+            else:
+                self._count("junk")
+        if rest < len(data):
+            self._count("junk")
+
+    def _count(self, name: str) -> None:
+        self.counts[name] = self.counts.get(name, 0) + 1
 
 
 class _Proto(asyncio.DatagramProtocol):
@@ -126,6 +179,11 @@ class LatencyProxy:
         self._up: AsyncDelayLine[bytes] | None = None
         self._down: AsyncDelayLine[tuple[bytes, tuple[Addr, ...]]] | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
+        key = config.signing_key
+        self.audit_up = None if key is None else SigningAudit(key)
+        """Signature audit of GCS -> vehicle datagrams (None: no key given)."""
+        self.audit_down = None if key is None else SigningAudit(key)
+        """Signature audit of vehicle -> GCS datagrams (None: no key given)."""
 
     async def start(self) -> tuple[Addr, Addr]:
         """Bind both sockets; returns (listen address, GCS-side address)."""
@@ -166,6 +224,8 @@ class LatencyProxy:
     def _from_vehicle(self, data: bytes, addr: Addr) -> None:
         self.stats.down_in += 1
         self._vehicle_src = addr
+        if self.audit_down is not None:
+            self.audit_down.audit(data, time.time())
         assert self._down is not None and self._loop is not None
         now = self._loop.time()
         dests = [self.config.gcs]
@@ -178,6 +238,8 @@ class LatencyProxy:
 
     def _from_gcs(self, data: bytes, addr: Addr) -> None:
         self.stats.up_in += 1
+        if self.audit_up is not None:
+            self.audit_up.audit(data, time.time())
         assert self._up is not None and self._loop is not None
         self._gcs_peers[addr] = self._loop.time()
         self._up.push(data)
@@ -218,9 +280,17 @@ class LatencyProxy:
         self._listen_tr = self._gcs_tr = None
 
     def report(self) -> dict[str, Any]:
-        """Counters, including the delay lines' drops."""
-        return {
+        """Counters, including the delay lines' drops and, with a key, the signing audit."""
+        out: dict[str, Any] = {
             **dataclasses.asdict(self.stats),
             "uplink": dataclasses.asdict(self.uplink.stats),
             "downlink": dataclasses.asdict(self.downlink.stats),
         }
+        if self.audit_up is not None and self.audit_down is not None:
+            assert self.config.signing_key is not None
+            out["signing"] = {
+                "key_id": key_id(self.config.signing_key),
+                "uplink": dict(self.audit_up.counts),
+                "downlink": dict(self.audit_down.counts),
+            }
+        return out

@@ -20,7 +20,10 @@ Timing (all in simulation seconds, ``t_sim = (loop.time() - t0) * speedup``):
 
 Addressing (DESIGN.md "Ports"): each vehicle sends its traffic to the GCS
 address (default 127.0.0.1:14550) and to every peer that sent it a datagram
-within the last ``peer_timeout_s``; it answers whoever talks to it.
+within the last ``peer_timeout_s``; it answers whoever talks to it. With
+MAVLink 2 signing on (``SimConfig.signing_key``; every vehicle of the run uses
+the key) a peer counts only after a datagram of it passed the signature check,
+so a foreign sender gets neither replies nor a telemetry stream.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ from typing import Any, Literal
 import numpy as np
 
 from gcs import thesis
+from gcs.link.signing import KEY_LEN
 from vehicle_sim.adsb import Traffic
 from vehicle_sim.airframe import Airframe
 from vehicle_sim.autopilot import Autopilot, AutopilotConfig, FlightMode
@@ -120,6 +124,9 @@ class SimConfig:
         Forget a peer that has been silent this long (wall s).
     wake_period_s : float
         Wall-clock period of the physics/stream loop, s.
+    signing_key : bytes or None
+        32-byte MAVLink 2 signing key of every vehicle (None: unsigned until a
+        SETUP_SIGNING provisions a vehicle). Kept out of ``repr``.
     """
 
     vehicles: tuple[VehicleSpec, ...]
@@ -132,8 +139,11 @@ class SimConfig:
     seed: int = 0
     peer_timeout_s: float = 10.0
     wake_period_s: float = 0.004
+    signing_key: bytes | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
+        if self.signing_key is not None and len(self.signing_key) != KEY_LEN:
+            raise ValueError(f"signing_key must be {KEY_LEN} bytes")
         if not self.vehicles:
             raise ValueError("at least one vehicle is needed")
         sysids = [v.sysid for v in self.vehicles]
@@ -304,7 +314,8 @@ class SimVehicle:
         self.autopilot = build_autopilot(spec, self.params, rng, seed=config.seed + spec.sysid)
         self.endpoint = VehicleEndpoint(
             config=EndpointConfig(sysid=spec.sysid, kind=spec.kind, home=config.home),
-            autopilot=self.autopilot, params=self.params, rng=rng)
+            autopilot=self.autopilot, params=self.params, rng=rng,
+            signing_key=config.signing_key)
         self._gcs_addr = config.gcs_addr
         self._peer_timeout_s = config.peer_timeout_s
         self.peers: dict[Addr, float] = {}
@@ -377,8 +388,12 @@ class SimVehicle:
     def _on_uplink(self, item: tuple[bytes, Addr]) -> None:
         data, addr = item
         assert self._loop is not None
-        self.peers[addr] = self._loop.time()
-        for pkt in self.endpoint.receive(data, time.time()):
+        ep = self.endpoint
+        signed, before = ep.signing_enabled, ep.counters["sign_ok"]
+        replies = ep.receive(data, time.time())
+        if not signed or ep.counters["sign_ok"] > before:
+            self.peers[addr] = self._loop.time()
+        for pkt in replies:
             self.send(pkt)
         if self.params.version != self._params_version:
             self._params_version = self.params.version
@@ -432,6 +447,7 @@ class SimVehicle:
             "uplink": dataclasses.asdict(self.uplink.stats),
             "downlink": dataclasses.asdict(self.downlink.stats),
             "endpoint": dict(self.endpoint.counters),
+            "signing_key_id": self.endpoint.signing_key_id,
         }
 
 
@@ -529,7 +545,7 @@ class SimRunner:
                         vel_ned_m_s=o.autopilot.body.vel_ned_m_s)
                 for o in self.vehicles if o is not v
             ]
-            for pkt in v.endpoint.poll_traffic(traffic):
+            for pkt in v.endpoint.poll_traffic(traffic, time.time()):
                 v.send(pkt)
 
     def _write_truth(self) -> None:

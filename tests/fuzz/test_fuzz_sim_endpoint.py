@@ -16,6 +16,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from bench.fuzz_long import fuzz_endpoint
+from gcs.link import signing
 from vehicle_sim.airframe import Airframe
 from vehicle_sim.autopilot import Autopilot, AutopilotConfig
 from vehicle_sim.endpoint import EndpointConfig, VehicleEndpoint
@@ -107,3 +108,51 @@ def test_unknown_message_ids_do_not_grow_the_counters() -> None:
         msgid = int(rng.integers(20_000, 2**24))
         ep.receive(_unknown_v2_frame(msgid, rng.bytes(8), i % 256), T_UNIX)
     assert len(ep.counters) < 20
+
+
+def test_signed_endpoint_handles_only_intact_signed_frames() -> None:
+    """Mutated, unsigned and replayed frames into a signing vehicle: only intact ones act."""
+    key = signing.key_from_passphrase("fuzz-key")
+    ep = _endpoint()
+    ep = VehicleEndpoint(config=ep.config, autopilot=ep.autopilot, params=ep.params,
+                         rng=np.random.default_rng(1), signing_key=key)
+    rng = np.random.default_rng(20261214)
+    keyed = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    signing.configure_outgoing(keyed, key, now_unix_s=T_UNIX)
+    plain = mavlink2.MAVLink(None, srcSystem=254, srcComponent=190)
+    msgs = [
+        ENC.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0),
+        ENC.set_position_target_local_ned_encode(
+            0, 1, 1, 1, 0b110111111000, 1.0, 2.0, -5.0, 0, 0, 0, 0, 0, 0, 0, 0),
+        ENC.heartbeat_encode(6, 8, 0, 0, 0, 3),
+        ENC.timesync_encode(0, 1),
+    ]
+    intact = 0
+    sent: list[bytes] = []
+    for i in range(3_000):
+        msg = msgs[int(rng.integers(len(msgs)))]
+        kind = int(rng.integers(5))
+        if kind == 0:  # intact, signed
+            data = bytes(msg.pack(keyed))
+            intact += 1
+        elif kind == 1:  # unsigned
+            data = bytes(msg.pack(plain))
+        elif kind == 2 and sent:  # replay of anything sent before
+            data = sent[int(rng.integers(len(sent)))]
+        else:  # a signed frame with 1-3 bytes changed, or cut
+            buf = bytearray(msg.pack(keyed))
+            for _ in range(int(rng.integers(1, 4))):
+                buf[int(rng.integers(len(buf)))] ^= int(rng.integers(1, 256))
+            data = bytes(buf[: int(rng.integers(1, len(buf) + 1))] if kind == 4 else buf)
+        sent.append(data)
+        before = sum(ep.counters.values())
+        ep.receive(data, T_UNIX + i * 1e-3)
+        assert sum(ep.counters.values()) > before
+        if i % 50 == 0:
+            for _ in range(4):
+                ep.autopilot.step()
+    handled = sum(v for k, v in ep.counters.items() if k.startswith("rx:"))
+    assert handled == ep.counters["sign_ok"] <= intact
+    assert ep.counters["sign_unsigned"] > 0 and ep.counters["sign_replay"] > 0
+    assert ep.counters["handler_error"] == 0
+    assert np.all(np.isfinite(ep.autopilot.body.pos_ned_m))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import math
 import struct
 from typing import Any
@@ -12,6 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
+from gcs.link import signing
+from gcs.link.signing import SignatureVerifier
 from vehicle_sim.airframe import Airframe
 from vehicle_sim.autopilot import Autopilot, AutopilotConfig, FlightMode
 from vehicle_sim.endpoint import (
@@ -394,3 +397,145 @@ def test_mavlink_ftp_is_refused_with_a_nak() -> None:
     seq, _session, opcode, size, req_opcode, *_ = struct.unpack_from("<HBBBBBBI",
                                                                     bytes(out[0].payload))
     assert (seq, opcode, size, req_opcode, out[0].payload[12]) == (8, 129, 1, 4, 10)
+
+
+# ------------------------------------------------------------------ signing
+
+KEY = hashlib.sha256(b"endpoint-test-key").digest()
+OTHER_KEY = hashlib.sha256(b"someone-else").digest()
+
+
+class SignedGcs(Gcs):
+    """A GCS whose packer signs with ``key`` and whose parser verifies with ``verify_key``."""
+
+    def __init__(self, key: bytes | None, sysid: int = 255, verify_key: bytes | None = KEY,
+                 now: float = T_UNIX) -> None:
+        super().__init__(sysid)
+        signing.configure_outgoing(self.tx, key, now_unix_s=now)
+        self.rx.signing.secret_key = verify_key
+
+
+def make_signed_endpoint(key: bytes | None = KEY) -> VehicleEndpoint:
+    rng = np.random.default_rng(0)
+    ap = Autopilot(AutopilotConfig(role="controlled", setpoint_timeout_s=1.0), Airframe(),
+                   np.array([-2.0, 8.0, 0.0]), rng)
+    return VehicleEndpoint(config=EndpointConfig(sysid=SYSID), autopilot=ap,
+                           params=ParamStore(None), rng=rng, signing_key=key)
+
+
+def _arm_msg() -> Any:
+    return M.MAVLink_command_long_message(SYSID, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                          1, 0, 0, 0, 0, 0, 0)
+
+
+def test_signed_endpoint_accepts_key_holders_and_signs_everything() -> None:
+    ep = make_signed_endpoint()
+    g = SignedGcs(KEY)
+    assert ep.signing_enabled and ep.signing_key_id == signing.key_id(KEY)
+    replies = ep.receive(g.pack(_arm_msg()), T_UNIX)
+    assert replies and all(signing.is_signed(p) for p in replies)
+    assert acks(g.parse(replies)) == [(M.MAV_CMD_COMPONENT_ARM_DISARM, M.MAV_RESULT_ACCEPTED)]
+    assert ep.autopilot.armed
+    step(ep, 0.5)
+    streamed = ep.poll(T_UNIX + 0.5)
+    assert streamed and all(signing.is_signed(p) for p in streamed)
+    # the timestamps follow the wall clock handed in, not the packer's start value
+    ver = SignatureVerifier(KEY)
+    assert all(ver.check(p, T_UNIX + 0.5) == "ok" for p in streamed)
+    assert ver.timestamp >= signing.signing_timestamp(T_UNIX + 0.5)
+    assert ep.counters["sign_ok"] == 1 and ep.signing_rejected_count == 0
+
+
+@pytest.mark.parametrize(("sender_key", "reason"), [(None, "sign_unsigned"),
+                                                   (OTHER_KEY, "sign_bad_signature")],
+                         ids=["unsigned", "wrong_key"])
+def test_signed_endpoint_refuses_unsigned_and_wrong_key(sender_key: bytes | None,
+                                                        reason: str) -> None:
+    ep = make_signed_endpoint()
+    g = SignedGcs(sender_key)
+    assert ep.receive(g.pack(_arm_msg()), T_UNIX) == []
+    assert ep.receive(g.pack(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, 8, 0, 0, 0, 3)),
+                      T_UNIX) == []
+    assert ep.receive(g.pack(M.MAVLink_timesync_message(0, 5)), T_UNIX) == []
+    assert not ep.autopilot.armed
+    assert ep.autopilot.last_gcs_heartbeat_time_s is None  # no failsafe feeding either
+    assert ep.counters[reason] == 3 and ep.signing_rejected_count == 3
+    assert ep.bad_datagram_count == 3  # reported as SYS_STATUS.errors_comm
+    assert not any(k.startswith("rx:") for k in ep.counters)  # nothing was parsed
+
+
+def test_signed_endpoint_refuses_replay_and_stale_frames() -> None:
+    ep = make_signed_endpoint()
+    g = SignedGcs(KEY)
+    frame = g.pack(_arm_msg())
+    assert ep.receive(frame, T_UNIX)
+    ep.receive(g.pack(M.MAVLink_command_long_message(
+        SYSID, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)), T_UNIX)
+    assert not ep.autopilot.armed
+    assert ep.receive(frame, T_UNIX + 1) == []  # the captured arm command, verbatim
+    assert not ep.autopilot.armed and ep.counters["sign_replay"] == 1
+    old = SignedGcs(KEY, sysid=254, now=T_UNIX - 120)  # a new stream two minutes late
+    assert ep.receive(old.pack(_arm_msg()), T_UNIX) == []
+    assert ep.counters["sign_stale_timestamp"] == 1 and not ep.autopilot.armed
+
+
+def test_signed_endpoint_mixed_datagram_and_line_noise() -> None:
+    ep = make_signed_endpoint()
+    good = SignedGcs(KEY)
+    bad = SignedGcs(None)
+    ts = good.pack(M.MAVLink_timesync_message(0, 7))
+    noisy = bytearray(good.pack(M.MAVLink_timesync_message(0, 8)))
+    noisy[12] ^= 0x40  # a payload bit flipped on the way: CRC and signature both fail
+    radio = bad.pack(M.MAVLink_radio_status_message(200, 190, 100, 50, 40, 0, 0))
+    data = bad.pack(_arm_msg()) + ts + bytes(noisy) + radio + b"junk" + ts[:9]
+    out = good.parse(ep.receive(data, T_UNIX))
+    assert [m.get_type() for m in out] == ["TIMESYNC"]
+    assert out[0].ts1 == 7
+    c = ep.counters
+    assert c["sign_unsigned"] == 1 and c["bad_crc"] == 1 and c["sign_ok"] == 1
+    assert c["sign_unsigned_allowed"] == 1 and c["rx:RADIO_STATUS"] == 1  # what radios inject
+    assert c["bad_data"] >= 1 and c["truncated"] == 1
+    assert not ep.autopilot.armed
+
+
+def _setup(key: bytes, timestamp: int, target: int = SYSID) -> Any:
+    return M.MAVLink_setup_signing_message(target, 1, list(key), timestamp)
+
+
+def test_setup_signing_provisions_rotates_and_removes_the_key() -> None:
+    ep = make_signed_endpoint(None)
+    assert not ep.signing_enabled and ep.signing_key_id is None
+    plain = SignedGcs(None)
+    ts0 = signing.signing_timestamp(T_UNIX)
+    # broadcast and all-zero-key-with-timestamp requests are refused
+    assert plain.send(ep, _setup(KEY, ts0, target=0)) == []
+    assert plain.send(ep, _setup(bytes(32), ts0)) == []
+    assert not ep.signing_enabled and ep.counters["setup_signing_refused"] == 1
+    # as MAVProxy's `signing setup`: unsigned while signing is off, no reply
+    assert plain.send(ep, _setup(KEY, ts0 + 500_000)) == []
+    assert ep.signing_key_id == signing.key_id(KEY)
+    # from now on unsigned is refused and what the vehicle sends is signed
+    assert ep.receive(plain.pack(_arm_msg()), T_UNIX) == []
+    assert ep.counters["sign_unsigned"] == 1
+    keyed = SignedGcs(KEY)
+    replies = ep.receive(keyed.pack(M.MAVLink_timesync_message(0, 1)), T_UNIX)
+    assert [signing.is_signed(p) for p in replies] == [True]
+    # the outgoing timestamp starts at the initial timestamp given (ahead of the clock)
+    assert SignatureVerifier(KEY).check(replies[0], T_UNIX) == "ok"
+    assert int.from_bytes(replies[0][-12:-6], "little") >= ts0 + 500_000
+    # an unsigned or wrong-key SETUP_SIGNING cannot take over or turn signing off
+    assert ep.receive(plain.pack(_setup(OTHER_KEY, ts0)), T_UNIX) == []
+    assert ep.receive(SignedGcs(OTHER_KEY).pack(_setup(bytes(32), 0)), T_UNIX) == []
+    assert ep.signing_key_id == signing.key_id(KEY)
+    # rotation signed with the current key
+    assert ep.receive(keyed.pack(_setup(OTHER_KEY, ts0)), T_UNIX) == []
+    assert ep.signing_key_id == signing.key_id(OTHER_KEY)
+    assert ep.receive(keyed.pack(_arm_msg()), T_UNIX) == []  # the old key no longer works
+    rotated = SignedGcs(OTHER_KEY, verify_key=OTHER_KEY)
+    assert ep.receive(rotated.pack(_arm_msg()), T_UNIX) and ep.autopilot.armed
+    # removal (MAVProxy `signing remove`: zero key, timestamp 0), signed
+    assert ep.receive(rotated.pack(_setup(bytes(32), 0)), T_UNIX) == []
+    assert not ep.signing_enabled
+    out = ep.receive(plain.pack(M.MAVLink_timesync_message(0, 2)), T_UNIX)
+    assert [signing.is_signed(p) for p in out] == [False]
+    assert ep.counters["setup_signing_on"] == 2 and ep.counters["setup_signing_off"] == 1

@@ -130,3 +130,69 @@ def test_mavproxy_mode_arm_guided_reposition_and_params(
         mp.send("exit")
     finally:
         mp.close()
+
+
+def _exit_counters(sim: Any) -> dict[str, int]:
+    assert sim.stop() == 0
+    time.sleep(0.2)
+    for line in reversed(sim.lines):
+        if line.startswith("{") and "sim_stats" in line:
+            return dict(json.loads(line)["sim_stats"][0]["endpoint"])
+    raise AssertionError("no stats line in:\n" + sim.output())
+
+
+SIGNING_PASSPHRASE = "interop-signing"
+
+
+def test_mavproxy_with_the_passphrase_controls_a_signed_sim(
+    start_sim: Callable[..., Any], udp_port: Callable[[], int], tmp_path: Path
+) -> None:
+    port = udp_port()
+    key_file = tmp_path / "key"
+    key_file.write_text(SIGNING_PASSPHRASE)
+    sim = start_sim("--port", "0", "--gcs", f"{LOCALHOST}:{port}", "--autopilot", "ardupilot",
+                    "--signing-key-file", str(key_file))
+    mp = MavProxy(f"udpin:{LOCALHOST}:{port}", tmp_path)
+    try:
+        # pymavlink without a key reads signed frames without checking them
+        mp.wait_for(r"online system 1", 20)
+        mp.wait_for(r"Mode STABILIZE", 10)
+        # without the key its mode change is refused (no ACK, the mode stays)
+        i = len(mp.lines)
+        mp.send("mode GUIDED")
+        time.sleep(2.0)
+        assert not any("Mode GUIDED" in ln for ln in mp.lines[i:]), mp.lines[i:]
+        # `signing key PASSPHRASE` (SHA-256 of the passphrase, as our key file)
+        mp.send(f"signing key {SIGNING_PASSPHRASE}")
+        mp.wait_for(r"Setup signing key", 10, start=i)
+        i = len(mp.lines)
+        mp.send("mode GUIDED")
+        mp.wait_for(r"Mode GUIDED", 10, start=i)
+        mp.send("exit")
+    finally:
+        mp.close()
+    c = _exit_counters(sim)
+    assert c["sign_unsigned"] >= 1 and c["sign_ok"] >= 1 and c["rx:COMMAND_LONG"] >= 1
+
+
+def test_mavproxy_signing_setup_provisions_an_unsigned_sim(
+    start_sim: Callable[..., Any], udp_port: Callable[[], int], tmp_path: Path
+) -> None:
+    port = udp_port()
+    sim = start_sim("--port", "0", "--gcs", f"{LOCALHOST}:{port}", "--autopilot", "ardupilot")
+    mp = MavProxy(f"udpin:{LOCALHOST}:{port}", tmp_path)
+    try:
+        mp.wait_for(r"online system 1", 20)
+        mp.wait_for(r"Mode STABILIZE", 10)
+        i = len(mp.lines)
+        mp.send(f"signing setup {SIGNING_PASSPHRASE}")
+        mp.wait_for(r"Sent secret_key", 10, start=i)
+        mp.wait_for(r"Setup signing key", 10, start=i)
+        i = len(mp.lines)
+        mp.send("mode GUIDED")  # signed now, and MAVProxy checks the vehicle's signatures
+        mp.wait_for(r"Mode GUIDED", 10, start=i)
+        mp.send("exit")
+    finally:
+        mp.close()
+    c = _exit_counters(sim)
+    assert c["setup_signing_on"] == 1 and c["sign_ok"] >= 1

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
+from gcs.link import signing
 from vehicle_sim.latency import DelayConfig
 from vehicle_sim.proxy import LatencyProxy, ProxyConfig
 
@@ -113,3 +114,44 @@ def test_delaygcs_proxy_in_front_of_the_simulator(
     time.sleep(0.2)
     stats = json.loads(next(ln for ln in proxy.lines if "proxy_stats" in ln))["proxy_stats"]
     assert stats["up_in"] >= 5 and stats["down_in"] > 10
+
+
+def test_signed_frames_pass_byte_identical_and_are_audited() -> None:
+    key = signing.key_from_passphrase("proxy-audit")
+
+    def frames(mav_key: bytes | None, n: int, sysid: int) -> list[bytes]:
+        mav = M.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        signing.configure_outgoing(mav, mav_key, now_unix_s=time.time())
+        return [bytes(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mav)) for _ in range(n)]
+
+    async def main() -> dict[str, Any]:
+        loop = asyncio.get_running_loop()
+        vehicle, vehicle_addr = await _endpoint(loop)
+        gcs, gcs_addr = await _endpoint(loop)
+        proxy = LatencyProxy(ProxyConfig(
+            listen=(LOCALHOST, 0), vehicle=vehicle_addr, gcs=gcs_addr,
+            uplink=DelayConfig(delay_ms=10.0), downlink=DelayConfig(delay_ms=10.0),
+            signing_key=key))
+        listen, gcs_side = await proxy.start()
+        assert vehicle.transport is not None and gcs.transport is not None
+        up = frames(key, 5, 255) + frames(None, 2, 254) + frames(b"\x01" * 32, 3, 253)
+        down = frames(key, 8, 1)
+        down.append(b"".join(frames(key, 2, 2)))  # two frames in one datagram
+        down.append(down[0])  # a replay is forwarded as well, and reported
+        for d in up:
+            gcs.transport.sendto(d, gcs_side)
+        for d in down:
+            vehicle.transport.sendto(d, listen)
+        await asyncio.sleep(0.2)
+        report = proxy.report()
+        proxy.close()
+        return {"up": up, "down": down, "report": report,
+                "vehicle_got": [d for _, d, _ in vehicle.got],
+                "gcs_got": [d for _, d, _ in gcs.got]}
+
+    r = asyncio.run(main())
+    assert r["vehicle_got"] == r["up"] and r["gcs_got"] == r["down"]  # not re-signed
+    audit = r["report"]["signing"]
+    assert audit["key_id"] == signing.key_id(key)
+    assert audit["uplink"] == {"signed_ok": 5, "unsigned": 2, "bad_signature": 3}
+    assert audit["downlink"] == {"signed_ok": 10, "replay": 1}
