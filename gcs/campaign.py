@@ -14,34 +14,62 @@ loop is :meth:`gcs.mission.MissionCore.step` (thesis Algorithm 5), as in
 * downlink *loss*: a measurement (own or intruder, independently) is dropped
   with probability ``loss_p``; the GCS keeps the newest one it has, with its
   older step, and predicts from there (the sets grow with its age);
-* uplink jitter: a command sent at step ``k`` arrives at ``k + tau_u`` or
-  ``k + tau_u + 1``; it is stamped with its effect step ``k + tau_u + 1``
-  (the planning bound) and an early arrival waits for it, so the command
-  timing the compensation of :mod:`gcs.compensation` predicts is the one
-  flown. (Without that playout the 12-state plant, whose inputs are thrust and
-  torques, tilts out of the MPC's bounds when a torque sequence is shifted by
-  a step, and the MPC reports infeasible: measured, not a safety failure but a
-  model mismatch; a setpoint-driven plant would absorb it.)
+* uplink jitter: a setpoint sent at step ``k`` arrives at ``k + tau_u`` or
+  ``k + tau_u + 1`` and is flown from its arrival, as the simulator's endpoint
+  applies SET_POSITION_TARGET_LOCAL_NED on receipt (the newest-sent one that
+  has arrived wins; an older one arriving later is ignored).
 
-Plant: the controlled drone is simulated by the MPC's own linear model
-(12-state hover model, :func:`gcs.models.quadrotor12`), so a plan is followed
-exactly except for the delay and jitter effects above. The intruder flies the
-continuous-time bounded-acceleration guidance of :mod:`vehicle_sim.intruder`
-on a kinematic double integrator (:func:`gcs.scenarios.fly_intruder`), the
-case the sound disturbance set of :func:`gcs.prediction.sound_acceleration_disturbance`
-is built for.
+Plant: the simulator's physics in-process, as the live simulator wires it
+(:mod:`vehicle_sim.runner`): the controlled drone is a
+:class:`vehicle_sim.autopilot.Autopilot` in GUIDED on the 6-DOF plant of
+:mod:`vehicle_sim.physics` / :mod:`vehicle_sim.airframe`; it receives the
+position/velocity/acceleration setpoint :meth:`MissionCore.step` returns and
+its position/velocity/attitude/rate cascade flies it. The GCS side mirrors the
+live runner (:mod:`gcs.runner`): the MPC model is its default, the double
+integrator; the own measurement is position and velocity (plus attitude for
+the 12-state model) of the true body at the measured step, on the step grid.
+The intruder flies the continuous-time bounded-acceleration guidance of
+:mod:`vehicle_sim.intruder` on a kinematic double integrator (5 ms substeps,
+as :func:`gcs.scenarios.fly_intruder`), the case the sound disturbance set of
+:func:`gcs.prediction.sound_acceleration_disturbance` is built for.
+
+Physics rate: :data:`PHYSICS_RATE_HZ` = 200 Hz instead of the live 400 Hz.
+Measured: the same 10 Hz setpoint stream (random bang-bang accelerations,
+20 seeds, 8 s) flown at 200 Hz ends within 5.5 mm of the 400 Hz flight
+(100 Hz: 17 mm), against a tracking error of the stream itself of 0.15 m;
+closed loop, the first 30 missions of seed 0 (intruders 1-3.5 m/s) differ in
+minimum separation by a median 4 mm (at most 0.12 m, where one MPC status
+flipped and the loop took another path), no collision at either rate. An
+autopilot tick costs ~23 us at any rate, so 200 Hz halves the plant's share.
 
 Measured per mission: collision (centre distance below
-:data:`gcs.scenarios_loop.COLLISION_DISTANCE_M`), containment (the true
+:data:`gcs.scenarios_loop.COLLISION_DISTANCE_M` on a 5 ms grid), containment (the true
 intruder position inside every predicted set at its target step, thesis
 Eq. 2.6 sets), MPC statuses (infeasible stops), minimum separation, solve
 times, and whether it was an encounter (the intruder came within
 :data:`ENCOUNTER_DISTANCE_M` of the straight route).
 
-Envelope (measured, seed 0, 200 missions): with intruder cruise speeds up to
-3.5 m/s, above what the drone can flee at, 3 missions collided, each after the
-MPC turned infeasible a few metres out and its brake/hold fallback stopped the
-drone in the intruder's path; the default range is therefore 1-2 m/s.
+Envelope (measured on this plant, seed 0, missions 0-199, intruder cruise
+1-3.5 m/s, i.e. up to faster than the drone's 3 m/s per axis; collisions):
+
+==========================  ===========  ============
+setpoint sent               brake only   escape
+==========================  ===========  ============
+plan index 1 (one ahead)    12           2
+plan index 0 (effect step)  13           0
+==========================  ===========  ============
+
+"brake only" is the old fallback (the drone stops in the intruder's path once
+the MPC turns infeasible), "escape" the closed-form escape of
+:meth:`gcs.mpc.LinearMPC.fallback_plan`; :meth:`MissionCore.step` now sends
+the plan at the effect step. The default range is therefore 1-3.5 m/s (3.5-5
+m/s, the same 200 missions: no collision either). On 1000 missions (seed 0)
+one collided (#761, a circling intruder at 2.3 m/s, 0.08 m): the MPC turned
+infeasible 1.5 s before the closest approach, braking was the best of the
+candidates by their worst margin for six steps, and the circling intruder
+came to where the drone was stopping -- the escape is ranked on the predicted
+sets over the 0.9 s horizon only (a coasting look-ahead beyond it was tried and
+traded this collision for another one).
 
 Sans-I/O: :func:`draw_mission` and :func:`run_mission` take a seed and return
 values. :func:`run_campaign` distributes them on Dask (imported there only: it
@@ -57,15 +85,24 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from gcs import thesis
 from gcs.compensation import CommandHistory, SentCommand
-from gcs.mission import IntruderMeasurement, MissionConfig, MissionCore, OwnMeasurement
-from gcs.models import POS
+from gcs.mission import (
+    IntruderMeasurement,
+    MissionConfig,
+    MissionCore,
+    ModelName,
+    OwnMeasurement,
+)
+from gcs.models import ATT, POS, VEL
 from gcs.scenarios_loop import COLLISION_DISTANCE_M
+
+if TYPE_CHECKING:
+    from vehicle_sim.physics import BodyState
 
 BehaviourKind = Literal["line", "waypoints", "circle", "random"]
 BEHAVIOURS: tuple[BehaviourKind, ...] = ("line", "waypoints", "circle", "random")
@@ -87,6 +124,13 @@ _NOMINAL_SPEED_M_S = 0.8 * thesis.CONTROLLED_MAX_SPEED_M_S
 _INTRUDER_ACC_M_S2 = 0.75 * thesis.INTRUDER_MAX_ACC_H_M_S2
 """Intruder's acceleration while speeding up (the guidance's margin 0.75 times the bound)."""
 
+_INTRUDER_SUBSTEPS = 20
+"""Intruder integration substeps per control step (5 ms, as :func:`gcs.scenarios.fly_intruder`)."""
+
+PHYSICS_RATE_HZ = 200.0
+"""Default physics rate of the campaign's 6-DOF plant, Hz (the live simulator runs 400 Hz;
+see the module notes for the check that 200 Hz flies the same missions)."""
+
 
 @dataclass(frozen=True, kw_only=True)
 class CampaignConfig:
@@ -106,12 +150,17 @@ class CampaignConfig:
     """Per-mission downlink loss probability is drawn from U(0, loss_p_max)."""
     route_m: tuple[float, float] = (14.0, 20.0)
     """Range of the start-goal distance, m."""
-    intruder_cruise_m_s: tuple[float, float] = (1.0, 2.0)
-    """Range of the intruder's cruise speed, m/s: below the controlled drone's cap
-    (:data:`gcs.thesis.CONTROLLED_MAX_SPEED_M_S`, 3 m/s), so it can always move away
-    faster than a crossing intruder closes in (see the module notes for faster ones)."""
+    intruder_cruise_m_s: tuple[float, float] = (1.0, 3.5)
+    """Range of the intruder's cruise speed, m/s: up to faster than the controlled
+    drone's cap (:data:`gcs.thesis.CONTROLLED_MAX_SPEED_M_S`, 3 m/s per axis); the
+    circle behaviour caps it by its centripetal limit (see the module notes)."""
     behaviours: tuple[BehaviourKind, ...] = BEHAVIOURS
     """Intruder behaviours, drawn uniformly."""
+    model: ModelName = "double_integrator3"
+    """The MPC model: the live runner's default (:class:`gcs.runner.RunnerConfig`), the
+    one that matches a vehicle tracking position/velocity/acceleration setpoints."""
+    physics_rate_hz: float = PHYSICS_RATE_HZ
+    """Rate of the simulated 6-DOF plant and its autopilot, Hz."""
     keep_trajectories: bool = True
     """Return trajectories with each outcome (for the worst-case plot)."""
 
@@ -131,6 +180,11 @@ class CampaignConfig:
                 raise ValueError(f"CampaignConfig.{name} must be 0 < lo <= hi")
         if not self.behaviours or any(b not in BEHAVIOURS for b in self.behaviours):
             raise ValueError(f"CampaignConfig.behaviours must be a subset of {BEHAVIOURS}")
+        if self.model not in ("quadrotor12", "double_integrator3"):
+            raise ValueError(f"CampaignConfig.model is unknown: {self.model!r}")
+        if not (math.isfinite(self.physics_rate_hz) and self.physics_rate_hz > 0):
+            raise ValueError("CampaignConfig.physics_rate_hz must be finite and > 0")
+        _sampling(thesis.DT_S, 1.0 / self.physics_rate_hz)  # a tick that fits the grids
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -153,6 +207,8 @@ class MissionSpec:
     circle_center_ned_m: tuple[float, float, float] = (0.0, 0.0, -thesis.ALTITUDE_M)
     circle_radius_m: float = 10.0
     random_radius_m: float = 6.0
+    model: ModelName = "double_integrator3"
+    physics_rate_hz: float = PHYSICS_RATE_HZ
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -165,7 +221,7 @@ class MissionOutcome:
     contained: int
     checked: int
     stops: int
-    """Steps whose MPC was not solved (the fallback brake/hold plan was flown)."""
+    """Steps whose MPC was not solved (the fallback brake or escape plan was flown)."""
     statuses: dict[str, int]
     solve_ms: tuple[float, ...]
     goal_reached: bool
@@ -255,6 +311,8 @@ def draw_mission(index: int, config: CampaignConfig) -> MissionSpec:
         circle_center_ned_m=center,
         circle_radius_m=radius,
         random_radius_m=rand_radius,
+        model=cfg.model,
+        physics_rate_hz=cfg.physics_rate_hz,
     )
 
 
@@ -309,21 +367,41 @@ def _route_miss_m(start: np.ndarray, goal: np.ndarray, pts: np.ndarray) -> float
     return float(np.linalg.norm(pts - (start + t[:, None] * seg), axis=1).min())
 
 
+def _own_state(body: BodyState, nx: int) -> np.ndarray:
+    """The own measurement the live runner builds from telemetry (``gcs.runner``).
+
+    Position and velocity (LOCAL_POSITION_NED); for the 12-state model also the
+    attitude (ATTITUDE) with the body rates set to zero, as the runner does.
+    """
+    x = np.zeros(nx)
+    x[POS], x[VEL] = body.pos_ned_m, body.vel_ned_m_s
+    if nx >= 12:
+        x[ATT] = body.euler_rad
+    return x
+
+
 def run_mission(spec: MissionSpec, *, keep_trajectories: bool = True) -> MissionOutcome:
     """Fly one campaign mission offline (no sockets, no clocks) and measure it.
 
-    The loop per GCS step ``k``: take the newest own and intruder measurements
-    that have arrived (:func:`_newest_available`), call
-    :meth:`MissionCore.step`, send its command; the plant applies, at each
-    step, the newest-sent command that has arrived.
+    The loop per GCS step ``k`` (time ``k dt``): take the newest own and intruder
+    measurements that have arrived (:func:`_newest_available`), call
+    :meth:`MissionCore.step`, send its setpoint; then the simulator's
+    :class:`vehicle_sim.autopilot.Autopilot` (GUIDED) receives the newest-sent
+    setpoint that has arrived and flies ``dt / tick`` physics ticks of the 6-DOF
+    plant (:mod:`vehicle_sim.physics`). The minimum separation is taken every
+    5 ms (the coarser of the physics tick and the intruder's substep, see
+    :func:`_sampling`), not only at the control steps.
     """
-    from gcs.scenarios import fly_intruder
+    from vehicle_sim.airframe import Airframe
+    from vehicle_sim.autopilot import Autopilot, AutopilotConfig, FlightMode, PositionTarget
+    from vehicle_sim.intruder import IntruderGuidance, fly_kinematic
 
     rng = np.random.default_rng(spec.seed)
     tau_u_max = spec.uplink_steps + (1 if spec.jitter_p > 0 else 0)
     tau_d_max = spec.downlink_steps + (1 if spec.jitter_p > 0 else 0)
     mcfg = MissionConfig(
         kind="avoidance",
+        model=spec.model,
         uplink_steps=tau_u_max,
         downlink_steps=tau_d_max,
         goal_ned_m=spec.goal_ned_m,
@@ -334,25 +412,38 @@ def run_mission(spec: MissionSpec, *, keep_trajectories: bool = True) -> Mission
     core = MissionCore(mcfg)
     n = spec.steps
     n_h = mcfg.horizon_steps
-    head = round(INTRUDER_HEAD_START_S / mcfg.dt_s)
-    flown = fly_intruder(
-        steps=head + n + tau_u_max + n_h + 2,
-        dt_s=mcfg.dt_s,
-        behaviour=_behaviour(spec),
-        start_pos_ned_m=spec.intruder_start_ned_m,
-        rng=rng,
-    )
-    intr = flown.state[head:]
+    dt = mcfg.dt_s
+    airframe = Airframe(physics_rate_hz=spec.physics_rate_hz)
+    ticks, sample_ticks, intr_every = _sampling(dt, airframe.dt_s)
+    head = round(INTRUDER_HEAD_START_S / dt)
+    # the intruder: its guidance on the kinematic double integrator, 5 ms substeps
+    # (gcs.scenarios.fly_intruder, here with every substep kept for the separation)
+    start_i = np.asarray(spec.intruder_start_ned_m, dtype=float)
+    guidance = IntruderGuidance(_behaviour(spec), start_i, rng)
+    steps_i = head + n + tau_u_max + n_h + 2
+    _, ipos, ivel, _ = fly_kinematic(guidance, start_i, steps_i * dt, dt / _INTRUDER_SUBSTEPS)
+    grid = np.arange(steps_i + 1) * _INTRUDER_SUBSTEPS
+    intr = np.hstack([ipos[grid], ivel[grid]])[head:]
+    intr_fine = ipos[head * _INTRUDER_SUBSTEPS :: intr_every]
     # downlink: arrival step of each step's measurement; own and intruder lost independently
     arrive = _arrival_steps(n, spec.downlink_steps, spec.jitter_p, rng)
     own_newest = _newest_available(arrive, rng.random(n) < spec.loss_p, n)
     intr_newest = _newest_available(arrive, rng.random(n) < spec.loss_p, n)
     up_arrive = _arrival_steps(n, spec.uplink_steps, spec.jitter_p, rng)
-    nx, nu = core.nx, core.mpc.nu
+    # the controlled drone: the simulator's autopilot in GUIDED, hovering at the start
+    pilot = Autopilot(
+        AutopilotConfig(role="controlled", start_in_air=True),
+        airframe,
+        np.asarray(spec.own_start_ned_m, dtype=float),
+        rng,
+    )
+    pilot.set_mode(FlightMode.GUIDED)
+    nx = core.nx
     x_own = np.zeros((n + 1, nx))
-    x_own[0, POS] = spec.own_start_ned_m
-    sent = np.zeros((n, nu))
-    applied_send = -1  # send step of the command being flown (-1: none yet, hover)
+    x_own[0] = _own_state(pilot.body, nx)
+    own_fine = [pilot.body.pos_ned_m]
+    setpoints: list[PositionTarget | None] = [None] * n
+    applied_send = -1  # send step of the setpoint being flown (-1: none yet, hold)
     history = CommandHistory()
     solve_ms: list[float] = []
     statuses: dict[str, int] = {}
@@ -361,14 +452,17 @@ def run_mission(spec: MissionSpec, *, keep_trajectories: bool = True) -> Mission
     reached = False
     k = 0
     for k in range(n):
-        # the first measurements: the GCS waits (hover) until it has both
+        # the first measurements: the GCS waits (the drone holds) until it has both
         mo, mi = int(own_newest[k]), int(intr_newest[k])
         if mo >= 0 and mi >= 0:
             own = OwnMeasurement(state=x_own[mo], step=mo)
             meas = IntruderMeasurement(sysid=2, state=intr[mi], step=mi)
             out = core.step(k, own, [meas], history, tau_u_max)
             history = history.append(SentCommand(send_step=k, u=out.u)).prune(mo, tau_u_max)
-            sent[k] = out.u
+            sp = out.setpoint
+            setpoints[k] = PositionTarget(
+                pos_ned_m=sp.pos_ned_m, vel_ned_m_s=sp.vel_ned_m_s, acc_ned_m_s2=sp.acc_ned_m_s2
+            )
             solve_ms.append(1e3 * out.result.solve_time_s)
             name = out.result.status.name
             statuses[name] = statuses.get(name, 0) + 1
@@ -383,22 +477,27 @@ def run_mission(spec: MissionSpec, *, keep_trajectories: bool = True) -> Mission
             checked += len(ps)
         else:
             up_arrive[k] = n + 10**6  # nothing sent this step
-        # plant: the newest-sent command whose effect step has come is flown; a command
-        # takes effect at max(arrival, send + tau_u_max): stamped with its effect step
-        # (the planning bound), an early arrival waits, so jitter below the bound is absorbed
-        effect = np.maximum(up_arrive[: k + 1], np.arange(k + 1) + tau_u_max)
-        arrived = np.flatnonzero(effect <= k)
-        if arrived.size:
-            applied_send = max(applied_send, int(arrived.max()))
-        u_now = sent[applied_send] if applied_send >= 0 else np.zeros(nu)
-        x_own[k + 1] = core.a @ x_own[k] + core.b @ u_now
+        # the vehicle flies the newest-sent setpoint that has arrived, from its arrival
+        # (as the simulator's endpoint applies SET_POSITION_TARGET_LOCAL_NED on receipt)
+        arrived = np.flatnonzero(up_arrive[: k + 1] <= k)
+        if arrived.size and int(arrived.max()) > applied_send:
+            applied_send = int(arrived.max())
+            target = setpoints[applied_send]
+            assert target is not None
+            pilot.set_position_target(target)
+        for t in range(1, ticks + 1):
+            pilot.step()
+            if t % sample_ticks == 0:
+                own_fine.append(pilot.body.pos_ned_m)
+        x_own[k + 1] = _own_state(pilot.body, nx)
         if float(np.linalg.norm(x_own[k + 1, POS] - goal)) <= mcfg.goal_tolerance_m:
             reached = True
             break
     steps_run = k + 1
     own_pos = x_own[: steps_run + 1, POS]
     intr_pos = intr[: steps_run + 1, :3]
-    sep = np.linalg.norm(own_pos - intr_pos, axis=1)
+    fine = np.array(own_fine)
+    sep = np.linalg.norm(fine - intr_fine[: fine.shape[0]], axis=1)
     min_sep = float(sep.min())
     start = np.asarray(spec.own_start_ned_m)
     miss = _route_miss_m(start, goal, intr_pos)
@@ -419,6 +518,24 @@ def run_mission(spec: MissionSpec, *, keep_trajectories: bool = True) -> Mission
         own_pos_ned_m=own_pos if keep_trajectories else None,
         intruder_pos_ned_m=intr_pos if keep_trajectories else None,
     )
+
+
+def _sampling(dt_s: float, tick_s: float) -> tuple[int, int, int]:
+    """(physics ticks per control step, ticks per separation sample, intruder substeps per
+    separation sample): the separation grid is the coarser of the tick and the intruder's
+    substep, and both must divide the control step."""
+    ticks = round(dt_s / tick_s)
+    sub_s = dt_s / _INTRUDER_SUBSTEPS
+    if not math.isclose(ticks * tick_s, dt_s, rel_tol=1e-9) or (
+        ticks % _INTRUDER_SUBSTEPS and _INTRUDER_SUBSTEPS % ticks
+    ):
+        raise ValueError(
+            f"physics tick {tick_s:g} s must divide the control step {dt_s:g} s and be a "
+            f"multiple or divisor of the intruder substep {sub_s:g} s"
+        )
+    if ticks >= _INTRUDER_SUBSTEPS:
+        return ticks, ticks // _INTRUDER_SUBSTEPS, 1
+    return ticks, 1, _INTRUDER_SUBSTEPS // ticks
 
 
 def run_batch(indices: Sequence[int], config: CampaignConfig) -> list[MissionOutcome]:
@@ -536,6 +653,9 @@ def run_campaign(
     summary = summarise(outcomes, elapsed_s=elapsed, workers=n_workers)
     summary["seed"] = config.seed
     summary["steps_per_mission"] = config.steps
+    summary["plant"] = f"vehicle_sim 6-DOF + autopilot at {config.physics_rate_hz:g} Hz"
+    summary["mpc_model"] = config.model
+    summary["intruder_cruise_m_s"] = list(config.intruder_cruise_m_s)
     return outcomes, summary
 
 
@@ -643,8 +763,9 @@ def _markdown(summary: dict[str, Any], paths: dict[str, Path]) -> str:
         "# Monte Carlo safety campaign",
         "",
         "Offline closed-loop avoidance missions (thesis Algorithm 5, `gcs.mission.MissionCore`)",
-        "over random delays (1-4 steps each way), jitter, downlink loss, intruder behaviours",
-        "and encounter geometries; see `gcs/campaign.py`.",
+        "flown by the simulator's autopilot on its 6-DOF plant (in-process, no sockets), over",
+        "random delays (1-4 steps each way), jitter, downlink loss, intruder behaviours and",
+        "speeds (up to faster than the drone) and encounter geometries; see `gcs/campaign.py`.",
         "",
         "| figure | value |",
         "|---|---|",

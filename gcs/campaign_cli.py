@@ -1,8 +1,9 @@
 """``delaygcs campaign``: the Monte Carlo safety campaign of :mod:`gcs.campaign` on Dask.
 
 ``delaygcs campaign --missions N [--workers W | --scheduler tcp://HOST:8786]
-[--out DIR] [--seed S] [--steps K] [--json]`` draws N random encounter
-missions, runs them on a Dask ``LocalCluster`` of W worker processes (or on
+[--out DIR] [--seed S] [--steps K] [--physics-hz HZ] [--json]`` draws N random
+encounter missions (the controlled drone flown by the simulator's autopilot on
+its 6-DOF plant, in-process), runs them on a Dask ``LocalCluster`` of W worker processes (or on
 the workers of a running scheduler), prints a text progress bar and the
 summary, and writes ``campaign.md``, ``campaign.json`` and the plots into DIR.
 Exit status 1 when any mission collided or a predicted set missed the truth.
@@ -12,6 +13,7 @@ Dask is an optional dependency (``pip install 'delaygcs[campaign]'``).
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +32,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="campaign seed (0)")
     parser.add_argument("--steps", type=int, default=80, help="steps per mission (80 = 8 s)")
     parser.add_argument("--batch-size", type=int, default=5, help="missions per Dask task (5)")
+    parser.add_argument(
+        "--physics-hz",
+        type=float,
+        default=None,
+        help="rate of the 6-DOF plant, Hz (default 200; the live simulator runs 400)",
+    )
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON line")
 
 
@@ -50,6 +58,8 @@ def run(args: argparse.Namespace) -> int:
     from gcs.campaign import CampaignConfig, run_campaign, write_report
 
     config = CampaignConfig(missions=args.missions, seed=args.seed, steps=args.steps)
+    if args.physics_hz is not None:
+        config = replace(config, physics_rate_hz=args.physics_hz)
     last_tenth = [-1]
 
     def progress(done: int, total: int, elapsed_s: float) -> None:

@@ -17,8 +17,11 @@ from step :math:`k - \tau_d` and a command sent now takes effect at
    problem 3.10) on its one persistent Clarabel solver;
 5. returns the command for :math:`k + \tau_u`, the setpoint, and a snapshot of
    everything for logs and the API. If the MPC is not solved the result's
-   fallback (brake/hold) is returned with the reason: the thesis' "stop"
-   without breaking the loop.
+   fallback is returned with the reason: the brake/hold (the thesis' "stop")
+   when it keeps out of this step's predicted intruder sets, else the escape
+   manoeuvre of :meth:`gcs.mpc.LinearMPC.fallback_plan` that maximises the
+   margin to the nearest of them -- without breaking the loop. The setpoint is
+   the plan at the effect step.
 
 The core has no sockets, clocks or threads: steps are integers on the
 ``dt_s`` grid and the caller supplies measurements with the step they were
@@ -592,8 +595,19 @@ class MissionCore:
         else:
             x_ref = self.mpc.state_reference(self._goal)
             result = self.mpc.solve(x0, x_ref, hs_list)
+        if result.fallback and sets:
+            # not solved: brake if that keeps out of the predicted sets, else escape them
+            result = self.mpc.escape_fallback(
+                result,
+                np.array([c for c, _ in sets]),
+                np.array([q for _, q in sets]),
+                cfg.safety_radius_m,
+            )
         self._prev_plan_pos = np.array(result.plan_states[:, POS])
-        setpoint = self.mpc.setpoint(result, 1)
+        # the plan at the effect step (x_0, u_0): the vehicle applies the setpoint on arrival,
+        # at or before k + tau_u; plan index 1 made it lead the plan by one to two steps
+        # (0.3-0.9 m at 3-4 m/s, more than the safety radius; measured in gcs.campaign)
+        setpoint = self.mpc.setpoint(result, 0)
         reached = cfg.kind == "avoidance" and bool(
             np.linalg.norm(own.state[POS] - self._goal) <= cfg.goal_tolerance_m
         )

@@ -2,7 +2,8 @@
 
 Acceptance 5 of issue 8: ``delaygcs campaign --missions 200`` on a Dask
 LocalCluster of 2 workers; the report's numbers are read back and checked
-(0 collisions, 100 % containment).
+(0 collisions, 100 % containment). The controlled drone is the simulator's
+autopilot on the 6-DOF plant; intruders fly up to 3.5 m/s.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from gcs.campaign import (
     CampaignConfig,
     _contained,
     _newest_available,
+    _sampling,
     draw_mission,
     run_batch,
     run_mission,
@@ -46,6 +48,38 @@ def test_drawn_missions_are_deterministic_and_in_range(index: int) -> None:
 def test_every_behaviour_is_drawn() -> None:
     cfg = CampaignConfig(seed=0)
     assert {draw_mission(i, cfg).behaviour for i in range(60)} == set(BEHAVIOURS)
+
+
+def test_intruders_faster_than_the_drone_are_drawn() -> None:
+    cfg = CampaignConfig(seed=0)
+    speeds = np.array([draw_mission(i, cfg).intruder_cruise_m_s for i in range(200)])
+    assert speeds.max() <= 3.5 and speeds.min() >= 1.0
+    fast = [draw_mission(i, cfg).behaviour for i in np.flatnonzero(speeds > 3.0)]
+    assert len(fast) > 10 and {"line", "waypoints"} <= set(fast)
+
+
+@pytest.mark.parametrize(
+    ("rate_hz", "expected"),
+    [(400.0, (40, 2, 1)), (200.0, (20, 1, 1)), (100.0, (10, 1, 2)), (50.0, (5, 1, 4))],
+)
+def test_physics_sampling(rate_hz: float, expected: tuple[int, int, int]) -> None:
+    """(ticks per step, ticks per separation sample, intruder substeps per sample)."""
+    assert _sampling(0.1, 1.0 / rate_hz) == expected
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"physics_rate_hz": 300.0}, "physics tick"),
+        ({"physics_rate_hz": 0.0}, "physics_rate_hz"),
+        ({"model": "hexacopter"}, "model"),
+        ({"intruder_cruise_m_s": (2.0, 1.0)}, "intruder_cruise_m_s"),
+        ({"delay_steps": (3, 1)}, "delay_steps"),
+    ],
+)
+def test_config_rejects_bad_values(kwargs: dict[str, object], match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        CampaignConfig(**kwargs)  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize(
@@ -90,6 +124,22 @@ def test_one_mission_is_an_encounter_and_safe() -> None:
     assert not out.collision and out.containment_rate == 1.0
     assert out.checked > 100 and len(out.solve_ms) == sum(out.statuses.values())
     assert out.own_pos_ned_m is not None and out.own_pos_ned_m.shape == (out.steps_run + 1, 3)
+
+
+def test_the_drone_is_flown_by_the_autopilot_on_the_6dof_plant() -> None:
+    """Not the MPC's model: the flown path differs from the plan's, and the rate matters little."""
+    spec = draw_mission(7, CampaignConfig(seed=1))
+    out = run_mission(spec)
+    assert out.own_pos_ned_m is not None
+    # altitude is held by the autopilot's loops, not exactly: the 6-DOF plant wobbles
+    alt_err = np.abs(out.own_pos_ned_m[:, 2] - spec.own_start_ned_m[2])
+    assert 1e-4 < alt_err.max() < 0.5
+    # the same mission at the live 400 Hz: the same outcome, the path within centimetres
+    fast = run_mission(draw_mission(7, CampaignConfig(seed=1, physics_rate_hz=400.0)))
+    assert fast.own_pos_ned_m is not None
+    n = min(len(fast.own_pos_ned_m), len(out.own_pos_ned_m))
+    assert np.max(np.linalg.norm(fast.own_pos_ned_m[:n] - out.own_pos_ned_m[:n], axis=1)) < 0.1
+    assert fast.collision == out.collision and fast.goal_reached == out.goal_reached
 
 
 def test_summary_counts_what_the_missions_measured() -> None:

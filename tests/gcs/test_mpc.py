@@ -346,3 +346,104 @@ def test_cost_scale_does_not_change_the_minimiser() -> None:
         for r in results[1:]:
             np.testing.assert_allclose(r.u0, results[0].u0, rtol=0, atol=1e-5)
             np.testing.assert_allclose(r.plan_states, results[0].plan_states, rtol=0, atol=1e-4)
+
+
+# ---------------------------------------------------------------- escape fallback
+def _ball_sets(center: list[float], radius_m: float, n_h: int) -> tuple[np.ndarray, np.ndarray]:
+    """One intruder's position sets: the same ball at every plan step, (1, N, 3), (1, N, 3, 3)."""
+    centers = np.tile(np.array(center, dtype=float), (1, n_h, 1))
+    shapes = np.tile(radius_m**2 * np.eye(3), (1, n_h, 1, 1))
+    return centers, shapes
+
+
+def _min_margin(states: np.ndarray, centers: np.ndarray, radius_m: float, r: float) -> float:
+    return float(np.min(np.linalg.norm(states[1:, :3] - centers[0], axis=1)) - radius_m - r)
+
+
+@pytest.mark.parametrize("model", ["quadrotor12", "double_integrator3"])
+def test_fallback_keeps_the_brake_when_it_stays_out_of_the_sets(model: str) -> None:
+    ctrl = AvoidanceMPC(MPCConfig(model=model, horizon_steps=9))  # type: ignore[arg-type]
+    x0 = np.zeros(ctrl.nx)
+    x0[3] = 2.0
+    centers, shapes = _ball_sets([0.0, 8.0, 0.0], 1.0, 9)  # well to the east
+    brake = ctrl.fallback_plan(x0)
+    got = ctrl.fallback_plan(x0, centers, shapes, 0.6)
+    np.testing.assert_array_equal(got[0], brake[0])
+    np.testing.assert_array_equal(got[1], brake[1])
+
+
+@pytest.mark.parametrize(
+    ("model", "center"),
+    [
+        ("double_integrator3", [1.5, 0.0, 0.0]),  # dead ahead: the brake stops in it
+        ("double_integrator3", [1.2, -0.4, 0.0]),  # ahead, a little west
+        ("quadrotor12", [1.5, 0.3, 0.0]),
+    ],
+)
+def test_fallback_escapes_the_set_the_brake_would_stop_in(model: str, center: list[float]) -> None:
+    n_h, radius, r = 9, 0.5, 0.6
+    ctrl = AvoidanceMPC(MPCConfig(model=model, horizon_steps=n_h))  # type: ignore[arg-type]
+    x0 = np.zeros(ctrl.nx)
+    x0[3] = 2.0  # north at 2 m/s, towards the set
+    centers, shapes = _ball_sets(center, radius, n_h)
+    brake_states, _ = ctrl.fallback_plan(x0)
+    assert _min_margin(brake_states, centers, radius, r) < 0.0
+    states, inputs = ctrl.fallback_plan(x0, centers, shapes, r)
+    # the double integrator turns away at once; the quadrotor has to tilt first, and within
+    # 0.9 s its LQR escape has not been measured to beat its braking-point hold: never worse
+    gain = 0.2 if model == "double_integrator3" else 0.0
+    assert (
+        _min_margin(states, centers, radius, r)
+        >= _min_margin(brake_states, centers, radius, r) + gain
+    )
+    # within the input box and the speed the MPC may fly
+    _, _, u_lo, u_hi = ctrl.config.bounds()
+    assert np.all(inputs <= u_hi + 1e-12) and np.all(inputs >= u_lo - 1e-12)
+    speed = np.linalg.norm(states[:, 3:6], axis=1)
+    assert np.all(speed <= max(2.0, ctrl.config.max_speed_m_s) + 0.05)
+    # it moves sideways, away from the centre's side (or either way when dead ahead)
+    if center[1] != 0.0 and model == "double_integrator3":
+        assert np.sign(states[-1, 1]) == -np.sign(center[1])
+
+
+def test_escape_fallback_only_touches_fallback_results() -> None:
+    n_h = 8
+    ctrl = AvoidanceMPC(MPCConfig(model="double_integrator3", horizon_steps=n_h))
+    x0 = np.array([0.0, 0.0, 0.0, 2.0, 0.0, 0.0])
+    x_ref = ctrl.state_reference(np.array([10.0, 0.0, 0.0]))
+    centers, shapes = _ball_sets([1.5, 0.2, 0.0], 0.5, n_h)
+    ok = ctrl.solve(x0, x_ref, [])
+    assert ctrl.escape_fallback(ok, centers, shapes, 0.6) is ok
+    wall = HalfSpaces(normals=np.tile([0.0, 1.0, 0.0], (n_h, 1)), offsets=np.full(n_h, 5.0))
+    bad = ctrl.solve(x0, x_ref, [wall])
+    assert bad.status is MPCStatus.INFEASIBLE
+    assert ctrl.escape_fallback(bad, centers[:0], shapes[:0], 0.6) is bad  # no sets
+    esc = ctrl.escape_fallback(bad, centers, shapes, 0.6)
+    assert esc.fallback and esc.status is bad.status and esc.iterations == bad.iterations
+    assert esc.reason.startswith(bad.reason) and esc.reason.endswith("fallback: escape")
+    np.testing.assert_array_equal(esc.plan_states[0], x0)
+    np.testing.assert_array_equal(esc.u0, esc.plan_inputs[0])
+    assert not np.allclose(esc.u0, bad.u0)
+    assert ctrl.solver_constructions == 1  # closed form: no second solver
+
+
+def test_fallback_plan_checks_the_set_shapes() -> None:
+    ctrl = AvoidanceMPC(MPCConfig(model="double_integrator3", horizon_steps=5))
+    centers, shapes = _ball_sets([1.0, 0.0, 0.0], 0.5, 4)
+    with pytest.raises(ValueError, match="intruder sets"):
+        ctrl.fallback_plan(np.zeros(6), centers, shapes, 0.6)
+
+
+@pytest.mark.parametrize(
+    ("rows", "expected"),
+    [
+        ([[0.0, 5.0], [1.0, 1.0]], 1),  # the larger worst value wins
+        ([[1.0, 5.0], [5.0, 1.0]], 0),  # equal sorted rows: the lowest index
+        ([[-1.0, 2.0, 3.0], [-1.0, 2.5, 0.0]], 0),  # worst tied: then the next
+        ([[-1.0, 2.0], [-0.996, 2.0]], 0),  # within the 1 cm quantum: a tie
+    ],
+)
+def test_leximin_ranking(rows: list[list[float]], expected: int) -> None:
+    from gcs.mpc import _leximin
+
+    assert _leximin(np.array(rows), 0.01) == expected
