@@ -328,6 +328,46 @@ class MPCConfig:
         r = np.asarray(self.input_weights if self.input_weights is not None else r_def, float)
         return q, r
 
+    def box_envelope(self, boxed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        r"""(r, l): the braking envelope of the bounded states ``boxed``.
+
+        A state box that x_0 already violates (the vehicle overshot the speed bound,
+        or a gust tilted it) makes problem 3.10 infeasible at step 1 whatever the
+        inputs -- the fallback would fly instead of the optimiser (in the 6-DOF
+        campaign, 74 % of the unsolved steps). For a state outside its box at x_0
+        (on that side) the controller bounds it at step j by
+
+        .. math:: \max\big(\bar x_i,\ x_{0,i} - r_i \max(0, j - l_i)\big)
+
+        instead: a braking envelope that may hold :math:`x_0` for :math:`l_i` steps
+        (the time to start braking) and then tightens by :math:`r_i` per step until
+        it meets the box. It never exceeds :math:`x_0`, so replanning cannot ratchet
+        the state further out; inside the box the rows are the plain box and the
+        problem is unchanged.
+
+        * double integrator, velocity: :math:`l = 0`, :math:`r = a_{max} dt` -- full
+          braking meets the envelope exactly, so the boxes can always be met;
+        * quadrotor, velocity: the drone must tilt back before it brakes: :math:`l = 1`,
+          then half of full tilt's deceleration, :math:`r = g_0 \theta_{max} dt / 2`
+          (hover linearisation, :math:`\dot v_n = -g_0\theta`); tilt: :math:`l = 1`,
+          :math:`r = \omega_{max} dt / 2`; body rates: :math:`l = 0`,
+          :math:`r = \tau_{max} dt / (2 I)`.
+        """
+        dt = self.dt_s
+        nx, _ = self.dims
+        rate, lag = np.zeros(nx), np.zeros(nx)
+        if self.model == "double_integrator3":
+            rate[VEL] = self.max_acc_m_s2 * dt
+        else:
+            p = self.params
+            rate[VEL] = 0.5 * p.gravity_m_s2 * self.max_tilt_rad * dt
+            rate[6:8] = 0.5 * self.max_rate_rad_s * dt
+            lag[VEL] = lag[6:8] = 1.0
+            _, _, u_lo, _ = self.bounds()
+            inertia = np.array([p.ixx_kg_m2, p.iyy_kg_m2, p.izz_kg_m2])
+            rate[RATES] = 0.5 * np.abs(u_lo[1:]) / inertia * dt
+        return rate[boxed], lag[boxed]
+
     def bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(x_lo, x_hi, u_lo, u_hi): state and input boxes.
 
@@ -532,13 +572,24 @@ class LinearMPC:
         x_sel = np.eye(nx)[boxed]
         r = n_eq
         b_box: list[np.ndarray] = []
+        xbox_rows: list[np.ndarray] = []
         for i in range(n_h):
             add_block(r, self._u_cols[i], np.eye(nu))
             add_block(r + nu, self._u_cols[i], -np.eye(nu))
             add_block(r + 2 * nu, self._x_cols[i], x_sel)
             add_block(r + 2 * nu + boxed.size, self._x_cols[i], -x_sel)
             b_box += [self.u_hi, -self.u_lo, self.x_hi[boxed], -self.x_lo[boxed]]
+            xbox_rows.append(r + 2 * nu + np.arange(2 * boxed.size))
             r += 2 * (nu + boxed.size)
+        # state-box rows (N, 2 nb): [x_hi rows, -x_lo rows] of step j = 1..N, whose
+        # right-hand sides _stage widens to the braking envelope when x_0 needs it
+        self._boxed = boxed
+        self._xbox_rows = np.array(xbox_rows, dtype=np.int64).reshape(n_h, 2 * boxed.size)
+        rate, lag = self.config.box_envelope(boxed)
+        self._box_decay = rate[None, :] * np.maximum((steps + 1)[:, None] - lag[None, :], 0.0)
+        self._box_hi = np.tile(self.x_hi[boxed], (n_h, 1))
+        self._box_lo = np.tile(-self.x_lo[boxed], (n_h, 1))
+        self._box_plain = np.concatenate([self._box_hi, self._box_lo], axis=1)
         # half-space rows -a^T p_j <= -b (j = 1..N), structural placeholders (non-zero)
         self._hs_row0 = r
         hs_rows = r + np.arange(n_h * k).reshape(n_h, k, 1) + np.zeros((1, 1, 3), dtype=np.int64)
@@ -567,7 +618,9 @@ class LinearMPC:
         self._step_times = (steps + 1) * self.config.dt_s
         # entries of b that change per step (A x_0, half-space offsets): partial updates
         # ((index, value) pairs) are ~5x cheaper than full copies
-        self._b_upd_idx = np.concatenate([np.arange(nx), np.arange(self._hs_row0, self.n_con)])
+        self._b_upd_idx = np.concatenate(
+            [np.arange(nx), self._xbox_rows.ravel(), np.arange(self._hs_row0, self.n_con)]
+        )
         self._a_upd_idx = self._hs_idx.ravel().astype(np.int64)
         self._q = np.zeros(self.n_var)
         self._b[self._hs_row0 :] = -self._inactive_offsets(np.zeros(nx)).ravel()
@@ -694,6 +747,21 @@ class LinearMPC:
             normals[:, kk] = hs.normals
             offsets[:, kk] = hs.offsets
         self._b[:nx] = self.A @ x0
+        # state boxes, widened to the braking envelope where x_0 lies outside them
+        # (MPCConfig.box_envelope): max(bound, x_0 - r max(0, j - l)) where x_0 is outside
+        xb = x0[self._boxed]
+        hi, lo = self._box_hi, self._box_lo
+        if np.any(xb > hi[0]) or np.any(-xb > lo[0]):  # only outside the box
+            dec = self._box_decay  # (N, nb)
+            self._b[self._xbox_rows] = np.concatenate(
+                [
+                    np.where(xb > hi[0], np.maximum(hi, xb - dec), hi),
+                    np.where(-xb > lo[0], np.maximum(lo, -xb - dec), lo),
+                ],
+                axis=1,
+            )
+        else:
+            self._b[self._xbox_rows] = self._box_plain
         self._b[self._hs_row0 :] = -offsets.ravel()
         self._a_data[self._hs_idx] = -normals
         q, sigma = self._q, self.config.cost_scale

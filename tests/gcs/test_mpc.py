@@ -447,3 +447,32 @@ def test_leximin_ranking(rows: list[list[float]], expected: int) -> None:
     from gcs.mpc import _leximin
 
     assert _leximin(np.array(rows), 0.01) == expected
+
+
+@pytest.mark.parametrize("model", ["double_integrator3", "quadrotor12"])
+def test_state_box_violated_at_x0_is_widened_to_the_braking_envelope(model: str) -> None:
+    """x_0 above the speed box (an autopilot overshoot): solved, not infeasible, and the plan
+    comes back inside the box by braking; the fixed box alone is infeasible at step 1."""
+    cfg = MPCConfig(model=model, horizon_steps=20)
+    ctrl = AvoidanceMPC(cfg)
+    nx = ctrl.nx
+    x0 = np.zeros(nx)
+    x0[3] = cfg.max_speed_m_s + 1.5  # 4.5 m/s north, box 3 m/s
+    x0[4] = -(cfg.max_speed_m_s + 0.5)
+    res = ctrl.solve(x0, ctrl.state_reference(np.array([30.0, 0.0, 0.0])))
+    assert res.status is MPCStatus.SOLVED, res.reason
+    rate, lag = cfg.box_envelope(np.array([3, 4]))
+    j = np.maximum(np.arange(1, 21)[:, None] - lag[None, :], 0.0)
+    speed_n, speed_e = res.plan_states[1:, 3], res.plan_states[1:, 4]
+    assert np.all(speed_n <= np.maximum(cfg.max_speed_m_s, x0[3] - rate[0] * j[:, 0]) + 1e-6)
+    assert np.all(-speed_e <= np.maximum(cfg.max_speed_m_s, -x0[4] - rate[1] * j[:, 1]) + 1e-6)
+    assert np.all(np.abs(res.plan_states[-5:, 3:5]) <= cfg.max_speed_m_s + 1e-6)
+    if model == "double_integrator3":
+        # full braking meets the envelope exactly: v_1 = v_0 - a_max dt is the tightest
+        assert speed_n[0] == pytest.approx(x0[3] - cfg.max_acc_m_s2 * cfg.dt_s, abs=1e-5)
+    # inside the box nothing changes: the rows are the plain box again
+    x_in = np.zeros(nx)
+    x_in[3] = 1.0
+    ctrl.solve(x_in, ctrl.state_reference(np.array([30.0, 0.0, 0.0])))
+    rows = ctrl._xbox_rows
+    np.testing.assert_allclose(ctrl._b[rows[:, : rows.shape[1] // 2]][:, 0], cfg.max_speed_m_s)
