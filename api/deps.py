@@ -1,4 +1,9 @@
-"""FastAPI dependencies: settings, the service, the bearer-token guards (``Annotated`` aliases)."""
+"""FastAPI dependencies: settings, the service, the bearer-token guards (``Annotated`` aliases).
+
+They are ``async``: FastAPI runs a plain ``def`` dependency in its thread pool, and on
+every request such hops hand the GIL back and forth with the event loop the control
+loop runs on (issue 8, API load); these do no I/O, so they run inline.
+"""
 
 from __future__ import annotations
 
@@ -14,13 +19,13 @@ from api.settings import Settings
 _bearer = HTTPBearer(auto_error=False, description="DELAYGCS_API_TOKEN, if the service has one")
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
     """The settings the app was created with (override in tests with ``dependency_overrides``)."""
     settings: Settings = request.app.state.settings
     return settings
 
 
-def get_service(request: Request) -> GcsService:
+async def get_service(request: Request) -> GcsService:
     """The running GCS service of this app."""
     service: GcsService = request.app.state.service
     return service
@@ -44,12 +49,12 @@ def _check(settings: Settings, creds: HTTPAuthorizationCredentials | None) -> No
         raise HTTPException(status_code=status.HTTP_403_FORBIDDEN, detail="wrong token")
 
 
-def require_token(settings: SettingsDep, creds: Credentials) -> None:
+async def require_token(settings: SettingsDep, creds: Credentials) -> None:
     """Mutating routes: the bearer token, when one is configured (401 missing, 403 wrong)."""
     _check(settings, creds)
 
 
-def require_read(settings: SettingsDep, creds: Credentials) -> None:
+async def require_read(settings: SettingsDep, creds: Credentials) -> None:
     """Reading routes: the token only if ``protect_reads`` is set."""
     if settings.protect_reads:
         _check(settings, creds)

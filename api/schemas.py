@@ -50,6 +50,25 @@ class HealthPublic(_Out):
 
 
 # ---------------------------------------------------------------- vehicles
+class SigningPublic(_Out):
+    """MAVLink 2 signing of one vehicle as the GCS sees it (the key itself is never shown)."""
+
+    enabled: bool = Field(description="the GCS has a signing key (then it accepts only "
+                          "frames signed with it and signs everything it sends)")  # fmt: skip
+    key_id: str | None = Field(description="short public id of the GCS's key (not the key)")
+    vehicle_signed: bool = Field(
+        description="signing on and the vehicle's newest accepted frame was signed and verified"
+    )
+    last_frame_signed: bool | None = Field(
+        description="the newest accepted frame carried a signature (unverified without a key)"
+    )
+    frames_verified: int = Field(ge=0, description="frames whose signature checked out")
+    rejected: dict[str, int] = Field(
+        description="frames claiming this sysid dropped: unsigned, bad_signature (wrong key), "
+        "replay, stale_timestamp"
+    )
+
+
 class VehiclePublic(_Out):
     sysid: int
     role: Role | None
@@ -66,6 +85,7 @@ class VehiclePublic(_Out):
     rtt_ms: float | None
     loss_pct: float = Field(description="downlink loss from sequence gaps, %")
     in_mission: str | None = Field(description="id of the active mission using it")
+    signing: SigningPublic
 
 
 class VehicleConnect(_In):
@@ -180,6 +200,11 @@ class MissionCreate(_In):
     )
     timeout_s: float = Field(default=120.0, gt=0, le=3600)
     duration_s: float = Field(default=25.0, gt=0, le=3600, description="tracking length, s")
+    stale_limit_s: float = Field(
+        default=10.0, ge=1.0, le=600,
+        description="the mission ends (failed, vehicle lost) after the controlled vehicle sent "
+        "no heartbeat for this long, s; shorter link outages are held through and resumed",
+    )  # fmt: skip
 
     @field_validator("intruder_sysids")
     @classmethod

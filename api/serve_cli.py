@@ -34,6 +34,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         dest="db_path",
         help="SQLite file (default DATA_DIR/missions.sqlite3)",
     )
+    parser.add_argument(
+        "--signing-key-file",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing: FILE holds a passphrase, the key is its SHA-256 (as "
+        "MAVProxy's 'signing setup'); sign everything sent, accept and forward only frames "
+        "signed with it (default: $DELAYGCS_SIGNING_KEY_FILE, else the passphrase in "
+        "$DELAYGCS_SIGNING_KEY, else no signing)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -46,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
     from api.main import create_app
     from api.settings import load_settings
     from gcs import console
+    from gcs.link.signing import key_id
 
     try:
         settings = load_settings(
@@ -54,8 +65,13 @@ def run(args: argparse.Namespace) -> int:
             port=args.port,
             data_dir=args.data_dir,
             db_path=args.db_path,
+            signing_key_file=getattr(args, "signing_key_file", None),
         )
+        signing_key = settings.signing_secret()
     except ValidationError as exc:
+        console.emit(f"serve: error: {exc}")
+        return 2
+    except ValueError as exc:  # names the key file or variable, never the key
         console.emit(f"serve: error: {exc}")
         return 2
     app = create_app(settings)
@@ -68,6 +84,8 @@ def run(args: argparse.Namespace) -> int:
             await asyncio.sleep(0.05)
         if server.started:
             listen = " ".join(app.state.service.listen_addresses())
+            if signing_key is not None:
+                console.emit(f"serve: MAVLink signing on (key id {key_id(signing_key)})")
             console.emit(f"serve: ready http://{settings.host}:{settings.port}/ listen={listen}")
         await task
 

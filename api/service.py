@@ -34,7 +34,7 @@ import gcs
 from api import schemas
 from api.settings import Settings
 from api.store import MissionRecord, MissionStore
-from gcs.link.codec import MavlinkCodec, verified_sysids
+from gcs.link.codec import MavlinkCodec, split_frames, verified_sysids
 from gcs.link.tlog import TlogWriter
 from gcs.link.tracker import VehicleTracker
 from gcs.link.transport import Addr, Datagram, LinkSet, open_link
@@ -61,6 +61,8 @@ _END_STATUS: Mapping[str, str] = {
     "stopped": "stopped",
     "infeasible_hold": "infeasible",
     "vehicle_lost": "failed",
+    "vehicle_failsafe": "failed",
+    "mode_changed": "stopped",
     "timeout": "failed",
     "setup_failed": "failed",
 }
@@ -139,6 +141,8 @@ class _ActiveMission:
     shutdown: bool = False
     """Stopped because the service shuts down (ends ``aborted``, not ``stopped``)."""
     subscribers: set[asyncio.Queue[dict[str, Any] | None]] = dataclasses.field(default_factory=set)
+    encoded: tuple[dict[str, Any], bytes] | None = None
+    """(step record, its ``/predictions`` JSON): encoded once per step for every reader."""
 
     def metrics(self) -> dict[str, Any]:
         solve = np.array(self.solve_ms) if self.solve_ms else None
@@ -170,14 +174,19 @@ class GcsService:
         self.store = store
         self.clock = clock
         self.started_unix = clock()
-        self.codec = MavlinkCodec()
+        self.signing_key = settings.signing_secret()
+        """MAVLink 2 signing key (None: off); codec, links and forwarding use it."""
+        self.codec = MavlinkCodec(signing_key=self.signing_key, signing_clock=clock)
         self.tracker = VehicleTracker()
         self._tlog = _SharedTlog()
         self._ground_peers: dict[tuple[str, Addr], float] = {}
         """(link, address) of other ground stations -> when last heard (for routing)."""
+        self.forward_dropped = 0
+        """Frames not forwarded because their signature did not check out (signing on)."""
         self.links = LinkSet(
-            (settings.listen,), on_datagram=self._on_datagram, clock=clock, tlog=self._tlog
-        )
+            (settings.listen,), on_datagram=self._on_datagram, clock=clock, tlog=self._tlog,
+            signing_key=self.signing_key,
+        )  # fmt: skip
         self.roles: dict[int, schemas.Role] = {}
         self.link_config: dict[str, float] = dict.fromkeys(LINK_FIELDS, 0.0)
         self.link_per_sysid: dict[int, dict[str, float]] = {}
@@ -232,9 +241,9 @@ class GcsService:
         for run in self.active.values():  # ADS-B traffic, for missions that take it
             run.runner.ingest_adsb(dec.events)
         if self.settings.forward_mavlink:
-            self._forward(dg)
+            self._forward(dg, dec.verified_frames)
 
-    def _forward(self, dg: Datagram) -> None:
+    def _forward(self, dg: Datagram, verified_frames: tuple[bytes, ...] = ()) -> None:
         """Route between vehicles and other ground stations on the link it arrived on.
 
         A vehicle's datagram goes to every ground peer heard on that link in the last
@@ -243,11 +252,24 @@ class GcsService:
         whose CRC checks out are forwarded (ground stations use sysid 255 like us,
         which our own codec does not accept as telemetry). Only UDP links route
         (TCP links are one vehicle each).
+
+        With signing on only the frames whose signature checked out with our key
+        (``verified_frames``, from the codec) are forwarded, untouched (a MAVProxy
+        with the key signs its own); the rest are dropped and counted in
+        :attr:`forward_dropped`, and a sender with nothing verified is not taken
+        as a ground peer -- the service port is no open relay to the vehicles.
         """
         link = next((lk for lk in self.links.links if str(lk.address) == dg.link), None)
         send_to = getattr(link, "send_to", None)
         if link is None or send_to is None:
             return
+        data = dg.data
+        if self.signing_key is not None:
+            data = b"".join(verified_frames)
+            frames = sum(1 for _, _, is_frame in split_frames(dg.data)[0] if is_frame)
+            self.forward_dropped += frames - len(verified_frames)
+            if not data:
+                return
         ground_sysids = self.tracker.other_gcs()
         vehicles = {a for sysid, a in link.routes.items() if sysid not in ground_sysids}
         if dg.addr in vehicles:
@@ -256,11 +278,11 @@ class GcsService:
                 if seen < cutoff:
                     del self._ground_peers[key]
                 elif key[0] == dg.link:
-                    send_to(key[1], dg.data)
-        elif verified_sysids(dg.data, own_sysid=-1):
+                    send_to(key[1], data)
+        elif self.signing_key is not None or verified_sysids(data, own_sysid=-1):
             self._ground_peers[(dg.link, dg.addr)] = dg.rx_time_s
             for addr in vehicles:
-                send_to(addr, dg.data)
+                send_to(addr, data)
 
     async def _heartbeat_loop(self) -> None:
         """GCS heartbeat and TIMESYNC at 1 Hz (vehicles fail safe without our heartbeat)."""
@@ -301,15 +323,24 @@ class GcsService:
                     rtt_ms=_ms(snap.rtt_s),
                     loss_pct=100.0 * snap.counters.loss_ratio,
                     in_mission=users.get(snap.sysid),
+                    signing=self._signing_public(snap.sysid),
                 )
             )
         return out
+
+    def _signing_public(self, sysid: int) -> schemas.SigningPublic:
+        st = self.codec.signing_status(sysid)
+        return schemas.SigningPublic(
+            enabled=st.enabled, key_id=st.key_id, vehicle_signed=st.vehicle_signed,
+            last_frame_signed=st.last_accepted_signed, frames_verified=st.frames_verified,
+            rejected=dict(st.rejected),
+        )  # fmt: skip
 
     async def connect(self, address: str) -> str:
         """Open one more link (``tcp:127.0.0.1:5760``, ``udpout:...``) and keep it."""
         try:
             link = open_link(address, on_datagram=self._on_datagram, clock=self.clock,
-                             tlog=self._tlog)  # fmt: skip
+                             tlog=self._tlog, signing_key=self.signing_key)  # fmt: skip
         except ValueError as exc:
             raise ServiceError(422, str(exc), loc=("body", "address")) from exc
         allowed = self.settings.connect_hosts
@@ -485,6 +516,7 @@ class GcsService:
                 duration_s=req.duration_s, log_dir=log_dir, dt_s=req.dt_s,
                 horizon_steps=req.horizon_steps, estimator=req.estimator,
                 safety_radius_m=req.safety_radius_m, adsb_intruders=req.adsb_intruders,
+                stale_limit_s=req.stale_limit_s,
             ),
             clock=self.clock,
         )  # fmt: skip
@@ -620,6 +652,46 @@ class GcsService:
             raise ServiceError(404, f"mission {mission_id} ({rec.status}) has no step snapshot")
         goal = schemas.MissionCreate(**rec.request).goal_ned_m
         return snapshot_public(mission_id, rec.status, latest, goal)
+
+    def predictions_json(self, mission_id: str) -> bytes:
+        """:meth:`predictions` as the encoded JSON body, built once per control step.
+
+        A flying mission's newest step is encoded at the first request after the step
+        and shared by every further request (and event-stream frame) until the next
+        one, with no store read (a flying mission with a step is ``running``,
+        :meth:`_on_record`): 50 clients polling at 10 Hz cost one encoding per step,
+        not 50, and no request holds the event loop -- which the control loop shares
+        -- for longer than a dictionary lookup.
+        """
+        run = self.active.get(mission_id)
+        if run is None or run.latest is None:
+            return self.predictions(mission_id).model_dump_json().encode()
+        return self._encoded(run, run.latest)
+
+    def _encoded(self, run: _ActiveMission, rec: dict[str, Any]) -> bytes:
+        if run.encoded is not None and run.encoded[0] is rec:
+            return run.encoded[1]
+        body = snapshot_public(run.id, "running", rec, run.request.goal_ned_m)
+        data = body.model_dump_json().encode()
+        if rec is run.latest:
+            run.encoded = (rec, data)
+        return data
+
+    def snapshot_event(self, mission_id: str, rec: dict[str, Any]) -> bytes:
+        """One step record as the event stream's ``snapshot`` frame (SSE), pre-encoded.
+
+        Every subscriber of a flying mission gets the bytes of :meth:`predictions_json`
+        (encoded once per step); a record of a mission that has ended is encoded here
+        with its stored status.
+        """
+        run = self.active.get(mission_id)
+        if run is not None and run.first_step is not None:
+            data = self._encoded(run, rec)
+        else:
+            stored = self.get(mission_id)
+            goal = schemas.MissionCreate(**stored.request).goal_ned_m
+            data = snapshot_public(mission_id, stored.status, rec, goal).model_dump_json().encode()
+        return b"event: snapshot\ndata: " + data + b"\n\n"
 
     async def events(self, mission_id: str) -> AsyncIterator[dict[str, Any] | None]:
         """Step records of a mission as they come; None once it ended. 404 if unknown."""

@@ -11,8 +11,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from pydantic import Field
+from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from gcs.link import signing
 
 
 class Settings(BaseSettings):
@@ -54,11 +56,46 @@ class Settings(BaseSettings):
     event_heartbeat_s: float = Field(
         default=1.0, gt=0, le=60, description="SSE heartbeat period, s"
     )
+    signing_key_file: Path | None = Field(
+        default=None,
+        description="MAVLink 2 signing: a file holding a passphrase; the key is its SHA-256 "
+        "(as MAVProxy's 'signing setup'). The GCS then signs all it sends and accepts and "
+        "forwards only frames signed with it",
+    )
+    signing_key: SecretStr | None = Field(
+        default=None,
+        description="the signing passphrase itself (DELAYGCS_SIGNING_KEY), if no key file",
+    )
+
+    @field_validator("signing_key_file", "signing_key", mode="before")
+    @classmethod
+    def _empty_is_unset(cls, v: Any) -> Any:
+        # an exported but empty DELAYGCS_SIGNING_KEY(_FILE) means "no signing", as in
+        # gcs.link.signing.key_from_environment (not the file "." or an empty passphrase)
+        return None if v == "" else v
 
     @property
     def database(self) -> Path:
         """The SQLite file in use."""
         return self.db_path if self.db_path is not None else self.data_dir / "missions.sqlite3"
+
+    def signing_secret(self) -> bytes | None:
+        """The 32-byte signing key: from ``signing_key_file``, else ``signing_key``; None: off.
+
+        Raises
+        ------
+        ValueError
+            Unreadable file or invalid passphrase; the message names the file or
+            the variable, never the passphrase.
+        """
+        if self.signing_key_file is not None:
+            return signing.read_key_file(self.signing_key_file)
+        if self.signing_key is not None:
+            try:
+                return signing.key_from_passphrase(self.signing_key.get_secret_value().strip())
+            except ValueError as exc:
+                raise ValueError(f"{signing.ENV_KEY}: {exc}") from exc
+        return None
 
 
 def load_settings(**overrides: Any) -> Settings:

@@ -15,7 +15,9 @@ per control step:
   overran by more than dt) or whose setpoint left later than ``dt`` after its instant.
 
 Rows: idle and loaded p50/p99 cycle latency, miss rate, request counts and request
-latency. Run with ``python -m bench.bench_api_load [--pollers 50 --streams 10]``.
+latency, and the server process's CPU (idle and loaded, %, and the extra CPU per
+request or streamed event, ms: unlike the latencies, not changed by other load on the
+machine). Run with ``python -m bench.bench_api_load [--pollers 50 --streams 10]``.
 """
 
 from __future__ import annotations
@@ -189,6 +191,12 @@ def _proc(args: list[str], ready: str, timeout_s: float = 30.0) -> Iterator[subp
             p.wait()
 
 
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time of a process so far, s (Linux ``/proc/PID/stat``)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _wait(cond: Any, timeout_s: float, what: str) -> Any:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -209,7 +217,7 @@ def measure(*, pollers: int, streams: int, period_s: float, idle_s: float,
                 "--param", "SIM_INTR_DELAY_S=3600"]  # the intruder hovers: a steady mission
     serve_args = ["serve", "--listen", f"udpin:127.0.0.1:{udp}", "--host", "127.0.0.1",
                   "--port", str(http), "--data-dir", str(data)]
-    with _proc(sim_args, "sim: ready"), _proc(serve_args, "serve: ready"), \
+    with _proc(sim_args, "sim: ready"), _proc(serve_args, "serve: ready") as serve, \
             httpx.Client(base_url=url, timeout=30.0) as c:
         def heard() -> bool:
             v = {x["sysid"]: x for x in c.get("/vehicles").json()}
@@ -224,12 +232,20 @@ def measure(*, pollers: int, streams: int, period_s: float, idle_s: float,
         mid = r.json()["id"]
         _wait(lambda: c.get(f"/missions/{mid}").json()["metrics"]["step"] >= 10, 60,
               "the mission to run")
-        t_idle0 = time.time()
+        t_idle0, cpu_idle0 = time.time(), _cpu_s(serve.pid)
         time.sleep(idle_s)
-        t_load0 = time.time()
+        t_load0, cpu_load0 = time.time(), _cpu_s(serve.pid)
         load = asyncio.run(run_load(url, mid, pollers=pollers, streams=streams,
                                     period_s=period_s, duration_s=load_s))
-        t_load1 = time.time()
+        t_load1, cpu_load1 = time.time(), _cpu_s(serve.pid)
+        # the server's own CPU: a per-request cost that other load on the machine
+        # does not change (the latencies above it does)
+        load["serve_cpu_idle_pct"] = 100 * (cpu_load0 - cpu_idle0) / (t_load0 - t_idle0)
+        load["serve_cpu_load_pct"] = 100 * (cpu_load1 - cpu_load0) / (t_load1 - t_load0)
+        load["serve_cpu_ms_per_req"] = 1e3 * (
+            (cpu_load1 - cpu_load0) - (cpu_load0 - cpu_idle0) * (t_load1 - t_load0)
+            / (t_load0 - t_idle0)
+        ) / max(1.0, load["requests"] + load["events"])
         status = c.get(f"/missions/{mid}").json()["status"]
         c.post(f"/missions/{mid}/stop")
         time.sleep(0.5)

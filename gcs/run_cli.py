@@ -64,8 +64,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="tracking: length of the mission, s")
     parser.add_argument("--infeasible-hold-s", type=float, default=3.0,
                         help="end with infeasible-hold after no safe plan for this long, s")
+    parser.add_argument("--stale-limit-s", type=float, default=10.0,
+                        help="end the mission (vehicle_lost) when the controlled vehicle has "
+                             "sent no heartbeat for this long, s (>= 1; shorter link outages "
+                             "are held through and resumed; default 10)")
+    parser.add_argument("--max-resumes", type=int, default=5,
+                        help="switch a vehicle that holds after a link loss back to "
+                             "OFFBOARD/GUIDED at most this often (0: a hold ends the mission)")
     parser.add_argument("--log-dir", type=Path, default=None,
                         help="write steps.jsonl and mission.tlog here")
+    parser.add_argument("--signing-key-file", type=Path, default=None, metavar="FILE",
+                        help="MAVLink 2 signing: FILE holds a passphrase, the key is its "
+                             "SHA-256 (as MAVProxy's 'signing setup'); sign every command, "
+                             "accept only telemetry signed with it (default: "
+                             "$DELAYGCS_SIGNING_KEY_FILE, else the passphrase in "
+                             "$DELAYGCS_SIGNING_KEY, else no signing)")
     parser.add_argument("--json", action="store_true",
                         help="print the summary as JSON (progress lines go to stderr)")
 
@@ -78,7 +91,14 @@ def run(args: argparse.Namespace) -> int:
 
     from gcs import console, thesis
     from gcs.link.adsb import AdsbConfig
+    from gcs.link.signing import key_from_environment, key_id
     from gcs.runner import MissionRunner, MissionSummary, RunnerConfig
+
+    try:
+        signing_key = key_from_environment(args.signing_key_file)
+    except ValueError as exc:  # the message names the file or variable, never the key
+        console.emit(f"run: error: {exc}")
+        return 2
 
     try:
         config = RunnerConfig(
@@ -100,6 +120,8 @@ def run(args: argparse.Namespace) -> int:
             timeout_s=args.timeout_s,
             duration_s=args.duration_s,
             infeasible_hold_steps=max(1, round(args.infeasible_hold_s / thesis.DT_S)),
+            stale_limit_s=args.stale_limit_s,
+            max_resumes=args.max_resumes,
             log_dir=args.log_dir,
         )
     except ValueError as exc:
@@ -108,7 +130,9 @@ def run(args: argparse.Namespace) -> int:
     # with --json stdout carries only the summary; progress still goes to stderr
     stream = sys.stderr if args.json else None
     progress = lambda line: console.emit(f"run: {line}", stream=stream)  # noqa: E731
-    runner = MissionRunner(config, progress=progress)
+    runner = MissionRunner(config, progress=progress, signing_key=signing_key)
+    if signing_key is not None:
+        progress(f"MAVLink signing on (key id {key_id(signing_key)})")
 
     async def main() -> MissionSummary:
         loop = asyncio.get_running_loop()

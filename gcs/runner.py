@@ -27,8 +27,57 @@ Vehicle control follows what real autopilots need (issue 5): GCS heartbeat
 LOCAL_POSITION_NED before arming, take-off right after arming, PX4's OFFBOARD
 only with the setpoint stream running (ArduPilot: GUIDED), every command
 acknowledged with retries. The mission ends with a reason (goal reached,
-duration elapsed, stopped, vehicle lost, infeasible-hold, timeout) and the
-vehicle is left holding position.
+duration elapsed, stopped, vehicle lost, vehicle failsafe, mode changed,
+infeasible-hold, timeout) and the vehicle is left holding position (unless it
+is landing or returning on its own failsafe, which is never overridden).
+
+Link faults (issue 8): loss, gaps and cuts
+-------------------------------------------
+The runner keeps stepping while the controlled vehicle is silent, for up to
+:attr:`RunnerConfig.stale_limit_s` without a heartbeat; past it the mission
+ends ``vehicle_lost``. Meanwhile every measurement is placed on the grid by its
+*true* age, so an intruder's sets grow with the silence (thesis Alg. 1 from
+the newest measurement) and the own state is never taken as fresh:
+
+* *link gap*: the newest own measurement is older than the downlink planning
+  bound by more than :attr:`RunnerConfig.link_gap_s`. The MPC plan would start
+  from a state that old through commands that may never have arrived, so it is
+  not flown: the runner streams a hold at the newest measured position
+  (velocity and acceleration 0, logged as ``command.source = "hold"``) and
+  counts the commands in flight as zero input. It neither counts such steps as
+  infeasible (nothing is planned to be flown) nor ends the mission for them.
+  The vehicle does the same by itself: without setpoints it holds after its
+  setpoint timeout (PX4 1 s, ArduPilot 3 s, the simulator's ``FS_SP_TIMEOUT``).
+* *resume*: the link is back when the own measurement is fresh again; the hold
+  goes on until a heartbeat received after the gap tells the vehicle's mode
+  (one from before may be out of date). If the vehicle is still in the mission
+  mode (ArduPilot GUIDED holds in GUIDED) the MPC takes over at that step. If it
+  reports a *hold* mode (PX4 AUTO.LOITER,
+  ArduCopter LOITER/BRAKE: the setpoint-timeout hold, or the first stage of the
+  GCS-heartbeat failsafe, which our heartbeat clears) the runner streams the
+  hold, sends its heartbeat (so the vehicle's GCS failsafe has heard it), switches
+  the vehicle back to OFFBOARD/GUIDED (acknowledged, in the background) and
+  resumes; at most :attr:`RunnerConfig.max_resumes` times. The same applies when
+  the vehicle's heartbeat failsafe alone (lossy uplink) made it hold. An operator
+  who wants the vehicle to stay put stops the mission or picks another mode
+  (which ends it ``mode_changed``), or sets ``max_resumes`` to 0.
+* *failsafe*: a vehicle found landing or returning (LAND, RTL, AUTO.LAND,
+  AUTO.RTL) or disarmed ends the mission ``vehicle_failsafe``; any other mode
+  (a pilot or another GCS took over) ends it ``mode_changed``. The runner does
+  not fight either: no mode command, no hold stream afterwards.
+
+Default stale limit, 10 s: a bit above the time after which a vehicle's GCS
+failsafe has acted by itself -- the simulator holds after ``FS_GCS_TIMEOUT``
+3 s and lands ``FS_GCS_LAND_S`` 5 s later (8 s), ArduCopter's
+``FS_GCS_TIMEOUT`` is 5 s (``ArduCopter/Parameters.cpp``), PX4's ``COM_DL_LOSS_T``
+10 s (``src/modules/commander/commander_params.yaml``). A shorter outage is
+ridden out and resumed (a 5 s cut leaves the simulator holding, not landing);
+after a longer one the vehicle has landed or returned, and there is nothing to
+resume. It is also long enough that heartbeat loss alone does not end a
+mission on a lossy link: at 30 % loss and a 1 Hz heartbeat, 10 lost in a row
+has probability :math:`0.3^{10} \approx 6\cdot10^{-6}` per beat (the tracker's
+own 3 s ``stale`` flag, :class:`gcs.link.tracker.TrackerConfig`, stays what the
+API shows).
 """
 
 from __future__ import annotations
@@ -68,8 +117,8 @@ from gcs.steplog import StepLogWriter
 logger = logging.getLogger(__name__)
 
 MissionStatus = Literal[
-    "goal_reached", "completed", "stopped", "vehicle_lost", "infeasible_hold", "timeout",
-    "setup_failed",
+    "goal_reached", "completed", "stopped", "vehicle_lost", "vehicle_failsafe", "mode_changed",
+    "infeasible_hold", "timeout", "setup_failed",
 ]
 _OK_STATUSES = ("SOLVED", "ALMOST_SOLVED")
 MAX_INTRUDERS = 10
@@ -84,6 +133,14 @@ _STREAMS_HZ: tuple[tuple[int, float], ...] = (
 )
 """Streams requested from every vehicle, Hz. The setpoint echo runs at 50 Hz: the
 tracker's uplink estimate is late by up to one echo period (gcs.link.tracker (c))."""
+_HOLD_MODES = frozenset({"AUTO.LOITER", "AUTO.READY", "LOITER", "BRAKE"})
+"""Modes a vehicle holds position in by itself (setpoint timeout, first failsafe stage):
+the runner switches back to the mission mode from these (module docstring)."""
+_FAILSAFE_MODES = frozenset({"LAND", "RTL", "AUTO.LAND", "AUTO.RTL", "SMART_RTL"})
+"""Modes of a failsafe the runner does not override: the mission ends ``vehicle_failsafe``."""
+_MODE_SETTLE_S = 0.5
+"""A heartbeat received within this long of a mode change's ACK may predate the change
+(sent before it, delivered after with jitter): it does not count as the vehicle's mode, s."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -133,6 +190,18 @@ class RunnerConfig:
         the slots for every track) so that it does not crowd out another aircraft.
     adsb : AdsbConfig
         Acceptance of ADS-B traffic (maximum age, ignored ICAO addresses).
+    stale_limit_s : float
+        The controlled vehicle without a heartbeat for longer than this ends the
+        mission ``vehicle_lost``, s (>= 1, one MAVLink heartbeat period). Until
+        then the runner rides the outage out (module docstring, "Link faults";
+        why 10 s by default).
+    link_gap_s : float
+        An own measurement older than the downlink planning bound by more than
+        this is a link gap: the runner holds instead of flying the MPC plan, s.
+    max_resumes : int
+        How many times a mission switches a holding vehicle back to
+        OFFBOARD/GUIDED after a link loss; 0 never does (a hold then ends the
+        mission ``vehicle_failsafe``).
     """
 
     kind: Literal["avoidance", "tracking"] = "avoidance"
@@ -163,6 +232,9 @@ class RunnerConfig:
     """Radius the intruder sets are grown by, m."""
     adsb_intruders: int = 0
     adsb: AdsbConfig = field(default_factory=AdsbConfig)
+    stale_limit_s: float = 10.0
+    link_gap_s: float = 0.5
+    max_resumes: int = 5
     measured_delay_slack_ms: float = 20.0
     """A *measured* delay raises the planning delay past a step boundary only when it
     exceeds the boundary by more than this, ms: the echo-based uplink estimate is an
@@ -186,8 +258,15 @@ class RunnerConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"RunnerConfig: {name} must be >= 0, got {v}")
+        if not (math.isfinite(self.stale_limit_s) and self.stale_limit_s >= 1.0):
+            raise ValueError(
+                f"RunnerConfig: stale_limit_s must be >= 1 s (a heartbeat period), "
+                f"got {self.stale_limit_s}"
+            )
+        if self.max_resumes < 0:
+            raise ValueError("RunnerConfig: max_resumes must be >= 0")
         for name in ("altitude_m", "timeout_s", "duration_s", "ack_timeout_s",
-                     "heartbeat_wait_s", "intruder_wait_s"):
+                     "heartbeat_wait_s", "intruder_wait_s", "link_gap_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"RunnerConfig: {name} must be > 0, got {v}")
@@ -212,6 +291,13 @@ class MissionSummary:
     solve_ms_p99: float | None
     uplink_steps_max: int
     measured_delays_ms: dict[str, float | None] = field(default_factory=dict)
+    hold_steps: int = 0
+    """Steps that streamed a hold instead of the MPC plan (link gap, vehicle holding)."""
+    resumes: int = 0
+    """Attempts to switch the holding vehicle back to the mission mode (each acknowledged
+    with retries, :meth:`MissionRunner._command`)."""
+    longest_silence_s: float = 0.0
+    """Longest the controlled vehicle went without a heartbeat during the loop, s."""
 
     def as_dict(self) -> dict[str, Any]:
         """The summary as a JSON-ready dict."""
@@ -227,6 +313,9 @@ class MissionSummary:
             "solve_ms_p99": self.solve_ms_p99,
             "uplink_steps_max": self.uplink_steps_max,
             "measured_delays_ms": dict(self.measured_delays_ms),
+            "hold_steps": self.hold_steps,
+            "resumes": self.resumes,
+            "longest_silence_s": self.longest_silence_s,
         }
 
 
@@ -266,6 +355,9 @@ class MissionRunner:
         Receives one human-readable line per second of flight (the CLI prints them).
     clock : callable
         Our clock, Unix s (shared with the links and the tracker).
+    signing_key : bytes, optional
+        32-byte MAVLink 2 signing key: sign every command, accept only telemetry
+        signed with it (:mod:`gcs.link.signing`; :meth:`run`'s links and codec).
     """
 
     def __init__(
@@ -274,11 +366,13 @@ class MissionRunner:
         *,
         progress: Callable[[str], None] | None = None,
         clock: Callable[[], float] = time.time,
+        signing_key: bytes | None = None,
     ) -> None:
         self.config = config
         self._progress = progress or (lambda _line: None)
         self._clock = clock
-        self.codec = MavlinkCodec()
+        self._signing_key = signing_key
+        self.codec = MavlinkCodec(signing_key=signing_key, signing_clock=clock)
         self.tracker = VehicleTracker()
         self.mission_config = MissionConfig(
             kind=config.kind,
@@ -303,6 +397,10 @@ class MissionRunner:
         self._hold_sp: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._boot_t0 = clock()
         self._autopilot: int | None = None
+        self._mode_set_rx_s = -math.inf
+        """When the last mission-mode change was acknowledged (our clock)."""
+        self._resume_task: asyncio.Task[None] | None = None
+        self._resume_refusals: list[str] = []
 
     # ------------------------------------------------------------------ I/O plumbing
     def stop(self) -> None:
@@ -525,12 +623,20 @@ class MissionRunner:
         self._hold_sp = (hold, np.zeros(3), np.zeros(3))
         await asyncio.sleep(0.5)  # PX4: the setpoint stream must run before OFFBOARD
         await self._set_mode(ctrl, autopilot, "OFFBOARD" if px4 else "GUIDED")
+        self._mode_set_rx_s = self._clock()
         self._autopilot = autopilot
         self._progress(f"holding at {cfg.altitude_m:g} m; waiting for intruders")
         await self._bring_up(cfg.intruder_sysids, cfg.intruder_wait_s, "intruders")
 
-    async def _leave_holding(self) -> None:
-        """Stream a hold-position setpoint for a second; PX4 then goes to AUTO.LOITER."""
+    async def _leave_holding(self, status: MissionStatus) -> None:
+        """Stream a hold-position setpoint for a second; PX4 then goes to AUTO.LOITER.
+
+        Not after ``vehicle_failsafe``/``mode_changed`` (someone else flies it now) nor
+        ``vehicle_lost`` (unheard: it may be landing on its failsafe by now; a hold
+        command arriving late would override that).
+        """
+        if status in ("vehicle_failsafe", "mode_changed", "vehicle_lost"):
+            return
         ctrl = self.config.controlled_sysid
         latest = self.tracker.latest_position(ctrl)
         if latest is None:
@@ -600,6 +706,45 @@ class MissionRunner:
             x[RATES] = 0.0  # ATTITUDE rates are not in the snapshot
         return x
 
+    def _mission_mode(self) -> str:
+        """OFFBOARD (PX4) or GUIDED (ArduPilot): the mode the MPC's setpoints are flown in."""
+        return "OFFBOARD" if self._autopilot == mavlink2.MAV_AUTOPILOT_PX4 else "GUIDED"
+
+    def _vehicle_state(self, snap: VehicleSnapshot) -> Literal["engaged", "hold", "failsafe",
+                                                                 "other"]:  # fmt: skip
+        """What the controlled vehicle's newest heartbeat says about the mission.
+
+        A heartbeat received within :data:`_MODE_SETTLE_S` of our last mode change
+        may predate it: the vehicle then counts as engaged.
+        """
+        hb = snap.last_heartbeat_rx_s
+        if hb is None or hb < self._mode_set_rx_s + _MODE_SETTLE_S:
+            return "engaged"
+        if not snap.armed or snap.mode_name in _FAILSAFE_MODES:
+            return "failsafe"
+        if snap.mode_name == self._mission_mode():
+            return "engaged"
+        if snap.mode_name in _HOLD_MODES:
+            return "hold"
+        return "other"
+
+    async def _resume(self) -> None:
+        """Switch the holding vehicle back to the mission mode (after a link loss)."""
+        ctrl, mode = self.config.controlled_sysid, self._mission_mode()
+        assert self._autopilot is not None
+        # as before arming: our heartbeat first, or a vehicle whose GCS failsafe has not
+        # heard us since the outage falls back to its failsafe hold right after the switch
+        self._send(ctrl, self.codec.heartbeat())
+        try:
+            await self._set_mode(ctrl, self._autopilot, mode)
+        except SetupError as exc:
+            if "refused" in str(exc):
+                self._resume_refusals.append(str(exc))
+            logger.warning("resume: %s", exc)
+            return
+        self._mode_set_rx_s = self._clock()
+        self._progress(f"link back: sysid {ctrl} switched back to {mode}, mission resumes")
+
     async def _loop(self) -> MissionSummary:
         cfg = self.config
         core = MissionCore(self.mission_config)
@@ -619,6 +764,9 @@ class MissionRunner:
         goal = False
         k = k0
         self._hold_sp = None
+        hold_steps = resumes = 0
+        longest_silence = 0.0
+        last_gap_t = -math.inf
         deadline = t_start + cfg.timeout_s
         while True:
             now = self._clock()
@@ -637,8 +785,38 @@ class MissionRunner:
                 status, reason = "completed", f"tracking for {cfg.duration_s:g} s"
                 break
             snap = self.tracker.snapshot(ctrl, now)
-            if snap.stale:
-                status, reason = "vehicle_lost", f"controlled sysid {ctrl} stale (no heartbeat)"
+            last_hb = snap.last_heartbeat_rx_s
+            silence = math.inf if last_hb is None else max(0.0, now - last_hb)
+            if silence > cfg.stale_limit_s:
+                status, reason = "vehicle_lost", (
+                    f"controlled sysid {ctrl}: no heartbeat for {silence:.1f} s "
+                    f"(stale limit {cfg.stale_limit_s:g} s)"
+                )
+                break
+            longest_silence = max(longest_silence, silence)
+            vstate = self._vehicle_state(snap)
+            resuming = self._resume_task is not None and not self._resume_task.done()
+            if vstate == "failsafe":
+                what = "disarmed" if not snap.armed else f"in {snap.mode_name}"
+                status, reason = "vehicle_failsafe", (
+                    f"sysid {ctrl} {what} (its failsafe; longest silence "
+                    f"{longest_silence:.1f} s); not overridden"
+                )
+                break
+            if vstate == "other":
+                status, reason = "mode_changed", (
+                    f"sysid {ctrl} switched to {snap.mode_name} (a pilot or another GCS took "
+                    "over); not overridden"
+                )
+                break
+            if vstate == "hold" and not resuming and (
+                resumes >= cfg.max_resumes or len(self._resume_refusals) >= cfg.ack_retries
+            ):
+                why = (self._resume_refusals[-1] if self._resume_refusals
+                       else f"{resumes} of {cfg.max_resumes} resumes used")  # fmt: skip
+                status, reason = "vehicle_failsafe", (
+                    f"sysid {ctrl} holds in {snap.mode_name} after a link loss; {why}"
+                )
                 break
             own_m = self._measure(snap, k, t_origin)
             if own_m is None:
@@ -689,28 +867,54 @@ class MissionRunner:
             )  # fmt: skip
             tau_u_max = max(tau_u_max, tau_u)
             out = core.step(k, own, intruders, history, tau_u)
-            history = history.append(SentCommand(send_step=k, u=out.u)).prune(own_step, tau_u)
-            sp = out.setpoint
-            self._send_setpoint(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2)
+            # link gap: the own state is too old to plan from as if fresh (module docstring)
+            gap = own_age > tau_d * dt + cfg.link_gap_s
+            if gap:
+                last_gap_t = now
+            # a heartbeat from before the gap ended says nothing of the mode after it (the
+            # setpoint timeout may have switched it): hold until the vehicle is heard again
+            mode_unknown = last_hb is not None and last_hb < last_gap_t
+            hold = gap or mode_unknown or vstate == "hold"
+            if (vstate == "hold" and not (gap or mode_unknown) and not resuming
+                    and resumes < cfg.max_resumes):
+                resumes += 1
+                self._resume_task = asyncio.create_task(self._resume())
             st = out.status.name
             solve_ms.append(1e3 * out.result.solve_time_s)
-            if st in _OK_STATUSES:
-                consecutive_bad = 0
+            if hold:
+                # hold where last measured; the vehicle holds by itself without setpoints
+                assert snap.pos_ned_m is not None
+                sent = (np.array(snap.pos_ned_m), np.zeros(3), np.zeros(3), np.zeros_like(out.u))
+                hold_steps += 1
             else:
-                infeasible += 1
-                consecutive_bad += 1
+                sp = out.setpoint
+                sent = (sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, out.u)
+                if st in _OK_STATUSES:
+                    consecutive_bad = 0
+                else:
+                    infeasible += 1
+                    consecutive_bad += 1
+            history = history.append(SentCommand(send_step=k, u=sent[3])).prune(own_step, tau_u)
+            self._send_setpoint(sent[0], sent[1], sent[2])
             if self._steplog is not None:
                 own_rec = _meas_record(ctrl, own_pv, own_step, own_t, own_age, t_origin, dt, False)
+                link_rec = {
+                    "silence_s": silence, "own_age_s": own_age, "gap": gap,
+                    "mode": snap.mode_name, "mode_unknown": mode_unknown, "vehicle": vstate,
+                    "resumes": resumes,
+                }  # fmt: skip
                 self._steplog.write(
                     _step_record(
                         out, now, t_origin, dt, own_rec, intr_log, snap, tau_u, tau_d,
-                        self._floors_ms,
+                        self._floors_ms, sent=sent, source="hold" if hold else "mpc",
+                        link=link_rec,
                     )
                 )
             if (k - k0) % 10 == 0:
                 self._progress(
                     f"step {k - k0:4d}  sep {_fmt(cur_sep)} m  solve {solve_ms[-1]:.1f} ms  "
                     f"tau_u {tau_u}  {st}"
+                    + (f"  HOLD (own age {own_age:.1f} s, {snap.mode_name})" if hold else "")
                 )
             if out.goal_reached:
                 status, reason, goal = "goal_reached", "within the goal tolerance", True
@@ -724,6 +928,10 @@ class MissionRunner:
                     reason += "; " + ", ".join(silent) + " (its sets grew with that age)"
                 break
             k += 1
+        if self._resume_task is not None and not self._resume_task.done():
+            self._resume_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._resume_task
         steps = k - k0
         solve = np.array(solve_ms) if solve_ms else None
         last = self._snap(ctrl)
@@ -739,7 +947,8 @@ class MissionRunner:
             steps=steps, mission_time_s=self._clock() - t_start, infeasible_steps=infeasible,
             solve_ms_median=None if solve is None else float(np.median(solve)),
             solve_ms_p99=None if solve is None else float(np.percentile(solve, 99)),
-            uplink_steps_max=tau_u_max, measured_delays_ms=delays,
+            uplink_steps_max=tau_u_max, measured_delays_ms=delays, hold_steps=hold_steps,
+            resumes=resumes, longest_silence_s=longest_silence,
         )  # fmt: skip
 
     async def fly(
@@ -772,7 +981,7 @@ class MissionRunner:
                 )  # fmt: skip
             self._progress(f"at altitude, mission starts ({self._clock() - t0:.1f} s of setup)")
             summary = await self._loop()
-            await self._leave_holding()
+            await self._leave_holding(summary.status)
             return summary
         finally:
             hold.cancel()
@@ -787,8 +996,9 @@ class MissionRunner:
             self._tlog = TlogWriter(Path(cfg.log_dir) / "mission.tlog")
             steplog = StepLogWriter(Path(cfg.log_dir) / "steps.jsonl")
         links = LinkSet(
-            cfg.listen, on_datagram=self._on_datagram, clock=self._clock, tlog=self._tlog
-        )
+            cfg.listen, on_datagram=self._on_datagram, clock=self._clock, tlog=self._tlog,
+            signing_key=self._signing_key,
+        )  # fmt: skip
         heartbeat: asyncio.Task[None] | None = None
         try:
             await links.start()
@@ -851,8 +1061,12 @@ def _step_record(
     tau_u: int,
     tau_d: int,
     floors_ms: tuple[float, float],
+    *,
+    sent: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    source: Literal["mpc", "hold"],
+    link: dict[str, Any],
 ) -> dict[str, Any]:
-    sp = out.setpoint
+    """One step-log line; ``command`` is what was sent (``source``: the plan or a hold)."""
     return {
         "t_unix": t_unix,
         "step": out.step,
@@ -882,12 +1096,14 @@ def _step_record(
             "fallback": out.result.fallback,
         },
         "command": {
-            "pos_ned_m": sp.pos_ned_m,
-            "vel_ned_m_s": sp.vel_ned_m_s,
-            "acc_ned_m_s2": sp.acc_ned_m_s2,
-            "u": out.u,
+            "pos_ned_m": sent[0],
+            "vel_ned_m_s": sent[1],
+            "acc_ned_m_s2": sent[2],
+            "u": sent[3],
             "effect_step": out.effect_step,
+            "source": source,
         },
+        "link": link,
         "solver": {
             "status": out.status.name,
             "solve_time_ms": 1e3 * out.result.solve_time_s,

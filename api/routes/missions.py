@@ -7,11 +7,11 @@ from pathlib import Path
 from typing import Any
 
 from fastapi import APIRouter, status
-from fastapi.responses import FileResponse, StreamingResponse
+from fastapi.responses import FileResponse, Response, StreamingResponse
 
 from api import schemas
 from api.deps import Reader, ServiceDep, Writer
-from api.service import ServiceError, snapshot_public
+from api.service import ServiceError
 
 router = APIRouter(prefix="/missions", tags=["missions"])
 _404: dict[int | str, dict[str, Any]] = {
@@ -50,10 +50,12 @@ async def stop_mission(mission_id: str, service: ServiceDep) -> schemas.MissionP
     return service.public(await service.stop_mission(mission_id))
 
 
-@router.get("/{mission_id}/predictions", dependencies=[Reader], responses=_404)
-def predictions(mission_id: str, service: ServiceDep) -> schemas.PredictionsPublic:
+@router.get("/{mission_id}/predictions", dependencies=[Reader], responses=_404,
+            response_model=schemas.PredictionsPublic)
+async def predictions(mission_id: str, service: ServiceDep) -> Response:
     """The newest step: predicted intruder ellipsoids per horizon step, half-spaces, plan."""
-    return service.predictions(mission_id)
+    # encoded once per control step (GcsService.predictions_json); async: no thread hop
+    return Response(service.predictions_json(mission_id), media_type="application/json")
 
 
 @router.get(
@@ -64,10 +66,9 @@ def predictions(mission_id: str, service: ServiceDep) -> schemas.PredictionsPubl
 )
 async def events(mission_id: str, service: ServiceDep) -> StreamingResponse:
     """Server-Sent Events: ``snapshot`` (one per control step), ``heartbeat``, ``end``."""
-    rec = service.get(mission_id)
-    goal = tuple(rec.request.get("goal_ned_m", (0.0, 0.0, 0.0)))
+    service.get(mission_id)  # 404 before the stream starts
 
-    async def stream() -> AsyncIterator[str]:
+    async def stream() -> AsyncIterator[str | bytes]:
         yield "retry: 2000\n\n"
         async for item in service.events(mission_id):
             if item is None:
@@ -77,9 +78,7 @@ async def events(mission_id: str, service: ServiceDep) -> StreamingResponse:
             if not item:
                 yield "event: heartbeat\ndata: {}\n\n"
                 continue
-            status_now = service.get(mission_id).status
-            snap = snapshot_public(mission_id, status_now, item, goal)
-            yield f"event: snapshot\ndata: {snap.model_dump_json()}\n\n"
+            yield service.snapshot_event(mission_id, item)  # pre-encoded, once per step
 
     headers = {"Cache-Control": "no-cache", "X-Accel-Buffering": "no"}
     return StreamingResponse(stream(), media_type="text/event-stream", headers=headers)

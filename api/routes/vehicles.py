@@ -12,7 +12,8 @@ router = APIRouter(prefix="/vehicles", tags=["vehicles"])
 
 @router.get("", dependencies=[Reader])
 def list_vehicles(service: ServiceDep) -> list[schemas.VehiclePublic]:
-    """Every system seen: role, autopilot, mode, armed, position with its age, delays, loss."""
+    """Every system seen: role, autopilot, mode, armed, position with its age, delays, loss,
+    MAVLink signing (with a key, systems that cannot sign are never seen: only rejected)."""
     return service.vehicles()
 
 

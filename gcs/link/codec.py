@@ -31,6 +31,22 @@ How a datagram is decoded
    and the event's constructor validates the values (finite positions,
    latitude in range ...); failures become ``sysid_zero``,
    ``spoofed_own_sysid`` and ``invalid_value`` rejections.
+
+Signing (MAVLink 2 message signing, https://mavlink.io/en/guide/message_signing.html)
+------------------------------------------------------------------------------------
+A codec made with ``signing_key`` accepts only frames signed with that key:
+each complete frame of a known message type must first pass its CRC
+(``bad_crc`` otherwise), then :meth:`gcs.link.signing.SignatureVerifier.check`
+(``unsigned``, ``bad_signature``, ``replay`` or ``stale_timestamp``
+otherwise, attributed to the header's sysid in :meth:`MavlinkCodec.rejected_by_sysid`
+and :meth:`MavlinkCodec.signing_status`); only then is it decoded as above
+(the fast path takes verified signed frames too: their payload ends 13 bytes
+earlier). There is no "accept unsigned" exception, not even for RADIO_STATUS
+or HEARTBEAT: a GCS with a key trusts nothing it cannot authenticate. ADS-B
+traffic relayed by a vehicle arrives inside that vehicle's signed frames.
+Everything the codec packs is signed (MAVLink 1 cannot be, so
+``force_mavlink1`` is refused), its timestamp moved up to the clock at each
+frame (:func:`gcs.link.signing.advance_outgoing`).
 """
 
 from __future__ import annotations
@@ -38,6 +54,7 @@ from __future__ import annotations
 import logging
 import math
 import struct
+import time
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -67,6 +84,17 @@ from gcs.link.events import (
     Timesync,
     Vec3,
 )
+from gcs.link.signing import IFLAG_SIGNED as _IFLAG_SIGNED
+from gcs.link.signing import (
+    KEY_LEN,
+    SignatureVerifier,
+    advance_outgoing,
+    configure_outgoing,
+    is_signed,
+    key_id,
+    signing_timestamp,
+)
+from gcs.link.signing import SIGNATURE_LEN as _SIGNATURE_LEN
 
 logger = logging.getLogger(__name__)
 
@@ -77,8 +105,6 @@ GCS_COMPID = 190
 
 _MAGIC_V1 = 0xFE
 _MAGIC_V2 = 0xFD
-_SIGNATURE_LEN = 13
-_IFLAG_SIGNED = 0x01
 
 Peer = str | tuple[str, int] | tuple[Any, ...]
 Header = tuple[int, int, int, float]  # sysid, compid, seq, rx_time_s
@@ -174,6 +200,10 @@ class Decoded:
     """What one datagram (or stream chunk) decoded to.
 
     ``nbytes_in == nbytes_accepted + sum(r.nbytes for r in rejections) + nbytes_pending``.
+    ``verified_frames`` (signing on only) holds, untouched and in order, every
+    frame whose signature checked out with our key -- including those then
+    rejected for another reason (a ground station's frames claim our sysid 255):
+    what a router may forward.
     """
 
     peer: str
@@ -182,6 +212,7 @@ class Decoded:
     nbytes_in: int
     nbytes_accepted: int
     nbytes_pending: int = 0
+    verified_frames: tuple[bytes, ...] = ()
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -199,6 +230,44 @@ class PeerStats:
     def rejected_total(self) -> int:
         """All rejections, whatever the reason."""
         return sum(self.rejected.values())
+
+
+SIGNING_REJECT_REASONS: tuple[str, ...] = ("unsigned", "bad_signature", "replay",
+                                           "stale_timestamp")  # fmt: skip
+"""The rejection reasons of a codec with a signing key, in :class:`SigningStatus` order."""
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class SigningStatus:
+    """What the codec knows about one system id's signing.
+
+    Attributes
+    ----------
+    enabled : bool
+        The codec has a key (it then accepts only frames signed with it).
+    key_id : str or None
+        :func:`gcs.link.signing.key_id` of that key (never the key itself).
+    frames_verified : int
+        Frames from this sysid whose signature checked out (signing on only).
+    last_accepted_signed : bool or None
+        Whether the newest accepted frame of this sysid carried a signature
+        (verified when ``enabled``; without a key the flag is unverified); None
+        before any accepted frame.
+    rejected : Mapping[str, int]
+        Frames claiming this sysid dropped for each of :data:`SIGNING_REJECT_REASONS`
+        (zeros included).
+    """
+
+    enabled: bool
+    key_id: str | None
+    frames_verified: int
+    last_accepted_signed: bool | None
+    rejected: Mapping[str, int]
+
+    @property
+    def vehicle_signed(self) -> bool:
+        """Signing on and the newest accepted frame was signed and verified."""
+        return self.enabled and bool(self.last_accepted_signed)
 
 
 class _PeerState:
@@ -461,12 +530,22 @@ def _frame_header(frame: bytes | bytearray) -> tuple[int, int, int, int]:
     return frame[3], frame[4], frame[2], frame[5]
 
 
-def verified_sysids(data: bytes | bytearray, *, own_sysid: int = GCS_SYSID) -> set[int]:
+def verified_sysids(
+    data: bytes | bytearray,
+    *,
+    own_sysid: int = GCS_SYSID,
+    verifier: SignatureVerifier | None = None,
+    now_unix_s: float = 0.0,
+) -> set[int]:
     """System ids of the frames in ``data`` whose CRC checks out (known messages only).
 
     For routing replies (a transport learns sysid -> address from these), so
     that a corrupted or garbage datagram cannot redirect a vehicle's traffic.
-    0 and ``own_sysid`` are never returned. Signatures are not checked.
+    0 and ``own_sysid`` are never returned. With a ``verifier`` (signing on) a
+    frame counts only if its signature checks out too (``now_unix_s``: receive
+    time, for the replay rules), so an unsigned, foreign-key or replayed frame
+    cannot steal a vehicle's route; the verifier must be this caller's own
+    (it keeps replay state per stream). Without one, signatures are not checked.
     """
     out: set[int] = set()
     spans, _ = split_frames(data)
@@ -480,9 +559,20 @@ def verified_sysids(data: bytes | bytearray, *, own_sysid: int = GCS_SYSID) -> s
             continue
         sig = _SIGNATURE_LEN if frame[0] == _MAGIC_V2 and frame[2] & _IFLAG_SIGNED else 0
         end = len(frame) - 2 - sig
-        if _crc16(frame[1:end], cls.crc_extra) == frame[end] | (frame[end + 1] << 8):
+        if _crc16(frame[1:end], cls.crc_extra) != frame[end] | (frame[end + 1] << 8):
+            continue
+        if verifier is None or verifier.check(frame, now_unix_s) == "ok":
             out.add(sysid)
     return out
+
+
+def _crc_ok(frame: bytes, crc_extra: int) -> bool:
+    """Whether a complete frame's CRC (with the message's CRC_EXTRA) checks out."""
+    sig = _SIGNATURE_LEN if frame[0] == _MAGIC_V2 and frame[2] & _IFLAG_SIGNED else 0
+    end = len(frame) - 2 - sig
+    return end >= 1 and _crc16(memoryview(frame)[1:end], crc_extra) == (
+        frame[end] | (frame[end + 1] << 8)
+    )
 
 
 # --------------------------------------------------------------------------- codec
@@ -500,6 +590,16 @@ class MavlinkCodec:
     max_peers : int
         Peers (source addresses) kept; the oldest is forgotten beyond this, so
         a flood of spoofed addresses cannot grow memory without bound.
+    signing_key : bytes, optional
+        32-byte MAVLink 2 signing key (:mod:`gcs.link.signing`): accept only
+        frames signed with it, sign everything packed (see the module docstring).
+    signing_link_id : int
+        Link id in our signatures (0..255); with the sysid/compid it names our
+        stream for the receiver's replay check.
+    signing_clock : callable
+        Unix-time clock, s, read by :meth:`pack` when it is given no ``now_unix_s``
+        (only with a key), to keep the signing timestamp on the wall clock; the
+        transport layer passes its own clock (tests a fake one).
     """
 
     def __init__(
@@ -509,6 +609,9 @@ class MavlinkCodec:
         own_compid: int = GCS_COMPID,
         fast_path: bool = True,
         max_peers: int = 1024,
+        signing_key: bytes | None = None,
+        signing_link_id: int = 0,
+        signing_clock: Callable[[], float] = time.time,
     ) -> None:
         if not 1 <= own_sysid <= 255 or not 0 <= own_compid <= 255:
             raise ValueError(f"bad own identity {own_sysid}/{own_compid}")
@@ -522,6 +625,26 @@ class MavlinkCodec:
         self._keys: dict[Any, str] = {}  # (host, port) -> "host:port", cached
         self._rejected_by_sysid: dict[int, Counter[str]] = {}
         self._tx = mavlink2.MAVLink(None, srcSystem=own_sysid, srcComponent=own_compid)
+        self._signing_clock = signing_clock
+        self._verifier: SignatureVerifier | None = None
+        self._key_id: str | None = None
+        self._verified_by_sysid: Counter[int] = Counter()
+        self._last_signed: dict[int, bool] = {}
+        if signing_key is not None:
+            configure_outgoing(self._tx, signing_key, link_id=signing_link_id,
+                               now_unix_s=signing_clock())  # fmt: skip
+            self._verifier = SignatureVerifier(signing_key)
+            self._key_id = key_id(signing_key)
+
+    @property
+    def signing(self) -> bool:
+        """Whether the codec has a signing key."""
+        return self._verifier is not None
+
+    @property
+    def signing_key_id(self) -> str | None:
+        """:func:`gcs.link.signing.key_id` of the key (None without one)."""
+        return self._key_id
 
     # ----------------------------------------------------------------- decoding
     def decode_datagram(self, data: bytes | bytearray, *, rx_time_s: float, peer: Peer) -> Decoded:
@@ -547,16 +670,19 @@ class MavlinkCodec:
         buf = data if isinstance(data, bytes) else bytes(data)
         spans, rest = split_frames(buf)
         accepted = 0
+        verified: list[bytes] = []
         for a, b, is_frame in spans:
             if is_frame:
-                accepted += self._decode_frame(state, key, buf[a:b], rx_time_s, events, rejections)
+                accepted += self._decode_frame(
+                    state, key, buf[a:b], rx_time_s, events, rejections, verified
+                )
             else:
                 self._reject(state, rejections, key, "bad_prefix", b - a)
         if rest < len(buf):
             self._reject(state, rejections, key, "truncated", len(buf) - rest)
         return Decoded(
             peer=key, events=tuple(events), rejections=tuple(rejections),
-            nbytes_in=len(buf), nbytes_accepted=accepted,
+            nbytes_in=len(buf), nbytes_accepted=accepted, verified_frames=tuple(verified),
         )  # fmt: skip
 
     def decode_stream(self, data: bytes | bytearray, *, rx_time_s: float, peer: Peer) -> Decoded:
@@ -567,14 +693,18 @@ class MavlinkCodec:
         events: list[TelemetryEvent] = []
         rejections: list[Rejection] = []
         accepted = 0
+        verified: list[bytes] = []
         for chunk, is_frame in state.splitter.feed(data):
             if is_frame:
-                accepted += self._decode_frame(state, key, chunk, rx_time_s, events, rejections)
+                accepted += self._decode_frame(
+                    state, key, chunk, rx_time_s, events, rejections, verified
+                )
             else:
                 self._reject(state, rejections, key, "bad_prefix", len(chunk))
         return Decoded(
             peer=key, events=tuple(events), rejections=tuple(rejections), nbytes_in=len(data),
             nbytes_accepted=accepted, nbytes_pending=state.splitter.pending,
+            verified_frames=tuple(verified),
         )  # fmt: skip
 
     def _decode_frame(
@@ -585,18 +715,38 @@ class MavlinkCodec:
         rx_time_s: float,
         events: list[TelemetryEvent],
         rejections: list[Rejection],
+        verified: list[bytes],
     ) -> int:
         """Decode one complete frame; append an event or a rejection; return bytes accepted."""
         n = len(frame)
         sysid, compid, seq, msgid = _frame_header(frame)
         values: Sequence[Any]
         builder: Builder
+        crc_checked = False
+        if self._verifier is not None:
+            cls = mavlink2.mavlink_map.get(msgid)
+            if cls is not None:
+                if not _crc_ok(frame, cls.crc_extra):
+                    self._reject(state, rejections, key, "bad_crc", n, None, msgid)
+                    return 0
+                crc_checked = True
+            verdict = self._verifier.check(frame, rx_time_s)
+            if verdict != "ok":
+                # "malformed" (a signed frame too short for its signature) cannot
+                # come out of split_frames; count it as a bad signature if it does
+                reason: str = "bad_signature" if verdict == "malformed" else verdict
+                owner = sysid if crc_checked else None
+                self._reject(state, rejections, key, reason, n, owner, msgid)
+                return 0
+            verified.append(frame)
         fast = _FAST.get(msgid) if self.fast_path else None
-        if fast is not None and (frame[0] == _MAGIC_V1 or frame[2] == 0) and n >= 8:
+        # unsigned frames; signed ones only once verified (pymavlink does not check them)
+        flags = 0 if frame[0] == _MAGIC_V1 else frame[2]
+        if fast is not None and (flags == 0 or (crc_checked and flags == _IFLAG_SIGNED)) and n >= 8:
             hlen = 10 if frame[0] == _MAGIC_V2 else 6
-            end = n - 2
+            end = n - 2 - (_SIGNATURE_LEN if flags else 0)
             crc_rx = frame[end] | (frame[end + 1] << 8)
-            if _crc16(memoryview(frame)[1:end], fast.crc_extra) != crc_rx:
+            if not crc_checked and _crc16(memoryview(frame)[1:end], fast.crc_extra) != crc_rx:
                 self._reject(state, rejections, key, "bad_crc", n, None, msgid)
                 return 0
             payload = frame[hlen:end]
@@ -643,6 +793,9 @@ class MavlinkCodec:
         events.append(event)
         state.frames_ok += 1
         state.sysids.add(sysid)
+        self._last_signed[sysid] = is_signed(frame)
+        if self._verifier is not None:
+            self._verified_by_sysid[sysid] += 1
         return n
 
     @staticmethod
@@ -711,12 +864,57 @@ class MavlinkCodec:
         """Rejections whose frame had a readable, CRC-checked header claiming ``sysid``."""
         return MappingProxyType(dict(self._rejected_by_sysid.get(sysid, {})))
 
+    def signing_status(self, sysid: int) -> SigningStatus:
+        """Signing of ``sysid`` as seen here: verified frames, rejections by reason, last frame."""
+        by_reason = self._rejected_by_sysid.get(sysid, Counter())
+        return SigningStatus(
+            enabled=self._verifier is not None, key_id=self._key_id,
+            frames_verified=self._verified_by_sysid.get(sysid, 0),
+            last_accepted_signed=self._last_signed.get(sysid),
+            rejected=MappingProxyType({r: by_reason.get(r, 0) for r in SIGNING_REJECT_REASONS}),
+        )  # fmt: skip
+
     # ----------------------------------------------------------------- encoding
-    def pack(self, msg: Any, *, force_mavlink1: bool = False) -> bytes:
-        """Serialise a pymavlink message with our identity and the next sequence number."""
+    def pack(
+        self, msg: Any, *, force_mavlink1: bool = False, now_unix_s: float | None = None
+    ) -> bytes:
+        """Serialise a pymavlink message with our identity and the next sequence number.
+
+        With a signing key the frame is signed, its timestamp first moved up to
+        ``now_unix_s`` (Unix s; default: the codec's ``signing_clock``).
+        """
+        if self._verifier is not None:
+            if force_mavlink1:
+                raise ValueError("a signing codec cannot send MAVLink 1 (it has no signature)")
+            advance_outgoing(self._tx, self._signing_clock() if now_unix_s is None else now_unix_s)
         buf = bytes(msg.pack(self._tx, force_mavlink1=force_mavlink1))
         self._tx.seq = (self._tx.seq + 1) % 256
         return buf
+
+    def setup_signing(
+        self,
+        target_sysid: int,
+        key: bytes,
+        *,
+        now_unix_s: float,
+        target_compid: int = 1,
+    ) -> bytes:
+        """SETUP_SIGNING (256) giving ``target_sysid`` the 32-byte ``key``, as MAVProxy does.
+
+        MAVProxy's ``signing setup`` (``mavproxy_signing.py``) sends the key and
+        ``initial_timestamp`` = its own signing timestamp now (10 µs units since
+        2015-01-01), then signs with the key itself. The frame is signed only if
+        this codec already is (a vehicle without a key accepts it either way).
+        The key crosses the link in clear: set it up on a link you trust.
+        """
+        if not isinstance(key, bytes | bytearray) or len(key) != KEY_LEN:
+            raise ValueError(f"a signing key is {KEY_LEN} bytes")
+        return self.pack(
+            self._tx.setup_signing_encode(
+                target_sysid, target_compid, bytes(key), signing_timestamp(now_unix_s)
+            ),
+            now_unix_s=now_unix_s,
+        )
 
     def heartbeat(self) -> bytes:
         """The GCS HEARTBEAT: type MAV_TYPE_GCS, autopilot MAV_AUTOPILOT_INVALID, state ACTIVE.
@@ -962,4 +1160,3 @@ def _param_id(name: str) -> bytes:
     if len(raw) > 16:
         raise ValueError(f"parameter name {name!r} is longer than 16 characters")
     return raw
-

@@ -367,7 +367,10 @@ REJECT_REASONS: frozenset[str] = frozenset(
         "bad_prefix",  # bytes that are not the start of a frame
         "truncated",  # a frame that the datagram ends before
         "bad_crc",
-        "bad_signature",
+        "bad_signature",  # signed, but not with our key (or altered)
+        "unsigned",  # signing on: a frame without a signature
+        "replay",  # signing on: a valid signature whose timestamp does not grow
+        "stale_timestamp",  # signing on: a new stream more than a minute behind our clock
         "bad_incompat_flags",
         "unknown_msgid",
         "decode_error",  # pymavlink could not unpack the payload

@@ -10,7 +10,10 @@ own source address and a garbage datagram cannot steal a route. A TCP link
 splits its byte stream into frames (:class:`gcs.link.codec.FrameSplitter`)
 and delivers each frame as one :class:`Datagram`, so the rest of the GCS
 treats both the same. :class:`LinkSet` runs several links at once (one GCS
-on several ``--listen`` addresses).
+on several ``--listen`` addresses). With a ``signing_key`` a route is learned
+only from frames whose MAVLink 2 signature checks out (each link keeps its own
+:class:`gcs.link.signing.SignatureVerifier`), so a process that cannot sign
+cannot redirect a vehicle's traffic to itself.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from typing import Any
 
 from gcs.link.address import DEFAULT_LISTEN, LinkAddress, parse_address
 from gcs.link.codec import GCS_SYSID, FrameSplitter, verified_sysids
+from gcs.link.signing import SignatureVerifier
 from gcs.link.tlog import TlogWriter
 
 logger = logging.getLogger(__name__)
@@ -83,8 +87,10 @@ class _Link:
         tlog: TlogWriter | None,
         own_sysid: int,
         queue_size: int,
+        signing_key: bytes | None = None,
     ) -> None:
         self.address = address
+        self._verifier = None if signing_key is None else SignatureVerifier(signing_key)
         self._name = str(address)
         self._clock = clock
         self._tlog = tlog
@@ -127,7 +133,10 @@ class _Link:
         self._rx_datagrams += 1
         self._rx_bytes += len(data)
         if learn:
-            for sysid in verified_sysids(data, own_sysid=self._own_sysid):
+            sysids = verified_sysids(
+                data, own_sysid=self._own_sysid, verifier=self._verifier, now_unix_s=rx_time_s
+            )
+            for sysid in sysids:
                 self._routes[sysid] = addr
         if self._tlog is not None:
             self._log(data, rx_time_s)
@@ -173,6 +182,8 @@ class UdpLink(_Link, asyncio.DatagramProtocol):
         Our clock (Unix s), stamped on every received datagram.
     tlog : TlogWriter, optional
         Every datagram in and out is logged to it.
+    signing_key : bytes, optional
+        Learn routes only from frames signed with this 32-byte key.
     """
 
     def __init__(
@@ -184,12 +195,13 @@ class UdpLink(_Link, asyncio.DatagramProtocol):
         tlog: TlogWriter | None = None,
         own_sysid: int = GCS_SYSID,
         queue_size: int = 65536,
+        signing_key: bytes | None = None,
     ) -> None:
         if not address.is_udp:
             raise ValueError(f"UdpLink needs a udp address, got {address}")
         _Link.__init__(
             self, address, on_datagram=on_datagram, clock=clock, tlog=tlog,
-            own_sysid=own_sysid, queue_size=queue_size,
+            own_sysid=own_sysid, queue_size=queue_size, signing_key=signing_key,
         )  # fmt: skip
         self._transport: asyncio.DatagramTransport | None = None
         self._remote: Addr | None = None
@@ -281,12 +293,13 @@ class TcpLink(_Link):
         tlog: TlogWriter | None = None,
         own_sysid: int = GCS_SYSID,
         queue_size: int = 65536,
+        signing_key: bytes | None = None,
     ) -> None:
         if address.is_udp:
             raise ValueError(f"TcpLink needs a tcp address, got {address}")
         _Link.__init__(
             self, address, on_datagram=on_datagram, clock=clock, tlog=tlog,
-            own_sysid=own_sysid, queue_size=queue_size,
+            own_sysid=own_sysid, queue_size=queue_size, signing_key=signing_key,
         )  # fmt: skip
         self._server: asyncio.Server | None = None
         self._writers: dict[Addr, asyncio.StreamWriter] = {}
@@ -395,13 +408,14 @@ def open_link(
     tlog: TlogWriter | None = None,
     own_sysid: int = GCS_SYSID,
     queue_size: int = 65536,
+    signing_key: bytes | None = None,
 ) -> Link:
     """A (not yet started) :class:`UdpLink` or :class:`TcpLink` for ``address``."""
     addr = parse_address(address) if isinstance(address, str) else address
     cls = UdpLink if addr.is_udp else TcpLink
     return cls(
         addr, on_datagram=on_datagram, clock=clock, tlog=tlog, own_sysid=own_sysid,
-        queue_size=queue_size,
+        queue_size=queue_size, signing_key=signing_key,
     )  # fmt: skip
 
 
@@ -412,7 +426,7 @@ class LinkSet:
     ----------
     addresses : sequence of LinkAddress or str
         Default: the single ``udpin:0.0.0.0:14550``.
-    on_datagram, clock, tlog, own_sysid, queue_size
+    on_datagram, clock, tlog, own_sysid, queue_size, signing_key
         As :class:`UdpLink`; without ``on_datagram`` the datagrams of every
         link arrive in one queue read by :meth:`recv`.
     """
@@ -426,6 +440,7 @@ class LinkSet:
         tlog: TlogWriter | None = None,
         own_sysid: int = GCS_SYSID,
         queue_size: int = 65536,
+        signing_key: bytes | None = None,
     ) -> None:
         if not addresses:
             raise ValueError("a LinkSet needs at least one address")
@@ -433,7 +448,14 @@ class LinkSet:
         self._queue: asyncio.Queue[Datagram] = asyncio.Queue(maxsize=queue_size)
         self.dropped = 0
         self.links: tuple[Link, ...] = tuple(
-            open_link(a, on_datagram=self._deliver, clock=clock, tlog=tlog, own_sysid=own_sysid)
+            open_link(
+                a,
+                on_datagram=self._deliver,
+                clock=clock,
+                tlog=tlog,
+                own_sysid=own_sysid,
+                signing_key=signing_key,
+            )
             for a in addresses
         )
 

@@ -65,6 +65,8 @@ def test_no_token_configured_means_open(live_server: Callable[..., LiveServer]) 
         ({**MISSION, "goal_ned_m": [1.0, 2.0]}, "goal_ned_m"),
         ({**MISSION, "estimator": "kalman"}, "estimator"),
         ({**MISSION, "uplink_ms": -1}, "uplink_ms"),
+        ({**MISSION, "stale_limit_s": 0.5}, "stale_limit_s"),  # below a heartbeat period
+        ({**MISSION, "stale_limit_s": "soon"}, "stale_limit_s"),
         ({**MISSION, "surprise": 1}, "surprise"),
     ],
 )

@@ -245,23 +245,6 @@ def _param_set_all(ports: dict[int, int], name: str, value: float, *, ack: bool 
         peer.close()
 
 
-def _heartbeat_rate_all(ports: dict[int, int], hz: float) -> None:
-    """MAV_CMD_SET_MESSAGE_INTERVAL for HEARTBEAT on every vehicle (side client, acked)."""
-    peer = MavPeer(0, sysid=254)
-    try:
-        for sysid, port in ports.items():
-            for _ in range(5):
-                peer.send(peer.command_long(sysid, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
-                                            mavlink2.MAVLINK_MSG_ID_HEARTBEAT, 1e6 / hz),
-                          (LOCALHOST, port))
-                if peer.wait_for("COMMAND_ACK", 1.0, cond=lambda m: m.command == 511):
-                    break
-            else:
-                raise AssertionError(f"sysid {sysid}: SET_MESSAGE_INTERVAL not acknowledged")
-    finally:
-        peer.close()
-
-
 def _wait_steps(path: Path, n: int, timeout_s: float) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -289,7 +272,8 @@ def _fly(tmp_path: Path, udp_port: Callable[[], int], start_sim: Callable[..., S
 
 def _assert_clean_and_safe(summary: dict[str, Any], steps: Path, truth: Path) -> dict[str, Any]:
     """No collision (truth), 100 % containment, a mission end with a reason."""
-    assert summary["status"] in ("goal_reached", "infeasible_hold", "vehicle_lost"), summary
+    assert summary["status"] in ("goal_reached", "infeasible_hold", "vehicle_lost",
+                                 "vehicle_failsafe"), summary
     assert summary["reason"], summary
     metrics = evaluate(steps, [truth], 100)
     assert metrics["steps_evaluated"] > 50, metrics
@@ -305,14 +289,13 @@ def test_mission_with_30_pct_loss_both_ways_jitter_reorder_and_dups_is_safe(
     tmp_path: Path, udp_port: Callable[[], int], start_sim: Callable[..., SimProcess],
     delaygcs: Callable[..., _Proc],
 ) -> None:
-    # At 1 Hz, a 30 % lossy link loses 3 heartbeats in a row (p = 0.027 per beat) several
-    # times a mission, and both ends declare the other lost after 3 s: as on real lossy
-    # radios the vehicle gets a longer GCS-loss timeout and sends its heartbeat at 5 Hz
-    # (the GCS's 3 s staleness then needs 15 losses in a row, p = 1.4e-8).
+    # The simulator's default failsafes (GCS heartbeat lost 3 s -> HOLD) and 1 Hz
+    # heartbeats both ways: at 30 % loss 3 lost in a row (p = 0.027 per beat) may put
+    # the vehicle in its failsafe HOLD once in a mission; the GCS resumes from it, and its
+    # 10 s stale limit needs 10 lost heartbeats in a row (p = 6e-6) to give up.
     run, sim, steps, truth = _fly(tmp_path, udp_port, start_sim, delaygcs,
-                                  "--param", "FS_GCS_TIMEOUT=10", "--reorder", "--dup-pct", "10")
+                                  "--reorder", "--dup-pct", "10")
     _wait_steps(steps, 3, 40)  # the mission runs: from now on 30 % loss each way
-    _heartbeat_rate_all(sim.ports, 5.0)
     for name in ("SIM_LOSS_DN", "SIM_LOSS_UP"):
         _param_set_all(sim.ports, name, 30.0)
     run.proc.wait(timeout=60)
@@ -329,15 +312,30 @@ def test_mission_with_30_pct_loss_both_ways_jitter_reorder_and_dups_is_safe(
     lines = list(read_jsonl(steps))
     ages = np.array([ln["intruders"][0]["age_s"] for ln in lines if ln["intruders"]])
     print(json.dumps({"summary": summary, "metrics": metrics, "sim": stats,
-                      "age_p50": float(np.median(ages)), "age_max": float(ages.max())}))
+                      "age_p50": float(np.median(ages)), "age_max": float(ages.max()),
+                      "hold_steps": summary["hold_steps"], "resumes": summary["resumes"]}))
+
+
+def _cut_phases(lines: list[dict[str, Any]], t_cut: float) -> dict[str, Any]:
+    """The steps of a cut at ``t_cut``: during the gap, the first fresh one, the first resumed."""
+    after = [ln for ln in lines if ln["t_unix"] > t_cut]
+    gap = [ln for ln in after if ln["link"]["gap"]]
+    assert gap, "no link gap seen"
+    t_back = next(ln["t_unix"] for ln in after if ln["t_unix"] > gap[0]["t_unix"]
+                  and not ln["link"]["gap"])
+    resumed = [ln for ln in after if ln["t_unix"] >= t_back and ln["command"]["source"] == "mpc"]
+    return {"gap": gap, "t_gap0": gap[0]["t_unix"], "t_back": t_back,
+            "t_resumed": resumed[0]["t_unix"] if resumed else None}
 
 
 @pytest.mark.integration
 @pytest.mark.slow
-def test_mission_with_a_5_s_cut_of_both_links_ends_cleanly_and_safely(
+def test_mission_with_a_5_s_cut_of_both_links_holds_then_resumes_to_the_goal(
     tmp_path: Path, udp_port: Callable[[], int], start_sim: Callable[..., SimProcess],
     delaygcs: Callable[..., _Proc],
 ) -> None:
+    # the simulator's defaults: setpoint timeout 1 s -> HOLD, GCS heartbeat lost 3 s -> HOLD,
+    # LAND only 5 s later: a 5 s cut leaves it holding, the GCS (stale limit 10 s) resumes
     run, sim, steps, truth = _fly(tmp_path, udp_port, start_sim, delaygcs)
     _wait_steps(steps, 100, 45)  # 10 s into the mission
     t_cut = time.time()
@@ -349,6 +347,8 @@ def test_mission_with_a_5_s_cut_of_both_links_ends_cleanly_and_safely(
     sim.stop()
     stats = json.loads(next(ln for ln in sim.lines if "sim_stats" in ln))
     metrics = _assert_clean_and_safe(summary, steps, truth)
+    assert summary["status"] == "goal_reached", summary
+    assert summary["resumes"] >= 1 and 4.0 < summary["longest_silence_s"] < 10.0, summary
     # the cut took effect on both vehicles, both directions
     for v in stats["sim_stats"]:
         assert v["uplink"]["cut"] > 0 and v["downlink"]["cut"] > 100, v
@@ -359,15 +359,60 @@ def test_mission_with_a_5_s_cut_of_both_links_ends_cleanly_and_safely(
     ages = np.array([ln["intruders"][0]["age_s"] for ln in during])
     size = np.array([np.trace(np.array(ln["predicted_sets"][0]["shape_m2"])) for ln in during])
     assert np.all(np.diff(ages) > 0) and np.all(np.diff(size) > 0)
+    # ... and did not fly a plan from the stale own state: it held from the gap on
+    ph = _cut_phases(lines, t_cut)
+    assert ph["t_gap0"] < t_cut + 1.0
+    assert all(ln["command"]["source"] == "hold" for ln in ph["gap"])
+    assert all(ln["command"]["vel_ned_m_s"] == [0.0, 0.0, 0.0] for ln in ph["gap"])
     # the vehicle, without setpoints, holds: from the setpoint timeout (1 s) on it stops
     own = [r for r in read_jsonl(truth) if r["sysid"] == 1]
     t_own = np.array([r["t_unix"] for r in own])
     speed = np.linalg.norm(np.array([r["vel_ned_m_s"] for r in own]), axis=1)
     held = (t_own > t_cut + 3.0) & (t_own < t_cut + 5.0)
     assert held.sum() > 20 and float(speed[held].max()) < 0.3, float(speed[held].max())
-    # and is left holding in the air when the mission has ended
-    assert own[-1]["pos_ned_m"][2] < -thesis.ALTITUDE_M + 1.0
-    assert float(speed[-1]) < 0.3
+    # the link back, the mission resumed within a few steps and flew on to the goal
+    assert ph["t_resumed"] is not None and ph["t_resumed"] - ph["t_back"] < 2.0, ph
+    moving = (t_own > ph["t_resumed"] + 1.0) & (t_own < ph["t_resumed"] + 3.0)
+    assert float(speed[moving].max()) > 0.5
+    assert own[-1]["pos_ned_m"][2] < -thesis.ALTITUDE_M + 1.0  # left holding in the air
     print(json.dumps({"summary": summary, "metrics": metrics, "cut_stats": stats,
+                      "t_gap_from_cut_s": ph["t_gap0"] - t_cut,
+                      "t_back_from_cut_s": ph["t_back"] - t_cut,
+                      "resume_after_link_back_s": ph["t_resumed"] - ph["t_back"],
                       "ages": ages.tolist()[::5], "trace_m2": size.tolist()[::5],
                       "hold_speed_max": float(speed[held].max())}))
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_cut_longer_than_the_vehicle_failsafe_ends_the_mission_without_overriding_it(
+    tmp_path: Path, udp_port: Callable[[], int], start_sim: Callable[..., SimProcess],
+    delaygcs: Callable[..., _Proc],
+) -> None:
+    # GCS failsafe at 1.5 s, LAND 1 s later: the vehicle is landing when the 5 s cut ends
+    run, sim, steps, truth = _fly(tmp_path, udp_port, start_sim, delaygcs,
+                                  "--param", "FS_GCS_TIMEOUT=1.5", "--param", "FS_GCS_LAND_S=1")
+    _wait_steps(steps, 60, 45)
+    t_cut = time.time()
+    _param_set_all(sim.ports, "SIM_CUT_S", 5.0, ack=False)
+    run.proc.wait(timeout=60)
+    run.stop()
+    summary = json.loads(run.lines[-1])
+    time.sleep(2.0)
+    sim.stop()
+    metrics = _assert_clean_and_safe(summary, steps, truth)
+    assert summary["status"] == "vehicle_failsafe", summary
+    assert "LAND" in summary["reason"] and summary["resumes"] == 0, summary
+    lines = list(read_jsonl(steps))
+    ph = _cut_phases(lines, t_cut)
+    assert all(ln["command"]["source"] == "hold" for ln in lines if ln["t_unix"] >= ph["t_gap0"])
+    # the GCS ended the mission within a step or two of hearing the vehicle again
+    assert lines[-1]["t_unix"] - ph["t_back"] < 1.5, (lines[-1]["t_unix"], ph["t_back"])
+    # and the vehicle went on landing: no mode command or hold from the GCS stopped it
+    own = [r for r in read_jsonl(truth) if r["sysid"] == 1]
+    z_end = own[-1]["pos_ned_m"][2]
+    z_cut_end = next(r["pos_ned_m"][2] for r in own if r["t_unix"] > t_cut + 5.0)
+    assert z_end > z_cut_end + 1.0, (z_cut_end, z_end)  # lower (NED z grows downwards)
+    print(json.dumps({"summary": summary, "metrics": metrics,
+                      "t_back_from_cut_s": ph["t_back"] - t_cut, "z_cut_end": z_cut_end,
+                      "z_end": z_end}))

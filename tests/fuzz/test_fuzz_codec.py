@@ -229,3 +229,69 @@ def test_far_future_timestamp_does_not_replace_the_state() -> None:
     snap = tracker.snapshot(1, T0_UNIX + 0.2)
     assert snap.pos_ned_m is not None and snap.pos_ned_m.tolist() == [1.0, 2.0, -10.0]
     assert snap.state_age_s is not None and 0.0 <= snap.state_age_s < 1.0
+
+
+# ------------------------------------------------------------------ signing on
+SIGNED_REASONS = {"unsigned", "bad_signature", "replay", "stale_timestamp", "bad_crc"}
+
+
+def test_signed_mode_mutation_3000_datagrams_are_all_accounted_for() -> None:
+    """A codec with a key, fed right-key, wrong-key, unsigned, stale and replayed frames, mutated.
+
+    Same invariant as without signing, and: every event comes from a frame signed
+    with the key and never seen before (each such frame is one event at most).
+    """
+    from gcs.link import signing
+
+    key, other = signing.key_from_passphrase("fuzz-key"), signing.key_from_passphrase("other")
+    rng = np.random.default_rng(20261215)
+    codec = MavlinkCodec(signing_key=key, signing_clock=lambda: T0_UNIX)
+    tracker = VehicleTracker()
+    plain = FrameSource()  # unsigned senders (sysids 1, 2, 3, 0, 255)
+
+    def signer(k: bytes, sysid: int, now: float) -> mavlink2.MAVLink:
+        mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        signing.configure_outgoing(mav, k, now_unix_s=now)
+        return mav
+
+    right = {s: signer(key, s, T0_UNIX) for s in (1, 2, 3, 0, GCS_SYSID)}
+    wrong = {s: signer(other, s, T0_UNIX) for s in (1, 2, 3)}
+    stale = {s: signer(key, s, T0_UNIX - 300.0) for s in (4, 5)}
+    sent_signed: list[bytes] = []
+    n_e = n_r = 0
+    for i in range(3000):
+        t_ms = 1000 + 10 * i
+        frames = []
+        for _ in range(int(rng.integers(1, 4))):
+            r = rng.random()
+            if r < 0.1 and sent_signed:  # replay an earlier right-key frame
+                frames.append(sent_signed[int(rng.integers(len(sent_signed)))])
+                continue
+            raw = plain.frame(rng, t_ms)  # a random (maybe absurd) message, then re-packed
+            if raw[0] == 0xFE:
+                frames.append(mutate(rng, raw) if rng.random() < 0.3 else raw)  # MAVLink 1
+                continue
+            msg = mavlink2.MAVLink(None).parse_buffer(raw)
+            assert msg is not None
+            pool = right if r < 0.6 else wrong if r < 0.8 else stale if r < 0.85 else None
+            if pool is None:
+                frames.append(raw)
+                continue
+            mav = pool[list(pool)[int(rng.integers(len(pool)))]]
+            f = bytes(msg[0].pack(mav))
+            mav.seq = (mav.seq + 1) % 256
+            if pool is right:
+                sent_signed.append(f)
+            frames.append(mutate(rng, f) if rng.random() < 0.3 else f)
+        data = b"".join(frames)
+        d = _decode_checked(codec, data, T0_UNIX + 0.01 * i)
+        tracker.ingest_all(d.events)
+        n_e += len(d.events)
+        n_r += len(d.rejections)
+    stats = codec.peer_stats(PEER)
+    assert stats.datagrams == 3000
+    assert stats.frames_ok == n_e and stats.rejected_total == n_r
+    assert n_e <= len(sent_signed)
+    assert set(stats.rejected) >= SIGNED_REASONS, stats.rejected
+    assert n_e > 500
+    assert not {0, GCS_SYSID, 4, 5} & set(tracker.sysids())

@@ -1,4 +1,5 @@
-"""Issue 5 acceptance 7: the intruder goes silent mid-mission (its simulator is killed).
+"""Issue 5 acceptance 7: the intruder goes silent mid-mission (its simulator is killed);
+issue 8: the runner's stale limit and how it reads the vehicle's mode after a link loss.
 
 Its newest measurement then ages: the predicted sets grow with that age until no
 safe plan exists, and the mission ends in ``infeasible_hold`` with the reason,
@@ -15,8 +16,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs import thesis
+from gcs.link.events import encode_mode
+from gcs.runner import MissionRunner, RunnerConfig
 from gcs.steplog import read_jsonl
 from tests.conftest import LOCALHOST, SimProcess
 from tests.gcs.test_runner import _Proc
@@ -73,7 +77,13 @@ def test_silent_intruder_sets_grow_with_age_and_mission_holds(
     size = np.array([np.trace(np.array(ln["predicted_sets"][0]["shape_m2"])) for ln in after])
     # the newest measurement only ages, and the first predicted set grows with it
     assert np.all(np.diff(ages) > 0)
-    assert np.all(np.diff(size) > 0)
+    # the first set is predicted to the effect step, which also follows the measured uplink
+    # delay: between steps with the same uplink delay the set only grows
+    tau_u = np.array([ln["delays"]["uplink_steps"] for ln in after])
+    same = np.diff(tau_u) == 0
+    assert np.mean(same) >= 0.8
+    assert np.all(np.diff(size)[same] > 0)
+    assert size[-1] > 10 * size[0]
     assert ages[-1] > 1.5
     assert {ln["solver"]["status"] for ln in after[-5:]} - {"SOLVED", "ALMOST_SOLVED"}
 
@@ -87,3 +97,80 @@ def test_silent_intruder_sets_grow_with_age_and_mission_holds(
     own = [r for r in read_jsonl(truth_c) if r["sysid"] == 1]
     assert own[-1]["pos_ned_m"][2] < -thesis.ALTITUDE_M + 1.0  # still in the air
     assert float(np.linalg.norm(own[-1]["vel_ned_m_s"])) < 0.5
+
+
+# --- the stale limit and the vehicle's mode after a link loss (issue 8), sans sockets ---
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("stale_limit_s", 0.5), ("stale_limit_s", float("nan")), ("stale_limit_s", float("inf")),
+     ("stale_limit_s", -3.0), ("link_gap_s", 0.0), ("link_gap_s", float("nan")),
+     ("max_resumes", -1)],
+)  # fmt: skip
+def test_runner_config_rejects_bad_link_fault_settings(field: str, value: float) -> None:
+    with pytest.raises(ValueError, match=field):
+        RunnerConfig(**{field: value})  # type: ignore[arg-type]
+
+
+def test_runner_config_stale_limit_default_is_above_the_vehicle_failsafe() -> None:
+    cfg = RunnerConfig()
+    # the simulator lands FS_GCS_TIMEOUT + FS_GCS_LAND_S = 3 + 5 s after losing the GCS
+    assert cfg.stale_limit_s > 3.0 + 5.0 and cfg.max_resumes >= 1
+    assert RunnerConfig(stale_limit_s=1.0).stale_limit_s == 1.0
+
+
+def _heartbeat_bytes(autopilot: int, mode: str, *, armed: bool = True, seq: int = 0) -> bytes:
+    base, custom = encode_mode(autopilot, mode)
+    if armed:
+        base |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    mav.seq = seq
+    msg = mavlink2.MAVLink_heartbeat_message(
+        mavlink2.MAV_TYPE_QUADROTOR, autopilot, base, custom, mavlink2.MAV_STATE_ACTIVE, 3)
+    return bytes(msg.pack(mav))
+
+
+@pytest.mark.parametrize(
+    ("autopilot", "mode", "armed", "expected"),
+    [
+        (mavlink2.MAV_AUTOPILOT_PX4, "OFFBOARD", True, "engaged"),
+        (mavlink2.MAV_AUTOPILOT_PX4, "AUTO.LOITER", True, "hold"),  # setpoint timeout
+        (mavlink2.MAV_AUTOPILOT_PX4, "AUTO.LAND", True, "failsafe"),
+        (mavlink2.MAV_AUTOPILOT_PX4, "AUTO.RTL", True, "failsafe"),
+        (mavlink2.MAV_AUTOPILOT_PX4, "OFFBOARD", False, "failsafe"),  # disarmed
+        (mavlink2.MAV_AUTOPILOT_PX4, "POSCTL", True, "other"),  # a pilot took over
+        (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "GUIDED", True, "engaged"),
+        (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "LOITER", True, "hold"),
+        (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "BRAKE", True, "hold"),
+        (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "RTL", True, "failsafe"),
+        (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "LAND", True, "failsafe"),
+        (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "STABILIZE", True, "other"),
+    ],
+)  # fmt: skip
+def test_vehicle_state_from_the_heartbeat_mode(
+    autopilot: int, mode: str, armed: bool, expected: str
+) -> None:
+    runner = MissionRunner(RunnerConfig(), clock=lambda: 1000.0)
+    runner._autopilot = autopilot  # what setup found
+    runner._mode_set_rx_s = 990.0  # the mission mode was set 10 s ago
+    dec = runner.codec.decode_datagram(_heartbeat_bytes(autopilot, mode, armed=armed),
+                                       rx_time_s=999.5, peer=("127.0.0.1", 14555))
+    runner.tracker.ingest_all(dec.events)
+    assert runner._vehicle_state(runner.tracker.snapshot(1, 1000.0)) == expected
+
+
+def test_a_heartbeat_that_may_predate_the_mode_change_does_not_count() -> None:
+    runner = MissionRunner(RunnerConfig(), clock=lambda: 1000.0)
+    runner._autopilot = mavlink2.MAV_AUTOPILOT_PX4
+    runner._mode_set_rx_s = 999.8  # OFFBOARD acknowledged 0.2 s before this heartbeat came
+    dec = runner.codec.decode_datagram(
+        _heartbeat_bytes(mavlink2.MAV_AUTOPILOT_PX4, "AUTO.LOITER"), rx_time_s=1000.0,
+        peer=("127.0.0.1", 14555))  # fmt: skip
+    runner.tracker.ingest_all(dec.events)
+    assert runner._vehicle_state(runner.tracker.snapshot(1, 1000.0)) == "engaged"
+    # one received 0.5 s after the ACK does
+    dec = runner.codec.decode_datagram(
+        _heartbeat_bytes(mavlink2.MAV_AUTOPILOT_PX4, "AUTO.LOITER", seq=1), rx_time_s=1000.4,
+        peer=("127.0.0.1", 14555))  # fmt: skip
+    runner.tracker.ingest_all(dec.events)
+    assert runner._vehicle_state(runner.tracker.snapshot(1, 1000.5)) == "hold"
