@@ -1,7 +1,7 @@
 """``delaygcs campaign``: the Monte Carlo safety campaign of :mod:`gcs.campaign` on Dask.
 
 ``delaygcs campaign --missions N [--workers W | --scheduler tcp://HOST:8786]
-[--out DIR] [--seed S] [--steps K] [--physics-hz HZ] [--json]`` draws N random
+[--out DIR] [--seed S] [--steps K] [--physics-hz HZ] [--horizon-steps N] [--json]`` draws N random
 encounter missions (the controlled drone flown by the simulator's autopilot on
 its 6-DOF plant, in-process), runs them on a Dask ``LocalCluster`` of W worker processes (or on
 the workers of a running scheduler), prints a text progress bar and the
@@ -13,6 +13,7 @@ Dask is an optional dependency (``pip install 'delaygcs[campaign]'``).
 from __future__ import annotations
 
 import argparse
+import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -38,6 +39,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="rate of the 6-DOF plant, Hz (default 200; the live simulator runs 400)",
     )
+    parser.add_argument(
+        "--horizon-steps",
+        type=int,
+        default=None,
+        help="MPC horizon, steps (default 15 = 1.5 s, the time to stop from the speed cap)",
+    )
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON line")
 
 
@@ -57,9 +64,15 @@ def run(args: argparse.Namespace) -> int:
     from gcs import console
     from gcs.campaign import CampaignConfig, run_campaign, write_report
 
-    config = CampaignConfig(missions=args.missions, seed=args.seed, steps=args.steps)
-    if args.physics_hz is not None:
-        config = replace(config, physics_rate_hz=args.physics_hz)
+    try:
+        config = CampaignConfig(missions=args.missions, seed=args.seed, steps=args.steps)
+        if args.physics_hz is not None:
+            config = replace(config, physics_rate_hz=args.physics_hz)
+        if args.horizon_steps is not None:
+            config = replace(config, horizon_steps=args.horizon_steps)
+    except ValueError as exc:
+        console.emit(f"campaign: error: {exc}", stream=sys.stderr)
+        return 2
     last_tenth = [-1]
 
     def progress(done: int, total: int, elapsed_s: float) -> None:
