@@ -6,6 +6,7 @@ Everything here uses real sockets bound to 127.0.0.1 only.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import re
 import signal
@@ -156,6 +157,18 @@ class SimProcess:
     def output(self) -> str:
         """All stdout lines read so far (complete after :meth:`stop`)."""
         return "\n".join(self.lines)
+
+    def stop_and_endpoint_counters(self) -> dict[str, int]:
+        """Stop a ``delaygcs sim`` and return its first vehicle's endpoint counters.
+
+        They come from the ``sim_stats`` JSON line the simulator prints on exit.
+        """
+        assert self.stop() == 0
+        time.sleep(0.2)
+        for line in reversed(self.lines):
+            if line.startswith("{") and "sim_stats" in line:
+                return dict(json.loads(line)["sim_stats"][0]["endpoint"])
+        raise AssertionError("no stats line in:\n" + self.output())
 
 
 _PORT_LINE = re.compile(r"sim: sysid=(\d+) .*udp=[\d.]+:(\d+)")

@@ -132,15 +132,6 @@ def test_mavproxy_mode_arm_guided_reposition_and_params(
         mp.close()
 
 
-def _exit_counters(sim: Any) -> dict[str, int]:
-    assert sim.stop() == 0
-    time.sleep(0.2)
-    for line in reversed(sim.lines):
-        if line.startswith("{") and "sim_stats" in line:
-            return dict(json.loads(line)["sim_stats"][0]["endpoint"])
-    raise AssertionError("no stats line in:\n" + sim.output())
-
-
 SIGNING_PASSPHRASE = "interop-signing"
 
 
@@ -171,7 +162,7 @@ def test_mavproxy_with_the_passphrase_controls_a_signed_sim(
         mp.send("exit")
     finally:
         mp.close()
-    c = _exit_counters(sim)
+    c = sim.stop_and_endpoint_counters()
     assert c["sign_unsigned"] >= 1 and c["sign_ok"] >= 1 and c["rx:COMMAND_LONG"] >= 1
 
 
@@ -194,5 +185,5 @@ def test_mavproxy_signing_setup_provisions_an_unsigned_sim(
         mp.send("exit")
     finally:
         mp.close()
-    c = _exit_counters(sim)
+    c = sim.stop_and_endpoint_counters()
     assert c["setup_signing_on"] == 1 and c["sign_ok"] >= 1

@@ -57,15 +57,6 @@ def signed_sim(start_sim: Callable[..., SimProcess], mav_peer: Callable[..., Mav
     return sim, peer
 
 
-def exit_counters(sim: SimProcess) -> dict[str, int]:
-    assert sim.stop() == 0
-    time.sleep(0.2)
-    for line in reversed(sim.lines):
-        if line.startswith("{") and "sim_stats" in line:
-            return dict(json.loads(line)["sim_stats"][0]["endpoint"])
-    raise AssertionError("no stats line in:\n" + sim.output())
-
-
 def raw_frames(peer: MavPeer, duration_s: float) -> list[bytes]:
     """Every frame received during ``duration_s``, unparsed."""
     out: list[bytes] = []
@@ -105,7 +96,7 @@ def test_keyed_gcs_commands_a_signed_sim_and_gets_signed_telemetry(
     peer.send(command(peer, M.MAV_CMD_COMPONENT_ARM_DISARM, 1))
     assert ack(peer, M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_ACCEPTED
     assert peer.wait_for("HEARTBEAT", 3.0, cond=lambda m: m.base_mode & ARMED) is not None
-    c = exit_counters(sim)
+    c = sim.stop_and_endpoint_counters()
     assert c["sign_ok"] >= 1 and c.get("sign_unsigned", 0) == 0
 
 
@@ -131,7 +122,7 @@ def test_unsigned_and_wrong_key_commands_are_refused_and_counted(
     assert not [m for _t, m in got if m.get_type() == "COMMAND_ACK"]
     hbs = [m for _t, m in got if m.get_type() == "HEARTBEAT"]
     assert hbs and not any(m.base_mode & ARMED for m in hbs)
-    c = exit_counters(sim)
+    c = sim.stop_and_endpoint_counters()
     assert c[reason] == n and c.get("sign_ok", 0) == 0
     assert not any(k in c for k in ("rx:COMMAND_LONG", "rx:SET_MODE"))
 
@@ -153,7 +144,7 @@ def test_replayed_signed_command_is_refused(
     assert ack(peer, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) is None
     hbs = heartbeats(peer, 1.2)
     assert hbs and not any(m.base_mode & ARMED for m in hbs)
-    c = exit_counters(sim)
+    c = sim.stop_and_endpoint_counters()
     assert c["sign_replay"] == 6 and c["rx:COMMAND_LONG"] == 2
 
 
@@ -229,7 +220,7 @@ def test_foreign_process_on_the_same_port_cannot_command_the_vehicle(
     peer.send(command(peer, M.MAV_CMD_NAV_LAND))
     assert ack(peer, M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
     assert peer.wait_for("HEARTBEAT", 3.0, cond=lambda m: m.custom_mode == PX4_LAND)
-    c = exit_counters(sim)
+    c = sim.stop_and_endpoint_counters()
     assert c["sign_unsigned"] >= report["sent"] // 2 - 6
     assert c["sign_bad_signature"] >= report["sent"] // 2 - 6
     assert c["rx:COMMAND_LONG"] == 3  # arm, takeoff, land: all from the keyed GCS
@@ -257,7 +248,7 @@ def test_setup_signing_provisions_an_unsigned_sim(
     assert ack(peer, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) is None
     peer.send(command(peer, M.MAV_CMD_COMPONENT_ARM_DISARM, 1))
     assert ack(peer, M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_ACCEPTED
-    c = exit_counters(sim)
+    c = sim.stop_and_endpoint_counters()
     assert c["setup_signing_on"] == 1 and c["sign_unsigned"] == 1 and c["sign_ok"] >= 1
 
 
