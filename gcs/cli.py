@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("gcs.run_cli", "fly a mission over real MAVLink (avoidance or tracking)"),
     "campaign": ("gcs.campaign_cli", "Monte Carlo safety campaign of offline missions (Dask)"),
     "evaluate": ("gcs.evaluate", "join a mission's step log with the simulator's truth"),
+    "signing": ("gcs.signing_cli", "MAVLink 2 signing keys of a vehicle: setup, remove, status"),
 }
 
 
