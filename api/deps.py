@@ -1,7 +1,7 @@
 """FastAPI dependencies: settings, the service, the bearer-token guards (``Annotated`` aliases).
 
 They are ``async``: FastAPI runs a plain ``def`` dependency in its thread pool, and on
-every request such hops hand the GIL back and forth with the event loop the control
+every request such hops hand the GIL back and forth with the link thread the control
 loop runs on (issue 8, API load); these do no I/O, so they run inline.
 """
 

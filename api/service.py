@@ -9,6 +9,15 @@ tracker (:meth:`GcsService._fly`), so several missions in a row -- or at once,
 on different controlled vehicles -- share one listening socket. The API routes
 only read snapshots from here and call its coroutines; no math is done here.
 
+Started from the HTTP server, the links, tracker, heartbeat and mission runners
+live on their own thread and event loop (:class:`LinkLoop`, the *link loop*), so a
+burst of HTTP requests on uvicorn's loop cannot hold back a control step (issue 8).
+The service's coroutines run themselves on the link loop
+(:meth:`GcsService.on_link`); the routes' hot reads (``/predictions``, the event
+stream) touch only values the link loop swaps whole -- a mission's newest step
+record, the ``active`` map -- and event subscribers are fed through their own
+loop's :meth:`asyncio.loop.call_soon_threadsafe`.
+
 Per mission, every datagram in and out goes to ``<data_dir>/missions/<id>/mission.tlog``
 and every control step to ``steps.jsonl`` (:mod:`gcs.steplog`) as the runner
 writes it; the same step record feeds ``/predictions`` and the event stream.
@@ -22,10 +31,11 @@ import dataclasses
 import logging
 import math
 import os
+import threading
 import time
-from collections.abc import AsyncIterator, Callable, Mapping
+from collections.abc import AsyncIterator, Callable, Coroutine, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
@@ -42,6 +52,7 @@ from gcs.runner import MissionRunner, MissionSummary, RunnerConfig
 from gcs.steplog import StepLogWriter, jsonable
 
 logger = logging.getLogger(__name__)
+_T = TypeVar("_T")
 
 LINK_FIELDS: tuple[str, ...] = (
     "uplink_ms", "downlink_ms", "jitter_ms", "loss_up_pct", "loss_down_pct",
@@ -140,12 +151,19 @@ class _ActiveMission:
     stop_requested: bool = False
     shutdown: bool = False
     """Stopped because the service shuts down (ends ``aborted``, not ``stopped``)."""
-    subscribers: set[asyncio.Queue[dict[str, Any] | None]] = dataclasses.field(default_factory=set)
+    subscribers: dict[asyncio.Queue[dict[str, Any] | None], asyncio.AbstractEventLoop] = (
+        dataclasses.field(default_factory=dict)
+    )
+    """Event-stream queues -> the loop each belongs to (guarded by ``sub_lock``)."""
+    sub_lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)
+    ended: bool = False
+    """The end (None) went to the subscribers: a new one gets it at once (``sub_lock``)."""
     encoded: tuple[dict[str, Any], bytes] | None = None
     """(step record, its ``/predictions`` JSON): encoded once per step for every reader."""
 
     def metrics(self) -> dict[str, Any]:
-        solve = np.array(self.solve_ms) if self.solve_ms else None
+        solve_ms = list(self.solve_ms)  # a copy: read from the HTTP thread too
+        solve = np.array(solve_ms) if solve_ms else None
         return {
             "step": self.steps,
             "min_separation_m": self.min_sep_m,
@@ -154,6 +172,50 @@ class _ActiveMission:
             "infeasible_steps": self.infeasible,
             "goal_reached": False,
         }
+
+
+class LinkLoop:
+    """An asyncio event loop on its own thread: where links, tracker and runners live.
+
+    The HTTP server keeps its own loop; a coroutine or call is handed over with
+    :meth:`run` (:func:`asyncio.run_coroutine_threadsafe`), so nothing the HTTP
+    loop does can hold back a timer or datagram on this one (the GIL aside: another
+    thread may keep the interpreter for up to :func:`sys.getswitchinterval`).
+
+    Parameters
+    ----------
+    name : str
+        The thread's name.
+    """
+
+    def __init__(self, name: str = "delaygcs-link") -> None:
+        self.loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self._serve, name=name, daemon=True)
+        self._thread.start()
+
+    def _serve(self) -> None:
+        asyncio.set_event_loop(self.loop)
+        try:
+            self.loop.run_forever()
+        finally:
+            self.loop.run_until_complete(self.loop.shutdown_asyncgens())
+            self.loop.close()
+
+    async def run(self, coro: Coroutine[Any, Any, _T]) -> _T:
+        """Run ``coro`` on this loop and await its result from the caller's loop.
+
+        Cancelling the caller does not cancel ``coro`` (a mission half started or
+        a stop half sent would be worse than a late answer nobody reads).
+        """
+        fut = asyncio.wrap_future(asyncio.run_coroutine_threadsafe(coro, self.loop))
+        return await asyncio.shield(fut)
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        """Stop the loop and wait for its thread (idempotent)."""
+        if self._thread.is_alive():
+            with contextlib.suppress(RuntimeError):  # already closed
+                self.loop.call_soon_threadsafe(self.loop.stop)
+            self._thread.join(timeout_s)
 
 
 class GcsService:
@@ -165,12 +227,22 @@ class GcsService:
     store : MissionStore
     clock : callable
         Our clock, Unix s (shared with links, tracker and runners).
+    link_thread : bool
+        :meth:`start` puts links, tracker and missions on their own :class:`LinkLoop`
+        (default); False: they share the loop that calls :meth:`start`.
     """
 
     def __init__(
-        self, settings: Settings, store: MissionStore, *, clock: Callable[[], float] = time.time
+        self,
+        settings: Settings,
+        store: MissionStore,
+        *,
+        clock: Callable[[], float] = time.time,
+        link_thread: bool = True,
     ) -> None:
         self.settings = settings
+        self._link_thread = link_thread
+        self._link: LinkLoop | None = None
         self.store = store
         self.clock = clock
         self.started_unix = clock()
@@ -197,13 +269,48 @@ class GcsService:
         self._tasks: list[asyncio.Task[None]] = []
 
     # ------------------------------------------------------------ lifecycle
+    async def on_link(self, coro: Coroutine[Any, Any, _T]) -> _T:
+        """Await ``coro`` run on the link loop (here, if there is none or this is it)."""
+        link = self._link
+        if link is None or asyncio.get_running_loop() is link.loop:
+            return await coro
+        return await link.run(coro)
+
+    async def call(self, fn: Callable[..., _T], *args: Any) -> _T:
+        """``fn(*args)`` run on the link loop: reads of what only the link loop changes."""
+
+        async def _call() -> _T:
+            return fn(*args)
+
+        return await self.on_link(_call())
+
     async def start(self) -> None:
-        """Open the link and start the GCS heartbeat."""
+        """Open the link and start the GCS heartbeat (on a new link loop, see the class)."""
+        if self._link_thread and self._link is None:
+            self._link = LinkLoop()
+        try:
+            await self.on_link(self._start())
+        except BaseException:
+            self._stop_link()
+            raise
+
+    async def _start(self) -> None:
         await self.links.start()
         self._tasks.append(asyncio.create_task(self._heartbeat_loop()))
 
+    def _stop_link(self) -> None:
+        if self._link is not None:
+            self._link.stop()
+            self._link = None
+
     async def close(self) -> None:
         """Stop every mission (their vehicles left holding), then close the link."""
+        try:
+            await self.on_link(self._close())
+        finally:
+            self._stop_link()
+
+    async def _close(self) -> None:
         for run in list(self.active.values()):
             run.stop_requested = run.shutdown = True
             run.runner.stop()
@@ -338,6 +445,9 @@ class GcsService:
 
     async def connect(self, address: str) -> str:
         """Open one more link (``tcp:127.0.0.1:5760``, ``udpout:...``) and keep it."""
+        return await self.on_link(self._connect(address))
+
+    async def _connect(self, address: str) -> str:
         try:
             link = open_link(address, on_datagram=self._on_datagram, clock=self.clock,
                              tlog=self._tlog, signing_key=self.signing_key)  # fmt: skip
@@ -396,6 +506,9 @@ class GcsService:
 
     async def update_link(self, update: schemas.LinkUpdate) -> schemas.LinkPublic:
         """Store the settings, PARAM_SET them on every vehicle heard and read them back."""
+        return await self.on_link(self._update_link(update))
+
+    async def _update_link(self, update: schemas.LinkUpdate) -> schemas.LinkPublic:
         old = {s: self.effective_link(s) for s in self.tracker.sysids()}
         given = update.model_dump(include=set(LINK_FIELDS), exclude_none=True)
         self.link_config.update(given)
@@ -492,6 +605,9 @@ class GcsService:
 
     async def start_mission(self, req: schemas.MissionCreate) -> MissionRecord:
         """Check, store (``pending``) and launch a mission; 409 if its vehicle is busy/unseen."""
+        return await self.on_link(self._start_mission(req))
+
+    async def _start_mission(self, req: schemas.MissionCreate) -> MissionRecord:
         for run in self.active.values():
             if run.request.controlled_sysid == req.controlled_sysid:
                 raise ServiceError(
@@ -529,7 +645,7 @@ class GcsService:
         )  # fmt: skip
         self.store.add(rec)
         run = _ActiveMission(id=mission_id, request=req, runner=runner, log_dir=log_dir)
-        self.active[mission_id] = run
+        self.active = {**self.active, mission_id: run}  # swapped whole: HTTP reads it
         for s in req.intruder_sysids:
             self.roles.setdefault(s, "intruder")
         self.roles.setdefault(req.controlled_sysid, "controlled")
@@ -538,6 +654,9 @@ class GcsService:
 
     async def stop_mission(self, mission_id: str, wait_s: float = 10.0) -> MissionRecord:
         """Stop a flying mission and wait until it ended (vehicle holding); 409 if not flying."""
+        return await self.on_link(self._stop_mission(mission_id, wait_s))
+
+    async def _stop_mission(self, mission_id: str, wait_s: float) -> MissionRecord:
         rec = self.get(mission_id)
         run = self.active.get(mission_id)
         if run is None:
@@ -565,11 +684,7 @@ class GcsService:
             run.min_sep_m = sep if run.min_sep_m is None else min(run.min_sep_m, sep)
         if run.steps % 10 == 0:
             self.store.update(run.id, metrics=run.metrics())
-        for q in list(run.subscribers):
-            if q.full():
-                with contextlib.suppress(asyncio.QueueEmpty):
-                    q.get_nowait()  # a slow reader gets the newest snapshots
-            q.put_nowait(rec)
+        _publish(run, rec)
 
     async def _fly(self, run: _ActiveMission) -> None:
         """Fly ``run`` on the service's links (gcs.runner.MissionRunner.run minus the sockets)."""
@@ -614,12 +729,10 @@ class GcsService:
             self.store.update(
                 run.id, status=status, reason=reason, ended_unix=self.clock(), metrics=metrics
             )
-            del self.active[run.id]
             if run.latest is not None:
                 self.last_snapshot[run.id] = run.latest
-            for q in list(run.subscribers):
-                with contextlib.suppress(asyncio.QueueFull):
-                    q.put_nowait(None)
+            self.active = {k: v for k, v in self.active.items() if k != run.id}
+            _publish(run, None)
 
     async def _settle(
         self, sysid: int, *, speed_m_s: float = 0.1, still_s: float = 0.5, timeout_s: float = 8.0
@@ -701,22 +814,55 @@ class GcsService:
             yield None
             return
         q: asyncio.Queue[dict[str, Any] | None] = asyncio.Queue(maxsize=64)
-        run.subscribers.add(q)
-        try:
-            if run.latest is not None:
+        with run.sub_lock:
+            run.subscribers[q] = asyncio.get_running_loop()
+            if run.ended:
+                q.put_nowait(None)
+            elif run.latest is not None:
                 q.put_nowait(run.latest)
+        try:
             hb = self.settings.event_heartbeat_s
+            last: dict[str, Any] | None = None
             while True:
                 try:
                     item = await asyncio.wait_for(q.get(), hb)
                 except TimeoutError:
                     yield {}
                     continue
+                if item is not None and item is last:
+                    continue  # the newest step, queued above and published as we joined
+                last = item
                 yield item
                 if item is None:
                     return
         finally:
-            run.subscribers.discard(q)
+            with run.sub_lock:
+                run.subscribers.pop(q, None)
+
+
+def _publish(run: _ActiveMission, rec: dict[str, Any] | None) -> None:
+    """Hand a step record (None: the end) to every event subscriber, on its own loop.
+
+    Called on the link loop; one :meth:`~asyncio.loop.call_soon_threadsafe` per
+    subscriber loop, not per subscriber.
+    """
+    by_loop: dict[asyncio.AbstractEventLoop, list[asyncio.Queue[dict[str, Any] | None]]] = {}
+    with run.sub_lock:
+        if rec is None:
+            run.ended = True
+        for q, loop in run.subscribers.items():
+            by_loop.setdefault(loop, []).append(q)
+    for loop, queues in by_loop.items():
+        with contextlib.suppress(RuntimeError):  # that loop is closed: nobody reads
+            loop.call_soon_threadsafe(_offer, queues, rec)
+
+
+def _offer(queues: list[asyncio.Queue[dict[str, Any] | None]], rec: dict[str, Any] | None) -> None:
+    for q in queues:
+        if q.full():
+            with contextlib.suppress(asyncio.QueueEmpty):
+                q.get_nowait()  # a slow reader gets the newest snapshots (and the end)
+        q.put_nowait(rec)
 
 
 def snapshot_public(

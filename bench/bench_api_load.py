@@ -257,9 +257,14 @@ def measure(*, pollers: int, streams: int, period_s: float, idle_s: float,
             "p99_ratio": loaded["p99_ms"] / idle["p99_ms"]}
 
 
+WINDOW_S = 50.0
+"""Length of the idle and the loaded window, s: about 500 control steps each, so the
+p99 rests on five samples above it, not on the second-largest of 150."""
+
+
 def rows_api_load(pollers: int = 50, streams: int = 10) -> list[dict[str, Any]]:
     """The idle and loaded rows (for ``delaygcs bench``'s table)."""
-    res = measure(pollers=pollers, streams=streams, period_s=0.1, idle_s=10.0, load_s=15.0)
+    res = measure(pollers=pollers, streams=streams, period_s=0.1, idle_s=WINDOW_S, load_s=WINDOW_S)
     return [{"window": w, "pollers": pollers if w == "loaded" else 0,
              "streams": streams if w == "loaded" else 0, **res[w],
              **({"req_p99_ms": res["load"]["req_p99_ms"], "p99_ratio": res["p99_ratio"]}
@@ -275,8 +280,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pollers", type=int, default=50)
     ap.add_argument("--streams", type=int, default=10)
     ap.add_argument("--period-s", type=float, default=0.1)
-    ap.add_argument("--idle-s", type=float, default=10.0)
-    ap.add_argument("--load-s", type=float, default=15.0)
+    ap.add_argument("--idle-s", type=float, default=WINDOW_S)
+    ap.add_argument("--load-s", type=float, default=WINDOW_S)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     res = measure(pollers=a.pollers, streams=a.streams, period_s=a.period_s,

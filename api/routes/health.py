@@ -12,13 +12,16 @@ router = APIRouter(tags=["health"])
 
 
 @router.get("/health", dependencies=[Reader])
-def health(service: ServiceDep) -> schemas.HealthPublic:
+async def health(service: ServiceDep) -> schemas.HealthPublic:
     """Status, version, uptime and the MAVLink link the GCS listens on."""
+    listen, sysids = await service.call(
+        lambda: (service.listen_addresses(), service.tracker.sysids())
+    )  # links and tracker live on the link loop
     return schemas.HealthPublic(
         status="ok",
         version=VERSION,
         uptime_s=service.clock() - service.started_unix,
-        listen=service.listen_addresses(),
-        vehicles=len(service.tracker.sysids()),
+        listen=listen,
+        vehicles=len(sysids),
         auth=service.settings.api_token is not None,
     )

@@ -11,9 +11,9 @@ router = APIRouter(prefix="/link", tags=["link"])
 
 
 @router.get("", dependencies=[Reader])
-def get_link(service: ServiceDep) -> schemas.LinkPublic:
+async def get_link(service: ServiceDep) -> schemas.LinkPublic:
     """Configured delays, per-sysid values, what each vehicle took last, planner bounds."""
-    return service.link_public()
+    return await service.call(service.link_public)  # settings change on the link loop
 
 
 @router.put("", dependencies=[Writer])

@@ -54,7 +54,8 @@ async def stop_mission(mission_id: str, service: ServiceDep) -> schemas.MissionP
             response_model=schemas.PredictionsPublic)
 async def predictions(mission_id: str, service: ServiceDep) -> Response:
     """The newest step: predicted intruder ellipsoids per horizon step, half-spaces, plan."""
-    # encoded once per control step (GcsService.predictions_json); async: no thread hop
+    # encoded once per control step (GcsService.predictions_json), on this loop, not the
+    # link loop; async: no thread-pool hop
     return Response(service.predictions_json(mission_id), media_type="application/json")
 
 

@@ -11,10 +11,10 @@ router = APIRouter(prefix="/vehicles", tags=["vehicles"])
 
 
 @router.get("", dependencies=[Reader])
-def list_vehicles(service: ServiceDep) -> list[schemas.VehiclePublic]:
+async def list_vehicles(service: ServiceDep) -> list[schemas.VehiclePublic]:
     """Every system seen: role, autopilot, mode, armed, position with its age, delays, loss,
     MAVLink signing (with a key, systems that cannot sign are never seen: only rejected)."""
-    return service.vehicles()
+    return await service.call(service.vehicles)  # the tracker lives on the link loop
 
 
 @router.post(
@@ -33,5 +33,5 @@ async def connect_vehicle(
     if body.address is not None:
         connected = await service.connect(body.address)
     if body.sysid is not None and body.role is not None:
-        service.roles[body.sysid] = body.role
+        await service.call(service.roles.__setitem__, body.sysid, body.role)
     return schemas.VehicleConnectPublic(connected=connected, sysid=body.sysid, role=body.role)
