@@ -616,11 +616,13 @@ class LinearMPC:
         self._a_data = a_mat.data.copy()
         self._b = np.concatenate([np.zeros(n_eq), *b_box, np.zeros(n_h * k)])
         self._step_times = (steps + 1) * self.config.dt_s
-        # entries of b that change per step (A x_0, half-space offsets): partial updates
+        # entries of b that change per step (A x_0, half-space offsets; the state-box rows
+        # only while the braking envelope widens them): partial updates
         # ((index, value) pairs) are ~5x cheaper than full copies
-        self._b_upd_idx = np.concatenate(
-            [np.arange(nx), self._xbox_rows.ravel(), np.arange(self._hs_row0, self.n_con)]
-        )
+        self._b_upd_idx = np.concatenate([np.arange(nx), np.arange(self._hs_row0, self.n_con)])
+        self._b_upd_box = np.concatenate([self._b_upd_idx, self._xbox_rows.ravel()])
+        self._b_upd = self._b_upd_idx
+        self._box_widened = False
         self._a_upd_idx = self._hs_idx.ravel().astype(np.int64)
         self._q = np.zeros(self.n_var)
         self._b[self._hs_row0 :] = -self._inactive_offsets(np.zeros(nx)).ravel()
@@ -688,7 +690,7 @@ class LinearMPC:
         self._solver.update(
             q=self._q,
             A=(self._a_upd_idx, self._a_data[self._a_upd_idx]),
-            b=(self._b_upd_idx, self._b[self._b_upd_idx]),
+            b=(self._b_upd, self._b[self._b_upd]),
         )
         sol = self._solver.solve()
         n_h, nx = self.config.horizon_steps, self.nx
@@ -751,7 +753,11 @@ class LinearMPC:
         # (MPCConfig.box_envelope): max(bound, x_0 - r max(0, j - l)) where x_0 is outside
         xb = x0[self._boxed]
         hi, lo = self._box_hi, self._box_lo
-        if np.any(xb > hi[0]) or np.any(-xb > lo[0]):  # only outside the box
+        widen = bool(np.any(xb > hi[0]) or np.any(-xb > lo[0]))  # only outside the box
+        # the solver's copy of the box rows changes only when they are or were widened
+        self._b_upd = self._b_upd_box if (widen or self._box_widened) else self._b_upd_idx
+        self._box_widened = widen
+        if widen:
             dec = self._box_decay  # (N, nb)
             self._b[self._xbox_rows] = np.concatenate(
                 [
@@ -761,7 +767,7 @@ class LinearMPC:
                 axis=1,
             )
         else:
-            self._b[self._xbox_rows] = self._box_plain
+            self._b[self._xbox_rows] = self._box_plain  # (the solver has these already)
         self._b[self._hs_row0 :] = -offsets.ravel()
         self._a_data[self._hs_idx] = -normals
         q, sigma = self._q, self.config.cost_scale

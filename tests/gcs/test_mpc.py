@@ -472,7 +472,12 @@ def test_state_box_violated_at_x0_is_widened_to_the_braking_envelope(model: str)
         assert speed_n[0] == pytest.approx(x0[3] - cfg.max_acc_m_s2 * cfg.dt_s, abs=1e-5)
     # inside the box nothing changes: the rows are the plain box again
     x_in = np.zeros(nx)
-    x_in[3] = 1.0
-    ctrl.solve(x_in, ctrl.state_reference(np.array([30.0, 0.0, 0.0])))
+    x_in[3] = 2.9
+    ref = ctrl.state_reference(np.array([30.0, 0.0, 0.0]))
+    again = ctrl.solve(x_in, ref)
     rows = ctrl._xbox_rows
     np.testing.assert_allclose(ctrl._b[rows[:, : rows.shape[1] // 2]][:, 0], cfg.max_speed_m_s)
+    # ... in the solver too: the same as a controller that never widened them
+    fresh = AvoidanceMPC(cfg).solve(x_in, ref)
+    np.testing.assert_allclose(again.plan_states, fresh.plan_states, atol=1e-6)
+    assert np.max(again.plan_states[1:, 3]) <= cfg.max_speed_m_s + 1e-6
