@@ -50,8 +50,12 @@ async def stop_mission(mission_id: str, service: ServiceDep) -> schemas.MissionP
     return service.public(await service.stop_mission(mission_id))
 
 
-@router.get("/{mission_id}/predictions", dependencies=[Reader], responses=_404,
-            response_model=schemas.PredictionsPublic)
+@router.get(
+    "/{mission_id}/predictions",
+    dependencies=[Reader],
+    responses=_404,
+    response_model=schemas.PredictionsPublic,
+)
 async def predictions(mission_id: str, service: ServiceDep) -> Response:
     """The newest step: predicted intruder ellipsoids per horizon step, half-spaces, plan."""
     # encoded once per control step (GcsService.predictions_json), on this loop, not the
