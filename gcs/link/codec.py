@@ -530,6 +530,15 @@ def _frame_header(frame: bytes | bytearray) -> tuple[int, int, int, int]:
     return frame[3], frame[4], frame[2], frame[5]
 
 
+def _crc_ok(frame: bytes | bytearray, crc_extra: int) -> bool:
+    """Whether a complete frame's CRC (with the message's CRC_EXTRA) checks out."""
+    sig = _SIGNATURE_LEN if frame[0] == _MAGIC_V2 and frame[2] & _IFLAG_SIGNED else 0
+    end = len(frame) - 2 - sig
+    return end >= 1 and _crc16(memoryview(frame)[1:end], crc_extra) == (
+        frame[end] | (frame[end + 1] << 8)
+    )
+
+
 def verified_sysids(
     data: bytes | bytearray,
     *,
@@ -557,22 +566,11 @@ def verified_sysids(
         cls = mavlink2.mavlink_map.get(msgid)
         if cls is None or sysid == 0 or sysid == own_sysid:
             continue
-        sig = _SIGNATURE_LEN if frame[0] == _MAGIC_V2 and frame[2] & _IFLAG_SIGNED else 0
-        end = len(frame) - 2 - sig
-        if _crc16(frame[1:end], cls.crc_extra) != frame[end] | (frame[end + 1] << 8):
+        if not _crc_ok(frame, cls.crc_extra):
             continue
         if verifier is None or verifier.check(frame, now_unix_s) == "ok":
             out.add(sysid)
     return out
-
-
-def _crc_ok(frame: bytes, crc_extra: int) -> bool:
-    """Whether a complete frame's CRC (with the message's CRC_EXTRA) checks out."""
-    sig = _SIGNATURE_LEN if frame[0] == _MAGIC_V2 and frame[2] & _IFLAG_SIGNED else 0
-    end = len(frame) - 2 - sig
-    return end >= 1 and _crc16(memoryview(frame)[1:end], crc_extra) == (
-        frame[end] | (frame[end + 1] << 8)
-    )
 
 
 # --------------------------------------------------------------------------- codec
