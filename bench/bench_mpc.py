@@ -13,10 +13,11 @@ is recorded once, then the SAME sequence is solved by
   (:meth:`gcs.mpc.LinearMPC.qp_data`), warm-started, updating q, l, u and the
   half-space values of A each step;
 
-and each first input is compared with a tight reference (Clarabel, tolerances
-1e-8). Times are wall-clock per step (update + solve); ``cpu_median_ms`` is the
-same step's thread CPU time (the machine is shared: wall-clock p99 includes
-preemption by other processes, CPU time does not). ``ms_per_iter`` is the median
+and each first input is compared with a tight reference (:data:`TIGHT`: Clarabel,
+absolute tolerances 1e-8, relative gap 1e-10, sparse form). Times are wall-clock
+per step (update + solve); ``cpu_median_ms`` is the same step's thread CPU time
+(the machine is shared: wall-clock p99 includes preemption by other processes, CPU
+time does not). ``ms_per_iter`` is the median
 of wall time / iterations. A second table splits Clarabel's cost into a fixed
 part and a marginal cost per interior-point iteration (one KKT factorisation and
 its solves), measured by solving the same instances with 2 and 6 iterations.
@@ -38,6 +39,17 @@ from gcs.mpc import AvoidanceMPC, MPCConfig
 from gcs.safety import HalfSpaces, halfspaces
 
 Instance = tuple[np.ndarray, np.ndarray, HalfSpaces]
+
+TIGHT: dict[str, Any] = {
+    "tol_gap_abs": 1e-8,
+    "tol_feas": 1e-8,
+    "tol_gap_rel": 1e-10,
+    "condense_block_steps": 1,
+}
+"""The reference solve: absolute gap and feasibility 1e-8, in the sparse form (M = 1,
+every state a variable). Its relative gap is 1e-10: with far goals the relative-gap
+criterion decides when Clarabel stops, and at 1e-8 the first thrust was still 4e-4 N
+from a 1e-10 solve of the same sequence."""
 
 TARGETS = {"median_ms": 0.5, "p99_ms": 1.5, "speedup_vs_cvxpy": 7.0, "max_du0": 1e-3}
 """Targets for the persistent solver on the 12-state model, N = 20."""
@@ -243,9 +255,7 @@ def rows_for(
     appended to it.
     """
     seq = record_sequence(cfg, steps)
-    tight = replace(
-        cfg, tol_gap_abs=1e-8, tol_gap_rel=1e-8, tol_feas=1e-8, max_iter=200, time_limit_s=10.0
-    )
+    tight = replace(cfg, max_iter=200, time_limit_s=10.0, **TIGHT)
     u0_ref = _run_clarabel(tight, seq)[3]
     rows = []
     for name, runner in (

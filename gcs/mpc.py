@@ -19,23 +19,30 @@ with :math:`p_j` the position block of :math:`x_j` and the half-spaces of
 for :math:`(A, B, Q, R)`, the infinite-horizon cost-to-go of the unconstrained
 LQR (Rawlings, Mayne & Diehl 2017, §2.5); the thesis leaves :math:`Q_N` open.
 
-Form. The variables are not condensed, and ordered stage by stage:
-:math:`z = [u_0, x_1, u_1, x_2, \dots, u_{N-1}, x_N]`. :math:`x_0` is data, not a
-variable: it enters only the right-hand side of the first dynamics row,
-:math:`x_1 - B u_0 = A \hat x_0`, so a new initial state changes ``nx`` entries
-of :math:`b`. Clarabel solves :math:`\min \tfrac12 z^\top P z + q^\top z` s.t.
-:math:`A z + s = b`, :math:`s \in \mathcal K`; we pass :math:`P =
-\operatorname{blkdiag}(R, Q, R, Q, \dots, R, Q_N)` and :math:`q = -P z^r`, both
-times :attr:`MPCConfig.cost_scale`, i.e. a multiple of (3.9) minus a constant
-(the :math:`x_0` term is constant) -- the same minimiser. Cones: one zero cone
-for the dynamics, one non-negative cone for the boxes (two rows per *bounded*
-quantity: inputs, speed, tilt, body rates; position and yaw are free and have
-no rows at all) and the :math:`N K` half-space rows :math:`-a^\top p_j + s =
--b`. For the 12-state model at N = 20 that is 320 variables and 740 rows (332
-and 912 with :math:`x_0` as a variable and never-active position/yaw boxes).
-Clarabel's time per iteration grows linearly with N (about 4.6 us per stage and
-iteration here, 0.09 ms at N = 20), so fewer rows is the main lever besides
-fewer iterations.
+Form: partial condensing (Axehill 2015, "Controlling the level of sparsity in MPC",
+Systems & Control Letters 76; Frison et al. 2016). The horizon is cut into blocks of
+:attr:`MPCConfig.condense_block_steps` = M steps. Inside a block the dynamics (3.5) are
+substituted, so each state is an affine expression :math:`x_j = E_j z + F_j \hat x_0`;
+the states at the block boundaries stay variables, and their dynamics become equality
+rows. The variables are, for M = 4,
+:math:`z = [u_0..u_3, x_4, u_4..u_7, x_8, \dots, u_{N-1}]`; M = 1 is the sparse form
+(every state a variable), M >= N full condensing (inputs only). :math:`x_0` is data, never
+a variable: it enters the right-hand sides (:math:`F_j \hat x_0`) and :math:`q`. Clarabel
+solves :math:`\min \tfrac12 z^\top P z + q^\top z` s.t. :math:`A z + s = b`,
+:math:`s \in \mathcal K`, with :math:`P = \sigma(\sum_j E_j^\top Q_j E_j + \sum_i
+G_i^\top R G_i)` and :math:`q = \sigma(\sum_j E_j^\top Q_j (F_j \hat x_0 - x^r_j) - \sum_i
+G_i^\top R u^r_i)` (:math:`G_i` picks :math:`u_i` from z, :math:`\sigma` =
+:attr:`MPCConfig.cost_scale`): (3.9) times :math:`\sigma` minus a constant, the same
+minimiser. Cones: one zero cone for the boundary dynamics, one non-negative cone for the
+boxes (two rows per *bounded* quantity: inputs, speed, tilt, body rates; position and yaw
+are free and have no rows at all; input rows implied by the rate boxes are left out, see
+``LinearMPC._implied_inputs``) and the :math:`N K` half-space rows
+:math:`-a^\top E^p_j z + s = -b + a^\top F^p_j \hat x_0`. With the hover model the
+axes decouple (x: north, pitch, pitch rate, pitch torque; y; z: down, thrust; yaw), so a
+block's expressions stay sparse: for the 12-state model at N = 20 that is 128 variables
+and 472 rows, against 320 and 740 in the sparse form. Clarabel's time per iteration
+grows with the size of its KKT system (about 0.08 us per row and variable here), so
+fewer rows and variables is the main lever besides fewer iterations.
 
 Persistence. The solver is built once, with the full sparsity pattern, in
 the constructor (``presolve_enable = False``, ``input_sparse_dropzeros =
@@ -220,25 +227,33 @@ class MPCConfig:
     """Airframe of the controlled quadrotor."""
     cost_scale: float = 0.3
     """Factor sigma on the whole cost passed to Clarabel (P -> sigma P, q -> sigma q: the
-    same minimiser). Clarabel equilibrates once, on the construction data (q = 0), so
-    the far-goal steps (|q| ~ 1e2) are scaled worse than the rest. Measured on the
-    benchmark sequences (bench/bench_mpc.py; mean / 99th-percentile iterations):
-    quadrotor12 N = 20 sigma = 1: 9.3 / 20, sigma = 0.3: 8.5 / 14 (first-input error
-    against a tight solve 6e-4 both); N = 10: 8.8 / 16 -> 8.1 / 11; double integrator:
-    8.1 / 11 -> 7.5 / 9. sigma = 0.1 had the best N = 20 tail (12) but a first-input
-    error above 1e-3 at N = 10."""
-    tol_gap_abs: float = 1e-7
-    """Clarabel absolute duality-gap tolerance. The cost is flat in the torques (N m,
-    inertia 5e-3 kg m^2): at 1e-6 the first torque was off by 1.5e-4 N m against a
-    1e-9 reference, at 1e-7 by 5e-5 (tests/gcs/test_mpc.py), for +0.5 iterations."""
-    tol_gap_rel: float = 1e-7
-    """Clarabel relative duality-gap tolerance."""
-    tol_feas: float = 1e-7
+    same minimiser). Without equilibration it sets the balance between the cost and the
+    constraint rows the interior-point method sees. Interior-point iterations on the
+    benchmark sequences (bench/bench_mpc.py, 500 steps, the other defaults; mean / 99th
+    percentile), sigma = 0.3 against 0.1: quadrotor12 N = 20: 9.2 / 14 against 9.6 / 12;
+    N = 10: 8.9 / 12 against 9.3 / 11; N = 30: 9.5 / 16 against 9.8 / 13."""
+    tol_gap_abs: float = 3e-7
+    """Clarabel absolute duality-gap tolerance (on the sigma-scaled cost)."""
+    tol_gap_rel: float = 2e-9
+    """Clarabel relative duality-gap tolerance. With a far goal the cost is large and flat
+    in the thrust, so this criterion decides when a solve stops. Largest first-input error
+    against the benchmark's reference (bench/bench_mpc.py ``TIGHT``; quadrotor12, N = 20,
+    500 steps) and mean iterations: 2e-8: 2.4e-3 N (8.6), 5e-9: 4.5e-4 (9.0), 2e-9: 4.5e-4
+    (9.2), 1e-9: 4e-6 (9.3); at N = 10 and 30, 2e-9 gives 1e-5 and 4e-5."""
+    tol_feas: float = 3e-7
     """Clarabel primal/dual feasibility tolerance."""
     tol_infeas: float = 1e-8
     """Clarabel infeasibility-certificate tolerances (abs and rel)."""
-    equilibrate_enable: bool = True
-    """Clarabel Ruiz equilibration (computed once, on the construction data)."""
+    equilibrate_enable: bool = False
+    """Clarabel Ruiz equilibration (computed once, on the construction data). Off: on the
+    benchmark sequences it cost 3 more iterations (quadrotor12 N = 20: median 11 against
+    8 at tolerance 1e-7, mean 10.9 against 8.2) for the same first-input error."""
+    condense_block_steps: int = 4
+    """Block length M of the partial condensing (module docstring, "Form"): the states
+    inside a block of M steps are eliminated, those at block boundaries stay variables.
+    M = 1 is the sparse form, M >= N full condensing. Measured on the benchmark sequence
+    (bench/bench_mpc.py, quadrotor12, N = 20, same tolerances and iterations): M = 1
+    1.06 ms median, 2: 0.71, 4: 0.66, 5: 0.68, 10: 0.90, 20: 1.37."""
     iterative_refinement: bool = False
     """Clarabel iterative refinement of the KKT solves: off by default; it doubled the
     solve time on this problem without changing the first input by more than 1e-6."""
@@ -264,6 +279,11 @@ class MPCConfig:
             raise ValueError(f"MPCConfig.n_intruders must be an int >= 0, got {self.n_intruders!r}")
         if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
             raise ValueError(f"MPCConfig.max_iter must be an int >= 1, got {self.max_iter!r}")
+        if not (isinstance(self.condense_block_steps, int) and self.condense_block_steps >= 1):
+            raise ValueError(
+                "MPCConfig.condense_block_steps must be an int >= 1, "
+                f"got {self.condense_block_steps!r}"
+            )
         for name in (
             "dt_s",
             "max_speed_m_s",
@@ -505,131 +525,244 @@ class LinearMPC:
         )
         p_are = 0.5 * (p_are + p_are.T)
         self.Q_N = np.diag(cfg.terminal_weights) if cfg.terminal_weights is not None else p_are
+        # Q_N in the QP: the DARE of decoupled axis chains is block-diagonal; its
+        # cross-chain entries are rounding (< 1e-14 of the largest) and would only add
+        # structural non-zeros, so entries below 1e-12 of the largest are zero
+        q_n = self.Q_N.copy()
+        q_n[np.abs(q_n) < 1e-12 * np.abs(q_n).max()] = 0.0
+        self._q_n_sparse = q_n
         s_mat = self.R + self.B.T @ p_are @ self.B
         self._lqr_gain = scipy.linalg.solve(s_mat, self.B.T @ p_are @ self.A, assume_a="pos")
         self.x_lo, self.x_hi, self.u_lo, self.u_hi = cfg.bounds()
 
-        nx, nu = self.nx, self.nu
-        self.n_var = n_h * (nx + nu)
         self._build_problem(n_h, k)
         self.solver_constructions = 0
         self._solver = self._make_solver()
 
     # ----------------------------------------------------------------- construction
     def _build_problem(self, n_h: int, k: int) -> None:
+        r"""The partially condensed QP (module docstring, "Form"), built once.
+
+        Every state is an affine expression of the variables z and of x_0,
+        :math:`x_j = E_j z + F_j x_0` (:math:`E_0 = 0, F_0 = I`): inside a block
+        :math:`x_{j+1} = A x_j + B u_j` is substituted (Eq. 3.5), at a block boundary
+        the state is a variable and the substituted expression becomes equality rows.
+        """
+        cfg = self.config
         nx, nu = self.nx, self.nu
-        stage = nx + nu
-        # z = [u_0, x_1, u_1, x_2, ..., u_{N-1}, x_N]: stage-interleaved (A and the KKT
-        # matrix block-banded; with Clarabel's own fill-reducing ordering it measured the
-        # same as the blocked order [x..., u...]); x_0 is data, substituted into the first
-        # dynamics row, which removes nx variables and nx equality rows
+        block = min(cfg.condense_block_steps, n_h)
         steps = np.arange(n_h)
-        self._u_cols = steps[:, None] * stage + np.arange(nu)[None, :]  # u_i, i = 0..N-1
-        self._x_cols = self._u_cols[:, -1:] + 1 + np.arange(nx)[None, :]  # x_{i+1}
-        self._u_off = 0
-        # P = blkdiag(R, Q, R, Q, ..., R, Q_N) in z's order, upper triangle (Eq. 3.9 x 1/2;
-        # the x_0 term is a constant and drops out)
-        p_rows: list[np.ndarray] = []
-        p_cols: list[np.ndarray] = []
-        p_vals: list[np.ndarray] = []
-        for i in range(n_h):
-            q_i = self.Q if i < n_h - 1 else self.Q_N
-            for idx, w in ((self._u_cols[i], self.R), (self._x_cols[i], q_i)):
-                rr, cc = np.nonzero(np.triu(w))
-                p_rows.append(idx[rr])
-                p_cols.append(idx[cc])
-                p_vals.append(w[rr, cc])
-        self._P = sp.csc_matrix(
-            (
-                self.config.cost_scale * np.concatenate(p_vals),
-                (np.concatenate(p_rows), np.concatenate(p_cols)),
-            ),
-            shape=(self.n_var, self.n_var),
-        )
+        boundaries = [j for j in range(block, n_h, block)]  # states x_j kept as variables
+        # z = [u_0 .. u_{M-1}, x_M, u_M .. u_{2M-1}, x_{2M}, ..., u_{N-1}]
+        u_cols = np.empty((n_h, nu), dtype=np.int64)
+        x_var_cols: dict[int, np.ndarray] = {}
+        col = 0
+        for t in range(n_h):
+            u_cols[t] = col + np.arange(nu)
+            col += nu
+            if t + 1 in boundaries:
+                x_var_cols[t + 1] = col + np.arange(nx)
+                col += nx
+        n_var = col
+        self.n_var = n_var
+        self._u_cols = u_cols
+        self._block_steps = block
+        # affine state expressions, and the boundary equalities they turn into
+        e_mat = np.zeros((n_h + 1, nx, n_var))
+        f_mat = np.zeros((n_h + 1, nx, nx))
+        f_mat[0] = np.eye(nx)
+        eq_a: list[np.ndarray] = []
+        eq_w: list[np.ndarray] = []
+        for t in range(n_h):
+            e_next = self.A @ e_mat[t]
+            e_next[:, u_cols[t]] += self.B
+            f_next = self.A @ f_mat[t]
+            if t + 1 in x_var_cols:
+                sel = np.zeros((nx, n_var))
+                sel[np.arange(nx), x_var_cols[t + 1]] = 1.0
+                eq_a.append(sel - e_next)  # x_j - (A x_{j-1} + B u_{j-1}) = (A^.. x_0 part)
+                eq_w.append(f_next)
+                e_next, f_next = sel, np.zeros((nx, nx))
+            e_mat[t + 1], f_mat[t + 1] = e_next, f_next
+        self._e_all = e_mat.reshape((n_h + 1) * nx, n_var)
+        self._f_all = f_mat.reshape((n_h + 1) * nx, nx)
 
-        rows: list[np.ndarray] = []
-        cols: list[np.ndarray] = []
-        vals: list[np.ndarray] = []
+        # cost (Eq. 3.9 x 1/2, times sigma): P = sum_j E_j' Q_j E_j + sum_i G_i' R G_i;
+        # q = H_x x_0 - H_r vec(x^r_1..x^r_N) - [R u^r_i at u_i's columns]
+        sigma = cfg.cost_scale
+        p_dense = np.zeros((n_var, n_var))
+        h_x = np.zeros((n_var, nx))
+        h_r = np.zeros((n_var, n_h * nx))
+        for j in range(1, n_h + 1):
+            q_j = self.Q if j < n_h else self._q_n_sparse
+            eq_j = e_mat[j].T @ q_j
+            p_dense += eq_j @ e_mat[j]
+            h_x += eq_j @ f_mat[j]
+            h_r[:, (j - 1) * nx : j * nx] = eq_j
+        for t in range(n_h):
+            p_dense[np.ix_(u_cols[t], u_cols[t])] += self.R
+        p_dense = sigma * np.triu(p_dense)
+        # exact zeros stay zeros (A, B, Q, R and the cleaned Q_N are chain-block-diagonal);
+        # rounding residue below 1e-14 of the largest entry is dropped with them
+        p_dense[np.abs(p_dense) <= 1e-14 * np.abs(p_dense).max()] = 0.0
+        self._P = sp.csc_matrix(p_dense)
+        self._q_x = sigma * h_x
+        self._q_r = sigma * h_r
 
-        def add_block(r0: int, col_idx: np.ndarray, block: np.ndarray) -> None:
-            rr, cc = np.nonzero(block)
-            rows.append(rr + r0)
-            cols.append(col_idx[cc])
-            vals.append(block[rr, cc])
-
-        # zero cone (Eq. 3.5): x_1 - B u_0 = A x0;  x_{i+1} - A x_i - B u_i = 0 (i = 1..N-1)
-        for i in range(n_h):
-            r0 = i * nx
-            add_block(r0, self._x_cols[i], np.eye(nx))
-            add_block(r0, self._u_cols[i], -self.B)
-            if i > 0:
-                add_block(r0, self._x_cols[i - 1], -self.A)
-        n_eq = n_h * nx
-        # non-negative cone (Eq. 3.6): x_i <= hi, -x_i <= -lo (i = 1..N) for the bounded
-        # states only (speed, tilt, rates); position and yaw are free and need no rows;
-        # u_i <= hi, -u_i <= -lo (i = 0..N-1)
+        # constraint rows: dense row blocks over z, constant part of b, x_0 part of b
+        a_blocks: list[np.ndarray] = []
+        b_const: list[np.ndarray] = []
+        b_x0: list[np.ndarray] = []
+        for a_eq, w_eq in zip(eq_a, eq_w, strict=True):  # zero cone: A_eq z = W x_0
+            a_blocks.append(a_eq)
+            b_const.append(np.zeros(nx))
+            b_x0.append(w_eq)
+        n_eq = nx * len(eq_a)
+        # inputs (Eq. 3.6): u_i <= hi, -u_i <= -lo; rows implied by a bounded state
+        # that integrates the input alone are left out (see _implied_inputs)
+        implied = self._implied_inputs()
+        self.implied_input_rows = implied
+        for t in range(n_h):
+            keep = np.arange(nu) if t == 0 else np.setdiff1d(np.arange(nu), implied)
+            g = np.zeros((keep.size, n_var))
+            g[np.arange(keep.size), u_cols[t][keep]] = 1.0
+            a_blocks += [g, -g]
+            b_const += [self.u_hi[keep], -self.u_lo[keep]]
+            b_x0 += [np.zeros((keep.size, nx))] * 2
+        # states: x_j <= hi, -x_j <= -lo (j = 1..N) for the bounded states only (speed,
+        # tilt, rates); position and yaw are free and need no rows
         boxed = np.flatnonzero(self.x_hi > self.x_lo)
-        x_sel = np.eye(nx)[boxed]
-        r = n_eq
-        b_box: list[np.ndarray] = []
+        r = sum(blk.shape[0] for blk in a_blocks)
         xbox_rows: list[np.ndarray] = []
-        for i in range(n_h):
-            add_block(r, self._u_cols[i], np.eye(nu))
-            add_block(r + nu, self._u_cols[i], -np.eye(nu))
-            add_block(r + 2 * nu, self._x_cols[i], x_sel)
-            add_block(r + 2 * nu + boxed.size, self._x_cols[i], -x_sel)
-            b_box += [self.u_hi, -self.u_lo, self.x_hi[boxed], -self.x_lo[boxed]]
-            xbox_rows.append(r + 2 * nu + np.arange(2 * boxed.size))
-            r += 2 * (nu + boxed.size)
+        for j in range(1, n_h + 1):
+            e_b, f_b = e_mat[j][boxed], f_mat[j][boxed]
+            a_blocks += [e_b, -e_b]
+            b_const += [self.x_hi[boxed], -self.x_lo[boxed]]
+            b_x0 += [-f_b, f_b]
+            xbox_rows.append(r + np.arange(2 * boxed.size))
+            r += 2 * boxed.size
         # state-box rows (N, 2 nb): [x_hi rows, -x_lo rows] of step j = 1..N, whose
-        # right-hand sides _stage widens to the braking envelope when x_0 needs it
+        # bounds _stage widens to the braking envelope when x_0 needs it
         self._boxed = boxed
         self._xbox_rows = np.array(xbox_rows, dtype=np.int64).reshape(n_h, 2 * boxed.size)
-        rate, lag = self.config.box_envelope(boxed)
+        rate, lag = cfg.box_envelope(boxed)
         self._box_decay = rate[None, :] * np.maximum((steps + 1)[:, None] - lag[None, :], 0.0)
         self._box_hi = np.tile(self.x_hi[boxed], (n_h, 1))
         self._box_lo = np.tile(-self.x_lo[boxed], (n_h, 1))
         self._box_plain = np.concatenate([self._box_hi, self._box_lo], axis=1)
-        # half-space rows -a^T p_j <= -b (j = 1..N), structural placeholders (non-zero)
+        sel = np.eye(nx)[boxed]
+        self._box_sel = np.vstack([sel, -sel])  # [x_b; -x_b] <= [hi; -lo] at step 1
+        self._box_first = self._box_plain[0]
+        # half-spaces -a' p_j <= -b + a' F_j^p x_0 (j = 1..N, K per step): coefficients
+        # -a' E_j^p on every column E_j^p touches (structural, also where a has a zero)
         self._hs_row0 = r
-        hs_rows = r + np.arange(n_h * k).reshape(n_h, k, 1) + np.zeros((1, 1, 3), dtype=np.int64)
-        hs_cols = np.broadcast_to(self._x_cols[:, None, POS], (n_h, k, 3))
-        rows.append(hs_rows.ravel())
-        cols.append(hs_cols.ravel())
-        vals.append(np.tile(-_INACTIVE_NORMAL, n_h * k))
-        self.n_con = r + n_h * k
-        a_mat = sp.csc_matrix(
-            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-            shape=(self.n_con, self.n_var),
-        )
-        a_mat.sum_duplicates()
+        hs_pattern = [
+            np.flatnonzero(np.any(e_mat[j][POS] != 0.0, axis=0)) for j in range(1, n_h + 1)
+        ]
+        a_dense = np.vstack([*a_blocks, np.zeros((n_h * k, n_var))])
+        self.n_con = a_dense.shape[0]
+        mask = a_dense != 0.0
+        for j in range(n_h):
+            for kk in range(k):
+                mask[r + j * k + kk, hs_pattern[j]] = True
+        rows, cols = np.nonzero(mask)
+        a_mat = sp.csc_matrix((a_dense[rows, cols], (rows, cols)), shape=a_dense.shape)
         a_mat.sort_indices()
+        # CSC positions of the half-space coefficients, with (step, slot) and E_j^p column
+        hs_idx: list[int] = []
+        hs_step: list[int] = []
+        hs_slot: list[int] = []
+        hs_e: list[np.ndarray] = []
+        for j in range(n_h):
+            for kk in range(k):
+                row = r + j * k + kk
+                for c in hs_pattern[j]:
+                    start, stop = a_mat.indptr[c], a_mat.indptr[c + 1]
+                    pos = start + int(np.searchsorted(a_mat.indices[start:stop], row))
+                    if pos >= stop or a_mat.indices[pos] != row:
+                        raise RuntimeError("half-space coefficient not found in the CSC pattern")
+                    hs_idx.append(pos)
+                    hs_step.append(j)
+                    hs_slot.append(kk)
+                    hs_e.append(e_mat[j + 1][POS, c])
         self._A = a_mat
-        # CSC positions of the half-space coefficients, shape (N, K, 3)
-        hs_idx = np.empty(hs_rows.size, dtype=np.int64)
-        for t, (row, col) in enumerate(zip(hs_rows.ravel(), hs_cols.ravel(), strict=True)):
-            start, stop = a_mat.indptr[col], a_mat.indptr[col + 1]
-            hs_idx[t] = start + int(np.searchsorted(a_mat.indices[start:stop], row))
-            if a_mat.indices[hs_idx[t]] != row:
-                raise RuntimeError("half-space coefficient not found in the CSC pattern")
-        self._hs_idx = hs_idx.reshape(n_h, k, 3)
         self._a_data = a_mat.data.copy()
-        self._b = np.concatenate([np.zeros(n_eq), *b_box, np.zeros(n_h * k)])
-        self._step_times = (steps + 1) * self.config.dt_s
-        # entries of b that change per step (A x_0, half-space offsets; the state-box rows
-        # only while the braking envelope widens them): partial updates
-        # ((index, value) pairs) are ~5x cheaper than full copies
-        self._b_upd_idx = np.concatenate([np.arange(nx), np.arange(self._hs_row0, self.n_con)])
-        self._b_upd_box = np.concatenate([self._b_upd_idx, self._xbox_rows.ravel()])
+        self._hs_idx = np.array(hs_idx, dtype=np.int64)
+        self._hs_idx_list = self._hs_idx.tolist()
+        self._hs_step = np.array(hs_step, dtype=np.int64)
+        self._hs_slot = np.array(hs_slot, dtype=np.int64)
+        self._hs_e = np.array(hs_e).reshape(-1, 3)
+        self._hs_f = f_mat[1:, POS]  # (N, 3, nx)
+        # with decoupled axis chains every column of E_j^p moves one axis only, and a
+        # coefficient is a single product -a_d E_j[d, c] (flat index into the normals)
+        nnz_axes = np.count_nonzero(self._hs_e, axis=1)
+        if np.all(nnz_axes == 1):
+            axis = np.argmax(self._hs_e != 0.0, axis=1)
+            self._hs_single: np.ndarray | None = (
+                (self._hs_step * k + self._hs_slot) * 3 + axis
+            ).astype(np.int64)
+            self._hs_coef = -self._hs_e[np.arange(axis.size), axis]
+        else:
+            self._hs_single = None
+            self._hs_coef = np.zeros(0)
+        self._normals = np.zeros((n_h, k, 3))
+        self._offsets = np.zeros((n_h, k))
+        self._b_const = np.concatenate([*b_const, np.zeros(n_h * k)])
+        self._b_x0 = np.vstack([*b_x0, np.zeros((n_h * k, nx))])
+        self._b = self._b_const.copy()
+        self._n_eq = n_eq
+        self._sqrt3_step_times = np.sqrt(3.0) * (steps + 1) * cfg.dt_s
+        # entries of b a step changes (x_0 terms, half-space offsets; the state-box rows
+        # as well while the braking envelope widens them, and once after)
+        x0_rows = np.flatnonzero(np.any(self._b_x0 != 0.0, axis=1))
+        self._b_upd_idx = np.union1d(x0_rows, np.arange(self._hs_row0, self.n_con))
+        self._b_upd_box = np.union1d(self._b_upd_idx, self._xbox_rows.ravel())
         self._b_upd = self._b_upd_idx
+        self._b_upd_lists = (self._b_upd_idx.tolist(), self._b_upd_box.tolist())
         self._box_widened = False
-        self._a_upd_idx = self._hs_idx.ravel().astype(np.int64)
-        self._q = np.zeros(self.n_var)
-        self._b[self._hs_row0 :] = -self._inactive_offsets(np.zeros(nx)).ravel()
-        self._cones = [clarabel.ZeroConeT(n_eq), clarabel.NonnegativeConeT(self.n_con - n_eq)]
+        self._q = np.zeros(n_var)
+        self._b[self._hs_row0 :] = -np.repeat(self._inactive_offsets(np.zeros(nx)), k)
+        self._a_data[self._hs_idx] = -np.einsum(
+            "td,d->t", self._hs_e, _INACTIVE_NORMAL
+        )  # the construction data: unused rows
+        self._A.data[:] = self._a_data
+        self._cones = [clarabel.NonnegativeConeT(self.n_con - n_eq)]
+        if n_eq:
+            self._cones.insert(0, clarabel.ZeroConeT(n_eq))
+
+    def _implied_inputs(self) -> np.ndarray:
+        r"""Inputs whose bound rows are implied at steps i >= 1 (indices into u).
+
+        If a bounded state integrates input :math:`u_m` alone, :math:`x_{i+1,s} =
+        x_{i,s} + \beta u_{i,m}` (row s of A is :math:`e_s^\top`, row s of B is
+        :math:`\beta e_m^\top`), then the state boxes at steps i and i+1 give
+        :math:`|u_{i,m}| \le (\overline x_s - \underline x_s)/|\beta|`; when that is
+        within the input's bounds, the input rows of steps 1..N-1 can never bind and are
+        left out (step 0's stay: :math:`x_0` is data, not boxed). Quadrotor, hover
+        model: body rate :math:`\omega_{i+1} = \omega_i + (dt/I) \tau_i` exactly, so the
+        roll and pitch torque rows (:math:`2 \omega_{max} I / dt` = 0.29 N m within
+        0.41 N m) go; yaw's (0.53 N m, beyond its 0.14 N m) stay. While the braking
+        envelope (:meth:`MPCConfig.box_envelope`) widens a rate box beyond its bound,
+        that step's torque is bounded by the envelope instead.
+        """
+        boxed = self.x_hi > self.x_lo
+        out: list[int] = []
+        eye = np.eye(self.nx)
+        for m in range(self.nu):
+            for s in np.flatnonzero(boxed):
+                b_row = self.B[s]
+                if not np.array_equal(self.A[s], eye[s]) or np.count_nonzero(b_row) != 1:
+                    continue
+                if b_row[m] == 0.0:
+                    continue
+                reach = (self.x_hi[s] - self.x_lo[s]) / abs(b_row[m])
+                if reach <= self.u_hi[m] and -reach >= self.u_lo[m]:
+                    out.append(m)
+                    break
+        return np.array(out, dtype=np.int64)
 
     def _inactive_offsets(self, x0: np.ndarray) -> np.ndarray:
-        """Offsets (N, K) making the unused rows never active.
+        """Offsets (N,) making an unused half-space row never active.
 
         With ``a = (1, 1, 1)/sqrt(3)`` and ``|p_j - p_0|_inf <= reach_j``, where
         ``reach_j = j dt max(v_max, |v_0|_inf) + reach_margin`` bounds the
@@ -637,12 +770,9 @@ class LinearMPC:
         discretisation), ``a^T p_j >= a^T p_0 - sqrt(3) reach_j``; one metre
         lower is never active.
         """
-        reach = (
-            self._step_times * max(self.config.max_speed_m_s, float(np.max(np.abs(x0[VEL]))))
-            + self.config.reach_margin
-        )
-        off = float(_INACTIVE_NORMAL @ x0[POS]) - np.sqrt(3.0) * reach - 1.0
-        return np.repeat(off[:, None], self.config.n_intruders, axis=1)
+        speed = max(self.config.max_speed_m_s, float(np.max(np.abs(x0[VEL]))))
+        base = float(_INACTIVE_NORMAL @ x0[POS]) - np.sqrt(3.0) * self.config.reach_margin - 1.0
+        return base - self._sqrt3_step_times * speed
 
     def _settings(self) -> clarabel.DefaultSettings:
         cfg = self.config
@@ -687,10 +817,12 @@ class LinearMPC:
         halfspaces: Sequence[HalfSpaces | None],
     ) -> MPCResult:
         x0 = self._stage(x0, x_ref, u_ref, halfspaces)
+        # Python lists: PyO3 takes them ~3x faster than numpy arrays (0.02 ms a step)
+        b_idx = self._b_upd_lists[1] if self._b_upd is self._b_upd_box else self._b_upd_lists[0]
         self._solver.update(
-            q=self._q,
-            A=(self._a_upd_idx, self._a_data[self._a_upd_idx]),
-            b=(self._b_upd, self._b[self._b_upd]),
+            q=self._q.tolist(),
+            A=(self._hs_idx_list, self._a_data[self._hs_idx].tolist()),
+            b=(b_idx, self._b[self._b_upd].tolist()),
         )
         sol = self._solver.solve()
         n_h, nx = self.config.horizon_steps, self.nx
@@ -700,9 +832,8 @@ class LinearMPC:
         solve_time = float(sol.solve_time)
         if status.ok:
             z = np.asarray(sol.x, dtype=float)
-            states = np.empty((n_h + 1, nx))
+            states = (self._e_all @ z + self._f_all @ x0).reshape(n_h + 1, nx)
             states[0] = x0
-            states[1:] = z[self._x_cols]
             inputs = z[self._u_cols]
             if status is MPCStatus.ALMOST_SOLVED:
                 viol = self._max_violation(z)
@@ -736,44 +867,59 @@ class LinearMPC:
         if x0.shape != (nx,):
             raise ValueError(f"x0 must have shape ({nx},), got {x0.shape}")
         x_ref = self._broadcast(x_ref, "x_ref", (n_h + 1, nx))
-        u_ref = np.zeros((n_h, nu)) if u_ref is None else self._broadcast(u_ref, "u_ref", (n_h, nu))
+        if u_ref is not None:
+            u_ref = self._broadcast(u_ref, "u_ref", (n_h, nu))
         if len(halfspaces) > k:
             raise ValueError(f"got {len(halfspaces)} half-space sets, controller sized for {k}")
-        normals = np.broadcast_to(_INACTIVE_NORMAL, (n_h, k, 3)).copy()
-        offsets = self._inactive_offsets(x0)
+        normals, offsets = self._normals, self._offsets
+        unused = k - len(halfspaces)
         for kk, hs in enumerate(halfspaces):
             if hs is None:
+                unused += 1
                 continue
             if hs.n_steps != n_h:
                 raise ValueError(f"half-spaces[{kk}] has {hs.n_steps} steps, horizon is {n_h}")
             normals[:, kk] = hs.normals
             offsets[:, kk] = hs.offsets
-        self._b[:nx] = self.A @ x0
+        if unused:
+            inactive = self._inactive_offsets(x0)
+            for kk in range(k):
+                if kk >= len(halfspaces) or halfspaces[kk] is None:
+                    normals[:, kk] = _INACTIVE_NORMAL
+                    offsets[:, kk] = inactive
+        b = self._b
+        np.add(self._b_const, self._b_x0 @ x0, out=b)
         # state boxes, widened to the braking envelope where x_0 lies outside them
         # (MPCConfig.box_envelope): max(bound, x_0 - r max(0, j - l)) where x_0 is outside
-        xb = x0[self._boxed]
-        hi, lo = self._box_hi, self._box_lo
-        widen = bool(np.any(xb > hi[0]) or np.any(-xb > lo[0]))  # only outside the box
+        # only outside the box: one small product (x_0 inside is the common case)
+        widen = bool((self._box_sel @ x0 - self._box_first).max() > 0.0)
         # the solver's copy of the box rows changes only when they are or were widened
         self._b_upd = self._b_upd_box if (widen or self._box_widened) else self._b_upd_idx
         self._box_widened = widen
         if widen:
+            xb = x0[self._boxed]
+            hi, lo = self._box_hi, self._box_lo
             dec = self._box_decay  # (N, nb)
-            self._b[self._xbox_rows] = np.concatenate(
+            wide = np.concatenate(
                 [
                     np.where(xb > hi[0], np.maximum(hi, xb - dec), hi),
                     np.where(-xb > lo[0], np.maximum(lo, -xb - dec), lo),
                 ],
                 axis=1,
             )
+            b[self._xbox_rows] += wide - self._box_plain
+        # half-spaces: -a' E_j^p z <= -b_j + a' F_j^p x_0
+        p_free = (self._hs_f @ x0)[:, None, :]  # (N, 1, 3): F_j^p x_0
+        b[self._hs_row0 :] = ((normals * p_free).sum(axis=2) - offsets).ravel()
+        if self._hs_single is not None:  # one non-zero of E_j^p per column: one product
+            vals = normals.ravel().take(self._hs_single) * self._hs_coef
         else:
-            self._b[self._xbox_rows] = self._box_plain  # (the solver has these already)
-        self._b[self._hs_row0 :] = -offsets.ravel()
-        self._a_data[self._hs_idx] = -normals
-        q, sigma = self._q, self.config.cost_scale
-        q[self._x_cols[:-1]] = -sigma * (x_ref[1:n_h] @ self.Q)
-        q[self._x_cols[-1]] = -sigma * (self.Q_N @ x_ref[n_h])
-        q[self._u_cols] = -sigma * (u_ref @ self.R)
+            vals = -np.einsum("td,td->t", normals[self._hs_step, self._hs_slot], self._hs_e)
+        self._a_data[self._hs_idx] = vals
+        q = self._q
+        np.subtract(self._q_x @ x0, self._q_r @ x_ref[1:].ravel(), out=q)
+        if u_ref is not None:
+            q[self._u_cols] -= self.config.cost_scale * (u_ref @ self.R)
         return x0
 
     def qp_data(
@@ -797,9 +943,9 @@ class LinearMPC:
             q=self._q.copy(),
             a=a_cur,
             b=self._b.copy(),
-            n_eq=self.config.horizon_steps * self.nx,
-            halfspace_data_index=self._a_upd_idx.copy(),
-            u_offset=self._u_off,
+            n_eq=self._n_eq,
+            halfspace_data_index=self._hs_idx.copy(),
+            u_offset=0,
         )
 
     def _broadcast(self, value: np.ndarray, name: str, shape: tuple[int, int]) -> np.ndarray:
@@ -813,8 +959,9 @@ class LinearMPC:
     def _max_violation(self, z: np.ndarray) -> float:
         a_cur = sp.csc_matrix((self._a_data, self._A.indices, self._A.indptr), shape=self._A.shape)
         resid = self._b - a_cur @ z  # = s: zero on equalities, >= 0 on inequalities
-        n_eq = self.config.horizon_steps * self.nx
-        return float(max(np.max(np.abs(resid[:n_eq])), max(0.0, -np.min(resid[n_eq:]))))
+        n_eq = self._n_eq
+        eq = float(np.max(np.abs(resid[:n_eq]))) if n_eq else 0.0
+        return max(eq, max(0.0, -float(np.min(resid[n_eq:]))))
 
     # --------------------------------------------------------------------- fallback
     def fallback_plan(

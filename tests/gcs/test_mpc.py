@@ -9,7 +9,7 @@ import pytest
 from gcs.mpc import AvoidanceMPC, LinearMPC, MPCConfig, MPCResult, MPCStatus, TrackingMPC
 from gcs.safety import HalfSpaces, halfspaces
 
-TOL = 1e-6  # constraint tolerance of our solution (solver tolerances are 1e-7 by default)
+TOL = 1e-6  # constraint tolerance of our solution (solver tolerances are 3e-7 by default)
 
 
 class CvxpyReference:
@@ -314,22 +314,70 @@ def test_solve_argument_checks() -> None:
 
 
 @pytest.mark.parametrize(
-    ("model", "horizon", "n_intruders", "n_bounded_states"),
-    [("quadrotor12", 20, 1, 8), ("quadrotor12", 7, 2, 8), ("double_integrator3", 12, 1, 3)],
+    ("model", "horizon", "n_intruders", "n_bounded_states", "block", "n_implied"),
+    [
+        ("quadrotor12", 20, 1, 8, 4, 2),
+        ("quadrotor12", 7, 2, 8, 4, 2),
+        ("quadrotor12", 9, 1, 8, 1, 2),
+        ("quadrotor12", 6, 1, 8, 20, 2),
+        ("double_integrator3", 12, 1, 3, 4, 0),
+    ],
 )
-def test_free_states_get_no_rows_and_x0_is_not_a_variable(
-    model: str, horizon: int, n_intruders: int, n_bounded_states: int
+def test_rows_and_variables_of_the_partially_condensed_form(
+    model: str, horizon: int, n_intruders: int, n_bounded_states: int, block: int, n_implied: int
 ) -> None:
     ctrl = AvoidanceMPC(
-        MPCConfig(model=model, horizon_steps=horizon, n_intruders=n_intruders)  # type: ignore[arg-type]
+        MPCConfig(
+            model=model,  # type: ignore[arg-type]
+            horizon_steps=horizon,
+            n_intruders=n_intruders,
+            condense_block_steps=block,
+        )
     )
     nx, nu = ctrl.nx, ctrl.nu
-    assert ctrl.n_var == horizon * (nx + nu)  # x_1..x_N and u_0..u_{N-1}
-    # dynamics, two rows per bounded input/state, one per half-space; none for position/yaw
-    assert ctrl.n_con == horizon * (nx + 2 * (nu + n_bounded_states) + n_intruders)
+    n_boundaries = len(range(block, horizon, block))  # states kept as variables
+    assert ctrl.n_var == horizon * nu + n_boundaries * nx  # x_0 is data, not a variable
+    # roll/pitch torque rows are implied by the body-rate boxes after step 0 (quad only)
+    assert ctrl.implied_input_rows.size == n_implied
+    # boundary equalities, two rows per bounded input/state, one per half-space; none
+    # for position/yaw
+    assert ctrl.n_con == (
+        n_boundaries * nx
+        + 2 * nu
+        + 2 * (horizon - 1) * (nu - n_implied)
+        + 2 * n_bounded_states * horizon
+        + n_intruders * horizon
+    )
     data = ctrl.qp_data(np.zeros(nx), ctrl.state_reference(np.ones(3)))
     assert data.a.shape == (ctrl.n_con, ctrl.n_var)
+    assert data.n_eq == n_boundaries * nx
     assert np.all(np.isfinite(data.b)) and np.all(np.abs(data.b) < 1e3)  # no huge bounds
+
+
+@pytest.mark.parametrize("model", ["quadrotor12", "double_integrator3"])
+def test_block_length_does_not_change_the_solution(model: str) -> None:
+    """M = 1 (sparse), 3, 4 and N (full condensing) are the same problem 3.10."""
+    rng = np.random.default_rng(5)
+    tight = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, "max_iter": 200}
+    ctrls = [
+        AvoidanceMPC(
+            MPCConfig(
+                model=model,  # type: ignore[arg-type]
+                horizon_steps=10,
+                condense_block_steps=m,
+                time_limit_s=1.0,
+                **tight,  # type: ignore[arg-type]
+            )
+        )
+        for m in (1, 3, 4, 10)
+    ]
+    for _ in range(10):
+        x0, x_ref, hs = random_instance(rng, ctrls[0], n_hs=1)
+        results = [c.solve(x0, x_ref, hs) for c in ctrls]
+        assert all(r.status is MPCStatus.SOLVED for r in results)
+        for r in results[1:]:
+            np.testing.assert_allclose(r.plan_inputs, results[0].plan_inputs, atol=1e-4)
+            np.testing.assert_allclose(r.plan_states, results[0].plan_states, atol=1e-5)
 
 
 def test_cost_scale_does_not_change_the_minimiser() -> None:
@@ -475,8 +523,9 @@ def test_state_box_violated_at_x0_is_widened_to_the_braking_envelope(model: str)
     x_in[3] = 2.9
     ref = ctrl.state_reference(np.array([30.0, 0.0, 0.0]))
     again = ctrl.solve(x_in, ref)
-    rows = ctrl._xbox_rows
-    np.testing.assert_allclose(ctrl._b[rows[:, : rows.shape[1] // 2]][:, 0], cfg.max_speed_m_s)
+    rows = ctrl._xbox_rows  # b = bound + (x_0 terms of the condensed states)
+    bounds = ctrl._b[rows] - (ctrl._b_x0 @ x_in)[rows]
+    np.testing.assert_allclose(bounds, ctrl._box_plain)
     # ... in the solver too: the same as a controller that never widened them
     fresh = AvoidanceMPC(cfg).solve(x_in, ref)
     np.testing.assert_allclose(again.plan_states, fresh.plan_states, atol=1e-6)
