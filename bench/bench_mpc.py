@@ -9,9 +9,11 @@ is recorded once, then the SAME sequence is solved by
 * ``persistent``: :class:`gcs.mpc.AvoidanceMPC` (one Clarabel solver, ``update``);
 * ``cvxpy_clarabel``: cvxpy with DPP parameters (x0, reference, half-space
   normals and offsets) -> Clarabel, same tolerances;
-* ``osqp_warm``: OSQP (default tolerances 1e-3) on the identical sparse QP
-  (:meth:`gcs.mpc.LinearMPC.qp_data`), warm-started, updating q, l, u and the
-  half-space values of A each step;
+* ``osqp_warm``: OSQP (default tolerances 1e-3) on the identical QP
+  (:meth:`gcs.mpc.LinearMPC.qp_data`: partially condensed, without the yaw chain the
+  controller solves on its own, so its first-input error is over thrust and the roll
+  and pitch torques), warm-started, updating q, l, u and the half-space values of A each
+  step;
 
 and each first input is compared with a tight reference (:data:`TIGHT`: Clarabel,
 absolute tolerances 1e-8, relative gap 1e-10, sparse form). Times are wall-clock
@@ -109,7 +111,7 @@ def _stats(method: str, cfg: MPCConfig, run: Run, u0_ref: np.ndarray) -> dict[st
         "iterations": float(np.median(iters)),
         "iter_p99": float(np.percentile(iters, 99)),
         "ms_per_iter": float(np.median(ms / its)),
-        "max_du0": float(np.max(np.abs(u0 - u0_ref))),
+        "max_du0": float(np.nanmax(np.abs(u0 - u0_ref))),
         "not_solved": int(not_solved),
     }
 
@@ -242,7 +244,12 @@ def _run_osqp(cfg: MPCConfig, seq: list[Instance]) -> Run:
         iters.append(int(res.info.iter))
         ok = res.info.status_val == 1  # OSQP_SOLVED
         bad += int(not ok)
-        u0s.append(np.asarray(res.x)[d.u_offset : d.u_offset + nu] if ok else np.zeros(nu))
+        u0 = np.full(nu, np.nan)  # the free chains' inputs are not in the QP (not compared)
+        if ok:
+            u0[d.input_index] = np.asarray(res.x)[d.u_offset : d.u_offset + d.input_index.size]
+        else:
+            u0[d.input_index] = 0.0
+        u0s.append(u0)
     return times, cpu, iters, np.array(u0s), bad
 
 

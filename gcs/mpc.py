@@ -39,8 +39,11 @@ are free and have no rows at all; input rows implied by the rate boxes are left 
 ``LinearMPC._implied_inputs``) and the :math:`N K` half-space rows
 :math:`-a^\top E^p_j z + s = -b + a^\top F^p_j \hat x_0`. With the hover model the
 axes decouple (x: north, pitch, pitch rate, pitch torque; y; z: down, thrust; yaw), so a
-block's expressions stay sparse: for the 12-state model at N = 20 that is 128 variables
-and 472 rows, against 320 and 740 in the sparse form. Clarabel's time per iteration
+block's expressions stay sparse. The yaw chain touches no half-space and nothing else,
+so it is solved exactly on its own (``_FreeChainQP``: closed form, or non-negative least
+squares when its bounds bind) and is not in the conic QP at all. For the 12-state model
+at N = 20 the QP has 100 variables and 384 rows, against 320 and 740 in the sparse form
+with every chain in it. Clarabel's time per iteration
 grows with the size of its KKT system (about 0.08 us per row and variable here), so
 fewer rows and variables is the main lever besides fewer iterations.
 
@@ -74,7 +77,9 @@ from typing import Literal
 import clarabel
 import numpy as np
 import scipy.linalg
+import scipy.optimize
 import scipy.sparse as sp
+import scipy.sparse.csgraph
 
 from gcs import thesis
 from gcs._validate import as_finite_array
@@ -254,6 +259,12 @@ class MPCConfig:
     M = 1 is the sparse form, M >= N full condensing. Measured on the benchmark sequence
     (bench/bench_mpc.py, quadrotor12, N = 20, same tolerances and iterations): M = 1
     1.06 ms median, 2: 0.71, 4: 0.66, 5: 0.68, 10: 0.90, 20: 1.37."""
+    split_free_chains: bool = True
+    """Solve chains that nothing couples to the rest and no half-space sees (the hover
+    quadrotor's yaw, yaw rate and yaw torque) exactly on their own -- closed form, or
+    non-negative least squares when their bounds bind (``_FreeChainQP``) -- instead of in
+    the conic QP. The minimiser is the same; the QP loses 28 of its 128 variables and 88
+    of its 472 rows at N = 20 (quadrotor12; the double integrator has no such chain)."""
     iterative_refinement: bool = False
     """Clarabel iterative refinement of the KKT solves: off by default; it doubled the
     solve time on this problem without changing the first input by more than 1e-6."""
@@ -490,7 +501,167 @@ class QPData:
     halfspace_data_index: np.ndarray
     """Positions of the half-space coefficients in ``a.data`` (the only A values that change)."""
     u_offset: int
-    """Index of u_0 in z (z = [u_0, x_1, u_1, ..., x_N], so 0)."""
+    """Index of u_0 in z (z = [u_0 .. u_{M-1}, x_M, ...], so 0)."""
+    input_index: np.ndarray
+    """The model inputs the QP's u_i hold, in order (the decoupled free chains' inputs,
+    e.g. the quadrotor's yaw torque, are solved outside the QP and missing here)."""
+
+
+def _free_chains(
+    a_mat: np.ndarray, b_mat: np.ndarray, w_states: np.ndarray, r_mat: np.ndarray
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Groups of states and inputs that nothing couples to the rest and no half-space sees.
+
+    Connected components of the graph with an edge wherever ``A``, ``B``, the state
+    weights ``w_states`` (Q + |Q_N|) or ``R`` have a non-zero; a component without a
+    position state and with at least one input is returned as (states, inputs). For the
+    hover quadrotor that is the yaw chain (yaw, yaw rate; yaw torque).
+    """
+    nx, nu = b_mat.shape
+    adj = np.zeros((nx + nu, nx + nu), dtype=bool)
+    adj[:nx, :nx] = (a_mat != 0.0) | (w_states != 0.0)
+    adj[:nx, nx:] = b_mat != 0.0
+    adj[nx:, nx:] = r_mat != 0.0
+    adj |= adj.T
+    n_comp, labels = scipy.sparse.csgraph.connected_components(sp.csr_matrix(adj), directed=False)
+    out = []
+    pos = np.arange(nx)[POS]
+    for c in range(n_comp):
+        members = np.flatnonzero(labels == c)
+        states, inputs = members[members < nx], members[members >= nx] - nx
+        if inputs.size and states.size and not np.isin(states, pos).any():
+            out.append((states, inputs))
+    return out
+
+
+class _FreeChainQP:
+    r"""Exact solve of a decoupled chain of problem 3.10 outside the conic QP.
+
+    A chain that neither the dynamics nor the cost nor any half-space couples to the
+    other states (:func:`_free_chains`; the hover quadrotor's yaw) has a separate
+    minimiser. Condensed over its own inputs :math:`\tau` it is
+
+    .. math:: \min_\tau \tfrac12 \tau^\top H \tau + g^\top \tau
+        \quad \text{s.t.}\ C\tau \le d
+
+    (its share of Eq. 3.9 and of the boxes 3.6; H is positive definite as R is). The
+    unconstrained minimiser :math:`\tau^* = -H^{-1} g` (one Cholesky solve) is the
+    answer whenever it satisfies :math:`C\tau^* \le d`; otherwise the substitution
+    :math:`\tau = \tau^* + L^{-\top} w` (:math:`H = L L^\top`) makes it the least-distance
+    problem :math:`\min \|w\|` s.t. :math:`C L^{-\top} w \le d - C\tau^*`, solved exactly
+    by non-negative least squares (Lawson & Hanson 1974, *Solving Least Squares
+    Problems*, ch. 23, algorithm LDP; :func:`scipy.optimize.nnls`).
+    """
+
+    def __init__(
+        self,
+        ctrl: LinearMPC,
+        states: np.ndarray,
+        inputs: np.ndarray,
+        envelope: tuple[np.ndarray, np.ndarray],
+    ) -> None:
+        cfg = ctrl.config
+        n_h = cfg.horizon_steps
+        self.states, self.inputs = states, inputs
+        ns, ni = states.size, inputs.size
+        a_s = ctrl.A[np.ix_(states, states)]
+        b_s = ctrl.B[np.ix_(states, inputs)]
+        nv = n_h * ni
+        e_mat = np.zeros((n_h + 1, ns, nv))
+        f_mat = np.zeros((n_h + 1, ns, ns))
+        f_mat[0] = np.eye(ns)
+        for t in range(n_h):
+            e_mat[t + 1] = a_s @ e_mat[t]
+            e_mat[t + 1][:, t * ni : (t + 1) * ni] += b_s
+            f_mat[t + 1] = a_s @ f_mat[t]
+        q_s = ctrl.Q[np.ix_(states, states)]
+        qn_s = ctrl.Q_N[np.ix_(states, states)]
+        r_s = ctrl.R[np.ix_(inputs, inputs)]
+        hess = np.kron(np.eye(n_h), r_s)
+        g_x = np.zeros((nv, ns))
+        g_r = np.zeros((nv, n_h * ns))
+        for j in range(1, n_h + 1):
+            eq_j = e_mat[j].T @ (q_s if j < n_h else qn_s)
+            hess += eq_j @ e_mat[j]
+            g_x += eq_j @ f_mat[j]
+            g_r[:, (j - 1) * ns : j * ns] = eq_j
+        self._chol = scipy.linalg.cho_factor(0.5 * (hess + hess.T), lower=True)
+        # tau* = -H^-1 g, g = G_x x_0 - G_r vec(x^r) - vec(R u^r): the solves done once
+        self._k_x = scipy.linalg.cho_solve(self._chol, g_x)
+        self._k_r = scipy.linalg.cho_solve(self._chol, g_r)
+        self._k_u = scipy.linalg.cho_solve(self._chol, np.kron(np.eye(n_h), r_s))
+        # rows: inputs (all steps), bounded states (steps 1..N)
+        bounded = np.flatnonzero(ctrl.x_hi[states] > ctrl.x_lo[states])
+        eye = np.eye(nv)
+        c_rows = [eye, -eye]
+        d_const = [np.tile(ctrl.u_hi[inputs], n_h), -np.tile(ctrl.u_lo[inputs], n_h)]
+        d_x = [np.zeros((nv, ns)), np.zeros((nv, ns))]
+        hi, lo = ctrl.x_hi[states][bounded], -ctrl.x_lo[states][bounded]
+        for j in range(1, n_h + 1):
+            c_rows += [e_mat[j][bounded], -e_mat[j][bounded]]
+            d_const += [hi, lo]
+            d_x += [-f_mat[j][bounded], f_mat[j][bounded]]
+        self._c = np.vstack(c_rows)
+        self._d_const = np.concatenate(d_const)
+        self._d_x = np.vstack(d_x)
+        self._n_in_rows = 2 * nv
+        self._bounded, self._hi, self._lo = bounded, hi, lo
+        rate, lag = envelope
+        steps = np.arange(1, n_h + 1)[:, None]
+        self._decay = rate[bounded][None, :] * np.maximum(steps - lag[bounded][None, :], 0.0)
+        # LDP data: G = C L^-T (m, nv)
+        self._g_ldp = scipy.linalg.solve_triangular(self._chol[0], self._c.T, lower=True).T
+        self._e_all = e_mat.reshape((n_h + 1) * ns, nv)
+        self._f_all = f_mat.reshape((n_h + 1) * ns, ns)
+        self._n_h, self._ns, self._ni = n_h, ns, ni
+        self._tau = np.zeros(nv)
+        self._d = self._d_const.copy()
+        self._x0 = np.zeros(ns)
+        sel = np.eye(ns)[bounded]
+        self._box_sel = np.vstack([sel, -sel])  # x_0 outside [lo, hi]: the envelope
+        self._box_first = np.concatenate([hi, lo])
+
+    def stage(self, x0: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray | None) -> None:
+        """tau* and d for this step (x_0, the references; the braking envelope as in the QP)."""
+        x0_s = x0[self.states]
+        self._x0 = x0_s
+        tau = self._k_r @ x_ref[1:, self.states].ravel() - self._k_x @ x0_s
+        if u_ref is not None:
+            tau += self._k_u @ u_ref[:, self.inputs].ravel()
+        self._tau = tau
+        d = self._d_const + self._d_x @ x0_s
+        if (self._box_sel @ x0_s - self._box_first).max(initial=-1.0) > 0.0:
+            xb = x0_s[self._bounded]
+            n_h, nb, r0 = self._n_h, self._bounded.size, self._n_in_rows
+            wide_hi = np.where(xb > self._hi, np.maximum(self._hi, xb - self._decay), self._hi)
+            wide_lo = np.where(-xb > self._lo, np.maximum(self._lo, -xb - self._decay), self._lo)
+            rows = d[r0:].reshape(n_h, 2, nb)
+            rows[:, 0] += wide_hi - self._hi
+            rows[:, 1] += wide_lo - self._lo
+        self._d = d
+
+    def solve(self, states: np.ndarray, inputs: np.ndarray) -> bool:
+        """Write the chain's plan into ``states`` (N+1, nx) and ``inputs``; False if infeasible."""
+        tau = self._tau
+        slack = self._d - self._c @ tau
+        if (slack + 1e-9 * (1.0 + np.abs(self._d))).min() < 0.0:
+            # least distance: min |w| s.t. G w <= slack, as NNLS of [-G'; -slack'] u ~ e_n+1
+            nv = tau.size
+            e_mat = np.vstack([-self._g_ldp.T, -slack[None, :]])
+            f_vec = np.zeros(nv + 1)
+            f_vec[-1] = 1.0
+            u, _ = scipy.optimize.nnls(e_mat, f_vec, maxiter=50 * e_mat.shape[1])
+            resid = e_mat @ u - f_vec
+            if abs(resid[-1]) < 1e-12:
+                return False
+            w = -resid[:nv] / resid[-1]
+            tau = tau + scipy.linalg.solve_triangular(self._chol[0], w, lower=True, trans="T")
+            if np.any(self._d - self._c @ tau < -1e-7 * (1.0 + np.abs(self._d))):
+                return False
+        ns = self._ns
+        states[:, self.states] = (self._e_all @ tau + self._f_all @ self._x0).reshape(-1, ns)
+        inputs[:, self.inputs] = tau.reshape(self._n_h, self._ni)
+        return True
 
 
 class LinearMPC:
@@ -535,6 +706,16 @@ class LinearMPC:
         self._lqr_gain = scipy.linalg.solve(s_mat, self.B.T @ p_are @ self.A, assume_a="pos")
         self.x_lo, self.x_hi, self.u_lo, self.u_hi = cfg.bounds()
 
+        free = _free_chains(self.A, self.B, self.Q + np.abs(self._q_n_sparse), self.R)
+        if not cfg.split_free_chains:
+            free = []
+        self._free = [
+            _FreeChainQP(self, states, inputs, cfg.box_envelope(states)) for states, inputs in free
+        ]
+        split_s = np.concatenate([c.states for c in self._free]) if free else np.zeros(0, int)
+        split_u = np.concatenate([c.inputs for c in self._free]) if free else np.zeros(0, int)
+        self._qp_states = np.setdiff1d(np.arange(self.nx), split_s)
+        self._qp_inputs = np.setdiff1d(np.arange(self.nu), split_u)
         self._build_problem(n_h, k)
         self.solver_constructions = 0
         self._solver = self._make_solver()
@@ -549,20 +730,21 @@ class LinearMPC:
         the state is a variable and the substituted expression becomes equality rows.
         """
         cfg = self.config
-        nx, nu = self.nx, self.nu
+        nx = self.nx
         block = min(cfg.condense_block_steps, n_h)
         steps = np.arange(n_h)
         boundaries = [j for j in range(block, n_h, block)]  # states x_j kept as variables
         # z = [u_0 .. u_{M-1}, x_M, u_M .. u_{2M-1}, x_{2M}, ..., u_{N-1}]
-        u_cols = np.empty((n_h, nu), dtype=np.int64)
+        u_cols = np.empty((n_h, self._qp_inputs.size), dtype=np.int64)
         x_var_cols: dict[int, np.ndarray] = {}
         col = 0
+        qu, qs = self._qp_inputs, self._qp_states
         for t in range(n_h):
-            u_cols[t] = col + np.arange(nu)
-            col += nu
+            u_cols[t] = col + np.arange(qu.size)
+            col += qu.size
             if t + 1 in boundaries:
-                x_var_cols[t + 1] = col + np.arange(nx)
-                col += nx
+                x_var_cols[t + 1] = col + np.arange(qs.size)
+                col += qs.size
         n_var = col
         self.n_var = n_var
         self._u_cols = u_cols
@@ -575,14 +757,15 @@ class LinearMPC:
         eq_w: list[np.ndarray] = []
         for t in range(n_h):
             e_next = self.A @ e_mat[t]
-            e_next[:, u_cols[t]] += self.B
+            e_next[:, u_cols[t]] += self.B[:, qu]
             f_next = self.A @ f_mat[t]
             if t + 1 in x_var_cols:
-                sel = np.zeros((nx, n_var))
-                sel[np.arange(nx), x_var_cols[t + 1]] = 1.0
-                eq_a.append(sel - e_next)  # x_j - (A x_{j-1} + B u_{j-1}) = (A^.. x_0 part)
-                eq_w.append(f_next)
-                e_next, f_next = sel, np.zeros((nx, nx))
+                sel = np.zeros((qs.size, n_var))
+                sel[np.arange(qs.size), x_var_cols[t + 1]] = 1.0
+                # x_j - (A x_{j-1} + B u_{j-1}) = (the x_0 part)
+                eq_a.append(sel - e_next[qs])
+                eq_w.append(f_next[qs])
+                e_next[qs], f_next[qs] = sel, 0.0
             e_mat[t + 1], f_mat[t + 1] = e_next, f_next
         self._e_all = e_mat.reshape((n_h + 1) * nx, n_var)
         self._f_all = f_mat.reshape((n_h + 1) * nx, nx)
@@ -593,14 +776,21 @@ class LinearMPC:
         p_dense = np.zeros((n_var, n_var))
         h_x = np.zeros((n_var, nx))
         h_r = np.zeros((n_var, n_h * nx))
+        # the QP's share of the cost: the decoupled free chains' rows and columns are out
+        q_qp = np.zeros((nx, nx))
+        q_qp[np.ix_(qs, qs)] = self.Q[np.ix_(qs, qs)]
+        qn_qp = np.zeros((nx, nx))
+        qn_qp[np.ix_(qs, qs)] = self._q_n_sparse[np.ix_(qs, qs)]
+        r_qp = self.R[np.ix_(qu, qu)]
+        self._r_qp = r_qp
         for j in range(1, n_h + 1):
-            q_j = self.Q if j < n_h else self._q_n_sparse
+            q_j = q_qp if j < n_h else qn_qp
             eq_j = e_mat[j].T @ q_j
             p_dense += eq_j @ e_mat[j]
             h_x += eq_j @ f_mat[j]
             h_r[:, (j - 1) * nx : j * nx] = eq_j
         for t in range(n_h):
-            p_dense[np.ix_(u_cols[t], u_cols[t])] += self.R
+            p_dense[np.ix_(u_cols[t], u_cols[t])] += r_qp
         p_dense = sigma * np.triu(p_dense)
         # exact zeros stay zeros (A, B, Q, R and the cleaned Q_N are chain-block-diagonal);
         # rounding residue below 1e-14 of the largest entry is dropped with them
@@ -615,23 +805,23 @@ class LinearMPC:
         b_x0: list[np.ndarray] = []
         for a_eq, w_eq in zip(eq_a, eq_w, strict=True):  # zero cone: A_eq z = W x_0
             a_blocks.append(a_eq)
-            b_const.append(np.zeros(nx))
+            b_const.append(np.zeros(qs.size))
             b_x0.append(w_eq)
-        n_eq = nx * len(eq_a)
+        n_eq = qs.size * len(eq_a)
         # inputs (Eq. 3.6): u_i <= hi, -u_i <= -lo; rows implied by a bounded state
         # that integrates the input alone are left out (see _implied_inputs)
         implied = self._implied_inputs()
         self.implied_input_rows = implied
         for t in range(n_h):
-            keep = np.arange(nu) if t == 0 else np.setdiff1d(np.arange(nu), implied)
+            keep = np.arange(qu.size) if t == 0 else np.flatnonzero(~np.isin(qu, implied))
             g = np.zeros((keep.size, n_var))
             g[np.arange(keep.size), u_cols[t][keep]] = 1.0
             a_blocks += [g, -g]
-            b_const += [self.u_hi[keep], -self.u_lo[keep]]
+            b_const += [self.u_hi[qu[keep]], -self.u_lo[qu[keep]]]
             b_x0 += [np.zeros((keep.size, nx))] * 2
         # states: x_j <= hi, -x_j <= -lo (j = 1..N) for the bounded states only (speed,
         # tilt, rates); position and yaw are free and need no rows
-        boxed = np.flatnonzero(self.x_hi > self.x_lo)
+        boxed = np.intersect1d(np.flatnonzero(self.x_hi > self.x_lo), qs)
         r = sum(blk.shape[0] for blk in a_blocks)
         xbox_rows: list[np.ndarray] = []
         for j in range(1, n_h + 1):
@@ -834,7 +1024,13 @@ class LinearMPC:
             z = np.asarray(sol.x, dtype=float)
             states = (self._e_all @ z + self._f_all @ x0).reshape(n_h + 1, nx)
             states[0] = x0
-            inputs = z[self._u_cols]
+            inputs = np.empty((n_h, self.nu))
+            inputs[:, self._qp_inputs] = z[self._u_cols]
+            for chain in self._free:
+                if not chain.solve(states, inputs):
+                    status = MPCStatus.INFEASIBLE
+                    name = f"decoupled chain {chain.states.tolist()} infeasible"
+                    break
             if status is MPCStatus.ALMOST_SOLVED:
                 viol = self._max_violation(z)
                 if not viol <= self.config.accept_violation:
@@ -919,7 +1115,9 @@ class LinearMPC:
         q = self._q
         np.subtract(self._q_x @ x0, self._q_r @ x_ref[1:].ravel(), out=q)
         if u_ref is not None:
-            q[self._u_cols] -= self.config.cost_scale * (u_ref @ self.R)
+            q[self._u_cols] -= self.config.cost_scale * (u_ref[:, self._qp_inputs] @ self._r_qp)
+        for chain in self._free:
+            chain.stage(x0, x_ref, u_ref)
         return x0
 
     def qp_data(
@@ -931,7 +1129,8 @@ class LinearMPC:
     ) -> QPData:
         """The conic QP a solve with these arguments would pass to Clarabel, without solving.
 
-        For benchmarks and cross-checks against other solvers (same P, q, A, b).
+        For benchmarks and cross-checks against other solvers (same P, q, A, b). The
+        decoupled free chains (``MPCConfig.split_free_chains``) are not part of it.
         """
         self._stage(x0, x_ref, u_ref, halfspaces)
         a_cur = sp.csc_matrix(
@@ -946,6 +1145,7 @@ class LinearMPC:
             n_eq=self._n_eq,
             halfspace_data_index=self._hs_idx.copy(),
             u_offset=0,
+            input_index=self._qp_inputs.copy(),
         )
 
     def _broadcast(self, value: np.ndarray, name: str, shape: tuple[int, int]) -> np.ndarray:

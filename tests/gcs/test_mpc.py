@@ -314,17 +314,26 @@ def test_solve_argument_checks() -> None:
 
 
 @pytest.mark.parametrize(
-    ("model", "horizon", "n_intruders", "n_bounded_states", "block", "n_implied"),
+    ("model", "horizon", "n_intruders", "block", "split", "qp_dims", "n_bounded", "n_implied"),
     [
-        ("quadrotor12", 20, 1, 8, 4, 2),
-        ("quadrotor12", 7, 2, 8, 4, 2),
-        ("quadrotor12", 9, 1, 8, 1, 2),
-        ("quadrotor12", 6, 1, 8, 20, 2),
-        ("double_integrator3", 12, 1, 3, 4, 0),
+        # the yaw chain (yaw, yaw rate; yaw torque) is solved outside the QP when split
+        ("quadrotor12", 20, 1, 4, True, (10, 3), 7, 2),
+        ("quadrotor12", 20, 1, 4, False, (12, 4), 8, 2),
+        ("quadrotor12", 7, 2, 4, True, (10, 3), 7, 2),
+        ("quadrotor12", 9, 1, 1, True, (10, 3), 7, 2),
+        ("quadrotor12", 6, 1, 20, False, (12, 4), 8, 2),
+        ("double_integrator3", 12, 1, 4, True, (6, 3), 3, 0),
     ],
 )
 def test_rows_and_variables_of_the_partially_condensed_form(
-    model: str, horizon: int, n_intruders: int, n_bounded_states: int, block: int, n_implied: int
+    model: str,
+    horizon: int,
+    n_intruders: int,
+    block: int,
+    split: bool,
+    qp_dims: tuple[int, int],
+    n_bounded: int,
+    n_implied: int,
 ) -> None:
     ctrl = AvoidanceMPC(
         MPCConfig(
@@ -332,9 +341,10 @@ def test_rows_and_variables_of_the_partially_condensed_form(
             horizon_steps=horizon,
             n_intruders=n_intruders,
             condense_block_steps=block,
+            split_free_chains=split,
         )
     )
-    nx, nu = ctrl.nx, ctrl.nu
+    nx, nu = qp_dims  # the QP's states and inputs
     n_boundaries = len(range(block, horizon, block))  # states kept as variables
     assert ctrl.n_var == horizon * nu + n_boundaries * nx  # x_0 is data, not a variable
     # roll/pitch torque rows are implied by the body-rate boxes after step 0 (quad only)
@@ -345,13 +355,46 @@ def test_rows_and_variables_of_the_partially_condensed_form(
         n_boundaries * nx
         + 2 * nu
         + 2 * (horizon - 1) * (nu - n_implied)
-        + 2 * n_bounded_states * horizon
+        + 2 * n_bounded * horizon
         + n_intruders * horizon
     )
-    data = ctrl.qp_data(np.zeros(nx), ctrl.state_reference(np.ones(3)))
+    data = ctrl.qp_data(np.zeros(ctrl.nx), ctrl.state_reference(np.ones(3)))
     assert data.a.shape == (ctrl.n_con, ctrl.n_var)
     assert data.n_eq == n_boundaries * nx
     assert np.all(np.isfinite(data.b)) and np.all(np.abs(data.b) < 1e3)  # no huge bounds
+
+
+def test_yaw_chain_outside_the_qp_is_exact_also_where_its_bounds_bind() -> None:
+    """Large yaw errors and yaw rates (the yaw-torque and yaw-rate bounds bind: the NNLS
+    path) and small ones (closed form): the same plans as the yaw chain inside the QP."""
+    rng = np.random.default_rng(7)
+    tight = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, "max_iter": 200}
+    split, joint = (
+        AvoidanceMPC(
+            MPCConfig(horizon_steps=12, split_free_chains=s, time_limit_s=1.0, **tight)  # type: ignore[arg-type]
+        )
+        for s in (True, False)
+    )
+    bound_hit = 0
+    _, x_hi, u_lo, u_hi = split.config.bounds()
+    for t in range(16):
+        x0, x_ref, hs = random_instance(rng, split, n_hs=1)
+        big = t % 2 == 0
+        x0[8] = rng.uniform(-3.0, 3.0) if big else rng.uniform(-0.05, 0.05)  # yaw, rad
+        x0[11] = rng.uniform(-3.5, 3.5) if big else 0.0  # yaw rate (beyond its box: envelope)
+        a, b = split.solve(x0, x_ref, hs), joint.solve(x0, x_ref, hs)
+        assert a.status is MPCStatus.SOLVED and b.status is MPCStatus.SOLVED
+        np.testing.assert_allclose(a.plan_inputs, b.plan_inputs, atol=1e-4)
+        np.testing.assert_allclose(a.plan_states, b.plan_states, atol=1e-5)
+        yaw_torque = a.plan_inputs[:, 3]
+        yaw_rate = a.plan_states[1:, 11]
+        bound_hit += int(
+            np.max(yaw_torque) > u_hi[3] - 1e-6
+            or np.min(yaw_torque) < u_lo[3] + 1e-6
+            or np.max(np.abs(yaw_rate)) > x_hi[11] - 1e-6
+        )
+        assert np.all(yaw_torque <= u_hi[3] + 1e-9) and np.all(yaw_torque >= u_lo[3] - 1e-9)
+    assert bound_hit >= 4  # the bounds really bind on the big cases
 
 
 @pytest.mark.parametrize("model", ["quadrotor12", "double_integrator3"])
