@@ -16,13 +16,14 @@ is recorded once, then the SAME sequence is solved by
   step;
 
 and each first input is compared with a tight reference (:data:`TIGHT`: Clarabel,
-absolute tolerances 1e-8, relative gap 1e-10, sparse form). Times are wall-clock
-per step (update + solve); ``cpu_median_ms`` is the same step's thread CPU time
-(the machine is shared: wall-clock p99 includes preemption by other processes, CPU
-time does not). ``ms_per_iter`` is the median
-of wall time / iterations. A second table splits Clarabel's cost into a fixed
-part and a marginal cost per interior-point iteration (one KKT factorisation and
-its solves), measured by solving the same instances with 2 and 6 iterations.
+absolute tolerances 1e-8, relative gap 1e-10, sparse form). The persistent solver runs
+three passes, before, between and after the other methods, pooled (1500 solves). Times
+are wall-clock per step (update + solve); ``cpu_median_ms`` is the same step's thread
+CPU time (the machine is shared: wall-clock p99 includes preemption by other processes,
+CPU time does not). ``ms_per_iter`` is the median of wall time / iterations. A second
+table splits Clarabel's cost into a fixed part and a marginal cost per interior-point
+iteration (one KKT factorisation and its solves), measured by solving the same
+instances with 2 and 6 iterations.
 
 Run: ``python -m bench.bench_mpc`` or ``delaygcs bench mpc``.
 """
@@ -264,13 +265,29 @@ def rows_for(
     seq = record_sequence(cfg, steps)
     tight = replace(cfg, max_iter=200, time_limit_s=10.0, **TIGHT)
     u0_ref = _run_clarabel(tight, seq)[3]
-    rows = []
-    for name, runner in (
-        ("persistent", _run_clarabel),
-        ("cvxpy_clarabel", _run_cvxpy),
-        ("osqp_warm", _run_osqp),
-    ):
-        rows.append(_stats(name, cfg, runner(cfg, seq), u0_ref))
+    # the persistent solver's passes (0.3-0.6 s each) are spread before, between and
+    # after the others (seconds each) and pooled, so a burst of load on this shared
+    # machine cannot land on it alone; its iterations and first inputs are the same in
+    # every pass
+    ours = [_run_clarabel(cfg, seq)]
+    cvx = _run_cvxpy(cfg, seq)
+    ours.append(_run_clarabel(cfg, seq))
+    osq = _run_osqp(cfg, seq)
+    ours.append(_run_clarabel(cfg, seq))
+    pooled: Run = (
+        [t for r in ours for t in r[0]],
+        [t for r in ours for t in r[1]],
+        [i for r in ours for i in r[2]],
+        np.concatenate([r[3] for r in ours]),
+        sum(r[4] for r in ours),
+    )
+    u0_ref_pooled = np.concatenate([u0_ref] * len(ours))
+    rows = [
+        _stats("persistent", cfg, pooled, u0_ref_pooled),
+        _stats("cvxpy_clarabel", cfg, cvx, u0_ref),
+        _stats("osqp_warm", cfg, osq, u0_ref),
+    ]
+    rows[0]["not_solved"] //= len(ours)
     if cost_model is not None:
         cost_model.append(clarabel_cost_model(cfg, seq))
     return rows

@@ -44,8 +44,9 @@ so it is solved exactly on its own (``_FreeChainQP``: closed form, or non-negati
 squares when its bounds bind) and is not in the conic QP at all. For the 12-state model
 at N = 20 the QP has 100 variables and 384 rows, against 320 and 740 in the sparse form
 with every chain in it. Clarabel's time per iteration
-grows with the size of its KKT system (about 0.08 us per row and variable here), so
-fewer rows and variables is the main lever besides fewer iterations.
+grows with the size and fill of its KKT system (0.06 ms at N = 20 here, against 0.08 ms
+for the sparse form of the same problem), so fewer rows and variables is the main lever
+besides fewer iterations.
 
 Persistence. The solver is built once, with the full sparsity pattern, in
 the constructor (``presolve_enable = False``, ``input_sparse_dropzeros =
@@ -235,8 +236,8 @@ class MPCConfig:
     same minimiser). Without equilibration it sets the balance between the cost and the
     constraint rows the interior-point method sees. Interior-point iterations on the
     benchmark sequences (bench/bench_mpc.py, 500 steps, the other defaults; mean / 99th
-    percentile), sigma = 0.3 against 0.1: quadrotor12 N = 20: 9.2 / 14 against 9.6 / 12;
-    N = 10: 8.9 / 12 against 9.3 / 11; N = 30: 9.5 / 16 against 9.8 / 13."""
+    percentile), sigma = 0.15, 0.2, 0.3, 0.5: quadrotor12 N = 20: 9.0 / 13, 8.9 / 14,
+    8.8 / 14, 8.9 / 17; N = 10: 8.5 / 11, 8.5 / 11, 8.5 / 12, 8.6 / 15."""
     tol_gap_abs: float = 3e-7
     """Clarabel absolute duality-gap tolerance (on the sigma-scaled cost)."""
     tol_gap_rel: float = 2e-9
@@ -257,8 +258,14 @@ class MPCConfig:
     """Block length M of the partial condensing (module docstring, "Form"): the states
     inside a block of M steps are eliminated, those at block boundaries stay variables.
     M = 1 is the sparse form, M >= N full condensing. Measured on the benchmark sequence
-    (bench/bench_mpc.py, quadrotor12, N = 20, same tolerances and iterations): M = 1
-    1.06 ms median, 2: 0.71, 4: 0.66, 5: 0.68, 10: 0.90, 20: 1.37."""
+    (bench/bench_mpc.py, quadrotor12, N = 20, the same iterations for every M): M = 1
+    0.88 ms median (thread CPU, best of 4 passes), 2: 0.68, 3: 0.64, 4: 0.65, 5: 0.67,
+    10: 0.74. Longer blocks have fewer variables but denser rows: every half-space row
+    then couples all inputs of its block."""
+    max_step_fraction: float = 0.999
+    """Clarabel's fraction of the step to the cone boundary (its default 0.99). On the
+    benchmark sequences: quadrotor12 N = 20, mean iterations 9.1 -> 8.9 (median 9 -> 8),
+    N = 10 8.9 -> 8.6, N = 30 9.5 -> 9.1, the first-input error unchanged (1e-5)."""
     split_free_chains: bool = True
     """Solve chains that nothing couples to the rest and no half-space sees (the hover
     quadrotor's yaw, yaw rate and yaw torque) exactly on their own -- closed form, or
@@ -313,6 +320,10 @@ class MPCConfig:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"MPCConfig.{name} must be finite and > 0, got {value!r}")
+        if not (0 < self.max_step_fraction < 1):
+            raise ValueError(
+                f"MPCConfig.max_step_fraction must be in (0, 1), got {self.max_step_fraction!r}"
+            )
         for name in ("thrust_fraction", "torque_fraction"):
             value = getattr(self, name)
             if not (0 < value <= 1):
@@ -931,9 +942,12 @@ class LinearMPC:
         left out (step 0's stay: :math:`x_0` is data, not boxed). Quadrotor, hover
         model: body rate :math:`\omega_{i+1} = \omega_i + (dt/I) \tau_i` exactly, so the
         roll and pitch torque rows (:math:`2 \omega_{max} I / dt` = 0.29 N m within
-        0.41 N m) go; yaw's (0.53 N m, beyond its 0.14 N m) stay. While the braking
-        envelope (:meth:`MPCConfig.box_envelope`) widens a rate box beyond its bound,
-        that step's torque is bounded by the envelope instead.
+        0.41 N m) go; yaw's (0.53 N m, beyond its 0.14 N m) stay. The implication uses
+        the plain boxes; the braking envelope (:meth:`MPCConfig.box_envelope`) widens a
+        rate box only while :math:`|\omega_0| > \omega_{max}`, and by 4.25 rad/s less per
+        step, so with the default airframe it still holds for :math:`|\omega_0| \le`
+        9.7 rad/s (at 9 rad/s the problem is already infeasible: step 0's torque, whose
+        rows stay, cannot brake the rate into its envelope).
         """
         boxed = self.x_hi > self.x_lo
         out: list[int] = []
@@ -972,6 +986,7 @@ class LinearMPC:
         s.input_sparse_dropzeros = False
         s.chordal_decomposition_enable = False
         s.max_iter = cfg.max_iter
+        s.max_step_fraction = cfg.max_step_fraction
         s.time_limit = cfg.time_limit_s
         s.tol_gap_abs = cfg.tol_gap_abs
         s.tol_gap_rel = cfg.tol_gap_rel

@@ -289,6 +289,8 @@ def test_setpoint_acceleration_is_the_models() -> None:
         ({"state_weights": (1.0,) * 6}, "state_weights"),
         ({"thrust_fraction": 1.5}, "thrust_fraction"),
         ({"cost_scale": 0.0}, "cost_scale"),
+        ({"max_step_fraction": 1.0}, "max_step_fraction"),
+        ({"condense_block_steps": 0}, "condense_block_steps"),
     ],
 )
 def test_config_validation(kwargs: dict[str, object], match: str) -> None:
