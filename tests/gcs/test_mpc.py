@@ -46,7 +46,8 @@ class CvxpyReference:
         for kk, h in enumerate(hs):
             self.normals[kk].value = h.normals
             self.offsets[kk].value = h.offsets
-        self.problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-9, tol_gap_rel=1e-9, tol_feas=1e-9)
+        # the relative gap decides when a far-goal solve stops; 1e-9 left inputs 6e-4 off
+        self.problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-9, tol_gap_rel=1e-11, tol_feas=1e-9)
         assert self.problem.status == cp.OPTIMAL
         return np.asarray(self.u.value)
 
@@ -575,3 +576,29 @@ def test_state_box_violated_at_x0_is_widened_to_the_braking_envelope(model: str)
     fresh = AvoidanceMPC(cfg).solve(x_in, ref)
     np.testing.assert_allclose(again.plan_states, fresh.plan_states, atol=1e-6)
     assert np.max(again.plan_states[1:, 3]) <= cfg.max_speed_m_s + 1e-6
+
+
+@pytest.mark.filterwarnings("ignore:You are solving a parameterized problem")
+@pytest.mark.parametrize("model", ["quadrotor12", "double_integrator3"])
+@pytest.mark.parametrize("horizon", [1, 2, 3, 5])
+def test_short_horizons_match_cvxpy(model: str, horizon: int) -> None:
+    """Horizons shorter than a block, one block, and a block plus a remainder."""
+    rng = np.random.default_rng(horizon)
+    ctrl = AvoidanceMPC(
+        MPCConfig(
+            model=model,  # type: ignore[arg-type]
+            horizon_steps=horizon,
+            time_limit_s=1.0,
+            tol_gap_abs=1e-9,
+            tol_gap_rel=1e-10,
+            tol_feas=1e-9,
+            max_iter=100,
+        )
+    )
+    ref = CvxpyReference(ctrl)
+    for _ in range(3):
+        x0, x_ref, hs = random_instance(rng, ctrl, n_hs=1)
+        res = ctrl.solve(x0, x_ref, hs)
+        assert res.status is MPCStatus.SOLVED, res.reason
+        np.testing.assert_allclose(res.u0, ref.solve(x0, x_ref, hs)[0], rtol=0, atol=1e-4)
+        assert max(constraint_violations(ctrl, x0, res, hs).values()) <= TOL
