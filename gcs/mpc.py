@@ -244,8 +244,9 @@ class MPCConfig:
     """Clarabel relative duality-gap tolerance. With a far goal the cost is large and flat
     in the thrust, so this criterion decides when a solve stops. Largest first-input error
     against the benchmark's reference (bench/bench_mpc.py ``TIGHT``; quadrotor12, N = 20,
-    500 steps) and mean iterations: 2e-8: 2.4e-3 N (8.6), 5e-9: 4.5e-4 (9.0), 2e-9: 4.5e-4
-    (9.2), 1e-9: 4e-6 (9.3); at N = 10 and 30, 2e-9 gives 1e-5 and 4e-5."""
+    500 steps) and mean iterations: 1e-6: 2.2e-3 N (7.4), 1e-7: 6.4e-4 (8.0), 1e-8: 1.5e-4
+    (8.5), 2e-9: 1.1e-5 (8.8); at N = 10 and 30, 2e-9 gives 6e-6 and 2e-5. The error
+    jumps with the sequence: another one had 2.4e-3 N at 2e-8, hence the margin."""
     tol_feas: float = 3e-7
     """Clarabel primal/dual feasibility tolerance."""
     tol_infeas: float = 1e-8
