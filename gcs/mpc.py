@@ -519,6 +519,20 @@ class QPData:
     e.g. the quadrotor's yaw torque, are solved outside the QP and missing here)."""
 
 
+def _widened_bounds(
+    x0_boxed: np.ndarray, hi: np.ndarray, lo: np.ndarray, decay: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-step (hi, -lo) bounds (N, nb) widened to the braking envelope.
+
+    ``max(bound, x_0 - decay_j)`` where x_0 lies beyond the bound on that side, the plain
+    bound elsewhere (:meth:`MPCConfig.box_envelope`); ``hi`` and ``lo`` are the plain upper
+    bounds and negated lower bounds, broadcastable to ``decay`` (N, nb).
+    """
+    wide_hi = np.where(x0_boxed > hi, np.maximum(hi, x0_boxed - decay), hi)
+    wide_lo = np.where(-x0_boxed > lo, np.maximum(lo, -x0_boxed - decay), lo)
+    return wide_hi, wide_lo
+
+
 def _free_chains(
     a_mat: np.ndarray, b_mat: np.ndarray, w_states: np.ndarray, r_mat: np.ndarray
 ) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -645,8 +659,7 @@ class _FreeChainQP:
         if (self._box_sel @ x0_s - self._box_first).max(initial=-1.0) > 0.0:
             xb = x0_s[self._bounded]
             n_h, nb, r0 = self._n_h, self._bounded.size, self._n_in_rows
-            wide_hi = np.where(xb > self._hi, np.maximum(self._hi, xb - self._decay), self._hi)
-            wide_lo = np.where(-xb > self._lo, np.maximum(self._lo, -xb - self._decay), self._lo)
+            wide_hi, wide_lo = _widened_bounds(xb, self._hi, self._lo, self._decay)
             rows = d[r0:].reshape(n_h, 2, nb)
             rows[:, 0] += wide_hi - self._hi
             rows[:, 1] += wide_lo - self._lo
@@ -760,7 +773,6 @@ class LinearMPC:
         n_var = col
         self.n_var = n_var
         self._u_cols = u_cols
-        self._block_steps = block
         # affine state expressions, and the boundary equalities they turn into
         e_mat = np.zeros((n_h + 1, nx, n_var))
         f_mat = np.zeros((n_h + 1, nx, nx))
@@ -891,22 +903,16 @@ class LinearMPC:
         self._a_data = a_mat.data.copy()
         self._hs_idx = np.array(hs_idx, dtype=np.int64)
         self._hs_idx_list = self._hs_idx.tolist()
-        self._hs_step = np.array(hs_step, dtype=np.int64)
-        self._hs_slot = np.array(hs_slot, dtype=np.int64)
         self._hs_e = np.array(hs_e).reshape(-1, 3)
         self._hs_f = f_mat[1:, POS]  # (N, 3, nx)
-        # with decoupled axis chains every column of E_j^p moves one axis only, and a
+        # both models' axes decouple, so every column of E_j^p moves one axis only and a
         # coefficient is a single product -a_d E_j[d, c] (flat index into the normals)
-        nnz_axes = np.count_nonzero(self._hs_e, axis=1)
-        if np.all(nnz_axes == 1):
-            axis = np.argmax(self._hs_e != 0.0, axis=1)
-            self._hs_single: np.ndarray | None = (
-                (self._hs_step * k + self._hs_slot) * 3 + axis
-            ).astype(np.int64)
-            self._hs_coef = -self._hs_e[np.arange(axis.size), axis]
-        else:
-            self._hs_single = None
-            self._hs_coef = np.zeros(0)
+        if not np.all(np.count_nonzero(self._hs_e, axis=1) == 1):
+            raise RuntimeError("a column of the condensed positions moves more than one axis")
+        axis = np.argmax(self._hs_e != 0.0, axis=1)
+        slots = np.array(hs_step, dtype=np.int64) * k + np.array(hs_slot, dtype=np.int64)
+        self._hs_flat = slots * 3 + axis
+        self._hs_coef = -self._hs_e[np.arange(axis.size), axis]
         self._normals = np.zeros((n_h, k, 3))
         self._offsets = np.zeros((n_h, k))
         self._b_const = np.concatenate([*b_const, np.zeros(n_h * k)])
@@ -1112,22 +1118,12 @@ class LinearMPC:
             xb = x0[self._boxed]
             hi, lo = self._box_hi, self._box_lo
             dec = self._box_decay  # (N, nb)
-            wide = np.concatenate(
-                [
-                    np.where(xb > hi[0], np.maximum(hi, xb - dec), hi),
-                    np.where(-xb > lo[0], np.maximum(lo, -xb - dec), lo),
-                ],
-                axis=1,
-            )
+            wide = np.concatenate(_widened_bounds(xb, hi[0], lo[0], dec), axis=1)
             b[self._xbox_rows] += wide - self._box_plain
         # half-spaces: -a' E_j^p z <= -b_j + a' F_j^p x_0
         p_free = (self._hs_f @ x0)[:, None, :]  # (N, 1, 3): F_j^p x_0
         b[self._hs_row0 :] = ((normals * p_free).sum(axis=2) - offsets).ravel()
-        if self._hs_single is not None:  # one non-zero of E_j^p per column: one product
-            vals = normals.ravel().take(self._hs_single) * self._hs_coef
-        else:
-            vals = -np.einsum("td,td->t", normals[self._hs_step, self._hs_slot], self._hs_e)
-        self._a_data[self._hs_idx] = vals
+        self._a_data[self._hs_idx] = normals.ravel().take(self._hs_flat) * self._hs_coef
         q = self._q
         np.subtract(self._q_x @ x0, self._q_r @ x_ref[1:].ravel(), out=q)
         if u_ref is not None:
