@@ -255,14 +255,16 @@ class MPCConfig:
     """Clarabel Ruiz equilibration (computed once, on the construction data). Off: on the
     benchmark sequences it cost 3 more iterations (quadrotor12 N = 20: median 11 against
     8 at tolerance 1e-7, mean 10.9 against 8.2) for the same first-input error."""
-    condense_block_steps: int = 4
+    condense_block_steps: int | None = None
     """Block length M of the partial condensing (module docstring, "Form"): the states
     inside a block of M steps are eliminated, those at block boundaries stay variables.
-    M = 1 is the sparse form, M >= N full condensing. Measured on the benchmark sequence
-    (bench/bench_mpc.py, quadrotor12, N = 20, the same iterations for every M): M = 1
-    0.88 ms median (thread CPU, best of 4 passes), 2: 0.68, 3: 0.64, 4: 0.65, 5: 0.67,
-    10: 0.74. Longer blocks have fewer variables but denser rows: every half-space row
-    then couples all inputs of its block."""
+    M = 1 is the sparse form, M >= N full condensing. Longer blocks have fewer variables
+    but denser rows: every half-space row couples all inputs of its block, so the best M
+    falls with the number of half-space rows. ``None`` (default): 4 for K <= 2
+    intruders, 3 for K <= 5, else 2 (:attr:`block_steps`). Measured (quadrotor12, N =
+    20): one intruder, bench/bench_mpc.py's sequence, M = 1 0.88 ms median (thread CPU,
+    best of 4 passes), 2: 0.68, 3: 0.64, 4: 0.65, 5: 0.67, 10: 0.74; ten intruders,
+    bench/bench_multi.py's loop, M = 1 1.57-1.73 ms median, 2: 1.38-1.46, 4: 1.75-1.85."""
     max_step_fraction: float = 0.999
     """Clarabel's fraction of the step to the cone boundary (its default 0.99). On the
     benchmark sequences: quadrotor12 N = 20, mean iterations 9.1 -> 8.9 (median 9 -> 8),
@@ -298,9 +300,10 @@ class MPCConfig:
             raise ValueError(f"MPCConfig.n_intruders must be an int >= 0, got {self.n_intruders!r}")
         if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
             raise ValueError(f"MPCConfig.max_iter must be an int >= 1, got {self.max_iter!r}")
-        if not (isinstance(self.condense_block_steps, int) and self.condense_block_steps >= 1):
+        block = self.condense_block_steps
+        if block is not None and not (isinstance(block, int) and block >= 1):
             raise ValueError(
-                "MPCConfig.condense_block_steps must be an int >= 1, "
+                "MPCConfig.condense_block_steps must be None or an int >= 1, "
                 f"got {self.condense_block_steps!r}"
             )
         for name in (
@@ -341,6 +344,13 @@ class MPCConfig:
                 raise ValueError(f"MPCConfig.{name} must be {size} finite values >= 0")
         if self.input_weights is not None and np.any(np.asarray(self.input_weights) <= 0):
             raise ValueError("MPCConfig.input_weights must be > 0 (R positive definite, Eq. 3.9)")
+
+    @property
+    def block_steps(self) -> int:
+        """The partial-condensing block length in force (:attr:`condense_block_steps`)."""
+        if self.condense_block_steps is not None:
+            return self.condense_block_steps
+        return 4 if self.n_intruders <= 2 else 3 if self.n_intruders <= 5 else 2
 
     @property
     def dims(self) -> tuple[int, int]:
@@ -756,7 +766,7 @@ class LinearMPC:
         """
         cfg = self.config
         nx = self.nx
-        block = min(cfg.condense_block_steps, n_h)
+        block = min(cfg.block_steps, n_h)
         steps = np.arange(n_h)
         boundaries = [j for j in range(block, n_h, block)]  # states x_j kept as variables
         # z = [u_0 .. u_{M-1}, x_M, u_M .. u_{2M-1}, x_{2M}, ..., u_{N-1}]

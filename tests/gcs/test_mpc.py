@@ -400,6 +400,18 @@ def test_yaw_chain_outside_the_qp_is_exact_also_where_its_bounds_bind() -> None:
     assert bound_hit >= 4  # the bounds really bind on the big cases
 
 
+@pytest.mark.parametrize(("n_intruders", "block"), [(0, 4), (1, 4), (2, 4), (3, 3), (5, 3), (6, 2)])
+def test_default_block_length_falls_with_the_half_space_rows(n_intruders: int, block: int) -> None:
+    cfg = MPCConfig(horizon_steps=20, n_intruders=n_intruders)
+    assert cfg.block_steps == block
+    assert (
+        MPCConfig(horizon_steps=20, n_intruders=n_intruders, condense_block_steps=1).block_steps
+        == 1
+    )
+    ctrl = AvoidanceMPC(cfg)
+    assert ctrl.n_var == 20 * 3 + len(range(block, 20, block)) * 10  # yaw outside the QP
+
+
 @pytest.mark.parametrize("model", ["quadrotor12", "double_integrator3"])
 def test_block_length_does_not_change_the_solution(model: str) -> None:
     """M = 1 (sparse), 3, 4 and N (full condensing) are the same problem 3.10."""
