@@ -10,6 +10,16 @@ from gcs.mpc import AvoidanceMPC, LinearMPC, MPCConfig, MPCResult, MPCStatus, Tr
 from gcs.safety import HalfSpaces, halfspaces
 
 TOL = 1e-6  # constraint tolerance of our solution (solver tolerances are 3e-7 by default)
+MATCH_TOLS: dict[str, float] = {
+    "time_limit_s": 1.0,
+    "tol_gap_abs": 1e-9,
+    "tol_gap_rel": 1e-10,
+    "tol_feas": 1e-9,
+    "max_iter": 100,
+}
+"""Our side of a comparison with cvxpy to 1e-4 in the first input."""
+EXACT_TOLS = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, "max_iter": 200}
+"""Two of our own forms compared with each other (block lengths, the yaw split)."""
 
 
 class CvxpyReference:
@@ -111,11 +121,7 @@ def test_matches_cvxpy_reference(model: str, n_instances: int, horizon: int) -> 
             model=model,
             horizon_steps=horizon,
             n_intruders=2,
-            time_limit_s=1.0,
-            tol_gap_abs=1e-9,
-            tol_gap_rel=1e-10,
-            tol_feas=1e-9,
-            max_iter=100,
+            **MATCH_TOLS,  # type: ignore[arg-type]
         )
     )
     ref = CvxpyReference(ctrl)
@@ -371,10 +377,9 @@ def test_yaw_chain_outside_the_qp_is_exact_also_where_its_bounds_bind() -> None:
     """Large yaw errors and yaw rates (the yaw-torque and yaw-rate bounds bind: the NNLS
     path) and small ones (closed form): the same plans as the yaw chain inside the QP."""
     rng = np.random.default_rng(7)
-    tight = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, "max_iter": 200}
     split, joint = (
         AvoidanceMPC(
-            MPCConfig(horizon_steps=12, split_free_chains=s, time_limit_s=1.0, **tight)  # type: ignore[arg-type]
+            MPCConfig(horizon_steps=12, split_free_chains=s, time_limit_s=1.0, **EXACT_TOLS)  # type: ignore[arg-type]
         )
         for s in (True, False)
     )
@@ -416,7 +421,6 @@ def test_default_block_length_falls_with_the_half_space_rows(n_intruders: int, b
 def test_block_length_does_not_change_the_solution(model: str) -> None:
     """M = 1 (sparse), 3, 4 and N (full condensing) are the same problem 3.10."""
     rng = np.random.default_rng(5)
-    tight = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, "max_iter": 200}
     ctrls = [
         AvoidanceMPC(
             MPCConfig(
@@ -424,7 +428,7 @@ def test_block_length_does_not_change_the_solution(model: str) -> None:
                 horizon_steps=10,
                 condense_block_steps=m,
                 time_limit_s=1.0,
-                **tight,  # type: ignore[arg-type]
+                **EXACT_TOLS,  # type: ignore[arg-type]
             )
         )
         for m in (1, 3, 4, 10)
@@ -600,11 +604,7 @@ def test_short_horizons_match_cvxpy(model: str, horizon: int) -> None:
         MPCConfig(
             model=model,  # type: ignore[arg-type]
             horizon_steps=horizon,
-            time_limit_s=1.0,
-            tol_gap_abs=1e-9,
-            tol_gap_rel=1e-10,
-            tol_feas=1e-9,
-            max_iter=100,
+            **MATCH_TOLS,  # type: ignore[arg-type]
         )
     )
     ref = CvxpyReference(ctrl)
