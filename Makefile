@@ -1,21 +1,41 @@
 # Every target installs what it needs into .venv itself: a fresh machine needs only python3 and make.
+# Installs come from the lock (requirements-lock.txt): the versions CI passed with are the ones a
+# new machine gets. pip and setuptools come from it too, and the project is built with that
+# setuptools (--no-build-isolation), so nothing an install runs is newer than the lock.
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
+LOCK := requirements-lock.txt
 OUT ?= out
+PIP_INSTALL = -m pip install -q --disable-pip-version-check
 
-.PHONY: demo test lint bench compose-test fuzz campaign clean
+.PHONY: demo test test-latest lint lock bench compose-test fuzz campaign clean
 
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --disable-pip-version-check --upgrade pip
 
-$(VENV)/.run-installed: pyproject.toml | $(VENV)/bin/python
-	$(PY) -m pip install -q --disable-pip-version-check -e .
+# $(call locked,EXTRAS): pip and setuptools, then the project with EXTRAS, all from the lock
+# (EXTRAS through a variable: make's call splits its arguments at commas)
+TEST_EXTRAS := [test,bench]
+define locked
+	$(PY) $(PIP_INSTALL) -c $(LOCK) pip setuptools
+	$(PY) $(PIP_INSTALL) -c $(LOCK) --no-build-isolation -e '.$(1)'
+endef
+
+$(VENV)/.run-installed: pyproject.toml $(LOCK) | $(VENV)/bin/python
+	$(call locked,)
 	touch $@
 
-$(VENV)/.test-installed: pyproject.toml | $(VENV)/bin/python
-	$(PY) -m pip install -q --disable-pip-version-check -e '.[test,bench]'
+$(VENV)/.test-installed: pyproject.toml $(LOCK) | $(VENV)/bin/python
+	$(call locked,$(TEST_EXTRAS))
+	touch $@ $(VENV)/.run-installed
+
+$(VENV)/.campaign-installed: pyproject.toml $(LOCK) | $(VENV)/bin/python
+	$(call locked,[campaign])
+	touch $@
+
+$(VENV)/.compose-installed: pyproject.toml $(LOCK) | $(VENV)/bin/python
+	$(call locked,[compose])
 	touch $@ $(VENV)/.run-installed
 
 demo: $(VENV)/.run-installed
@@ -33,19 +53,46 @@ lint: $(VENV)/.test-installed
 	$(VENV)/bin/ruff check gcs vehicle_sim api tests bench
 	$(VENV)/bin/mypy gcs vehicle_sim api
 
-# Most tests wait on real time (UDP, simulators, uvicorn), so three workers share the
-# two cores well; the timing-sensitive ones (marked serial) run alone afterwards.
+# $(call suite,PYTHON): the whole test suite. Most tests wait on real time (UDP, simulators,
+# uvicorn), so three workers share the two cores well; the timing-sensitive ones (marked
+# serial) run alone afterwards.
+define suite
+	$(1) -m pytest -q -n 3 --dist loadfile -m "not serial"
+	$(1) -m pytest -q -m serial
+endef
+
 test: lint $(VENV)/.browser-installed
-	$(PY) -m pytest -q -n 3 --dist loadfile -m "not serial"
-	$(PY) -m pytest -q -m serial
+	$(call suite,$(PY))
+
+# The same suite on the newest releases pyproject.toml allows (not part of CI): a fresh venv,
+# no lock. A failure here is what the next `make lock` would bring in.
+LATEST := .venv-latest
+test-latest: $(VENV)/.browser-installed
+	rm -rf $(LATEST)
+	$(PYTHON) -m venv $(LATEST)
+	$(LATEST)/bin/python $(PIP_INSTALL) --upgrade pip setuptools
+	$(LATEST)/bin/python $(PIP_INSTALL) -e '.$(TEST_EXTRAS)'
+	$(LATEST)/bin/python -m pip freeze --exclude delaygcs > $(LATEST)/freeze.txt
+	$(call suite,$(LATEST)/bin/python)
+
+# Regenerate the lock from pyproject.toml: every extra resolved together, newest releases, in a
+# scratch venv; then `make test` and commit requirements-lock.txt if it passes.
+LOCK_VENV := .venv-lock
+lock:
+	rm -rf $(LOCK_VENV)
+	$(PYTHON) -m venv $(LOCK_VENV)
+	$(LOCK_VENV)/bin/python $(PIP_INSTALL) --upgrade pip setuptools
+	$(LOCK_VENV)/bin/python $(PIP_INSTALL) '.[test,bench,campaign,compose]'
+	{ echo "# The lock of delaygcs: every runtime, test, bench, campaign and compose dependency at"; \
+	  echo "# the exact version CI passed with. Made by 'make lock' from pyproject.toml on"; \
+	  echo "# $$($(LOCK_VENV)/bin/python -c 'import platform as p; print("Python", p.python_version(), p.system(), p.machine())'); every make target installs with -c from it."; \
+	  $(LOCK_VENV)/bin/python -m pip freeze --all --exclude delaygcs; } > $(LOCK).new
+	mv $(LOCK).new $(LOCK)
+	rm -rf $(LOCK_VENV)
 
 # The docker compose stack under a real container engine (installs one if none is there).
-compose-test: $(VENV)/.run-installed
+compose-test: $(VENV)/.compose-installed
 	bash docker/compose-test.sh
-
-$(VENV)/.campaign-installed: pyproject.toml | $(VENV)/bin/python
-	$(PY) -m pip install -q --disable-pip-version-check -e '.[campaign]'
-	touch $@
 
 # Long runs behind the README's figures (several minutes each).
 fuzz: $(VENV)/.test-installed
@@ -59,4 +106,4 @@ bench: $(VENV)/.test-installed
 	$(VENV)/bin/delaygcs bench all
 
 clean:
-	rm -rf $(VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(LATEST) $(LOCK_VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache

@@ -7,30 +7,33 @@
 # python:3.11-slim by default; the project's compose test passes a locally built Debian image.
 ARG BASE=python:3.11-slim
 
-# ---- deps stage: a virtual environment with the dependencies, from pyproject.toml alone, so
-# source edits reuse this layer (no compilers needed: every dependency ships manylinux wheels)
+# ---- deps stage: a virtual environment with the runtime dependencies at the versions of the
+# repository's lock (requirements-lock.txt), from pyproject.toml and the lock alone, so source
+# edits reuse this layer (no compilers needed: every dependency ships manylinux wheels)
 FROM ${BASE} AS deps
 ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
-COPY pyproject.toml /src/pyproject.toml
+COPY pyproject.toml requirements-lock.txt /src/
 RUN python3 -m venv /opt/delaygcs \
+ && /opt/delaygcs/bin/pip install -q -c /src/requirements-lock.txt pip \
  && python3 -c "import tomllib; d = tomllib.load(open('/src/pyproject.toml', 'rb')); \
 print('\n'.join(d['project']['dependencies']))" > /tmp/requirements.txt \
- && /opt/delaygcs/bin/pip install -q -r /tmp/requirements.txt \
+ && /opt/delaygcs/bin/pip install -q -c /src/requirements-lock.txt -r /tmp/requirements.txt \
  && /opt/delaygcs/bin/pip uninstall -q -y setuptools
 
-# ---- wheel stage: the delaygcs wheel, built with the project's build-system requirements
+# ---- wheel stage: the delaygcs wheel, built with the project's build-system requirements at
+# the lock's versions (bench/ is a folder of the repository, not part of the package)
 FROM ${BASE} AS wheel
 ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
-COPY pyproject.toml /src/pyproject.toml
+COPY pyproject.toml requirements-lock.txt /src/
 RUN python3 -m venv /opt/build \
  && python3 -c "import tomllib; d = tomllib.load(open('/src/pyproject.toml', 'rb')); \
 print('\n'.join(d['build-system']['requires']))" > /tmp/build-requirements.txt \
- && /opt/build/bin/pip install -q -r /tmp/build-requirements.txt
-COPY README.md /src/README.md
+ && /opt/build/bin/pip install -q -c /src/requirements-lock.txt pip \
+ && /opt/build/bin/pip install -q -c /src/requirements-lock.txt -r /tmp/build-requirements.txt
+COPY README.md LICENSE /src/
 COPY gcs /src/gcs
 COPY vehicle_sim /src/vehicle_sim
 COPY api /src/api
-COPY bench /src/bench
 RUN /opt/build/bin/pip wheel -q --no-deps --no-build-isolation -w /wheels /src
 
 # ---- runtime stage: the base, a non-root user, the venv and the wheel

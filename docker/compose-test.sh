@@ -5,9 +5,10 @@
 #   bash docker/compose-test.sh --prepare  (engine and base image only)
 #
 # 1. engine: a working `docker` + docker-compose, else podman + podman-compose; installs the
-#    podman stack from Debian (apt) and podman-compose from PyPI into a private venv when none
-#    is there. Podman runs with its own containers.conf/storage.conf under $WORK (runc, cgroupfs,
-#    rlimits within the host's hard limits); nothing in /etc is changed.
+#    podman stack from Debian (apt) when none is there; podman-compose is the lock's, from
+#    .venv (the `compose` extra) or a private venv. Podman runs with its own containers.conf/
+#    storage.conf under $WORK (runc, cgroupfs, rlimits within the host's hard limits); nothing
+#    in /etc is changed.
 # 2. base image without a registry: mmdebstrap of Debian (python3, venv, pip, CA certificates,
 #    plus the host's extra CAs so pip inside the build can reach the index), from the mirror in
 #    apt's own sources read at run time; built once, reused while the image exists.
@@ -59,11 +60,15 @@ setup_podman() {
         DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends \
             podman runc uidmap slirp4netns netavark aardvark-dns catatonit iptables >/dev/null
     fi
-    local venv="$WORK/podman-compose-venv"
+    # podman-compose at the lock's version: `make compose-test` installs the `compose` extra into
+    # .venv; run by hand without it, a private venv gets it from the same lock
+    local venv="$ROOT/.venv"
     if [ ! -x "$venv/bin/podman-compose" ]; then
+        venv="$WORK/podman-compose-venv"
         say "installing podman-compose from PyPI into $venv"
         python3 -m venv "$venv"
-        "$venv/bin/pip" install -q --disable-pip-version-check 'podman-compose==1.6.0'
+        "$venv/bin/pip" install -q --disable-pip-version-check \
+            -c "$ROOT/requirements-lock.txt" podman-compose
     fi
     # crun 1.8 refuses this kind of hybrid cgroup v1+v2 host, so runc; rlimits must stay within
     # the host's hard limits because root here may lack CAP_SYS_RESOURCE.
@@ -184,6 +189,35 @@ say "building the project image (BASE=$BASE)"
 # one image serves every service: build it once (through the service that publishes the API)
 compose build gcs >"$LOG_DIR/build.log" 2>&1 \
     || { tail -n 40 "$LOG_DIR/build.log" >&2; die "build failed"; }
+
+say "checking the image's packages against the lock"
+# every distribution in the image (but delaygcs itself) at exactly the lock's version
+"$CLI" run --rm -i --network none --entrypoint python "${DELAYGCS_IMAGE:-delaygcs:local}" - \
+    >"$LOG_DIR/image-packages.txt" <<'EOF'
+import importlib.metadata as md
+for dist in md.distributions():
+    print(f"{dist.metadata['Name']}=={dist.version}")
+EOF
+"$PY" - "$ROOT/requirements-lock.txt" "$LOG_DIR/image-packages.txt" <<'EOF' \
+    || die "the image's packages differ from the lock"
+import re
+import sys
+
+def pins(path):
+    out = {}
+    for line in open(path):
+        line = line.split("#")[0].strip()
+        if "==" in line:
+            name, version = line.split("==", 1)
+            out[re.sub(r"[-_.]+", "-", name).lower()] = version.strip()
+    return out
+
+lock, image = pins(sys.argv[1]), pins(sys.argv[2])
+image.pop("delaygcs", None)
+bad = {n: (v, lock.get(n)) for n, v in image.items() if lock.get(n) != v}
+print(f"{len(image)} packages in the image, {len(bad)} not at the lock's version: {bad}")
+sys.exit(1 if bad else 0)
+EOF
 
 say "starting the stack: up --exit-code-from mission"
 UP_ARGS=(--abort-on-container-exit --exit-code-from mission)

@@ -3,21 +3,28 @@
 Each subcommand lives in its own module, which exposes
 ``add_arguments(parser)`` and ``run(args) -> int``; modules are imported only
 when their subcommand runs, so ``delaygcs sim`` does not import the MPC.
+
+A subcommand that needs an optional extra which is not installed ends with one
+line naming the extra and exit status 2 (:data:`EXTRA_OF_MODULE`).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import logging
 import sys
 from collections.abc import Sequence
+
+import gcs
+from gcs import console
 
 # subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "scenario": ("gcs.scenarios_cli", "run the thesis experiments offline (no sockets)"),
     "demo": ("gcs.demo", "the main job on embedded defaults"),
-    "bench": ("bench.cli", "benchmarks that print tables"),
+    "bench": ("gcs.bench_cli", "benchmarks that print tables (from a repository checkout)"),
     "sim": ("vehicle_sim.cli", "SITL quadrotor(s) speaking MAVLink over UDP"),
     "proxy": ("vehicle_sim.proxy_cli", "latency/jitter/loss proxy between a GCS and a vehicle"),
     "serve": ("api.serve_cli", "the GCS service: MAVLink link + HTTP API + live viewer"),
@@ -27,11 +34,28 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "signing": ("gcs.signing_cli", "MAVLink 2 signing keys of a vehicle: setup, remove, status"),
 }
 
+EXTRA_OF_MODULE: dict[str, str] = {
+    "dask": "campaign",
+    "distributed": "campaign",
+    "cvxpy": "bench",
+    "osqp": "bench",
+}
+"""Top-level module -> the optional extra of pyproject.toml that installs it."""
+
+
+def version() -> str:
+    """The installed distribution's version (the package's own when it is not installed)."""
+    try:
+        return importlib.metadata.version("delaygcs")
+    except importlib.metadata.PackageNotFoundError:
+        return gcs.__version__
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser; subcommand parsers are filled by their modules."""
     parser = argparse.ArgumentParser(prog="delaygcs", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
+    parser.add_argument("--version", action="version", version=f"delaygcs {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name, (module, help_text) in COMMANDS.items():
@@ -59,8 +83,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     if getattr(args, "_missing", False):
         parser.error(f"subcommand {args.command!r} is not available in this build")
-    mod = importlib.import_module(args._module)
-    return int(mod.run(args))
+    try:
+        mod = importlib.import_module(args._module)
+        return int(mod.run(args))
+    except ModuleNotFoundError as exc:
+        extra = EXTRA_OF_MODULE.get((exc.name or "").partition(".")[0])
+        if extra is None:
+            raise
+        console.emit(
+            f"delaygcs {args.command}: needs the '{extra}' extra: "
+            f"pip install 'delaygcs[{extra}]'",
+            stream=sys.stderr,
+        )
+        return 2
 
 
 if __name__ == "__main__":
