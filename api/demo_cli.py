@@ -66,18 +66,32 @@ async def _main(args: argparse.Namespace) -> int:
         with socket.socket() as s:
             s.bind((args.host, 0))
             http_port = int(s.getsockname()[1])
-    settings = Settings(listen=f"udpin:127.0.0.1:{args.mavlink_port}", host=args.host,
-                        port=http_port, data_dir=args.data_dir)  # fmt: skip
+    settings = Settings(
+        listen=f"udpin:127.0.0.1:{args.mavlink_port}",
+        host=args.host,
+        port=http_port,
+        data_dir=args.data_dir,
+    )
     server = _server(
         uvicorn.Config(create_app(settings), host=args.host, port=http_port, log_level="warning")
     )
     serve = asyncio.create_task(server.serve())
     sim = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "gcs.cli", "sim", "--bind", "127.0.0.1",
-        "--vehicles", "controlled,intruder", "--gcs", f"127.0.0.1:{args.mavlink_port}",
-        "--port", "0",
-        stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL,
-    )  # fmt: skip
+        sys.executable,
+        "-m",
+        "gcs.cli",
+        "sim",
+        "--bind",
+        "127.0.0.1",
+        "--vehicles",
+        "controlled,intruder",
+        "--gcs",
+        f"127.0.0.1:{args.mavlink_port}",
+        "--port",
+        "0",
+        stdout=asyncio.subprocess.DEVNULL,
+        stderr=asyncio.subprocess.DEVNULL,
+    )
     url = f"http://{args.host}:{http_port}"
     try:
         while not server.started:
@@ -141,8 +155,12 @@ class _Http:
         import urllib.request
 
         data = None if body is None else json.dumps(body).encode()
-        req = urllib.request.Request(self.base_url + path, data=data, method=method,
-                                     headers={"Content-Type": "application/json"})
+        req = urllib.request.Request(
+            self.base_url + path,
+            data=data,
+            method=method,
+            headers={"Content-Type": "application/json"},
+        )
         try:
             with urllib.request.urlopen(req, timeout=self.timeout_s) as resp:
                 return _Reply(resp.status, resp.read().decode())
@@ -178,12 +196,14 @@ async def _fly(c: Any, args: argparse.Namespace, console: Any) -> int:
             console.emit("demo: the simulated vehicles were not heard")
             return 1
         await asyncio.sleep(0.2)
-    link = (await c.put("/link", json={"uplink_ms": args.uplink_ms,
-                                      "downlink_ms": args.downlink_ms})).json()  # fmt: skip
+    link = (
+        await c.put("/link", json={"uplink_ms": args.uplink_ms, "downlink_ms": args.downlink_ms})
+    ).json()
     for a in link["applied"]:
         console.emit(f"demo: sysid {a['sysid']} delays set: {a['params']}")
-    r = await c.post("/missions", json={"kind": "avoidance", "controlled_sysid": 1,
-                                        "intruder_sysids": [2]})  # fmt: skip
+    r = await c.post(
+        "/missions", json={"kind": "avoidance", "controlled_sysid": 1, "intruder_sysids": [2]}
+    )
     if r.status_code != 201:
         console.emit(f"demo: mission refused: {r.status_code} {r.text}")
         return 1
@@ -202,11 +222,19 @@ async def _fly(c: Any, args: argparse.Namespace, console: Any) -> int:
         )
     m = mission["metrics"]
     console.emit_table(
-        [{"mission": mid, "status": mission["status"], "reason": mission["reason"],
-          "steps": m["step"], "min_separation_m": m["min_separation_m"],
-          "solve_ms_median": m["solve_ms_median"], "solve_ms_p99": m["solve_ms_p99"],
-          "infeasible_steps": m["infeasible_steps"]}],
+        [
+            {
+                "mission": mid,
+                "status": mission["status"],
+                "reason": mission["reason"],
+                "steps": m["step"],
+                "min_separation_m": m["min_separation_m"],
+                "solve_ms_median": m["solve_ms_median"],
+                "solve_ms_p99": m["solve_ms_p99"],
+                "infeasible_steps": m["infeasible_steps"],
+            }
+        ],
         title="demo: mission summary",
-    )  # fmt: skip
+    )
     console.emit(f"demo: logs in {mission['log_dir']}")
     return 0 if mission["status"] == "completed" else 1

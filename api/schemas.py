@@ -53,8 +53,10 @@ class HealthPublic(_Out):
 class SigningPublic(_Out):
     """MAVLink 2 signing of one vehicle as the GCS sees it (the key itself is never shown)."""
 
-    enabled: bool = Field(description="the GCS has a signing key (then it accepts only "
-                          "frames signed with it and signs everything it sends)")  # fmt: skip
+    enabled: bool = Field(
+        description="the GCS has a signing key (then it accepts only "
+        "frames signed with it and signs everything it sends)"
+    )
     key_id: str | None = Field(description="short public id of the GCS's key (not the key)")
     vehicle_signed: bool = Field(
         description="signing on and the vehicle's newest accepted frame was signed and verified"
@@ -92,9 +94,10 @@ class VehicleConnect(_In):
     """Connect to a vehicle at ``address`` and/or assign ``role`` to ``sysid``."""
 
     address: str | None = Field(
-        default=None, max_length=200,
+        default=None,
+        max_length=200,
         description="pymavlink-style address, e.g. tcp:127.0.0.1:5760 or udpout:HOST:PORT",
-    )  # fmt: skip
+    )
     sysid: int | None = Field(default=None, ge=1, le=254)
     role: Role | None = None
 
@@ -182,10 +185,12 @@ class MissionCreate(_In):
         min_length=1, max_length=10, description="intruders by MAVLink sysid (1 to 10)"
     )
     adsb_intruders: int = Field(
-        default=0, ge=0, le=10,
+        default=0,
+        ge=0,
+        le=10,
         description="MPC slots for ADS-B traffic the controlled vehicle relays (0: ignore it); "
         "telemetry and ADS-B intruders together at most 10",
-    )  # fmt: skip
+    )
     goal_ned_m: tuple[float, float, float] = thesis.GOAL_NED_M
     dt_s: float = Field(default=thesis.DT_S, ge=0.02, le=1.0)
     horizon_steps: int = Field(default=thesis.HORIZON_STEPS, ge=1, le=60)
@@ -201,10 +206,12 @@ class MissionCreate(_In):
     timeout_s: float = Field(default=120.0, gt=0, le=3600)
     duration_s: float = Field(default=25.0, gt=0, le=3600, description="tracking length, s")
     stale_limit_s: float = Field(
-        default=10.0, ge=1.0, le=600,
+        default=10.0,
+        ge=1.0,
+        le=600,
         description="the mission ends (failed, vehicle lost) after the controlled vehicle sent "
         "no heartbeat for this long, s; shorter link outages are held through and resumed",
-    )  # fmt: skip
+    )
 
     @field_validator("intruder_sysids")
     @classmethod

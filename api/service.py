@@ -55,8 +55,12 @@ logger = logging.getLogger(__name__)
 _T = TypeVar("_T")
 
 LINK_FIELDS: tuple[str, ...] = (
-    "uplink_ms", "downlink_ms", "jitter_ms", "loss_up_pct", "loss_down_pct",
-)  # fmt: skip
+    "uplink_ms",
+    "downlink_ms",
+    "jitter_ms",
+    "loss_up_pct",
+    "loss_down_pct",
+)
 SIM_PARAMS: Mapping[str, str] = {
     "uplink_ms": "SIM_LAT_UP_MS",
     "downlink_ms": "SIM_LAT_DN_MS",
@@ -256,9 +260,12 @@ class GcsService:
         self.forward_dropped = 0
         """Frames not forwarded because their signature did not check out (signing on)."""
         self.links = LinkSet(
-            (settings.listen,), on_datagram=self._on_datagram, clock=clock, tlog=self._tlog,
+            (settings.listen,),
+            on_datagram=self._on_datagram,
+            clock=clock,
+            tlog=self._tlog,
             signing_key=self.signing_key,
-        )  # fmt: skip
+        )
         self.roles: dict[int, schemas.Role] = {}
         self.link_config: dict[str, float] = dict.fromkeys(LINK_FIELDS, 0.0)
         self.link_per_sysid: dict[int, dict[str, float]] = {}
@@ -438,10 +445,13 @@ class GcsService:
     def _signing_public(self, sysid: int) -> schemas.SigningPublic:
         st = self.codec.signing_status(sysid)
         return schemas.SigningPublic(
-            enabled=st.enabled, key_id=st.key_id, vehicle_signed=st.vehicle_signed,
-            last_frame_signed=st.last_accepted_signed, frames_verified=st.frames_verified,
+            enabled=st.enabled,
+            key_id=st.key_id,
+            vehicle_signed=st.vehicle_signed,
+            last_frame_signed=st.last_accepted_signed,
+            frames_verified=st.frames_verified,
             rejected=dict(st.rejected),
-        )  # fmt: skip
+        )
 
     async def connect(self, address: str) -> str:
         """Open one more link (``tcp:127.0.0.1:5760``, ``udpout:...``) and keep it."""
@@ -449,16 +459,22 @@ class GcsService:
 
     async def _connect(self, address: str) -> str:
         try:
-            link = open_link(address, on_datagram=self._on_datagram, clock=self.clock,
-                             tlog=self._tlog, signing_key=self.signing_key)  # fmt: skip
+            link = open_link(
+                address,
+                on_datagram=self._on_datagram,
+                clock=self.clock,
+                tlog=self._tlog,
+                signing_key=self.signing_key,
+            )
         except ValueError as exc:
             raise ServiceError(422, str(exc), loc=("body", "address")) from exc
         allowed = self.settings.connect_hosts
         if allowed is not None and link.address.host not in allowed:
             raise ServiceError(
-                422, f"host {link.address.host!r} is not in DELAYGCS_CONNECT_HOSTS",
+                422,
+                f"host {link.address.host!r} is not in DELAYGCS_CONNECT_HOSTS",
                 loc=("body", "address"),
-            )  # fmt: skip
+            )
         if link.address.port != 0 and any(
             str(existing.address) == str(link.address) for existing in self.links.links
         ):
@@ -549,9 +565,11 @@ class GcsService:
                 sysid=sysid, simulated=False, params={}, error="not heard on the link"
             )
         new = self.effective_link(sysid)
-        worst_ms = max(old["uplink_ms"], new["uplink_ms"]) + max(
-            old["downlink_ms"], new["downlink_ms"]
-        ) + 2 * max(old["jitter_ms"], new["jitter_ms"])  # fmt: skip
+        worst_ms = (
+            max(old["uplink_ms"], new["uplink_ms"])
+            + max(old["downlink_ms"], new["downlink_ms"])
+            + 2 * max(old["jitter_ms"], new["jitter_ms"])
+        )
         wait_s = self.settings.param_timeout_s + 1e-3 * worst_ms
         want = {SIM_PARAMS[f]: new[f] for f in LINK_FIELDS}
         got: dict[str, float] = {}
@@ -571,16 +589,20 @@ class GcsService:
                 await asyncio.sleep(0.02)
         if not got:
             return schemas.LinkApplied(
-                sysid=sysid, simulated=False, params={},
+                sysid=sysid,
+                simulated=False,
+                params={},
                 error="no PARAM_VALUE for the SIM_* parameters: delays are planner bounds only",
-            )  # fmt: skip
+            )
         off = [
             n for n, v in want.items() if n not in got or not math.isclose(got[n], v, abs_tol=1e-3)
         ]
         return schemas.LinkApplied(
-            sysid=sysid, simulated=True, params=got,
+            sysid=sysid,
+            simulated=True,
+            params=got,
             error=None if not off else f"not taken: {', '.join(off)}",
-        )  # fmt: skip
+        )
 
     # ------------------------------------------------------------ missions
     def public(self, rec: MissionRecord) -> schemas.MissionPublic:
@@ -588,13 +610,21 @@ class GcsService:
         run = self.active.get(rec.id)
         metrics = run.metrics() if run is not None else rec.metrics
         return schemas.MissionPublic(
-            id=rec.id, kind=rec.kind, status=rec.status, reason=rec.reason,  # type: ignore[arg-type]
-            controlled_sysid=rec.controlled_sysid, intruder_sysids=rec.intruder_sysids,
-            created_unix=rec.created_unix, started_unix=rec.started_unix,
-            ended_unix=rec.ended_unix, uplink_ms=rec.uplink_ms, downlink_ms=rec.downlink_ms,
+            id=rec.id,
+            kind=rec.kind,  # type: ignore[arg-type]
+            status=rec.status,  # type: ignore[arg-type]
+            reason=rec.reason,
+            controlled_sysid=rec.controlled_sysid,
+            intruder_sysids=rec.intruder_sysids,
+            created_unix=rec.created_unix,
+            started_unix=rec.started_unix,
+            ended_unix=rec.ended_unix,
+            uplink_ms=rec.uplink_ms,
+            downlink_ms=rec.downlink_ms,
             request=schemas.MissionCreate(**rec.request),
-            metrics=schemas.MissionMetrics(**metrics), log_dir=rec.log_dir,
-        )  # fmt: skip
+            metrics=schemas.MissionMetrics(**metrics),
+            log_dir=rec.log_dir,
+        )
 
     def get(self, mission_id: str) -> MissionRecord:
         """The stored mission; ServiceError 404 if unknown."""
@@ -625,24 +655,43 @@ class GcsService:
         log_dir = Path(self.settings.data_dir) / "missions" / mission_id
         runner = MissionRunner(
             RunnerConfig(
-                kind=req.kind, listen=(self.settings.listen,),
+                kind=req.kind,
+                listen=(self.settings.listen,),
                 controlled_sysid=req.controlled_sysid,
-                intruder_sysids=tuple(req.intruder_sysids), goal_ned_m=req.goal_ned_m,
-                uplink_ms=up, downlink_ms=down, model=req.model, timeout_s=req.timeout_s,
-                duration_s=req.duration_s, log_dir=log_dir, dt_s=req.dt_s,
-                horizon_steps=req.horizon_steps, estimator=req.estimator,
-                safety_radius_m=req.safety_radius_m, adsb_intruders=req.adsb_intruders,
+                intruder_sysids=tuple(req.intruder_sysids),
+                goal_ned_m=req.goal_ned_m,
+                uplink_ms=up,
+                downlink_ms=down,
+                model=req.model,
+                timeout_s=req.timeout_s,
+                duration_s=req.duration_s,
+                log_dir=log_dir,
+                dt_s=req.dt_s,
+                horizon_steps=req.horizon_steps,
+                estimator=req.estimator,
+                safety_radius_m=req.safety_radius_m,
+                adsb_intruders=req.adsb_intruders,
                 stale_limit_s=req.stale_limit_s,
             ),
             clock=self.clock,
-        )  # fmt: skip
+        )
         rec = MissionRecord(
-            id=mission_id, seq=seq, kind=req.kind, status="pending", reason="setting up",
-            controlled_sysid=req.controlled_sysid, intruder_sysids=list(req.intruder_sysids),
-            created_unix=self.clock(), started_unix=None, ended_unix=None, uplink_ms=up,
-            downlink_ms=down, request=req.model_dump(mode="json"),
-            metrics=schemas.MissionMetrics().model_dump(), log_dir=str(log_dir),
-        )  # fmt: skip
+            id=mission_id,
+            seq=seq,
+            kind=req.kind,
+            status="pending",
+            reason="setting up",
+            controlled_sysid=req.controlled_sysid,
+            intruder_sysids=list(req.intruder_sysids),
+            created_unix=self.clock(),
+            started_unix=None,
+            ended_unix=None,
+            uplink_ms=up,
+            downlink_ms=down,
+            request=req.model_dump(mode="json"),
+            metrics=schemas.MissionMetrics().model_dump(),
+            log_dir=str(log_dir),
+        )
         self.store.add(rec)
         run = _ActiveMission(id=mission_id, request=req, runner=runner, log_dir=log_dir)
         self.active = {**self.active, mission_id: run}  # swapped whole: HTTP reads it
@@ -722,10 +771,13 @@ class GcsService:
             metrics = run.metrics()
             if summary is not None:
                 metrics.update(
-                    step=summary.steps, min_separation_m=summary.min_separation_m,
-                    solve_ms_median=summary.solve_ms_median, solve_ms_p99=summary.solve_ms_p99,
-                    infeasible_steps=summary.infeasible_steps, goal_reached=summary.goal_reached,
-                )  # fmt: skip
+                    step=summary.steps,
+                    min_separation_m=summary.min_separation_m,
+                    solve_ms_median=summary.solve_ms_median,
+                    solve_ms_p99=summary.solve_ms_p99,
+                    infeasible_steps=summary.infeasible_steps,
+                    goal_reached=summary.goal_reached,
+                )
             self.store.update(
                 run.id, status=status, reason=reason, ended_unix=self.clock(), metrics=metrics
             )
@@ -897,23 +949,30 @@ def snapshot_public(
         )
     solver = rec.get("solver") or {}
     return schemas.PredictionsPublic(
-        mission_id=mission_id, status=status, step=rec["step"], t_unix=rec["t_unix"],  # type: ignore[arg-type]
+        mission_id=mission_id,
+        status=status,  # type: ignore[arg-type]
+        step=rec["step"],
+        t_unix=rec["t_unix"],
         own=_measurement(rec["own"]),
         intruders=[_measurement(i) for i in rec.get("intruders") or []],
         horizon=horizon,
         own_predicted_pos_ned_m=(rec.get("own_predicted") or {}).get("pos_ned_m"),
         command_pos_ned_m=(rec.get("command") or {}).get("pos_ned_m"),
-        goal_ned_m=list(goal_ned_m), solver_status=solver.get("status"),
+        goal_ned_m=list(goal_ned_m),
+        solver_status=solver.get("status"),
         solve_time_ms=solver.get("solve_time_ms"),
         uplink_steps=(rec.get("delays") or {}).get("uplink_steps"),
-    )  # fmt: skip
+    )
 
 
 def _measurement(m: Mapping[str, Any]) -> schemas.Measurement:
     return schemas.Measurement(
-        sysid=m["sysid"], pos_ned_m=m["pos_ned_m"], vel_ned_m_s=m["vel_ned_m_s"],
-        t_unix=m["t_unix"], age_s=m["age_s"],
-    )  # fmt: skip
+        sysid=m["sysid"],
+        pos_ned_m=m["pos_ned_m"],
+        vel_ned_m_s=m["vel_ned_m_s"],
+        t_unix=m["t_unix"],
+        age_s=m["age_s"],
+    )
 
 
 def _separation(rec: Mapping[str, Any], dt_s: float) -> float | None:

@@ -35,10 +35,22 @@ CREATE TABLE IF NOT EXISTS missions (
 )
 """
 _COLUMNS = (
-    "id", "seq", "kind", "status", "reason", "controlled_sysid", "intruder_sysids",
-    "created_unix", "started_unix", "ended_unix", "uplink_ms", "downlink_ms", "request",
-    "metrics", "log_dir",
-)  # fmt: skip
+    "id",
+    "seq",
+    "kind",
+    "status",
+    "reason",
+    "controlled_sysid",
+    "intruder_sysids",
+    "created_unix",
+    "started_unix",
+    "ended_unix",
+    "uplink_ms",
+    "downlink_ms",
+    "request",
+    "metrics",
+    "log_dir",
+)
 _JSON_COLUMNS = ("intruder_sysids", "request", "metrics")
 _UPDATABLE = frozenset({"status", "reason", "started_unix", "ended_unix", "metrics"})
 ABORT_REASON = "the service stopped while the mission was running"

@@ -40,18 +40,33 @@ def _record(rng: np.random.Generator, n: int = 9) -> dict[str, Any]:
     m = rng.normal(size=(n, 3, 3))
     normals = rng.normal(size=(n, 3))
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    meas = {"sysid": 2, "pos_ned_m": [1.0, 2.0, -10.0], "vel_ned_m_s": [0.0, 1.0, 0.0],
-            "t_unix": 1.0, "age_s": 0.2, "meas_step": 10}  # fmt: skip
+    meas = {
+        "sysid": 2,
+        "pos_ned_m": [1.0, 2.0, -10.0],
+        "vel_ned_m_s": [0.0, 1.0, 0.0],
+        "t_unix": 1.0,
+        "age_s": 0.2,
+        "meas_step": 10,
+    }
     return {
-        "t_unix": 2.0, "step": 12, "own": {**meas, "sysid": 1}, "intruders": [meas],
+        "t_unix": 2.0,
+        "step": 12,
+        "own": {**meas, "sysid": 1},
+        "intruders": [meas],
         "predicted_sets": [
-            {"sysid": 2, "t_unix": 2.0 + j, "target_step": 13 + j, "plan_index": j + 1,
-             "center_ned_m": [float(j), 0.0, -10.0], "shape_m2": (m[j] @ m[j].T).tolist()}
+            {
+                "sysid": 2,
+                "t_unix": 2.0 + j,
+                "target_step": 13 + j,
+                "plan_index": j + 1,
+                "center_ned_m": [float(j), 0.0, -10.0],
+                "shape_m2": (m[j] @ m[j].T).tolist(),
+            }
             for j in range(n)
         ],
         "halfspaces": [{"normals": normals.tolist(), "offsets": list(range(n))}],
         "solver": {"status": "SOLVED", "solve_time_ms": 0.5},
-    }  # fmt: skip
+    }
 
 
 def rows_api(n: int = 300, n_missions: int = 200) -> list[dict[str, Any]]:

@@ -83,8 +83,9 @@ class StepTiming:
         }
 
 
-def step_timing(steps_path: Path, tlog_path: Path, dt_s: float = 0.1,
-                gcs_sysid: int = 255) -> StepTiming:
+def step_timing(
+    steps_path: Path, tlog_path: Path, dt_s: float = 0.1, gcs_sysid: int = 255
+) -> StepTiming:
     """Join the step log's grid instants with the setpoint send times of the .tlog."""
     from pymavlink import mavutil
 
@@ -109,12 +110,12 @@ def step_timing(steps_path: Path, tlog_path: Path, dt_s: float = 0.1,
     skipped: list[float] = []
     for a, b, ta in zip(steps[:-1], steps[1:], t_grid[:-1], strict=True):
         skipped += [float(ta + (j - a) * dt_s) for j in range(a + 1, b)]
-    return StepTiming(t_grid_s=t_grid, latency_s=lat, skipped_grid_s=np.asarray(skipped),
-                      dt_s=dt_s)
+    return StepTiming(t_grid_s=t_grid, latency_s=lat, skipped_grid_s=np.asarray(skipped), dt_s=dt_s)
 
 
-async def run_load(url: str, mission_id: str, *, pollers: int, streams: int,
-                   period_s: float, duration_s: float) -> dict[str, float]:
+async def run_load(
+    url: str, mission_id: str, *, pollers: int, streams: int, period_s: float, duration_s: float
+) -> dict[str, float]:
     """``pollers`` clients GET /predictions every ``period_s`` and ``streams`` clients read
     the event stream, for ``duration_s``; counts and request latency (ms)."""
     lat: list[float] = []
@@ -158,8 +159,13 @@ async def run_load(url: str, mission_id: str, *, pollers: int, streams: int,
         for t in tasks:
             t.cancel()
     a = 1e3 * np.asarray(lat) if lat else np.array([np.nan])
-    return {"requests": float(len(lat)), "errors": float(errors), "events": float(events),
-            "req_p50_ms": float(np.median(a)), "req_p99_ms": float(np.percentile(a, 99))}
+    return {
+        "requests": float(len(lat)),
+        "errors": float(errors),
+        "events": float(events),
+        "req_p50_ms": float(np.median(a)),
+        "req_p99_ms": float(np.percentile(a, 99)),
+    }
 
 
 def _free_port(kind: int) -> int:
@@ -171,8 +177,14 @@ def _free_port(kind: int) -> int:
 @contextlib.contextmanager
 def _proc(args: list[str], ready: str, timeout_s: float = 30.0) -> Iterator[subprocess.Popen[str]]:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    p = subprocess.Popen([sys.executable, "-m", "gcs.cli", *args], cwd=REPO_ROOT, env=env,
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "gcs.cli", *args],
+        cwd=REPO_ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         deadline = time.monotonic() + timeout_s
         assert p.stdout is not None
@@ -206,19 +218,43 @@ def _wait(cond: Any, timeout_s: float, what: str) -> Any:
     raise RuntimeError(f"timed out waiting for {what}")
 
 
-def measure(*, pollers: int, streams: int, period_s: float, idle_s: float,
-            load_s: float) -> dict[str, Any]:
+def measure(
+    *, pollers: int, streams: int, period_s: float, idle_s: float, load_s: float
+) -> dict[str, Any]:
     """Fly one tracking mission on a fresh stack: idle window, then loaded window."""
     data = Path(tempfile.mkdtemp(prefix="bench-api-load-"))
     udp, http = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_STREAM)
     url = f"http://127.0.0.1:{http}"
-    sim_args = ["sim", "--bind", "127.0.0.1", "--vehicles", "controlled,intruder",
-                "--gcs", f"127.0.0.1:{udp}", "--port", "0",
-                "--param", "SIM_INTR_DELAY_S=3600"]  # the intruder hovers: a steady mission
-    serve_args = ["serve", "--listen", f"udpin:127.0.0.1:{udp}", "--host", "127.0.0.1",
-                  "--port", str(http), "--data-dir", str(data)]
-    with _proc(sim_args, "sim: ready"), _proc(serve_args, "serve: ready") as serve, \
-            httpx.Client(base_url=url, timeout=30.0) as c:
+    sim_args = [
+        "sim",
+        "--bind",
+        "127.0.0.1",
+        "--vehicles",
+        "controlled,intruder",
+        "--gcs",
+        f"127.0.0.1:{udp}",
+        "--port",
+        "0",
+        "--param",
+        "SIM_INTR_DELAY_S=3600",
+    ]  # the intruder hovers: a steady mission
+    serve_args = [
+        "serve",
+        "--listen",
+        f"udpin:127.0.0.1:{udp}",
+        "--host",
+        "127.0.0.1",
+        "--port",
+        str(http),
+        "--data-dir",
+        str(data),
+    ]
+    with (
+        _proc(sim_args, "sim: ready"),
+        _proc(serve_args, "serve: ready") as serve,
+        httpx.Client(base_url=url, timeout=30.0) as c,
+    ):
+
         def heard() -> bool:
             v = {x["sysid"]: x for x in c.get("/vehicles").json()}
             return all(s in v and v[s]["pos_ned_m"] is not None for s in (1, 2))
@@ -226,26 +262,43 @@ def measure(*, pollers: int, streams: int, period_s: float, idle_s: float,
         _wait(heard, 20, "both vehicles")
         time.sleep(2.0)  # a GCS heartbeat through before arming
         total = idle_s + load_s + 20.0  # the loaded window must end before the mission
-        r = c.post("/missions", json={"kind": "tracking", "controlled_sysid": 1,
-                                      "intruder_sysids": [2], "duration_s": total})
+        r = c.post(
+            "/missions",
+            json={
+                "kind": "tracking",
+                "controlled_sysid": 1,
+                "intruder_sysids": [2],
+                "duration_s": total,
+            },
+        )
         r.raise_for_status()
         mid = r.json()["id"]
-        _wait(lambda: c.get(f"/missions/{mid}").json()["metrics"]["step"] >= 10, 60,
-              "the mission to run")
+        _wait(
+            lambda: c.get(f"/missions/{mid}").json()["metrics"]["step"] >= 10,
+            60,
+            "the mission to run",
+        )
         t_idle0, cpu_idle0 = time.time(), _cpu_s(serve.pid)
         time.sleep(idle_s)
         t_load0, cpu_load0 = time.time(), _cpu_s(serve.pid)
-        load = asyncio.run(run_load(url, mid, pollers=pollers, streams=streams,
-                                    period_s=period_s, duration_s=load_s))
+        load = asyncio.run(
+            run_load(
+                url, mid, pollers=pollers, streams=streams, period_s=period_s, duration_s=load_s
+            )
+        )
         t_load1, cpu_load1 = time.time(), _cpu_s(serve.pid)
         # the server's own CPU: a per-request cost that other load on the machine
         # does not change (the latencies above it does)
         load["serve_cpu_idle_pct"] = 100 * (cpu_load0 - cpu_idle0) / (t_load0 - t_idle0)
         load["serve_cpu_load_pct"] = 100 * (cpu_load1 - cpu_load0) / (t_load1 - t_load0)
-        load["serve_cpu_ms_per_req"] = 1e3 * (
-            (cpu_load1 - cpu_load0) - (cpu_load0 - cpu_idle0) * (t_load1 - t_load0)
-            / (t_load0 - t_idle0)
-        ) / max(1.0, load["requests"] + load["events"])
+        load["serve_cpu_ms_per_req"] = (
+            1e3
+            * (
+                (cpu_load1 - cpu_load0)
+                - (cpu_load0 - cpu_idle0) * (t_load1 - t_load0) / (t_load0 - t_idle0)
+            )
+            / max(1.0, load["requests"] + load["events"])
+        )
         status = c.get(f"/missions/{mid}").json()["status"]
         c.post(f"/missions/{mid}/stop")
         time.sleep(0.5)
@@ -253,8 +306,13 @@ def measure(*, pollers: int, streams: int, period_s: float, idle_s: float,
     timing = step_timing(mdir / "steps.jsonl", mdir / "mission.tlog")
     idle = timing.window(t_idle0, t_load0)
     loaded = timing.window(t_load0 + 0.5, t_load1)
-    return {"idle": idle, "loaded": loaded, "load": load, "status_under_load": status,
-            "p99_ratio": loaded["p99_ms"] / idle["p99_ms"]}
+    return {
+        "idle": idle,
+        "loaded": loaded,
+        "load": load,
+        "status_under_load": status,
+        "p99_ratio": loaded["p99_ms"] / idle["p99_ms"],
+    }
 
 
 WINDOW_S = 50.0
@@ -265,11 +323,20 @@ p99 rests on five samples above it, not on the second-largest of 150."""
 def rows_api_load(pollers: int = 50, streams: int = 10) -> list[dict[str, Any]]:
     """The idle and loaded rows (for ``delaygcs bench``'s table)."""
     res = measure(pollers=pollers, streams=streams, period_s=0.1, idle_s=WINDOW_S, load_s=WINDOW_S)
-    return [{"window": w, "pollers": pollers if w == "loaded" else 0,
-             "streams": streams if w == "loaded" else 0, **res[w],
-             **({"req_p99_ms": res["load"]["req_p99_ms"], "p99_ratio": res["p99_ratio"]}
-                if w == "loaded" else {})}
-            for w in ("idle", "loaded")]
+    return [
+        {
+            "window": w,
+            "pollers": pollers if w == "loaded" else 0,
+            "streams": streams if w == "loaded" else 0,
+            **res[w],
+            **(
+                {"req_p99_ms": res["load"]["req_p99_ms"], "p99_ratio": res["p99_ratio"]}
+                if w == "loaded"
+                else {}
+            ),
+        }
+        for w in ("idle", "loaded")
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -284,13 +351,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--load-s", type=float, default=WINDOW_S)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    res = measure(pollers=a.pollers, streams=a.streams, period_s=a.period_s,
-                  idle_s=a.idle_s, load_s=a.load_s)
+    res = measure(
+        pollers=a.pollers, streams=a.streams, period_s=a.period_s, idle_s=a.idle_s, load_s=a.load_s
+    )
     if a.json:
         emit_json(res)
         return 0
-    rows = [{"window": w, **{k: round(v, 3) for k, v in res[w].items()}}
-            for w in ("idle", "loaded")]
+    rows = [
+        {"window": w, **{k: round(v, 3) for k, v in res[w].items()}} for w in ("idle", "loaded")
+    ]
     emit_table(rows)
     emit_json({"load": res["load"], "p99_ratio": res["p99_ratio"]})
     return 0

@@ -62,10 +62,13 @@ class _Vehicles:
         self.parser = mavlink2.MAVLink(None)
         self.parser.robust_parsing = True
         _, pos, vel, _ = fly_kinematic(
-            IntruderGuidance(IntruderBehaviour(), np.array(thesis.INTRUDER_START_NED_M),
-                             np.random.default_rng(0)),
-            np.array(thesis.INTRUDER_START_NED_M), (EPISODE_STEPS + 5) * dt_s, dt_s,
-        )  # fmt: skip
+            IntruderGuidance(
+                IntruderBehaviour(), np.array(thesis.INTRUDER_START_NED_M), np.random.default_rng(0)
+            ),
+            np.array(thesis.INTRUDER_START_NED_M),
+            (EPISODE_STEPS + 5) * dt_s,
+            dt_s,
+        )
         self.intr_pos, self.intr_vel = pos, vel
         self.reset()
 
@@ -81,17 +84,27 @@ class _Vehicles:
 
     def hello(self, boot_ms: int, t_unix: float) -> None:
         for s in (1, 2):
-            self._send(s, mavlink2.MAVLink_heartbeat_message(
-                mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, 129, 6 << 16, 4, 3))
+            self._send(
+                s,
+                mavlink2.MAVLink_heartbeat_message(
+                    mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, 129, 6 << 16, 4, 3
+                ),
+            )
             self._send(s, mavlink2.MAVLink_system_time_message(int(t_unix * 1e6), boot_ms))
 
     def telemetry(self, boot_ms: int) -> None:
         """Intruder first, then the controlled vehicle's datagram that starts the cycle."""
         i = min(self.i, len(self.intr_pos) - 1)
-        for sysid, p, v in ((2, self.intr_pos[i], self.intr_vel[i]),
-                            (1, self.own_pos, self.own_vel)):  # fmt: skip
-            self._send(sysid, mavlink2.MAVLink_local_position_ned_message(
-                boot_ms, *(float(x) for x in p), *(float(x) for x in v)))  # fmt: skip
+        for sysid, p, v in (
+            (2, self.intr_pos[i], self.intr_vel[i]),
+            (1, self.own_pos, self.own_vel),
+        ):
+            self._send(
+                sysid,
+                mavlink2.MAVLink_local_position_ned_message(
+                    boot_ms, *(float(x) for x in p), *(float(x) for x in v)
+                ),
+            )
 
     def follow_setpoint(self) -> None:
         data, _ = self.sock.recvfrom(65535)
@@ -138,8 +151,9 @@ def run_cycles(cycles: int = 10_000) -> dict[str, np.ndarray]:
                 veh.hello(int((k - 1) * dt * 1e3), boot_t0 + (k - 1) * dt)
                 for _ in range(4):  # heartbeats and SYSTEM_TIME, not timed
                     data, addr = gcs.recvfrom(65535)
-                    tracker.ingest_all(codec.decode_datagram(
-                        data, rx_time_s=boot_t0 + k * dt, peer=addr).events)  # fmt: skip
+                    tracker.ingest_all(
+                        codec.decode_datagram(data, rx_time_s=boot_t0 + k * dt, peer=addr).events
+                    )
             now = boot_t0 + k * dt
             veh.telemetry(int((k - 1) * dt * 1e3))  # measured one step ago
             data, addr = gcs.recvfrom(65535)  # the intruder's, not timed
@@ -158,20 +172,32 @@ def run_cycles(cycles: int = 10_000) -> dict[str, np.ndarray]:
             hist[istep] = ipv[:3]
             t_step, c_step = time.perf_counter(), time.thread_time()
             out = core.step(
-                k, OwnMeasurement(state=own_x, step=own_step),
-                [IntruderMeasurement(sysid=2, state=ipv, step=istep,
-                                     history_pos_ned_m=np.array([hist[s] for s in sorted(hist)]))],
-                history, 1,
-            )  # fmt: skip
+                k,
+                OwnMeasurement(state=own_x, step=own_step),
+                [
+                    IntruderMeasurement(
+                        sysid=2,
+                        state=ipv,
+                        step=istep,
+                        history_pos_ned_m=np.array([hist[s] for s in sorted(hist)]),
+                    )
+                ],
+                history,
+                1,
+            )
             history = history.append(SentCommand(send_step=k, u=out.u)).prune(own_step, 1)
             step_ms[c] = 1e3 * (time.perf_counter() - t_step)
             step_cpu_ms[c] = 1e3 * (time.thread_time() - c_step)
             sp = out.setpoint
-            p, v, a = (tuple(float(x) for x in g)
-                       for g in (sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2))  # fmt: skip
-            gcs.sendto(codec.set_position_target_local_ned(
-                1, time_boot_ms=int(k * dt * 1e3), pos_ned_m=p, vel_ned_m_s=v,
-                acc_ned_m_s2=a), addr)  # fmt: skip
+            p, v, a = (
+                tuple(float(x) for x in g) for g in (sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2)
+            )
+            gcs.sendto(
+                codec.set_position_target_local_ned(
+                    1, time_boot_ms=int(k * dt * 1e3), pos_ned_m=p, vel_ned_m_s=v, acc_ned_m_s2=a
+                ),
+                addr,
+            )
             cycle_ms[c] = 1e3 * (time.perf_counter() - t_in)
             cycle_cpu_ms[c] = 1e3 * (time.thread_time() - c_in)
             tracker.setpoint_sent(1, send_time_s=now, pos_ned_m=p, vel_ned_m_s=v, acc_ned_m_s2=a)
@@ -197,15 +223,17 @@ def rows_gcs_cycle(cycles: int = 10_000) -> list[dict[str, Any]]:
     ):
         t = times[part]
         p99 = float(np.percentile(t, 99))
-        rows.append({
-            "part": label,
-            "cycles": len(t),
-            "p50_ms": round(float(np.median(t)), 3),
-            "p99_ms": round(p99, 3),
-            "max_ms": round(float(np.max(t)), 3),
-            "target_p99_ms": 2.0,
-            "meets_target": p99 <= 2.0,
-        })  # fmt: skip
+        rows.append(
+            {
+                "part": label,
+                "cycles": len(t),
+                "p50_ms": round(float(np.median(t)), 3),
+                "p99_ms": round(p99, 3),
+                "max_ms": round(float(np.max(t)), 3),
+                "target_p99_ms": 2.0,
+                "meets_target": p99 <= 2.0,
+            }
+        )
     return rows
 
 

@@ -66,10 +66,16 @@ def telemetry_stream(
                 mav.attitude_encode(ms, 0.01, -0.02, 1.0, 0.0, 0.0, 0.1),
             ]
             if tick % 5 == 0:
-                frames.append(mav.global_position_int_encode(
-                    ms, 473977420 + tick, 85455940, 498000, 10000, 50, 0, 0, 9000))  # fmt: skip
-                frames.append(mav.position_target_local_ned_encode(
-                    ms, 1, 0x0DF8, x, 2.0, -10.0, 0, 0, 0, 0, 0, 0, 0, 0))  # fmt: skip
+                frames.append(
+                    mav.global_position_int_encode(
+                        ms, 473977420 + tick, 85455940, 498000, 10000, 50, 0, 0, 9000
+                    )
+                )
+                frames.append(
+                    mav.position_target_local_ned_encode(
+                        ms, 1, 0x0DF8, x, 2.0, -10.0, 0, 0, 0, 0, 0, 0, 0, 0
+                    )
+                )
             if tick % 50 == 0:
                 frames.append(mav.heartbeat_encode(2, 12, 129, 6 << 16, 4, 3))
                 frames.append(mav.sys_status_encode(7, 7, 7, 200, 12000, 100, 90, 0, 0, 0, 0, 0, 0))
@@ -136,10 +142,15 @@ def _offline_rows(repeats: int) -> list[dict[str, object]]:
         rate, n = _rate(run, repeats)
         if n != len(stream):
             raise RuntimeError(f"{name}: decoded {n} of {len(stream)} messages")
-        rows.append({
-            "path": name, "messages": n, "msg_per_s": rate,
-            "us_per_msg": 1e6 / rate, "margin_50x50Hz": rate / REQUIRED_MSG_S,
-        })  # fmt: skip
+        rows.append(
+            {
+                "path": name,
+                "messages": n,
+                "msg_per_s": rate,
+                "us_per_msg": 1e6 / rate,
+                "margin_50x50Hz": rate / REQUIRED_MSG_S,
+            }
+        )
     return rows
 
 
@@ -206,9 +217,16 @@ def rows_link(repeats: int = 3, udp_seconds: float = 2.0) -> list[dict[str, obje
 
 
 COLUMNS = [
-    "path", "messages", "msg_per_s", "us_per_msg", "margin_50x50Hz",
-    "received", "decoded", "dropped", "cpu_share",
-]  # fmt: skip
+    "path",
+    "messages",
+    "msg_per_s",
+    "us_per_msg",
+    "margin_50x50Hz",
+    "received",
+    "decoded",
+    "dropped",
+    "cpu_share",
+]
 
 
 def main() -> int:

@@ -53,16 +53,18 @@ def rows_mission(horizons: tuple[int, ...] = (9, 20)) -> list[dict[str, Any]]:
             for d in (1, 2, 3, 4):
                 result = loop.run_avoidance(d, d)
                 t = np.array(cores[-1].times_ms)
-                rows.append({
-                    "delay_steps": d,
-                    "N": n_h,
-                    "steps": int(t.size),
-                    "step_ms_median": float(np.median(t)),
-                    "step_ms_p99": float(np.percentile(t, 99)),
-                    "step_ms_max": float(t.max()),
-                    "solve_ms_median": result.metrics["solve_ms_median"],
-                    "p99_target_2ms": "pass" if np.percentile(t, 99) <= 2.0 else "FAIL",
-                })
+                rows.append(
+                    {
+                        "delay_steps": d,
+                        "N": n_h,
+                        "steps": int(t.size),
+                        "step_ms_median": float(np.median(t)),
+                        "step_ms_p99": float(np.percentile(t, 99)),
+                        "step_ms_max": float(t.max()),
+                        "solve_ms_median": result.metrics["solve_ms_median"],
+                        "p99_target_2ms": "pass" if np.percentile(t, 99) <= 2.0 else "FAIL",
+                    }
+                )
     finally:
         loop.MissionCore = original_core  # type: ignore[misc]
         loop.MissionConfig = original_cfg  # type: ignore[misc]

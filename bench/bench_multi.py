@@ -55,8 +55,12 @@ HOLD_OFFSET_M = 2.5
 APPROACH_M = 10.0
 """How far off the route each intruder starts, m."""
 
-TARGETS_MS = {"mpc_solve": 3.0, "prediction_halfspaces": 1.0,
-              "prediction_halfspaces_per_intruder": 1.0, "mission_step": 5.0}
+TARGETS_MS = {
+    "mpc_solve": 3.0,
+    "prediction_halfspaces": 1.0,
+    "prediction_halfspaces_per_intruder": 1.0,
+    "mission_step": 5.0,
+}
 """p99 targets of issue 9, ms."""
 
 
@@ -80,22 +84,32 @@ def intruder_flights(steps: int, dt_s: float, seed: int = 0) -> list[np.ndarray]
         start = _route_point(frac, side * APPROACH_M)
         hold_ned = (float(hold[0]), float(hold[1]), float(hold[2]))
         beh = IntruderBehaviour(waypoints_ned_m=(hold_ned,), cruise_m_s=1.5)
-        flight = fly_intruder(steps=steps, dt_s=dt_s, behaviour=beh,
-                              start_pos_ned_m=(float(start[0]), float(start[1]), float(start[2])),
-                              rng=rng)
+        flight = fly_intruder(
+            steps=steps,
+            dt_s=dt_s,
+            behaviour=beh,
+            start_pos_ned_m=(float(start[0]), float(start[1]), float(start[2])),
+            rng=rng,
+        )
         out.append(flight.state)
     return out
 
 
-def _predict_and_cut(core: MissionCore, meas: list[IntruderMeasurement], effect: int,
-                     p_bar: np.ndarray, x0: np.ndarray) -> list[HalfSpaces]:
+def _predict_and_cut(
+    core: MissionCore,
+    meas: list[IntruderMeasurement],
+    effect: int,
+    p_bar: np.ndarray,
+    x0: np.ndarray,
+) -> list[HalfSpaces]:
     """What MissionCore.step does before the solve: all K x N rows in one pass (batched)."""
     target_steps = effect + 1 + np.arange(core.config.horizon_steps)
     return core._batched_halfspaces(meas, target_steps, p_bar, x0)[1]
 
 
-def _predict_and_cut_each(core: MissionCore, meas: list[IntruderMeasurement], effect: int,
-                          p_bar: np.ndarray) -> list[HalfSpaces]:
+def _predict_and_cut_each(
+    core: MissionCore, meas: list[IntruderMeasurement], effect: int, p_bar: np.ndarray
+) -> list[HalfSpaces]:
     """The per-intruder path (``MissionCore.batched = False``): sets, then half-spaces."""
     cfg = core.config
     target_steps = effect + 1 + np.arange(cfg.horizon_steps)
@@ -126,12 +140,16 @@ def run_multi_loop(max_steps: int = 400) -> dict[str, Any]:
     for k in range(max_steps):
         ms = max(k - tau, 0)
         own = OwnMeasurement(state=x[ms], step=ms)
-        meas = [IntruderMeasurement(sysid=2 + i, state=f[ms], step=ms)
-                for i, f in enumerate(flights)]
+        meas = [
+            IntruderMeasurement(sysid=2 + i, state=f[ms], step=ms) for i, f in enumerate(flights)
+        ]
         # the p_bar MissionCore.step will use (the previous plan shifted), for the side timing
         prev = core._prev_plan_pos
-        p_bar = (np.repeat(x[ms, None, POS], n_h, axis=0) if prev is None
-                 else np.vstack([prev[2:], prev[-1:]])[:n_h])
+        p_bar = (
+            np.repeat(x[ms, None, POS], n_h, axis=0)
+            if prev is None
+            else np.vstack([prev[2:], prev[-1:]])[:n_h]
+        )
         t0, c0 = time.perf_counter(), time.thread_time()
         _predict_and_cut(core, meas, k + tau, p_bar, x[ms])
         pred_cpu.append(time.thread_time() - c0)
@@ -185,22 +203,24 @@ def rows_multi(max_steps: int = 400) -> list[dict[str, Any]]:
     for name, (wall, cpu) in run["times"].items():
         w, c = 1e3 * np.asarray(wall), 1e3 * np.asarray(cpu)
         p99 = float(np.percentile(w, 99))
-        rows.append({
-            "measure": name,
-            "intruders": N_INTRUDERS,
-            "N": HORIZON_STEPS,
-            "steps": run["steps"],
-            "p50_ms": float(np.median(w)),
-            "p99_ms": p99,
-            "max_ms": float(w.max()),
-            "cpu_p50_ms": float(np.median(c)),
-            "cpu_p99_ms": float(np.percentile(c, 99)),
-            "target_p99_ms": TARGETS_MS[name],
-            "pass": "PASS" if p99 <= TARGETS_MS[name] else "FAIL",
-            "goal_reached": run["goal_reached"],
-            "not_solved": run["not_solved"],
-            "min_separation_m": run["min_separation_m"],
-        })
+        rows.append(
+            {
+                "measure": name,
+                "intruders": N_INTRUDERS,
+                "N": HORIZON_STEPS,
+                "steps": run["steps"],
+                "p50_ms": float(np.median(w)),
+                "p99_ms": p99,
+                "max_ms": float(w.max()),
+                "cpu_p50_ms": float(np.median(c)),
+                "cpu_p99_ms": float(np.percentile(c, 99)),
+                "target_p99_ms": TARGETS_MS[name],
+                "pass": "PASS" if p99 <= TARGETS_MS[name] else "FAIL",
+                "goal_reached": run["goal_reached"],
+                "not_solved": run["not_solved"],
+                "min_separation_m": run["min_separation_m"],
+            }
+        )
     return rows
 
 

@@ -40,8 +40,9 @@ def say(text: str) -> None:
     sys.stdout.flush()
 
 
-def call(api: str, method: str, path: str, body: dict[str, Any] | None = None,
-         timeout_s: float = 10.0) -> tuple[int, Any]:
+def call(
+    api: str, method: str, path: str, body: dict[str, Any] | None = None, timeout_s: float = 10.0
+) -> tuple[int, Any]:
     """One JSON request; (HTTP status, decoded body). Network errors raise OSError."""
     headers = {"Accept": "application/json"}
     data = None
@@ -51,8 +52,7 @@ def call(api: str, method: str, path: str, body: dict[str, Any] | None = None,
     token = os.environ.get("DELAYGCS_API_TOKEN")
     if token:
         headers["Authorization"] = f"Bearer {token}"
-    req = urllib.request.Request(api.rstrip("/") + path, data=data, headers=headers,
-                                 method=method)
+    req = urllib.request.Request(api.rstrip("/") + path, data=data, headers=headers, method=method)
     try:
         with urllib.request.urlopen(req, timeout=timeout_s) as resp:
             return resp.status, json.loads(resp.read() or b"null")
@@ -84,8 +84,7 @@ def vehicles_ready(api: str, sysids: tuple[int, ...]) -> list[dict[str, Any]] | 
     code, body = call(api, "GET", "/vehicles")
     if code != 200 or not isinstance(body, list):
         return None
-    fresh = {v["sysid"]: v for v in body
-             if not v.get("stale") and v.get("pos_ned_m") is not None}
+    fresh = {v["sysid"]: v for v in body if not v.get("stale") and v.get("pos_ned_m") is not None}
     return [fresh[s] for s in sysids] if all(s in fresh for s in sysids) else None
 
 
@@ -108,13 +107,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--api", default="http://gcs:8000", help="base URL of delaygcs serve")
     ap.add_argument("--controlled-sysid", type=int, default=1)
     ap.add_argument("--intruder-sysid", type=int, default=2)
-    ap.add_argument("--ready-timeout-s", type=float, default=60.0,
-                    help="wait this long for the API and both vehicles")
+    ap.add_argument(
+        "--ready-timeout-s",
+        type=float,
+        default=60.0,
+        help="wait this long for the API and both vehicles",
+    )
     ap.add_argument("--timeout-s", type=float, default=180.0, help="wait this long for the end")
-    ap.add_argument("--collision-m", type=float, default=COLLISION_DISTANCE_M,
-                    help="separation below which the vehicles collided, m")
-    ap.add_argument("--truth", action="append", default=[], metavar="FILE",
-                    help="simulator truth log (repeatable): judge collision on the truth too")
+    ap.add_argument(
+        "--collision-m",
+        type=float,
+        default=COLLISION_DISTANCE_M,
+        help="separation below which the vehicles collided, m",
+    )
+    ap.add_argument(
+        "--truth",
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="simulator truth log (repeatable): judge collision on the truth too",
+    )
     args = ap.parse_args(argv)
     api = args.api
     sysids = (args.controlled_sysid, args.intruder_sysid)
@@ -133,11 +145,16 @@ def main(argv: list[str] | None = None) -> int:
     if ready is None:
         return 2
     for v in ready:
-        say(f"vehicle sysid={v['sysid']} autopilot={v.get('autopilot')} "
-            f"pos_ned_m={v.get('pos_ned_m')} downlink_ms={v.get('downlink_ms')}")
+        say(
+            f"vehicle sysid={v['sysid']} autopilot={v.get('autopilot')} "
+            f"pos_ned_m={v.get('pos_ned_m')} downlink_ms={v.get('downlink_ms')}"
+        )
 
-    request = {"kind": "avoidance", "controlled_sysid": args.controlled_sysid,
-               "intruder_sysids": [args.intruder_sysid]}
+    request = {
+        "kind": "avoidance",
+        "controlled_sysid": args.controlled_sysid,
+        "intruder_sysids": [args.intruder_sysid],
+    }
     code, body = call(api, "POST", "/missions", request)
     if code != 201:
         say(f"POST /missions -> {code}: {body}")
@@ -165,14 +182,20 @@ def main(argv: list[str] | None = None) -> int:
         time.sleep(1.0)
 
     min_sep = metrics.get("min_separation_m")
-    say(f"ended: status={body['status']} reason={body.get('reason')} steps={metrics.get('step')} "
+    say(
+        f"ended: status={body['status']} reason={body.get('reason')} steps={metrics.get('step')} "
         f"min_separation_m={min_sep} goal_reached={metrics.get('goal_reached')} "
         f"solve_ms_median={metrics.get('solve_ms_median')} "
-        f"infeasible_steps={metrics.get('infeasible_steps')}")
+        f"infeasible_steps={metrics.get('infeasible_steps')}"
+    )
     ok = body["status"] == "completed"
     if min_sep is None or min_sep < args.collision_m:
-        say(f"collision by the GCS's measurements (min separation {min_sep} m "
-            f"< {args.collision_m} m)" if min_sep is not None else "no separation measured")
+        say(
+            f"collision by the GCS's measurements (min separation {min_sep} m "
+            f"< {args.collision_m} m)"
+            if min_sep is not None
+            else "no separation measured"
+        )
         ok = False
     if args.truth:
         truth = evaluate_truth(body["log_dir"], args.truth)
@@ -180,9 +203,11 @@ def main(argv: list[str] | None = None) -> int:
             ok = False
         else:
             true_sep = truth.get("min_separation_m")
-            say(f"truth: min_separation_m={true_sep} collision={truth.get('collision')} "
+            say(
+                f"truth: min_separation_m={true_sep} collision={truth.get('collision')} "
                 f"containment_rate={truth.get('containment_rate')} "
-                f"steps_evaluated={truth.get('steps_evaluated')}")
+                f"steps_evaluated={truth.get('steps_evaluated')}"
+            )
             if truth.get("collision") or true_sep is None or true_sep < args.collision_m:
                 ok = False
     say("PASS" if ok else "FAIL")

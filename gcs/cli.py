@@ -91,8 +91,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if extra is None:
             raise
         console.emit(
-            f"delaygcs {args.command}: needs the '{extra}' extra: "
-            f"pip install 'delaygcs[{extra}]'",
+            f"delaygcs {args.command}: needs the '{extra}' extra: pip install 'delaygcs[{extra}]'",
             stream=sys.stderr,
         )
         return 2

@@ -181,13 +181,23 @@ def _min_separation(
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``delaygcs evaluate``."""
-    parser.add_argument("--log", type=Path, required=True, metavar="STEP_LOG",
-                        help="steps.jsonl of delaygcs run")
-    parser.add_argument("--truth", type=Path, action="append", required=True,
-                        metavar="TRUTH_LOG",
-                        help="truth file of delaygcs sim --truth (repeatable: one per simulator)")
-    parser.add_argument("--downlink-ms", type=float, default=None,
-                        help="the injected downlink delay, ms (for the delay estimate error)")
+    parser.add_argument(
+        "--log", type=Path, required=True, metavar="STEP_LOG", help="steps.jsonl of delaygcs run"
+    )
+    parser.add_argument(
+        "--truth",
+        type=Path,
+        action="append",
+        required=True,
+        metavar="TRUTH_LOG",
+        help="truth file of delaygcs sim --truth (repeatable: one per simulator)",
+    )
+    parser.add_argument(
+        "--downlink-ms",
+        type=float,
+        default=None,
+        help="the injected downlink delay, ms (for the delay estimate error)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -207,6 +217,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         console.emit_json(result)
     else:
-        console.emit_table([{"metric": k, "value": v} for k, v in result.items()],
-                           title="mission vs truth")
+        console.emit_table(
+            [{"metric": k, "value": v} for k, v in result.items()], title="mission vs truth"
+        )
     return 0 if result["steps_evaluated"] else 1

@@ -573,10 +573,15 @@ class MissionCore:
                     travel = -travel if float(np.linalg.norm(travel)) > 0 else np.array([1.0, 0, 0])
                 hs_list.append(
                     halfspaces(
-                        p_bar, centers, shapes, support, cfg.safety_radius_m, cfg.method,
+                        p_bar,
+                        centers,
+                        shapes,
+                        support,
+                        cfg.safety_radius_m,
+                        cfg.method,
                         travel_ned=travel,
                     )
-                )  # fmt: skip
+                )
                 sets.append((centers, shapes))
         for meas, (centers, shapes) in zip(intruders, sets, strict=True):
             all_sets += [

@@ -363,8 +363,10 @@ class _Propagation:
             )
             while len(shapes) < n:
                 if shapes:
-                    current = current.affine(self.a).minkowski_sum(self.gw).affine(
-                        np.eye(self.dim), -np.asarray(self.gw.center)
+                    current = (
+                        current.affine(self.a)
+                        .minkowski_sum(self.gw)
+                        .affine(np.eye(self.dim), -np.asarray(self.gw.center))
                     )
                 shapes.append(np.asarray(current.shape))
         # centre of X_k = A^k x + sum_{i<k} A^i G w_c, k = 1..n

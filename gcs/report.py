@@ -130,13 +130,13 @@ def write_loop(result: Any, out_dir: Path) -> Path:
     own = result.own_pos_ned_m
     paths = getattr(result, "intruders_pos_ned_m", None) or {0: result.intruder_pos_ned_m}
     multi = len(paths) > 1
-    colours = {sid: _INTRUDER_COLOURS[i % len(_INTRUDER_COLOURS)]
-               for i, sid in enumerate(paths)}
+    colours = {sid: _INTRUDER_COLOURS[i % len(_INTRUDER_COLOURS)] for i, sid in enumerate(paths)}
     for snap in result.snapshots:
         if multi:
             # first and last plan instant of every intruder, and every intruder's half-space
-            drawn = [(sid, s) for sid, sets in snap["horizon_sets"].items()
-                     for s in (sets[0], sets[-1])]
+            drawn = [
+                (sid, s) for sid, sets in snap["horizon_sets"].items() for s in (sets[0], sets[-1])
+            ]
             cuts = list(zip(snap["horizon_sets"], snap["halfspaces"], strict=True))
         else:
             drawn = [(next(iter(colours)), s) for s in snap["sets"]]
@@ -145,8 +145,7 @@ def write_loop(result: Any, out_dir: Path) -> Path:
             outline = ellipse_outline_ne(Ellipsoid(center=center, shape=shape))
             ax.plot(outline[:, 1], outline[:, 0], color=colours[sid], lw=0.6, alpha=0.6)
         for sid, (normal, offset) in cuts:
-            center = np.asarray(
-                snap["horizon_sets"][sid][0][0] if multi else snap["sets"][0][0])
+            center = np.asarray(snap["horizon_sets"][sid][0][0] if multi else snap["sets"][0][0])
             _draw_halfspace(ax, np.asarray(normal), float(offset), center)
         ax.plot(snap["plan"][:, 1], snap["plan"][:, 0], color="tab:blue", lw=0.6, alpha=0.5)
     ax.plot(own[:, 1], own[:, 0], "b-", lw=1.5, label="controlled (true)")
@@ -175,8 +174,18 @@ def write_loop(result: Any, out_dir: Path) -> Path:
     return path
 
 
-_INTRUDER_COLOURS = ("tab:red", "tab:orange", "tab:purple", "tab:brown", "tab:pink",
-                     "tab:olive", "tab:cyan", "tab:gray", "darkred", "darkgreen")
+_INTRUDER_COLOURS = (
+    "tab:red",
+    "tab:orange",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+    "tab:gray",
+    "darkred",
+    "darkgreen",
+)
 
 
 def _draw_halfspace(ax: Any, normal: np.ndarray, offset: float, center: np.ndarray) -> None:
@@ -215,8 +224,7 @@ def write_multi_prediction(result: Any, out_dir: Path, *, instants: int = 4) -> 
     plt = _pyplot()
     m = result.metrics
     paths = result.intruders_pos_ned_m
-    colours = {sid: _INTRUDER_COLOURS[i % len(_INTRUDER_COLOURS)]
-               for i, sid in enumerate(paths)}
+    colours = {sid: _INTRUDER_COLOURS[i % len(_INTRUDER_COLOURS)] for i, sid in enumerate(paths)}
     snaps = list(result.snapshots)
     picks = sorted({snaps[round(i)]["step"] for i in np.linspace(0, len(snaps) - 1, instants)})
     fig, (ax, ax_size) = plt.subplots(1, 2, figsize=(14, 6.5))
@@ -224,30 +232,43 @@ def write_multi_prediction(result: Any, out_dir: Path, *, instants: int = 4) -> 
         for sid, sets in snap["horizon_sets"].items():
             for j, (center, shape) in enumerate(sets):
                 outline = ellipse_outline_ne(Ellipsoid(center=center, shape=shape))
-                ax.plot(outline[:, 1], outline[:, 0], color=colours[sid], lw=0.7,
-                        alpha=0.35 + 0.65 * (j + 1) / len(sets))
+                ax.plot(
+                    outline[:, 1],
+                    outline[:, 0],
+                    color=colours[sid],
+                    lw=0.7,
+                    alpha=0.35 + 0.65 * (j + 1) / len(sets),
+                )
         ax.plot(snap["plan"][:, 1], snap["plan"][:, 0], color="tab:blue", lw=0.8, alpha=0.7)
     for sid, intr in paths.items():
-        ax.plot(intr[:, 1], intr[:, 0], "--", color=colours[sid], lw=1.0,
-                label=f"intruder {sid} (true)")
+        ax.plot(
+            intr[:, 1], intr[:, 0], "--", color=colours[sid], lw=1.0, label=f"intruder {sid} (true)"
+        )
     own = result.own_pos_ned_m
     ax.plot(own[:, 1], own[:, 0], "b-", lw=1.2, label="controlled (true)")
     ax.plot([result.goal_ned_m[1]], [result.goal_ned_m[0]], "k*", ms=12, label="goal")
     ax.set_xlabel("east, m")
     ax.set_ylabel("north, m")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_title(f"Predicted sets of {len(paths)} intruders over the horizon at steps "
-                 f"{', '.join(str(p) for p in picks)}", fontsize=10)
+    ax.set_title(
+        f"Predicted sets of {len(paths)} intruders over the horizon at steps "
+        f"{', '.join(str(p) for p in picks)}",
+        fontsize=10,
+    )
     ax.legend(fontsize=8, loc="best")
     last = snaps[-1]
     for sid, sets in last["horizon_sets"].items():
         areas = [Ellipsoid(center=c, shape=q).project([0, 1]).volume() for c, q in sets]
-        ax_size.plot(np.arange(1, len(areas) + 1), areas, "o-", color=colours[sid],
-                     label=f"intruder {sid}")
+        ax_size.plot(
+            np.arange(1, len(areas) + 1), areas, "o-", color=colours[sid], label=f"intruder {sid}"
+        )
     ax_size.set_xlabel("plan index j (set predicted tau_d + tau_u + j steps ahead)")
     ax_size.set_ylabel("area of the north-east projection, m^2")
-    ax_size.set_title(f"Set size along the horizon at step {last['step']} "
-                      f"(tau_u = {m['uplink_steps']}, tau_d = {m['downlink_steps']})", fontsize=10)
+    ax_size.set_title(
+        f"Set size along the horizon at step {last['step']} "
+        f"(tau_u = {m['uplink_steps']}, tau_d = {m['downlink_steps']})",
+        fontsize=10,
+    )
     ax_size.legend(fontsize=8)
     fig.tight_layout()
     path = out_dir / f"multi_sets_k{len(paths)}_u{m['uplink_steps']}_d{m['downlink_steps']}.png"

@@ -38,49 +38,99 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from gcs import thesis
 
     parser.add_argument("mission", choices=("avoidance", "tracking"))
-    parser.add_argument("--listen", action="append", default=None, metavar="ADDRESS",
-                        help="link address, repeatable (default udpin:0.0.0.0:14550)")
+    parser.add_argument(
+        "--listen",
+        action="append",
+        default=None,
+        metavar="ADDRESS",
+        help="link address, repeatable (default udpin:0.0.0.0:14550)",
+    )
     parser.add_argument("--controlled", type=int, default=1, metavar="SYSID")
-    parser.add_argument("--intruder", type=_sysids, action="append", default=None,
-                        metavar="SYSID[,SYSID...]",
-                        help="intruder sysids, comma-separated and/or repeatable (default 2, "
-                             "none with --adsb-intruders)")
-    parser.add_argument("--adsb-intruders", type=int, default=0, metavar="K",
-                        help="also take up to K ADS-B tracks relayed by the controlled "
-                             "vehicle (ADSB_VEHICLE) as intruders (default 0: ignore ADS-B)")
-    parser.add_argument("--adsb-ignore", type=_icaos, action="append", default=None,
-                        metavar="ICAO[,ICAO...]",
-                        help="hex ICAO addresses never taken as ADS-B intruders (e.g. the "
-                             "transponders of intruders already tracked by telemetry)")
-    parser.add_argument("--goal", type=_goal, default=thesis.GOAL_NED_M, metavar="N,E,D",
-                        help="avoidance goal, NED m (default Table 3.1's)")
+    parser.add_argument(
+        "--intruder",
+        type=_sysids,
+        action="append",
+        default=None,
+        metavar="SYSID[,SYSID...]",
+        help="intruder sysids, comma-separated and/or repeatable (default 2, "
+        "none with --adsb-intruders)",
+    )
+    parser.add_argument(
+        "--adsb-intruders",
+        type=int,
+        default=0,
+        metavar="K",
+        help="also take up to K ADS-B tracks relayed by the controlled "
+        "vehicle (ADSB_VEHICLE) as intruders (default 0: ignore ADS-B)",
+    )
+    parser.add_argument(
+        "--adsb-ignore",
+        type=_icaos,
+        action="append",
+        default=None,
+        metavar="ICAO[,ICAO...]",
+        help="hex ICAO addresses never taken as ADS-B intruders (e.g. the "
+        "transponders of intruders already tracked by telemetry)",
+    )
+    parser.add_argument(
+        "--goal",
+        type=_goal,
+        default=thesis.GOAL_NED_M,
+        metavar="N,E,D",
+        help="avoidance goal, NED m (default Table 3.1's)",
+    )
     parser.add_argument("--uplink-ms", type=float, default=100.0, help="uplink delay bound, ms")
-    parser.add_argument("--downlink-ms", type=float, default=100.0,
-                        help="downlink delay bound, ms")
-    parser.add_argument("--model", choices=("double_integrator3", "quadrotor12"),
-                        default="double_integrator3", help="MPC model")
+    parser.add_argument("--downlink-ms", type=float, default=100.0, help="downlink delay bound, ms")
+    parser.add_argument(
+        "--model",
+        choices=("double_integrator3", "quadrotor12"),
+        default="double_integrator3",
+        help="MPC model",
+    )
     parser.add_argument("--timeout-s", type=float, default=120.0, help="give up after, s")
-    parser.add_argument("--duration-s", type=float, default=25.0,
-                        help="tracking: length of the mission, s")
-    parser.add_argument("--infeasible-hold-s", type=float, default=3.0,
-                        help="end with infeasible-hold after no safe plan for this long, s")
-    parser.add_argument("--stale-limit-s", type=float, default=10.0,
-                        help="end the mission (vehicle_lost) when the controlled vehicle has "
-                             "sent no heartbeat for this long, s (>= 1; shorter link outages "
-                             "are held through and resumed; default 10)")
-    parser.add_argument("--max-resumes", type=int, default=5,
-                        help="switch a vehicle that holds after a link loss back to "
-                             "OFFBOARD/GUIDED at most this often (0: a hold ends the mission)")
-    parser.add_argument("--log-dir", type=Path, default=None,
-                        help="write steps.jsonl and mission.tlog here")
-    parser.add_argument("--signing-key-file", type=Path, default=None, metavar="FILE",
-                        help="MAVLink 2 signing: FILE holds a passphrase, the key is its "
-                             "SHA-256 (as MAVProxy's 'signing setup'); sign every command, "
-                             "accept only telemetry signed with it (default: "
-                             "$DELAYGCS_SIGNING_KEY_FILE, else the passphrase in "
-                             "$DELAYGCS_SIGNING_KEY, else no signing)")
-    parser.add_argument("--json", action="store_true",
-                        help="print the summary as JSON (progress lines go to stderr)")
+    parser.add_argument(
+        "--duration-s", type=float, default=25.0, help="tracking: length of the mission, s"
+    )
+    parser.add_argument(
+        "--infeasible-hold-s",
+        type=float,
+        default=3.0,
+        help="end with infeasible-hold after no safe plan for this long, s",
+    )
+    parser.add_argument(
+        "--stale-limit-s",
+        type=float,
+        default=10.0,
+        help="end the mission (vehicle_lost) when the controlled vehicle has "
+        "sent no heartbeat for this long, s (>= 1; shorter link outages "
+        "are held through and resumed; default 10)",
+    )
+    parser.add_argument(
+        "--max-resumes",
+        type=int,
+        default=5,
+        help="switch a vehicle that holds after a link loss back to "
+        "OFFBOARD/GUIDED at most this often (0: a hold ends the mission)",
+    )
+    parser.add_argument(
+        "--log-dir", type=Path, default=None, help="write steps.jsonl and mission.tlog here"
+    )
+    parser.add_argument(
+        "--signing-key-file",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing: FILE holds a passphrase, the key is its "
+        "SHA-256 (as MAVProxy's 'signing setup'); sign every command, "
+        "accept only telemetry signed with it (default: "
+        "$DELAYGCS_SIGNING_KEY_FILE, else the passphrase in "
+        "$DELAYGCS_SIGNING_KEY, else no signing)",
+    )
+    parser.add_argument(
+        "--json",
+        action="store_true",
+        help="print the summary as JSON (progress lines go to stderr)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -106,13 +156,14 @@ def run(args: argparse.Namespace) -> int:
             listen=tuple(args.listen or ("udpin:0.0.0.0:14550",)),
             controlled_sysid=args.controlled,
             intruder_sysids=tuple(
-                s for group in (args.intruder or ([] if args.adsb_intruders else [[2]]))
+                s
+                for group in (args.intruder or ([] if args.adsb_intruders else [[2]]))
                 for s in group
             ),
             adsb_intruders=args.adsb_intruders,
-            adsb=AdsbConfig(ignore_icao=frozenset(
-                a for group in (args.adsb_ignore or []) for a in group
-            )),
+            adsb=AdsbConfig(
+                ignore_icao=frozenset(a for group in (args.adsb_ignore or []) for a in group)
+            ),
             goal_ned_m=args.goal,
             uplink_ms=args.uplink_ms,
             downlink_ms=args.downlink_ms,

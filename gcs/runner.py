@@ -117,8 +117,15 @@ from gcs.steplog import StepLogWriter
 logger = logging.getLogger(__name__)
 
 MissionStatus = Literal[
-    "goal_reached", "completed", "stopped", "vehicle_lost", "vehicle_failsafe", "mode_changed",
-    "infeasible_hold", "timeout", "setup_failed",
+    "goal_reached",
+    "completed",
+    "stopped",
+    "vehicle_lost",
+    "vehicle_failsafe",
+    "mode_changed",
+    "infeasible_hold",
+    "timeout",
+    "setup_failed",
 ]
 _OK_STATUSES = ("SOLVED", "ALMOST_SOLVED")
 MAX_INTRUDERS = 10
@@ -265,8 +272,15 @@ class RunnerConfig:
             )
         if self.max_resumes < 0:
             raise ValueError("RunnerConfig: max_resumes must be >= 0")
-        for name in ("altitude_m", "timeout_s", "duration_s", "ack_timeout_s",
-                     "heartbeat_wait_s", "intruder_wait_s", "link_gap_s"):
+        for name in (
+            "altitude_m",
+            "timeout_s",
+            "duration_s",
+            "ack_timeout_s",
+            "heartbeat_wait_s",
+            "intruder_wait_s",
+            "link_gap_s",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"RunnerConfig: {name} must be > 0, got {v}")
@@ -539,9 +553,11 @@ class MissionRunner:
     async def _set_mode(self, sysid: int, autopilot: int, name: str) -> None:
         base, custom = encode_mode(autopilot, name)
         await self._accepted(
-            sysid, mavlink2.MAV_CMD_DO_SET_MODE,
-            lambda: self.codec.do_set_mode(sysid, base, custom), f"mode {name}",
-        )  # fmt: skip
+            sysid,
+            mavlink2.MAV_CMD_DO_SET_MODE,
+            lambda: self.codec.do_set_mode(sysid, base, custom),
+            f"mode {name}",
+        )
 
     # ------------------------------------------------------------------ setup
     async def _bring_up(self, sysids: tuple[int, ...], wait_s: float, what: str) -> None:
@@ -561,16 +577,18 @@ class MissionRunner:
             for msgid, hz in _STREAMS_HZ:
                 try:
                     await self._command(
-                        sysid, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
+                        sysid,
+                        mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
                         _bind(self.codec.set_message_interval, sysid, msgid, hz),
                         f"message interval {msgid}",
-                    )  # fmt: skip
+                    )
                 except SetupError as exc:  # some peers only stream what they stream
                     logger.warning("%s", exc)
         await self._wait_for(
             lambda: all(self.tracker.latest_position(s) is not None for s in sysids),
-            10.0, f"LOCAL_POSITION_NED of the {what}",
-        )  # fmt: skip
+            10.0,
+            f"LOCAL_POSITION_NED of the {what}",
+        )
 
     async def _setup(self) -> None:
         """Controlled vehicle to altitude in OFFBOARD/GUIDED, then the intruders heard.
@@ -600,15 +618,19 @@ class MissionRunner:
             # fail safe to hold at lift-off). The uplink keeps the order of the two.
             self._send(ctrl, self.codec.heartbeat())
             await self._accepted(
-                ctrl, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
-                lambda: self.codec.arm(ctrl, True), "arm",
-            )  # fmt: skip
+                ctrl,
+                mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
+                lambda: self.codec.arm(ctrl, True),
+                "arm",
+            )
             if not guided:
                 await self._set_mode(ctrl, autopilot, "GUIDED")
             await self._accepted(
-                ctrl, mavlink2.MAV_CMD_NAV_TAKEOFF,
-                lambda: self.codec.takeoff(ctrl, cfg.altitude_m), "takeoff",
-            )  # fmt: skip
+                ctrl,
+                mavlink2.MAV_CMD_NAV_TAKEOFF,
+                lambda: self.codec.takeoff(ctrl, cfg.altitude_m),
+                "takeoff",
+            )
 
             def at_altitude() -> bool:
                 p = self.tracker.latest_position(ctrl)
@@ -666,14 +688,23 @@ class MissionRunner:
             assert snap.state_rx_time_s is not None
             t_meas = snap.state_rx_time_s - self._floors_ms[1] * 1e-3
         return self._grid_state(
-            np.array(snap.pos_ned_m, dtype=float), np.array(snap.vel_ned_m_s, dtype=float),
-            t_meas, k, t_origin, min_age_s,
-        )  # fmt: skip
+            np.array(snap.pos_ned_m, dtype=float),
+            np.array(snap.vel_ned_m_s, dtype=float),
+            t_meas,
+            k,
+            t_origin,
+            min_age_s,
+        )
 
     def _grid_state(
-        self, pos: np.ndarray, vel: np.ndarray, t_meas: float, k: int, t_origin: float,
+        self,
+        pos: np.ndarray,
+        vel: np.ndarray,
+        t_meas: float,
+        k: int,
+        t_origin: float,
         min_age_s: float,
-    ) -> tuple[np.ndarray, int, float, float]:  # fmt: skip
+    ) -> tuple[np.ndarray, int, float, float]:
         """A position/velocity at ``t_meas`` placed on the grid (module docstring)."""
         age = t_origin + k * self.dt_s - t_meas
         m = measurement_step(k, max(age, min_age_s), self.dt_s)
@@ -692,9 +723,19 @@ class MissionRunner:
         for tr in self.adsb.tracks(now):
             if tr.vel_ned_m_s is None:
                 continue
-            out.append((tr, self._grid_state(
-                tr.pos_ned_m, tr.vel_ned_m_s, tr.t_meas_s, k, t_origin, min_age_s,
-            )))  # fmt: skip
+            out.append(
+                (
+                    tr,
+                    self._grid_state(
+                        tr.pos_ned_m,
+                        tr.vel_ned_m_s,
+                        tr.t_meas_s,
+                        k,
+                        t_origin,
+                        min_age_s,
+                    ),
+                )
+            )
         out.sort(key=lambda e: float(np.linalg.norm(e[0].pos_ned_m - own_pos)))
         return out[:slots]
 
@@ -710,8 +751,9 @@ class MissionRunner:
         """OFFBOARD (PX4) or GUIDED (ArduPilot): the mode the MPC's setpoints are flown in."""
         return "OFFBOARD" if self._autopilot == mavlink2.MAV_AUTOPILOT_PX4 else "GUIDED"
 
-    def _vehicle_state(self, snap: VehicleSnapshot) -> Literal["engaged", "hold", "failsafe",
-                                                                 "other"]:  # fmt: skip
+    def _vehicle_state(
+        self, snap: VehicleSnapshot
+    ) -> Literal["engaged", "hold", "failsafe", "other"]:
         """What the controlled vehicle's newest heartbeat says about the mission.
 
         A heartbeat received within :data:`_MODE_SETTLE_S` of our last mode change
@@ -788,9 +830,12 @@ class MissionRunner:
             last_hb = snap.last_heartbeat_rx_s
             silence = math.inf if last_hb is None else max(0.0, now - last_hb)
             if silence > cfg.stale_limit_s:
-                status, reason = "vehicle_lost", (
-                    f"controlled sysid {ctrl}: no heartbeat for {silence:.1f} s "
-                    f"(stale limit {cfg.stale_limit_s:g} s)"
+                status, reason = (
+                    "vehicle_lost",
+                    (
+                        f"controlled sysid {ctrl}: no heartbeat for {silence:.1f} s "
+                        f"(stale limit {cfg.stale_limit_s:g} s)"
+                    ),
                 )
                 break
             longest_silence = max(longest_silence, silence)
@@ -798,24 +843,36 @@ class MissionRunner:
             resuming = self._resume_task is not None and not self._resume_task.done()
             if vstate == "failsafe":
                 what = "disarmed" if not snap.armed else f"in {snap.mode_name}"
-                status, reason = "vehicle_failsafe", (
-                    f"sysid {ctrl} {what} (its failsafe; longest silence "
-                    f"{longest_silence:.1f} s); not overridden"
+                status, reason = (
+                    "vehicle_failsafe",
+                    (
+                        f"sysid {ctrl} {what} (its failsafe; longest silence "
+                        f"{longest_silence:.1f} s); not overridden"
+                    ),
                 )
                 break
             if vstate == "other":
-                status, reason = "mode_changed", (
-                    f"sysid {ctrl} switched to {snap.mode_name} (a pilot or another GCS took "
-                    "over); not overridden"
+                status, reason = (
+                    "mode_changed",
+                    (
+                        f"sysid {ctrl} switched to {snap.mode_name} (a pilot or another GCS took "
+                        "over); not overridden"
+                    ),
                 )
                 break
-            if vstate == "hold" and not resuming and (
-                resumes >= cfg.max_resumes or len(self._resume_refusals) >= cfg.ack_retries
+            if (
+                vstate == "hold"
+                and not resuming
+                and (resumes >= cfg.max_resumes or len(self._resume_refusals) >= cfg.ack_retries)
             ):
-                why = (self._resume_refusals[-1] if self._resume_refusals
-                       else f"{resumes} of {cfg.max_resumes} resumes used")  # fmt: skip
-                status, reason = "vehicle_failsafe", (
-                    f"sysid {ctrl} holds in {snap.mode_name} after a link loss; {why}"
+                why = (
+                    self._resume_refusals[-1]
+                    if self._resume_refusals
+                    else f"{resumes} of {cfg.max_resumes} resumes used"
+                )
+                status, reason = (
+                    "vehicle_failsafe",
+                    (f"sysid {ctrl} holds in {snap.mode_name} after a link loss; {why}"),
                 )
                 break
             own_m = self._measure(snap, k, t_origin)
@@ -829,9 +886,11 @@ class MissionRunner:
             cur_sep: float | None = None
             up_floor_ms, down_floor_ms = self._floors_ms
             tau_d = delay_steps(
-                down_floor_ms, snap.downlink_delay_s, dt,
+                down_floor_ms,
+                snap.downlink_delay_s,
+                dt,
                 measured_slack_s=1e-3 * cfg.measured_delay_slack_ms,
-            )  # fmt: skip
+            )
             floor_age_s = 1e-3 * down_floor_ms
             sources: list[tuple[int, tuple[np.ndarray, int, float, float], bool]] = []
             for sid in cfg.intruder_sysids:
@@ -852,19 +911,23 @@ class MissionRunner:
                     del hist[old]
                 intruders.append(
                     IntruderMeasurement(
-                        sysid=sid, state=ipv, step=istep,
+                        sysid=sid,
+                        state=ipv,
+                        step=istep,
                         history_pos_ned_m=_forward_filled(hist, istep),
                     )
-                )  # fmt: skip
+                )
                 intr_log.append(_meas_record(sid, ipv, istep, it, iage, t_origin, dt, istale))
                 ipos = ipv[:3] + ipv[3:] * (own_step - istep) * dt
                 sep = float(np.linalg.norm(own_pv[:3] - ipos))
                 min_sep = sep if min_sep is None else min(min_sep, sep)
                 cur_sep = sep if cur_sep is None else min(cur_sep, sep)
             tau_u = delay_steps(
-                up_floor_ms, snap.uplink_delay_s, dt,
+                up_floor_ms,
+                snap.uplink_delay_s,
+                dt,
                 measured_slack_s=1e-3 * cfg.measured_delay_slack_ms,
-            )  # fmt: skip
+            )
             tau_u_max = max(tau_u_max, tau_u)
             out = core.step(k, own, intruders, history, tau_u)
             # link gap: the own state is too old to plan from as if fresh (module docstring)
@@ -875,8 +938,12 @@ class MissionRunner:
             # setpoint timeout may have switched it): hold until the vehicle is heard again
             mode_unknown = last_hb is not None and last_hb < last_gap_t
             hold = gap or mode_unknown or vstate == "hold"
-            if (vstate == "hold" and not (gap or mode_unknown) and not resuming
-                    and resumes < cfg.max_resumes):
+            if (
+                vstate == "hold"
+                and not (gap or mode_unknown)
+                and not resuming
+                and resumes < cfg.max_resumes
+            ):
                 resumes += 1
                 self._resume_task = asyncio.create_task(self._resume())
             st = out.status.name
@@ -899,14 +966,28 @@ class MissionRunner:
             if self._steplog is not None:
                 own_rec = _meas_record(ctrl, own_pv, own_step, own_t, own_age, t_origin, dt, False)
                 link_rec = {
-                    "silence_s": silence, "own_age_s": own_age, "gap": gap,
-                    "mode": snap.mode_name, "mode_unknown": mode_unknown, "vehicle": vstate,
+                    "silence_s": silence,
+                    "own_age_s": own_age,
+                    "gap": gap,
+                    "mode": snap.mode_name,
+                    "mode_unknown": mode_unknown,
+                    "vehicle": vstate,
                     "resumes": resumes,
-                }  # fmt: skip
+                }
                 self._steplog.write(
                     _step_record(
-                        out, now, t_origin, dt, own_rec, intr_log, snap, tau_u, tau_d,
-                        self._floors_ms, sent=sent, source="hold" if hold else "mpc",
+                        out,
+                        now,
+                        t_origin,
+                        dt,
+                        own_rec,
+                        intr_log,
+                        snap,
+                        tau_u,
+                        tau_d,
+                        self._floors_ms,
+                        sent=sent,
+                        source="hold" if hold else "mpc",
                         link=link_rec,
                     )
                 )
@@ -922,8 +1003,11 @@ class MissionRunner:
             if consecutive_bad >= cfg.infeasible_hold_steps:
                 status = "infeasible_hold"
                 reason = f"no safe plan for {consecutive_bad} steps ({st})"
-                silent = [f"intruder sysid {r['sysid']} silent for {r['age_s']:.1f} s"
-                          for r in intr_log if r["age_s"] > _SILENT_AFTER_S]  # fmt: skip
+                silent = [
+                    f"intruder sysid {r['sysid']} silent for {r['age_s']:.1f} s"
+                    for r in intr_log
+                    if r["age_s"] > _SILENT_AFTER_S
+                ]
                 if silent:
                     reason += "; " + ", ".join(silent) + " (its sets grew with that age)"
                 break
@@ -943,13 +1027,21 @@ class MissionRunner:
                 "rtt": _ms(last.rtt_s),
             }
         return MissionSummary(
-            status=status, reason=reason, goal_reached=goal, min_separation_m=min_sep,
-            steps=steps, mission_time_s=self._clock() - t_start, infeasible_steps=infeasible,
+            status=status,
+            reason=reason,
+            goal_reached=goal,
+            min_separation_m=min_sep,
+            steps=steps,
+            mission_time_s=self._clock() - t_start,
+            infeasible_steps=infeasible,
             solve_ms_median=None if solve is None else float(np.median(solve)),
             solve_ms_p99=None if solve is None else float(np.percentile(solve, 99)),
-            uplink_steps_max=tau_u_max, measured_delays_ms=delays, hold_steps=hold_steps,
-            resumes=resumes, longest_silence_s=longest_silence,
-        )  # fmt: skip
+            uplink_steps_max=tau_u_max,
+            measured_delays_ms=delays,
+            hold_steps=hold_steps,
+            resumes=resumes,
+            longest_silence_s=longest_silence,
+        )
 
     async def fly(
         self,
@@ -975,10 +1067,17 @@ class MissionRunner:
             except (SetupError, TimeoutError) as exc:
                 reason = str(exc) or "setup timed out"
                 return MissionSummary(
-                    status="setup_failed", reason=reason, goal_reached=False,
-                    min_separation_m=None, steps=0, mission_time_s=0.0, infeasible_steps=0,
-                    solve_ms_median=None, solve_ms_p99=None, uplink_steps_max=0,
-                )  # fmt: skip
+                    status="setup_failed",
+                    reason=reason,
+                    goal_reached=False,
+                    min_separation_m=None,
+                    steps=0,
+                    mission_time_s=0.0,
+                    infeasible_steps=0,
+                    solve_ms_median=None,
+                    solve_ms_p99=None,
+                    uplink_steps_max=0,
+                )
             self._progress(f"at altitude, mission starts ({self._clock() - t0:.1f} s of setup)")
             summary = await self._loop()
             await self._leave_holding(summary.status)
@@ -996,9 +1095,12 @@ class MissionRunner:
             self._tlog = TlogWriter(Path(cfg.log_dir) / "mission.tlog")
             steplog = StepLogWriter(Path(cfg.log_dir) / "steps.jsonl")
         links = LinkSet(
-            cfg.listen, on_datagram=self._on_datagram, clock=self._clock, tlog=self._tlog,
+            cfg.listen,
+            on_datagram=self._on_datagram,
+            clock=self._clock,
+            tlog=self._tlog,
             signing_key=self._signing_key,
-        )  # fmt: skip
+        )
         heartbeat: asyncio.Task[None] | None = None
         try:
             await links.start()
@@ -1035,9 +1137,15 @@ def _forward_filled(hist: dict[int, np.ndarray], last_step: int) -> np.ndarray:
 
 
 def _meas_record(
-    sysid: int, pv: np.ndarray, step: int, t_meas: float, age: float,
-    t_origin: float, dt: float, stale: bool,
-) -> dict[str, Any]:  # fmt: skip
+    sysid: int,
+    pv: np.ndarray,
+    step: int,
+    t_meas: float,
+    age: float,
+    t_origin: float,
+    dt: float,
+    stale: bool,
+) -> dict[str, Any]:
     return {
         "sysid": sysid,
         "pos_ned_m": pv[:3],
@@ -1090,8 +1198,10 @@ def _step_record(
         },
         "halfspaces": [{"normals": h.normals, "offsets": h.offsets} for h in out.halfspaces],
         "plan": {
-            "t_unix": [t_origin + (out.effect_step + j) * dt
-                       for j in range(out.result.plan_states.shape[0])],
+            "t_unix": [
+                t_origin + (out.effect_step + j) * dt
+                for j in range(out.result.plan_states.shape[0])
+            ],
             "pos_ned_m": out.result.plan_states[:, POS],
             "fallback": out.result.fallback,
         },

@@ -160,8 +160,8 @@ def split_halfspaces(rows: HalfSpaces, n_parts: int) -> tuple[HalfSpaces, ...]:
     out = []
     for i in range(n_parts):
         part = object.__new__(HalfSpaces)
-        object.__setattr__(part, "normals", rows.normals[i * n:(i + 1) * n])
-        object.__setattr__(part, "offsets", rows.offsets[i * n:(i + 1) * n])
+        object.__setattr__(part, "normals", rows.normals[i * n : (i + 1) * n])
+        object.__setattr__(part, "offsets", rows.offsets[i * n : (i + 1) * n])
         out.append(part)
     return tuple(out)
 

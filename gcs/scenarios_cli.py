@@ -48,17 +48,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         q.add_argument("--out", type=Path, default=None, help="write the plot into this folder")
         q.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
         if name == "avoidance":
-            q.add_argument("--intruders", type=_intruder_count, default=1,
-                           help="number of intruders (1..3, the geometry of `scenario multi`)")
+            q.add_argument(
+                "--intruders",
+                type=_intruder_count,
+                default=1,
+                help="number of intruders (1..3, the geometry of `scenario multi`)",
+            )
 
-    m = sub.add_parser("multi", help="avoidance with several intruders (issue 9): plot, "
-                       "reachable sets and per-intruder metrics")
+    m = sub.add_parser(
+        "multi",
+        help="avoidance with several intruders (issue 9): plot, "
+        "reachable sets and per-intruder metrics",
+    )
     m.add_argument("--intruders", type=_intruder_count, default=3, help="1..3 intruders")
     m.add_argument("--uplink-steps", type=int, default=1, help="uplink delay tau_u, steps")
     m.add_argument("--downlink-steps", type=int, default=1, help="downlink delay tau_d, steps")
     m.add_argument("--seed", type=int, default=0)
-    m.add_argument("--model", choices=("quadrotor12", "double_integrator3"),
-                   default="quadrotor12")
+    m.add_argument("--model", choices=("quadrotor12", "double_integrator3"), default="quadrotor12")
     m.add_argument("--out", type=Path, default=Path("out/multi"), help="output folder")
     m.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
 

@@ -124,21 +124,24 @@ def multi_intruder_specs(n: int) -> tuple[IntruderSpec, ...]:
     if not 1 <= n <= MAX_BUILTIN_INTRUDERS:
         raise ValueError(f"the built-in geometry has 1..{MAX_BUILTIN_INTRUDERS} intruders, got {n}")
     specs = [
-        IntruderSpec(sysid=2, start_pos_ned_m=thesis.INTRUDER_START_NED_M,
-                     behaviour=IntruderBehaviour()),
+        IntruderSpec(
+            sysid=2, start_pos_ned_m=thesis.INTRUDER_START_NED_M, behaviour=IntruderBehaviour()
+        ),
         IntruderSpec(
             sysid=3,
             start_pos_ned_m=_route_point(MULTI_CROSS_FRACTION, MULTI_CROSS_OFFSET_M),
             behaviour=IntruderBehaviour(
                 waypoints_ned_m=(_route_point(MULTI_CROSS_FRACTION, -MULTI_CROSS_OFFSET_M),),
-                cruise_m_s=MULTI_CROSS_SPEED_M_S),
+                cruise_m_s=MULTI_CROSS_SPEED_M_S,
+            ),
         ),
         IntruderSpec(
             sysid=4,
             start_pos_ned_m=_route_point(MULTI_HOLD_FRACTION, -MULTI_HOLD_APPROACH_M),
             behaviour=IntruderBehaviour(
                 waypoints_ned_m=(_route_point(MULTI_HOLD_FRACTION, -MULTI_HOLD_OFFSET_M),),
-                cruise_m_s=MULTI_INTRUDER_SPEED_M_S),
+                cruise_m_s=MULTI_INTRUDER_SPEED_M_S,
+            ),
         ),
     ]
     return tuple(specs[:n])
@@ -366,8 +369,9 @@ def _intruder_specs(cfg: LoopConfig) -> tuple[IntruderSpec, ...]:
         behaviour = IntruderBehaviour(
             waypoints_ned_m=TRACKING_BEHAVIOUR_WAYPOINTS, cruise_m_s=TRACKING_CRUISE_M_S
         )
-    return (IntruderSpec(sysid=2, start_pos_ned_m=thesis.INTRUDER_START_NED_M,
-                         behaviour=behaviour),)
+    return (
+        IntruderSpec(sysid=2, start_pos_ned_m=thesis.INTRUDER_START_NED_M, behaviour=behaviour),
+    )
 
 
 def _snapshot(k: int, out: Any, n_h: int) -> dict[str, Any]:
@@ -390,12 +394,18 @@ def _snapshot(k: int, out: Any, n_h: int) -> dict[str, Any]:
     }
 
 
-def run_multi(n_intruders: int = 3, uplink_steps: int = 1, downlink_steps: int = 1,
-              **kw: Any) -> LoopResult:
+def run_multi(
+    n_intruders: int = 3, uplink_steps: int = 1, downlink_steps: int = 1, **kw: Any
+) -> LoopResult:
     """Avoidance with ``n_intruders`` (1..3) intruders of :func:`multi_intruder_specs`."""
     return run_loop(
-        LoopConfig(kind="avoidance", uplink_steps=uplink_steps, downlink_steps=downlink_steps,
-                   intruders=multi_intruder_specs(n_intruders), **kw)
+        LoopConfig(
+            kind="avoidance",
+            uplink_steps=uplink_steps,
+            downlink_steps=downlink_steps,
+            intruders=multi_intruder_specs(n_intruders),
+            **kw,
+        )
     )
 
 
@@ -462,8 +472,9 @@ def _run_multi_cli(args: argparse.Namespace) -> int:
     """``scenario multi`` / ``scenario avoidance --intruders K``: metrics, plot, set figure."""
     from gcs import console, report
 
-    result = run_multi(args.intruders, args.uplink_steps, args.downlink_steps, seed=args.seed,
-                       model=args.model)
+    result = run_multi(
+        args.intruders, args.uplink_steps, args.downlink_steps, seed=args.seed, model=args.model
+    )
     out_dir: Path | None = args.out
     files: dict[str, str] = {}
     if out_dir is not None:

@@ -312,9 +312,7 @@ class Ellipsoid:
 
     # ----------------------------------------------------------- Minkowski sum
 
-    def minkowski_sum(
-        self, other: Ellipsoid, direction: npt.ArrayLike | None = None
-    ) -> Ellipsoid:
+    def minkowski_sum(self, other: Ellipsoid, direction: npt.ArrayLike | None = None) -> Ellipsoid:
         r"""External ellipsoid of the Minkowski sum :math:`E_1 \oplus E_2`.
 
         .. math::

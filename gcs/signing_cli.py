@@ -74,9 +74,11 @@ AUTOPILOT_COMPID: Final = 1
 """MAV_COMP_ID_AUTOPILOT1: whose heartbeats are checked, and SETUP_SIGNING's target component."""
 STATUS_HEARTBEATS: Final = 3
 """Heartbeats ``status`` listens for before it reports."""
-NO_HEARTBEAT_HINT: Final = ("a vehicle that signs talks only to whoever sent it a frame signed "
-                             "with its key: over udpout give that key, or listen with udpin on "
-                             "the port it sends to")
+NO_HEARTBEAT_HINT: Final = (
+    "a vehicle that signs talks only to whoever sent it a frame signed "
+    "with its key: over udpout give that key, or listen with udpin on "
+    "the port it sends to"
+)
 """Added to a no-heartbeat timeout: the likely reason over ``udpout:``."""
 
 Action = Literal["setup", "remove"]
@@ -137,14 +139,17 @@ class HeartbeatWatch:
             frame = data[start:end]
             decoded = self._codec.decode_datagram(frame, rx_time_s=rx_time_s, peer=peer)
             if not any(
-                isinstance(e, Heartbeat) and e.sysid == self.sysid
-                and e.compid == AUTOPILOT_COMPID and not e.is_gcs
+                isinstance(e, Heartbeat)
+                and e.sysid == self.sysid
+                and e.compid == AUTOPILOT_COMPID
+                and not e.is_gcs
                 for e in decoded.events
-            ):  # fmt: skip
+            ):
                 continue
             verdicts = {r: v.check(frame, rx_time_s) for r, v in self._verifiers.items()}
-            out.append(HeartbeatSeen(rx_time_s=rx_time_s, signed=is_signed(frame),
-                                     verdicts=verdicts))  # fmt: skip
+            out.append(
+                HeartbeatSeen(rx_time_s=rx_time_s, signed=is_signed(frame), verdicts=verdicts)
+            )
         return out
 
 
@@ -216,10 +221,14 @@ class Provisioner:
         self.timeout_s = timeout_s
         clock = lambda: self._now_s  # noqa: E731 -- signing timestamps follow the fed time
         self._plain = MavlinkCodec(signing_clock=clock)
-        self._with_current = (None if current_key is None
-                              else MavlinkCodec(signing_key=current_key, signing_clock=clock))
-        self._with_new = (None if new_key is None
-                          else MavlinkCodec(signing_key=new_key, signing_clock=clock))  # fmt: skip
+        self._with_current = (
+            None
+            if current_key is None
+            else MavlinkCodec(signing_key=current_key, signing_clock=clock)
+        )
+        self._with_new = (
+            None if new_key is None else MavlinkCodec(signing_key=new_key, signing_clock=clock)
+        )
         keys = {r: k for r, k in (("new", new_key), ("current", current_key)) if k is not None}
         self._watch = HeartbeatWatch(sysid, keys)
         self._sender: MavlinkCodec | None = None  # packs SETUP_SIGNING, once decided
@@ -254,8 +263,11 @@ class Provisioner:
             self.outcome = self._timeout()
             return []
         out: list[bytes] = []
-        if self._sender is not None and self._sends < MAX_SENDS \
-                and self._now_s - self._last_send_s >= RETRY_INTERVAL_S:
+        if (
+            self._sender is not None
+            and self._sends < MAX_SENDS
+            and self._now_s - self._last_send_s >= RETRY_INTERVAL_S
+        ):
             out.append(self._setup_frame())
         if self._now_s >= self._next_heartbeat_s:
             self._next_heartbeat_s = self._now_s + GCS_HEARTBEAT_PERIOD_S
@@ -292,57 +304,82 @@ class Provisioner:
         self._last_send_s = self._now_s
         if self.action == "setup":
             assert self._new_key is not None
-            return self._sender.setup_signing(self.sysid, self._new_key, now_unix_s=self._now_s,
-                                              target_compid=AUTOPILOT_COMPID)
+            return self._sender.setup_signing(
+                self.sysid, self._new_key, now_unix_s=self._now_s, target_compid=AUTOPILOT_COMPID
+            )
         # MAVProxy's cmd_signing_remove: all-zero key, timestamp 0
-        msg = mavlink2.MAVLink_setup_signing_message(self.sysid, AUTOPILOT_COMPID,
-                                                     bytes(KEY_LEN), 0)
+        msg = mavlink2.MAVLink_setup_signing_message(
+            self.sysid, AUTOPILOT_COMPID, bytes(KEY_LEN), 0
+        )
         return self._sender.pack(msg, now_unix_s=self._now_s)
 
     # --------------------------------------------------------------- outcomes
     def _report(self, status: str) -> dict[str, Any]:
         return {
-            "action": self.action, "sysid": self.sysid, "status": status,
+            "action": self.action,
+            "sysid": self.sysid,
+            "status": status,
             "key_id": None if self._new_key is None else key_id(self._new_key),
             "current_key_id": None if self._current_key is None else key_id(self._current_key),
-            "setup_signing_sent": self._sends, "heartbeats": self.heartbeats,
-        }  # fmt: skip
+            "setup_signing_sent": self._sends,
+            "heartbeats": self.heartbeats,
+        }
 
     def _done(self, *, already: bool) -> Outcome:
         if self.action == "setup":
             assert self._new_key is not None
             kid = key_id(self._new_key)
-            text = (f"sysid {self.sysid} already signs with key_id {kid}; nothing sent" if already
-                    else f"sysid {self.sysid} now signs with key_id {kid} (confirmed by a "
-                         f"heartbeat verified with it; SETUP_SIGNING sent {self._sends}x)")
+            text = (
+                f"sysid {self.sysid} already signs with key_id {kid}; nothing sent"
+                if already
+                else f"sysid {self.sysid} now signs with key_id {kid} (confirmed by a "
+                f"heartbeat verified with it; SETUP_SIGNING sent {self._sends}x)"
+            )
         else:
-            text = (f"sysid {self.sysid} does not sign; nothing to remove" if already
-                    else f"sysid {self.sysid} signing removed (confirmed by an unsigned "
-                         f"heartbeat; SETUP_SIGNING sent {self._sends}x)")  # fmt: skip
-        return Outcome(exit_code=0, message=text,
-                       report=self._report("unchanged" if already else "confirmed"))
+            text = (
+                f"sysid {self.sysid} does not sign; nothing to remove"
+                if already
+                else f"sysid {self.sysid} signing removed (confirmed by an unsigned "
+                f"heartbeat; SETUP_SIGNING sent {self._sends}x)"
+            )
+        return Outcome(
+            exit_code=0, message=text, report=self._report("unchanged" if already else "confirmed")
+        )
 
     def _refuse(self, hb: HeartbeatSeen) -> Outcome:
         if self._current_key is None:
-            why = ("it signs with a key other than the new one; give its key with "
-                   "--current-key-file to change it")
+            why = (
+                "it signs with a key other than the new one; give its key with "
+                "--current-key-file to change it"
+            )
         else:
-            why = (f"its heartbeats do not verify with the current key "
-                   f"(key_id {key_id(self._current_key)}: {hb.verdicts.get('current')}); "
-                   "wrong --current-key-file?")
-        return Outcome(exit_code=1, message=f"sysid {self.sysid}: {why}; nothing sent, "
-                                            "vehicle unchanged",
-                       report=self._report("refused"))  # fmt: skip
+            why = (
+                f"its heartbeats do not verify with the current key "
+                f"(key_id {key_id(self._current_key)}: {hb.verdicts.get('current')}); "
+                "wrong --current-key-file?"
+            )
+        return Outcome(
+            exit_code=1,
+            message=f"sysid {self.sysid}: {why}; nothing sent, vehicle unchanged",
+            report=self._report("refused"),
+        )
 
     def _timeout(self) -> Outcome:
         if self.heartbeats == 0:
-            text = (f"no heartbeat from sysid {self.sysid} within {self.timeout_s:g} s "
-                    f"({NO_HEARTBEAT_HINT})")
+            text = (
+                f"no heartbeat from sysid {self.sysid} within {self.timeout_s:g} s "
+                f"({NO_HEARTBEAT_HINT})"
+            )
             return Outcome(exit_code=1, message=text, report=self._report("no_heartbeat"))
-        want = (f"heartbeat verified with key_id {key_id(self._new_key)}"
-                if self._new_key is not None else "unsigned heartbeat")
-        text = (f"sysid {self.sysid} did not confirm within {self.timeout_s:g} s: no {want} "
-                f"(SETUP_SIGNING sent {self._sends}x; last heartbeat {_describe(self._last)})")
+        want = (
+            f"heartbeat verified with key_id {key_id(self._new_key)}"
+            if self._new_key is not None
+            else "unsigned heartbeat"
+        )
+        text = (
+            f"sysid {self.sysid} did not confirm within {self.timeout_s:g} s: no {want} "
+            f"(SETUP_SIGNING sent {self._sends}x; last heartbeat {_describe(self._last)})"
+        )
         return Outcome(exit_code=1, message=text, report=self._report("timeout"))
 
 
@@ -361,8 +398,15 @@ class StatusProbe:
         Report after this many heartbeats.
     """
 
-    def __init__(self, *, sysid: int, key: bytes | None, start_s: float, timeout_s: float,
-                 heartbeats: int = STATUS_HEARTBEATS) -> None:  # fmt: skip
+    def __init__(
+        self,
+        *,
+        sysid: int,
+        key: bytes | None,
+        start_s: float,
+        timeout_s: float,
+        heartbeats: int = STATUS_HEARTBEATS,
+    ) -> None:
         if not 1 <= sysid <= 254:
             raise ValueError(f"--sysid must be in 1..254, got {sysid}")
         if not timeout_s > 0:
@@ -409,15 +453,20 @@ class StatusProbe:
         signed = sum(hb.signed for hb in self._seen)
         verdicts = Counter(hb.verdicts["given"] for hb in self._seen if "given" in hb.verdicts)
         report: dict[str, Any] = {
-            "sysid": self.sysid, "heartbeats": n, "signed_heartbeats": signed,
+            "sysid": self.sysid,
+            "heartbeats": n,
+            "signed_heartbeats": signed,
             "signs": None if n == 0 else signed == n,
             "key_id": None if self._key is None else key_id(self._key),
             "verifies": None if self._key is None or n == 0 else verdicts.get("ok", 0) == n,
             "verdicts": dict(verdicts),
-        }  # fmt: skip
+        }
         if n == 0:
-            return Outcome(exit_code=1, report=report,
-                           message=f"no heartbeat from sysid {self.sysid} ({NO_HEARTBEAT_HINT})")
+            return Outcome(
+                exit_code=1,
+                report=report,
+                message=f"no heartbeat from sysid {self.sysid} ({NO_HEARTBEAT_HINT})",
+            )
         if signed == 0:
             text = f"sysid {self.sysid} does not sign ({n} unsigned heartbeats)"
         elif signed < n:
@@ -426,9 +475,11 @@ class StatusProbe:
             text = f"sysid {self.sysid} signs ({n} signed heartbeats)"
         if self._key is not None and signed:
             ok = verdicts.get("ok", 0)
-            text += (f"; they verify with key_id {key_id(self._key)}" if ok == n
-                     else f"; {ok} of {n} verify with key_id {key_id(self._key)} "
-                          f"({dict(verdicts)})")  # fmt: skip
+            text += (
+                f"; they verify with key_id {key_id(self._key)}"
+                if ok == n
+                else f"; {ok} of {n} verify with key_id {key_id(self._key)} ({dict(verdicts)})"
+            )
         return Outcome(exit_code=0, message=text, report=report)
 
 
@@ -444,28 +495,48 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     }
     for action, help_text in helps.items():
         p = sub.add_parser(action, help=help_text, description=help_text)
-        p.add_argument("--connect", required=True, metavar="ADDRESS",
-                       help="link address: udpin:HOST:PORT waits for the vehicle, "
-                            "udpout:HOST:PORT sends to its port (also udp:, tcp:, tcpin:)")
-        p.add_argument("--sysid", type=int, required=True, metavar="N",
-                       help="the vehicle's MAVLink system id")
+        p.add_argument(
+            "--connect",
+            required=True,
+            metavar="ADDRESS",
+            help="link address: udpin:HOST:PORT waits for the vehicle, "
+            "udpout:HOST:PORT sends to its port (also udp:, tcp:, tcpin:)",
+        )
+        p.add_argument(
+            "--sysid", type=int, required=True, metavar="N", help="the vehicle's MAVLink system id"
+        )
         if action == "setup":
-            p.add_argument("--signing-key-file", required=True, metavar="FILE",
-                           help="passphrase of the NEW key (key = its SHA-256, as MAVProxy)")
+            p.add_argument(
+                "--signing-key-file",
+                required=True,
+                metavar="FILE",
+                help="passphrase of the NEW key (key = its SHA-256, as MAVProxy)",
+            )
         if action == "status":
-            p.add_argument("--signing-key-file", default=None, metavar="FILE",
-                           help="also check the signatures against this key (default: "
-                                "$DELAYGCS_SIGNING_KEY_FILE, else $DELAYGCS_SIGNING_KEY)")
+            p.add_argument(
+                "--signing-key-file",
+                default=None,
+                metavar="FILE",
+                help="also check the signatures against this key (default: "
+                "$DELAYGCS_SIGNING_KEY_FILE, else $DELAYGCS_SIGNING_KEY)",
+            )
         if action in ("setup", "remove"):
-            p.add_argument("--current-key-file", required=action == "remove", default=None,
-                           metavar="FILE",
-                           help="passphrase of the key the vehicle signs with now")
+            p.add_argument(
+                "--current-key-file",
+                required=action == "remove",
+                default=None,
+                metavar="FILE",
+                help="passphrase of the key the vehicle signs with now",
+            )
         if action == "status":
-            p.add_argument("--heartbeats", type=int, default=STATUS_HEARTBEATS, metavar="K",
-                           help=f"report after K heartbeats (default {STATUS_HEARTBEATS}) "
-                                "or at the timeout")
-        p.add_argument("--timeout-s", type=float, default=5.0,
-                       help="give up after, s (default 5)")
+            p.add_argument(
+                "--heartbeats",
+                type=int,
+                default=STATUS_HEARTBEATS,
+                metavar="K",
+                help=f"report after K heartbeats (default {STATUS_HEARTBEATS}) or at the timeout",
+            )
+        p.add_argument("--timeout-s", type=float, default=5.0, help="give up after, s (default 5)")
         p.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
@@ -484,15 +555,25 @@ def run(args: argparse.Namespace) -> int:
         address = parse_address(args.connect)
         if action == "status":
             machine: Provisioner | StatusProbe = StatusProbe(
-                sysid=args.sysid, key=key_from_environment(args.signing_key_file),
-                start_s=time.time(), timeout_s=args.timeout_s, heartbeats=args.heartbeats)
+                sysid=args.sysid,
+                key=key_from_environment(args.signing_key_file),
+                start_s=time.time(),
+                timeout_s=args.timeout_s,
+                heartbeats=args.heartbeats,
+            )
         else:
             new = None if action == "remove" else read_key_file(args.signing_key_file)
-            current = (None if args.current_key_file is None
-                       else read_key_file(args.current_key_file))  # fmt: skip
-            machine = Provisioner(action="setup" if action == "setup" else "remove",
-                                  sysid=args.sysid, new_key=new, current_key=current,
-                                  start_s=time.time(), timeout_s=args.timeout_s)  # fmt: skip
+            current = (
+                None if args.current_key_file is None else read_key_file(args.current_key_file)
+            )
+            machine = Provisioner(
+                action="setup" if action == "setup" else "remove",
+                sysid=args.sysid,
+                new_key=new,
+                current_key=current,
+                start_s=time.time(),
+                timeout_s=args.timeout_s,
+            )
     except ValueError as exc:  # messages name the file or option, never the key
         console.emit(f"{name}: error: {exc}")
         return 2
@@ -502,8 +583,9 @@ def run(args: argparse.Namespace) -> int:
         console.emit(f"{name}: error: cannot use {address}: {exc}")
         return 1
     if args.json:
-        console.emit_json({**outcome.report, "ok": outcome.exit_code == 0,
-                           "message": outcome.message})  # fmt: skip
+        console.emit_json(
+            {**outcome.report, "ok": outcome.exit_code == 0, "message": outcome.message}
+        )
     else:
         console.emit(f"{name}: {outcome.message}")
     return outcome.exit_code

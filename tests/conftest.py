@@ -116,7 +116,8 @@ class MavPeer:
 
     def heartbeat(self) -> Any:
         return mavlink2.MAVLink_heartbeat_message(
-            mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+            mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3
+        )
 
 
 @pytest.fixture
@@ -178,7 +179,12 @@ def _start_delaygcs(args: list[str], ready: str, timeout_s: float) -> SimProcess
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(
         [sys.executable, "-m", "gcs.cli", *args],
-        cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+        cwd=REPO_ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=env,
+    )
     sp = SimProcess(proc)
     got_ready = threading.Event()
 

@@ -122,10 +122,24 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
     """The project's wheel, built with this environment's setuptools; (path, build output)."""
     out = tmp_path_factory.mktemp("wheel")
     proc = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
-         "--disable-pip-version-check", "-v", "-w", str(out), str(REPO_ROOT)],
-        capture_output=True, text=True, timeout=300, check=False,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "--disable-pip-version-check",
+            "-v",
+            "-w",
+            str(out),
+            str(REPO_ROOT),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     (path,) = out.glob("delaygcs-*.whl")
     return path, proc.stdout + proc.stderr
@@ -149,15 +163,27 @@ def test_wheel_holds_the_packages_the_viewer_and_the_licence_but_not_bench(
 
 def test_wheel_build_warns_about_nothing_of_ours(wheel: tuple[Path, str]) -> None:
     _, output = wheel
-    for text in ("is absent from the `packages` configuration", "absent from the packages",
-                 "SetuptoolsDeprecationWarning", "License classifiers are deprecated"):
+    for text in (
+        "is absent from the `packages` configuration",
+        "absent from the packages",
+        "SetuptoolsDeprecationWarning",
+        "License classifiers are deprecated",
+    ):
         assert text not in output, output[-3000:]
 
 
-def _delaygcs(*args: str, cwd: Path | None = None,
-              env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True,
-                          text=True, timeout=120, check=False, cwd=cwd, env=env)  # fmt: skip
+def _delaygcs(
+    *args: str, cwd: Path | None = None, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "gcs.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+        cwd=cwd,
+        env=env,
+    )
 
 
 def test_version_is_the_distributions() -> None:
@@ -172,8 +198,9 @@ def test_a_missing_extra_is_one_line_that_names_it(tmp_path: Path) -> None:
         "from gcs.cli import main\n"
         f"sys.exit(main(['campaign', '--missions', '2', '--out', {str(tmp_path)!r}]))\n"
     )
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=120, check=False)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False
+    )
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip() == (
         "delaygcs campaign: needs the 'campaign' extra: pip install 'delaygcs[campaign]'"
@@ -181,9 +208,7 @@ def test_a_missing_extra_is_one_line_that_names_it(tmp_path: Path) -> None:
     assert not list(tmp_path.iterdir())
 
 
-def test_bench_outside_a_checkout_says_so_plainly(
-    wheel: tuple[Path, str], tmp_path: Path
-) -> None:
+def test_bench_outside_a_checkout_says_so_plainly(wheel: tuple[Path, str], tmp_path: Path) -> None:
     # the wheel unpacked somewhere else has gcs but no bench/ beside it
     path, _ = wheel
     site = tmp_path / "site"

@@ -108,54 +108,106 @@ def add_delay_arguments(parser: argparse.ArgumentParser) -> None:
     """The delay-line options shared by ``delaygcs sim`` and ``delaygcs proxy``."""
     parser.add_argument("--uplink-ms", type=nonneg_float, default=0.0, help="GCS->vehicle delay")
     parser.add_argument("--downlink-ms", type=nonneg_float, default=0.0, help="vehicle->GCS delay")
-    parser.add_argument("--jitter-ms", type=nonneg_float, default=0.0,
-                        help="extra uniform delay U[0, J] per datagram, both directions")
+    parser.add_argument(
+        "--jitter-ms",
+        type=nonneg_float,
+        default=0.0,
+        help="extra uniform delay U[0, J] per datagram, both directions",
+    )
     parser.add_argument("--loss-up", type=nonneg_float, default=0.0, help="uplink loss, percent")
-    parser.add_argument("--loss-down", type=nonneg_float, default=0.0,
-                        help="downlink loss, percent")
+    parser.add_argument(
+        "--loss-down", type=nonneg_float, default=0.0, help="downlink loss, percent"
+    )
     parser.add_argument("--reorder", action="store_true", help="let jitter reorder datagrams")
-    parser.add_argument("--dup-pct", type=nonneg_float, default=0.0,
-                        help="datagram duplication, percent, both directions")
+    parser.add_argument(
+        "--dup-pct",
+        type=nonneg_float,
+        default=0.0,
+        help="datagram duplication, percent, both directions",
+    )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``delaygcs sim``."""
     parser.add_argument("--sysid", type=int, default=1, help="(first) MAVLink system id")
-    parser.add_argument("--role", choices=("controlled", "intruder"), default="controlled",
-                        help="role of a single vehicle")
-    parser.add_argument("--vehicles", default=None,
-                        help="several vehicles, e.g. 'controlled,intruder' (sysids and ports "
-                        "count up from --sysid and --port)")
-    parser.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
-                        help="firmware whose MAVLink flavour is mimicked")
-    parser.add_argument("--gcs", type=_gcs_addr, default=("127.0.0.1", 14550),
-                        help="GCS address telemetry goes to (HOST:PORT or 'none')")
+    parser.add_argument(
+        "--role",
+        choices=("controlled", "intruder"),
+        default="controlled",
+        help="role of a single vehicle",
+    )
+    parser.add_argument(
+        "--vehicles",
+        default=None,
+        help="several vehicles, e.g. 'controlled,intruder' (sysids and ports "
+        "count up from --sysid and --port)",
+    )
+    parser.add_argument(
+        "--autopilot",
+        choices=("px4", "ardupilot"),
+        default="px4",
+        help="firmware whose MAVLink flavour is mimicked",
+    )
+    parser.add_argument(
+        "--gcs",
+        type=_gcs_addr,
+        default=("127.0.0.1", 14550),
+        help="GCS address telemetry goes to (HOST:PORT or 'none')",
+    )
     parser.add_argument("--bind", default="127.0.0.1", help="local address to bind")
-    parser.add_argument("--port", type=int, default=18570,
-                        help="local UDP port of the (first) vehicle; 0 = any free port")
+    parser.add_argument(
+        "--port",
+        type=int,
+        default=18570,
+        help="local UDP port of the (first) vehicle; 0 = any free port",
+    )
     add_delay_arguments(parser)
-    parser.add_argument("--speedup", type=float, default=1.0,
-                        help="simulation speed-up (physics, streams, timeouts and delays)")
-    parser.add_argument("--truth", default=None, metavar="FILE",
-                        help="write ground truth as JSON Lines")
-    parser.add_argument("--home", type=_home, default=None, metavar="LAT,LON,ALT",
-                        help="home position (deg, deg, m AMSL)")
-    parser.add_argument("--param", type=_param, action="append", default=[],
-                        metavar="NAME=VALUE", help="start value of a parameter (repeatable)")
-    parser.add_argument("--vehicle-param", type=_vehicle_param, action="append", default=[],
-                        metavar="SYSID:NAME=VALUE",
-                        help="start value of a parameter of one vehicle only (repeatable), "
-                        "e.g. 4:SIM_TELEM_OFF=1")
+    parser.add_argument(
+        "--speedup",
+        type=float,
+        default=1.0,
+        help="simulation speed-up (physics, streams, timeouts and delays)",
+    )
+    parser.add_argument(
+        "--truth", default=None, metavar="FILE", help="write ground truth as JSON Lines"
+    )
+    parser.add_argument(
+        "--home",
+        type=_home,
+        default=None,
+        metavar="LAT,LON,ALT",
+        help="home position (deg, deg, m AMSL)",
+    )
+    parser.add_argument(
+        "--param",
+        type=_param,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="start value of a parameter (repeatable)",
+    )
+    parser.add_argument(
+        "--vehicle-param",
+        type=_vehicle_param,
+        action="append",
+        default=[],
+        metavar="SYSID:NAME=VALUE",
+        help="start value of a parameter of one vehicle only (repeatable), e.g. 4:SIM_TELEM_OFF=1",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of all random draws")
     add_signing_argument(parser)
 
 
 def add_signing_argument(parser: argparse.ArgumentParser) -> None:
     """``--signing-key-file`` (shared by ``delaygcs sim`` and ``delaygcs proxy``)."""
-    parser.add_argument("--signing-key-file", default=None, metavar="FILE",
-                        help="MAVLink 2 signing passphrase file (key = SHA-256 of the "
-                        "passphrase, as MAVProxy); default $DELAYGCS_SIGNING_KEY_FILE, "
-                        "then $DELAYGCS_SIGNING_KEY")
+    parser.add_argument(
+        "--signing-key-file",
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing passphrase file (key = SHA-256 of the "
+        "passphrase, as MAVProxy); default $DELAYGCS_SIGNING_KEY_FILE, "
+        "then $DELAYGCS_SIGNING_KEY",
+    )
 
 
 def signing_key(args: argparse.Namespace) -> bytes | None:
@@ -194,8 +246,8 @@ def build_config(args: argparse.Namespace) -> Any:
     }
     params.update(dict(args.param))
     vehicles = scenario_vehicles(
-        roles,
-        first_sysid=args.sysid, kind=args.autopilot, first_port=args.port, params=params)
+        roles, first_sysid=args.sysid, kind=args.autopilot, first_port=args.port, params=params
+    )
     by_sysid: dict[int, dict[str, float]] = {}
     for sysid, name, value in getattr(args, "vehicle_param", []):
         by_sysid.setdefault(sysid, {})[name] = value
@@ -204,14 +256,25 @@ def build_config(args: argparse.Namespace) -> Any:
         raise ValueError(f"--vehicle-param names sysids that are not simulated: {unknown}")
     vehicles = tuple(
         dataclasses.replace(v, params={**v.params, **by_sysid[v.sysid]})
-        if v.sysid in by_sysid else v
+        if v.sysid in by_sysid
+        else v
         for v in vehicles
     )
-    home = Home() if args.home is None else Home(
-        lat_deg=args.home[0], lon_deg=args.home[1], alt_m=args.home[2])
-    return SimConfig(vehicles=vehicles, bind_host=args.bind, gcs_addr=args.gcs,
-                     speedup=args.speedup, home=home, truth_path=args.truth, seed=args.seed,
-                     signing_key=signing_key(args))
+    home = (
+        Home()
+        if args.home is None
+        else Home(lat_deg=args.home[0], lon_deg=args.home[1], alt_m=args.home[2])
+    )
+    return SimConfig(
+        vehicles=vehicles,
+        bind_host=args.bind,
+        gcs_addr=args.gcs,
+        speedup=args.speedup,
+        home=home,
+        truth_path=args.truth,
+        seed=args.seed,
+        signing_key=signing_key(args),
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -242,8 +305,10 @@ def run(args: argparse.Namespace) -> int:
             loop.add_signal_handler(sig, stop.set)
         gcs = "none" if config.gcs_addr is None else f"{config.gcs_addr[0]}:{config.gcs_addr[1]}"
         for spec, (_sysid, (host, port)) in zip(config.vehicles, bound, strict=True):
-            emit(f"sim: sysid={spec.sysid} role={spec.role} autopilot={spec.kind} "
-                 f"udp={host}:{port} gcs={gcs}")
+            emit(
+                f"sim: sysid={spec.sysid} role={spec.role} autopilot={spec.kind} "
+                f"udp={host}:{port} gcs={gcs}"
+            )
         key = config.signing_key
         emit("sim: signing off" if key is None else f"sim: signing key_id={key_id(key)}")
         emit(f"sim: ready speedup={config.speedup:g}")

@@ -151,14 +151,21 @@ CAPABILITIES = (
 )
 """AUTOPILOT_VERSION.capabilities."""
 
-UNSIGNED_ALLOWED_MSG_IDS: frozenset[int] = frozenset({
-    M.MAVLINK_MSG_ID_RADIO_STATUS,  # 109
-    166,  # RADIO (ardupilotmega dialect), the older SiK radio report
-})
+UNSIGNED_ALLOWED_MSG_IDS: frozenset[int] = frozenset(
+    {
+        M.MAVLINK_MSG_ID_RADIO_STATUS,  # 109
+        166,  # RADIO (ardupilotmega dialect), the older SiK radio report
+    }
+)
 """Message ids accepted unsigned while signing is on (ArduPilot GCS_Signing.cpp accept_list)."""
 
-SIGN_REJECT_COUNTERS = ("sign_unsigned", "sign_bad_signature", "sign_replay",
-                        "sign_stale_timestamp", "sign_malformed")
+SIGN_REJECT_COUNTERS = (
+    "sign_unsigned",
+    "sign_bad_signature",
+    "sign_replay",
+    "sign_stale_timestamp",
+    "sign_malformed",
+)
 """Counters of frames refused by the signature check, one per rejecting verdict."""
 
 FORCE_ARM_MAGIC = 21196
@@ -340,8 +347,9 @@ class VehicleEndpoint:
             self.counters["truncated"] += 1
         return out
 
-    def _parse_and_handle(self, data: bytes, now_unix_s: float, *,
-                          max_msgs: int | None = None) -> list[bytes]:
+    def _parse_and_handle(
+        self, data: bytes, now_unix_s: float, *, max_msgs: int | None = None
+    ) -> list[bytes]:
         try:
             msgs = self._rx.parse_buffer(data) or []
         except Exception:  # a parser failure must never stop the vehicle
@@ -386,16 +394,28 @@ class VehicleEndpoint:
                 msgs = []
             if self._checker.buf_len() > 0:
                 self._checker = self._new_parser()
-            if msgs and msgs[0].get_type() == "BAD_DATA" and "CRC" in str(
-                    getattr(msgs[0], "reason", "")):
+            if (
+                msgs
+                and msgs[0].get_type() == "BAD_DATA"
+                and "CRC" in str(getattr(msgs[0], "reason", ""))
+            ):
                 return "bad_crc"
         return f"sign_{verdict}"
 
     @property
     def bad_datagram_count(self) -> int:
         """Total of the error counters (reported as SYS_STATUS.errors_comm)."""
-        keys = ("parse_error", "truncated", "bad_crc", "bad_data", "unknown_msg",
-                "wrong_target", "bad_setpoint", "handler_error", *SIGN_REJECT_COUNTERS)
+        keys = (
+            "parse_error",
+            "truncated",
+            "bad_crc",
+            "bad_data",
+            "unknown_msg",
+            "wrong_target",
+            "bad_setpoint",
+            "handler_error",
+            *SIGN_REJECT_COUNTERS,
+        )
         return sum(self.counters[k] for k in keys)
 
     def _new_parser(self) -> Any:
@@ -474,8 +494,9 @@ class VehicleEndpoint:
         if key == bytes(KEY_LEN):
             if timestamp != 0:
                 self.counters["setup_signing_refused"] += 1
-                log.warning("sysid %d: SETUP_SIGNING with an all-zero key refused",
-                            self.config.sysid)
+                log.warning(
+                    "sysid %d: SETUP_SIGNING with an all-zero key refused", self.config.sysid
+                )
                 return []
             self._set_signing_key(None)
             self.counters["setup_signing_off"] += 1
@@ -483,9 +504,13 @@ class VehicleEndpoint:
             return []
         self._set_signing_key(key, timestamp)
         self.counters["setup_signing_on"] += 1
-        log.info("sysid %d: signing key %s set by SETUP_SIGNING (initial timestamp %d, "
-                 "clock %d)", self.config.sysid, key_id(key), timestamp,
-                 signing_timestamp(now_unix_s))
+        log.info(
+            "sysid %d: signing key %s set by SETUP_SIGNING (initial timestamp %d, clock %d)",
+            self.config.sysid,
+            key_id(key),
+            timestamp,
+            signing_timestamp(now_unix_s),
+        )
         return []
 
     def _on_timesync(self, msg: Any, now_unix_s: float) -> list[bytes]:
@@ -497,8 +522,13 @@ class VehicleEndpoint:
     def _on_ping(self, msg: Any, now_unix_s: float) -> list[bytes]:
         if msg.target_system != 0:  # a response to a ping we never sent
             return []
-        return [self._pack(M.MAVLink_ping_message(
-            msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))]
+        return [
+            self._pack(
+                M.MAVLink_ping_message(
+                    msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()
+                )
+            )
+        ]
 
     def _on_ftp(self, msg: Any, now_unix_s: float) -> list[bytes]:
         """NAK every MAVLink FTP request, so tools fall back to the parameter protocol at once.
@@ -517,26 +547,49 @@ class VehicleEndpoint:
         header = _FTP_HEADER.pack((seq + 1) & 0xFFFF, session, _FTP_NAK, 1, opcode, 0, 0, 0)
         body = list(header + bytes([error]))
         body += [0] * (251 - len(body))
-        return [self._pack(M.MAVLink_file_transfer_protocol_message(
-            0, msg.get_srcSystem(), msg.get_srcComponent(), body))]
+        return [
+            self._pack(
+                M.MAVLink_file_transfer_protocol_message(
+                    0, msg.get_srcSystem(), msg.get_srcComponent(), body
+                )
+            )
+        ]
 
     def _on_set_mode(self, msg: Any, now_unix_s: float) -> list[bytes]:
         mode = decode_mode(self.config.kind, msg.base_mode, msg.custom_mode)
-        result = (CommandResult.UNSUPPORTED if mode is None
-                  else self.autopilot.set_mode(mode))
-        return [self._ack(M.MAV_CMD_DO_SET_MODE, int(result), msg.get_srcSystem(),
-                          msg.get_srcComponent())]
+        result = CommandResult.UNSUPPORTED if mode is None else self.autopilot.set_mode(mode)
+        return [
+            self._ack(
+                M.MAV_CMD_DO_SET_MODE, int(result), msg.get_srcSystem(), msg.get_srcComponent()
+            )
+        ]
 
     def _on_command_long(self, msg: Any, now_unix_s: float) -> list[bytes]:
-        cmd = _Cmd(msg.command, (msg.param1, msg.param2, msg.param3, msg.param4),
-                   msg.param5, msg.param6, msg.param7, M.MAV_FRAME_GLOBAL, False,
-                   msg.get_srcSystem(), msg.get_srcComponent())
+        cmd = _Cmd(
+            msg.command,
+            (msg.param1, msg.param2, msg.param3, msg.param4),
+            msg.param5,
+            msg.param6,
+            msg.param7,
+            M.MAV_FRAME_GLOBAL,
+            False,
+            msg.get_srcSystem(),
+            msg.get_srcComponent(),
+        )
         return self._on_command(cmd, now_unix_s)
 
     def _on_command_int(self, msg: Any, now_unix_s: float) -> list[bytes]:
-        cmd = _Cmd(msg.command, (msg.param1, msg.param2, msg.param3, msg.param4),
-                   float(msg.x), float(msg.y), msg.z, msg.frame, True,
-                   msg.get_srcSystem(), msg.get_srcComponent())
+        cmd = _Cmd(
+            msg.command,
+            (msg.param1, msg.param2, msg.param3, msg.param4),
+            float(msg.x),
+            float(msg.y),
+            msg.z,
+            msg.frame,
+            True,
+            msg.get_srcSystem(),
+            msg.get_srcComponent(),
+        )
         return self._on_command(cmd, now_unix_s)
 
     def _on_command(self, cmd: _Cmd, now_unix_s: float) -> list[bytes]:
@@ -568,8 +621,11 @@ class VehicleEndpoint:
         if c == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             msg_id = int(p1) if _finite(p1) else -1
             if msg_id not in self._builder_map or not _finite(p2):
-                return int(CommandResult.UNSUPPORTED if msg_id not in self._builder_map
-                           else CommandResult.DENIED)
+                return int(
+                    CommandResult.UNSUPPORTED
+                    if msg_id not in self._builder_map
+                    else CommandResult.DENIED
+                )
             self._set_interval(msg_id, float(p2))
             return int(CommandResult.ACCEPTED)
         if c == M.MAV_CMD_GET_MESSAGE_INTERVAL:
@@ -639,24 +695,31 @@ class VehicleEndpoint:
         mask = int(msg.type_mask)
         pos = None if mask & _IGNORE_POS == _IGNORE_POS else np.array([msg.x, msg.y, msg.z])
         vel = None if mask & _IGNORE_VEL == _IGNORE_VEL else np.array([msg.vx, msg.vy, msg.vz])
-        acc = None if mask & _IGNORE_ACC == _IGNORE_ACC else np.array(
-            [msg.afx, msg.afy, msg.afz])
+        acc = None if mask & _IGNORE_ACC == _IGNORE_ACC else np.array([msg.afx, msg.afy, msg.afz])
         yaw = None if mask & _IGNORE_YAW else float(msg.yaw)
         yaw_rate = None if mask & _IGNORE_YAW_RATE else float(msg.yaw_rate)
         if mask & _FORCE_SET:  # a force setpoint is not something we fly
             acc = None
         vectors = [v for v in (pos, vel, acc) if v is not None]
         scalars = [v for v in (yaw, yaw_rate) if v is not None]
-        if not vectors or not all(np.all(np.isfinite(v)) for v in vectors) or not all(
-            math.isfinite(s) for s in scalars
+        if (
+            not vectors
+            or not all(np.all(np.isfinite(v)) for v in vectors)
+            or not all(math.isfinite(s) for s in scalars)
         ):
             self.counters["bad_setpoint"] += 1
             return []
         if pos is not None and msg.coordinate_frame == M.MAV_FRAME_LOCAL_OFFSET_NED:
             pos = pos + np.asarray(self.autopilot.body.pos_ned_m, dtype=float)
-        self.autopilot.set_position_target(PositionTarget(
-            pos_ned_m=pos, vel_ned_m_s=vel, acc_ned_m_s2=acc, yaw_rad=yaw,
-            yaw_rate_rad_s=yaw_rate))
+        self.autopilot.set_position_target(
+            PositionTarget(
+                pos_ned_m=pos,
+                vel_ned_m_s=vel,
+                acc_ned_m_s2=acc,
+                yaw_rad=yaw,
+                yaw_rate_rad_s=yaw_rate,
+            )
+        )
         return []
 
     def _on_param_request_list(self, msg: Any, now_unix_s: float) -> list[bytes]:
@@ -704,8 +767,9 @@ class VehicleEndpoint:
                 out.append(self._pack(built))
         return out
 
-    def poll_traffic(self, traffic: Sequence[Traffic],
-                     now_unix_s: float | None = None) -> list[bytes]:
+    def poll_traffic(
+        self, traffic: Sequence[Traffic], now_unix_s: float | None = None
+    ) -> list[bytes]:
         """ADSB_VEHICLE reports of ``traffic`` due now, packed (SIM_ADSB_OUT, SIM_ADSB_HZ).
 
         [] unless SIM_ADSB_OUT is 1, or when SIM_TELEM_OFF silences the vehicle.
@@ -716,7 +780,8 @@ class VehicleEndpoint:
         if self.params.get("SIM_ADSB_OUT") < 0.5 or self.params.get("SIM_TELEM_OFF") >= 0.5:
             return []
         msgs = self._adsb_out.poll(
-            self.autopilot.time_s, self.params.get("SIM_ADSB_HZ"), traffic, self.config.home)
+            self.autopilot.time_s, self.params.get("SIM_ADSB_HZ"), traffic, self.config.home
+        )
         return [self._pack(m) for m in msgs]
 
     def interval_s(self, msg_id: int) -> float | None:
@@ -790,14 +855,27 @@ class VehicleEndpoint:
         else:
             status = M.MAV_STATE_ACTIVE
         return M.MAVLink_heartbeat_message(
-            M.MAV_TYPE_QUADROTOR, mav_autopilot(self.config.kind), base, custom, status, 3)
+            M.MAV_TYPE_QUADROTOR, mav_autopilot(self.config.kind), base, custom, status, 3
+        )
 
     def _sys_status(self, now_unix_s: float) -> Any:
         pct = float(self.autopilot.battery_remaining_pct)
         # GEOFENCE healthy though absent, as ArduPilot reports "no breach"
         return M.MAVLink_sys_status_message(
-            SENSOR_BITS, SENSOR_BITS, SENSOR_BITS | M.MAV_SYS_STATUS_GEOFENCE, 100,
-            _battery_mv(pct), -1, round(pct), 0, min(self.bad_datagram_count, 0xFFFF), 0, 0, 0, 0)
+            SENSOR_BITS,
+            SENSOR_BITS,
+            SENSOR_BITS | M.MAV_SYS_STATUS_GEOFENCE,
+            100,
+            _battery_mv(pct),
+            -1,
+            round(pct),
+            0,
+            min(self.bad_datagram_count, 0xFFFF),
+            0,
+            0,
+            0,
+            0,
+        )
 
     def _system_time(self, now_unix_s: float) -> Any:
         return M.MAVLink_system_time_message(int(now_unix_s * 1e6), self._time_boot_ms())
@@ -813,7 +891,8 @@ class VehicleEndpoint:
         w, x, y, z = (float(v) for v in body.quat_wxyz)
         p, q, r = (float(v) for v in body.rates_frd_rad_s)
         return M.MAVLink_attitude_quaternion_message(
-            self._time_boot_ms(), w, x, y, z, p, q, r, [0.0, 0.0, 0.0, 0.0])
+            self._time_boot_ms(), w, x, y, z, p, q, r, [0.0, 0.0, 0.0, 0.0]
+        )
 
     def _local_position(self, now_unix_s: float) -> Any:
         n, e, d = (float(v) for v in self._reported_pos_ned_m())
@@ -827,15 +906,26 @@ class VehicleEndpoint:
         vx, vy, vz = (int(np.clip(round(v * 100), -32767, 32767)) for v in vel)
         hdg = round(math.degrees(float(self.autopilot.yaw_rad)) * 100) % 36000
         return M.MAVLink_global_position_int_message(
-            self._time_boot_ms(), round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
-            round(-float(pos[2]) * 1000), vx, vy, vz, hdg)
+            self._time_boot_ms(),
+            round(lat * 1e7),
+            round(lon * 1e7),
+            round(alt * 1000),
+            round(-float(pos[2]) * 1000),
+            vx,
+            vy,
+            vz,
+            hdg,
+        )
 
     def _position_target(self, now_unix_s: float) -> Any:
         tgt = self.autopilot.current_target
         mask = 0
         vals: list[float] = []
-        for vec, bits in ((tgt.pos_ned_m, _IGNORE_POS), (tgt.vel_ned_m_s, _IGNORE_VEL),
-                          (tgt.acc_ned_m_s2, _IGNORE_ACC)):
+        for vec, bits in (
+            (tgt.pos_ned_m, _IGNORE_POS),
+            (tgt.vel_ned_m_s, _IGNORE_VEL),
+            (tgt.acc_ned_m_s2, _IGNORE_ACC),
+        ):
             if vec is None:
                 mask |= bits
                 vals += [0.0, 0.0, 0.0]
@@ -851,26 +941,50 @@ class VehicleEndpoint:
         else:
             yaw_rate = float(tgt.yaw_rate_rad_s)
         return M.MAVLink_position_target_local_ned_message(
-            self._time_boot_ms(), M.MAV_FRAME_LOCAL_NED, mask, *vals, yaw, yaw_rate)
+            self._time_boot_ms(), M.MAV_FRAME_LOCAL_NED, mask, *vals, yaw, yaw_rate
+        )
 
     def _battery_status(self, now_unix_s: float) -> Any:
         pct = float(self.autopilot.battery_remaining_pct)
         cells = [65535] * 10
         cells[0] = _battery_mv(pct)
         return M.MAVLink_battery_status_message(
-            0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, cells, -1, -1, -1,
-            round(pct), 0, M.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0)
+            0,
+            M.MAV_BATTERY_FUNCTION_ALL,
+            M.MAV_BATTERY_TYPE_LIPO,
+            32767,
+            cells,
+            -1,
+            -1,
+            -1,
+            round(pct),
+            0,
+            M.MAV_BATTERY_CHARGE_STATE_OK,
+            [0, 0, 0, 0],
+            0,
+            0,
+        )
 
     def _home_position(self, now_unix_s: float) -> Any:
         h = self.config.home
         return M.MAVLink_home_position_message(
-            round(h.lat_deg * 1e7), round(h.lon_deg * 1e7), round(h.alt_m * 1000),
-            0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
-            int(self.autopilot.time_s * 1e6))
+            round(h.lat_deg * 1e7),
+            round(h.lon_deg * 1e7),
+            round(h.alt_m * 1000),
+            0.0,
+            0.0,
+            0.0,
+            [1.0, 0.0, 0.0, 0.0],
+            0.0,
+            0.0,
+            0.0,
+            int(self.autopilot.time_s * 1e6),
+        )
 
     def _extended_sys_state(self, now_unix_s: float) -> Any:
         return M.MAVLink_extended_sys_state_message(
-            M.MAV_VTOL_STATE_UNDEFINED, int(self.autopilot.landed_state))
+            M.MAV_VTOL_STATE_UNDEFINED, int(self.autopilot.landed_state)
+        )
 
     def _autopilot_version(self) -> Any:
         if self.config.kind == "px4":
@@ -878,20 +992,38 @@ class VehicleEndpoint:
         else:
             sw = (4 << 24) | (5 << 16) | (0 << 8) | 255  # ArduCopter 4.5.0 official
         return M.MAVLink_autopilot_version_message(
-            CAPABILITIES, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
-            0x5349_4D00 + self.config.sysid, [0] * 18)
+            CAPABILITIES,
+            sw,
+            0,
+            0,
+            0,
+            [0] * 8,
+            [0] * 8,
+            [0] * 8,
+            0,
+            0,
+            0x5349_4D00 + self.config.sysid,
+            [0] * 18,
+        )
 
     # ---------------------------------------------------------------- packing
 
     def _ack(self, command: int, result: int, target_sys: int, target_comp: int) -> bytes:
-        return self._pack(M.MAVLink_command_ack_message(
-            command, result, 0, 0, target_sys, target_comp))
+        return self._pack(
+            M.MAVLink_command_ack_message(command, result, 0, 0, target_sys, target_comp)
+        )
 
     def _param_value(self, index: int) -> bytes:
         name = self.params.name_at(index)
-        return self._pack(M.MAVLink_param_value_message(
-            name.encode("ascii"), self.params.get(name), M.MAV_PARAM_TYPE_REAL32,
-            self.params.count, index))
+        return self._pack(
+            M.MAVLink_param_value_message(
+                name.encode("ascii"),
+                self.params.get(name),
+                M.MAV_PARAM_TYPE_REAL32,
+                self.params.count,
+                index,
+            )
+        )
 
     def _pack(self, msg: Any) -> bytes:
         if self._verifier is not None:

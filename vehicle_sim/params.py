@@ -64,61 +64,199 @@ INTRUDER_PATHS: tuple[str, ...] = ("thesis", "tracking", "multi")
 """SIM_INTR_PATH values, by index: whose waypoints (and, for tracking, cruise speed) it flies."""
 
 PARAM_SPECS: tuple[ParamSpec, ...] = (
-    ParamSpec(name="SYSID_THISMAV", default=1, min_value=1, max_value=255, unit="",
-              description="MAVLink system id of this vehicle", integer=True),
-    ParamSpec(name="SIM_LAT_UP_MS", default=0, min_value=0, max_value=10000, unit="ms",
-              description="uplink (GCS->vehicle) latency", runtime=True),
-    ParamSpec(name="SIM_LAT_DN_MS", default=0, min_value=0, max_value=10000, unit="ms",
-              description="downlink (vehicle->GCS) latency", runtime=True),
-    ParamSpec(name="SIM_JITTER_MS", default=0, min_value=0, max_value=5000, unit="ms",
-              description="extra uniform delay U[0, J] per datagram, both directions",
-              runtime=True),
-    ParamSpec(name="SIM_LOSS_UP", default=0, min_value=0, max_value=100, unit="%",
-              description="uplink datagram loss", runtime=True),
-    ParamSpec(name="SIM_LOSS_DN", default=0, min_value=0, max_value=100, unit="%",
-              description="downlink datagram loss", runtime=True),
-    ParamSpec(name="SIM_REORDER", default=0, min_value=0, max_value=1, unit="",
-              description="1: jitter may reorder datagrams; 0: FIFO", integer=True,
-              runtime=True),
-    ParamSpec(name="SIM_DUP_PCT", default=0, min_value=0, max_value=100, unit="%",
-              description="probability that a datagram is delivered twice, both directions",
-              runtime=True),
-    ParamSpec(name="SIM_CUT_S", default=0, min_value=0, max_value=3600, unit="s",
-              description="a change to T > 0 cuts the link (both directions drop everything) "
-              "for T simulation s from the next datagram, then restores it; set 0 and T "
-              "again to cut again", runtime=True),
-    ParamSpec(name="SIM_POS_NOISE", default=0, min_value=0, max_value=10, unit="m",
-              description="bound of the uniform-in-ball noise on reported position",
-              runtime=True),
-    ParamSpec(name="SIM_ADSB_OUT", default=0, min_value=0, max_value=1, unit="",
-              description="controlled vehicle: 1 reports the other simulated vehicles as "
-              "ADSB_VEHICLE traffic (vehicle_sim.adsb); 0 off", integer=True, runtime=True),
-    ParamSpec(name="SIM_ADSB_HZ", default=4, min_value=0.1, max_value=20, unit="Hz",
-              description="rate of the ADSB_VEHICLE reports (simulation time)", runtime=True),
-    ParamSpec(name="SIM_TELEM_OFF", default=0, min_value=0, max_value=1, unit="",
-              description="1: no telemetry streams (the vehicle still flies and answers); "
-              "an intruder then is seen only as ADS-B traffic", integer=True, runtime=True),
-    ParamSpec(name="SIM_INTR_KIND", default=0, min_value=0, max_value=len(INTRUDER_KINDS) - 1,
-              unit="", description="intruder path: 0 waypoints, 1 line, 2 circle, 3 random",
-              integer=True),
-    ParamSpec(name="SIM_INTR_PATH", default=0, min_value=0, max_value=len(INTRUDER_PATHS) - 1,
-              unit="", description="intruder waypoints: 0 the thesis encounter (Table 3.1), "
-              "1 the tracking scenario's open S (gcs.scenarios_loop), 2 the multi-intruder "
-              "encounter (gcs.scenarios_loop.multi_intruder_specs, by intruder order)",
-              integer=True),
-    ParamSpec(name="SIM_INTR_DELAY_S", default=0, min_value=0, max_value=3600, unit="s",
-              description="intruder hovers at its start this long (simulation s), then flies"),
-    ParamSpec(name="SIM_INTR_SPEED", default=thesis.INTRUDER_CRUISE_M_S, min_value=0.1,
-              max_value=20, unit="m/s", description="intruder cruise speed"),
-    ParamSpec(name="SIM_SPEEDUP", default=1, min_value=0.01, max_value=100, unit="",
-              description="simulation speed-up factor (read-only at run time)"),
-    ParamSpec(name="FS_GCS_TIMEOUT", default=3, min_value=0.1, max_value=120, unit="s",
-              description="GCS heartbeat loss before the failsafe holds"),
-    ParamSpec(name="FS_GCS_LAND_S", default=5, min_value=0, max_value=600, unit="s",
-              description="hold this long after GCS loss, then land"),
-    ParamSpec(name="FS_SP_TIMEOUT", default=1, min_value=0.05, max_value=60, unit="s",
-              description="setpoint stream loss in GUIDED/OFFBOARD before hold "
-              "(default by firmware: PX4 1 s, ArduPilot 3 s)"),
+    ParamSpec(
+        name="SYSID_THISMAV",
+        default=1,
+        min_value=1,
+        max_value=255,
+        unit="",
+        description="MAVLink system id of this vehicle",
+        integer=True,
+    ),
+    ParamSpec(
+        name="SIM_LAT_UP_MS",
+        default=0,
+        min_value=0,
+        max_value=10000,
+        unit="ms",
+        description="uplink (GCS->vehicle) latency",
+        runtime=True,
+    ),
+    ParamSpec(
+        name="SIM_LAT_DN_MS",
+        default=0,
+        min_value=0,
+        max_value=10000,
+        unit="ms",
+        description="downlink (vehicle->GCS) latency",
+        runtime=True,
+    ),
+    ParamSpec(
+        name="SIM_JITTER_MS",
+        default=0,
+        min_value=0,
+        max_value=5000,
+        unit="ms",
+        description="extra uniform delay U[0, J] per datagram, both directions",
+        runtime=True,
+    ),
+    ParamSpec(
+        name="SIM_LOSS_UP",
+        default=0,
+        min_value=0,
+        max_value=100,
+        unit="%",
+        description="uplink datagram loss",
+        runtime=True,
+    ),
+    ParamSpec(
+        name="SIM_LOSS_DN",
+        default=0,
+        min_value=0,
+        max_value=100,
+        unit="%",
+        description="downlink datagram loss",
+        runtime=True,
+    ),
+    ParamSpec(
+        name="SIM_REORDER",
+        default=0,
+        min_value=0,
+        max_value=1,
+        unit="",
+        description="1: jitter may reorder datagrams; 0: FIFO",
+        integer=True,
+        runtime=True,
+    ),
+    ParamSpec(
+        name="SIM_DUP_PCT",
+        default=0,
+        min_value=0,
+        max_value=100,
+        unit="%",
+        description="probability that a datagram is delivered twice, both directions",
+        runtime=True,
+    ),
+    ParamSpec(
+        name="SIM_CUT_S",
+        default=0,
+        min_value=0,
+        max_value=3600,
+        unit="s",
+        description="a change to T > 0 cuts the link (both directions drop everything) "
+        "for T simulation s from the next datagram, then restores it; set 0 and T "
+        "again to cut again",
+        runtime=True,
+    ),
+    ParamSpec(
+        name="SIM_POS_NOISE",
+        default=0,
+        min_value=0,
+        max_value=10,
+        unit="m",
+        description="bound of the uniform-in-ball noise on reported position",
+        runtime=True,
+    ),
+    ParamSpec(
+        name="SIM_ADSB_OUT",
+        default=0,
+        min_value=0,
+        max_value=1,
+        unit="",
+        description="controlled vehicle: 1 reports the other simulated vehicles as "
+        "ADSB_VEHICLE traffic (vehicle_sim.adsb); 0 off",
+        integer=True,
+        runtime=True,
+    ),
+    ParamSpec(
+        name="SIM_ADSB_HZ",
+        default=4,
+        min_value=0.1,
+        max_value=20,
+        unit="Hz",
+        description="rate of the ADSB_VEHICLE reports (simulation time)",
+        runtime=True,
+    ),
+    ParamSpec(
+        name="SIM_TELEM_OFF",
+        default=0,
+        min_value=0,
+        max_value=1,
+        unit="",
+        description="1: no telemetry streams (the vehicle still flies and answers); "
+        "an intruder then is seen only as ADS-B traffic",
+        integer=True,
+        runtime=True,
+    ),
+    ParamSpec(
+        name="SIM_INTR_KIND",
+        default=0,
+        min_value=0,
+        max_value=len(INTRUDER_KINDS) - 1,
+        unit="",
+        description="intruder path: 0 waypoints, 1 line, 2 circle, 3 random",
+        integer=True,
+    ),
+    ParamSpec(
+        name="SIM_INTR_PATH",
+        default=0,
+        min_value=0,
+        max_value=len(INTRUDER_PATHS) - 1,
+        unit="",
+        description="intruder waypoints: 0 the thesis encounter (Table 3.1), "
+        "1 the tracking scenario's open S (gcs.scenarios_loop), 2 the multi-intruder "
+        "encounter (gcs.scenarios_loop.multi_intruder_specs, by intruder order)",
+        integer=True,
+    ),
+    ParamSpec(
+        name="SIM_INTR_DELAY_S",
+        default=0,
+        min_value=0,
+        max_value=3600,
+        unit="s",
+        description="intruder hovers at its start this long (simulation s), then flies",
+    ),
+    ParamSpec(
+        name="SIM_INTR_SPEED",
+        default=thesis.INTRUDER_CRUISE_M_S,
+        min_value=0.1,
+        max_value=20,
+        unit="m/s",
+        description="intruder cruise speed",
+    ),
+    ParamSpec(
+        name="SIM_SPEEDUP",
+        default=1,
+        min_value=0.01,
+        max_value=100,
+        unit="",
+        description="simulation speed-up factor (read-only at run time)",
+    ),
+    ParamSpec(
+        name="FS_GCS_TIMEOUT",
+        default=3,
+        min_value=0.1,
+        max_value=120,
+        unit="s",
+        description="GCS heartbeat loss before the failsafe holds",
+    ),
+    ParamSpec(
+        name="FS_GCS_LAND_S",
+        default=5,
+        min_value=0,
+        max_value=600,
+        unit="s",
+        description="hold this long after GCS loss, then land",
+    ),
+    ParamSpec(
+        name="FS_SP_TIMEOUT",
+        default=1,
+        min_value=0.05,
+        max_value=60,
+        unit="s",
+        description="setpoint stream loss in GUIDED/OFFBOARD before hold "
+        "(default by firmware: PX4 1 s, ArduPilot 3 s)",
+    ),
 )
 
 _BY_NAME: dict[str, int] = {p.name: i for i, p in enumerate(PARAM_SPECS)}
@@ -143,9 +281,7 @@ class ParamStore:
                 raise ValueError(f"unknown parameter {name!r}")
             if not self.set(name, value):
                 spec = PARAM_SPECS[_BY_NAME[name]]
-                raise ValueError(
-                    f"{name}={value!r} outside [{spec.min_value}, {spec.max_value}]"
-                )
+                raise ValueError(f"{name}={value!r} outside [{spec.min_value}, {spec.max_value}]")
 
     @property
     def count(self) -> int:

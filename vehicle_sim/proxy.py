@@ -166,11 +166,13 @@ class LatencyProxy:
 
     def __init__(self, config: ProxyConfig) -> None:
         self.config = config
-        rng_up, rng_down = (np.random.default_rng(s)
-                            for s in np.random.SeedSequence(config.seed).spawn(2))
+        rng_up, rng_down = (
+            np.random.default_rng(s) for s in np.random.SeedSequence(config.seed).spawn(2)
+        )
         self.uplink: DelayLine[bytes] = DelayLine(config.uplink, rng_up)
         self.downlink: DelayLine[tuple[bytes, tuple[Addr, ...]]] = DelayLine(
-            config.downlink, rng_down)
+            config.downlink, rng_down
+        )
         self.stats = ProxyStats()
         self._vehicle_src: Addr | None = None
         self._gcs_peers: dict[Addr, float] = {}
@@ -192,10 +194,12 @@ class LatencyProxy:
         self._up = AsyncDelayLine(self.uplink, self._release_up, loop)
         self._down = AsyncDelayLine(self.downlink, self._release_down, loop)
         self._listen_tr, _ = await loop.create_datagram_endpoint(
-            lambda: _Proto(self._from_vehicle), local_addr=self.config.listen)
+            lambda: _Proto(self._from_vehicle), local_addr=self.config.listen
+        )
         try:
             self._gcs_tr, _ = await loop.create_datagram_endpoint(
-                lambda: _Proto(self._from_gcs), local_addr=self.config.gcs_bind)
+                lambda: _Proto(self._from_gcs), local_addr=self.config.gcs_bind
+            )
         except OSError:
             self.close()
             raise

@@ -35,19 +35,42 @@ from vehicle_sim.cli import (
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``delaygcs proxy``."""
-    parser.add_argument("--vehicle", type=parse_addr, default=None,
-                        help="vehicle's UDP address for uplink (default: wherever it sends from)")
-    parser.add_argument("--gcs", type=parse_addr, default=("127.0.0.1", 14550),
-                        help="GCS address for downlink")
-    parser.add_argument("--listen", type=parse_addr, default=("127.0.0.1", 14560),
-                        help="address the vehicle sends its telemetry to")
-    parser.add_argument("--gcs-bind", type=parse_addr, default=("127.0.0.1", 0),
-                        help="local address of the GCS-facing socket")
+    parser.add_argument(
+        "--vehicle",
+        type=parse_addr,
+        default=None,
+        help="vehicle's UDP address for uplink (default: wherever it sends from)",
+    )
+    parser.add_argument(
+        "--gcs", type=parse_addr, default=("127.0.0.1", 14550), help="GCS address for downlink"
+    )
+    parser.add_argument(
+        "--listen",
+        type=parse_addr,
+        default=("127.0.0.1", 14560),
+        help="address the vehicle sends its telemetry to",
+    )
+    parser.add_argument(
+        "--gcs-bind",
+        type=parse_addr,
+        default=("127.0.0.1", 0),
+        help="local address of the GCS-facing socket",
+    )
     add_delay_arguments(parser)
-    parser.add_argument("--cut-at", type=nonneg_float, default=None, metavar="S",
-                        help="cut the link S s after start")
-    parser.add_argument("--cut-for", type=nonneg_float, default=5.0, metavar="T",
-                        help="length of a cut (--cut-at or SIGUSR1), s")
+    parser.add_argument(
+        "--cut-at",
+        type=nonneg_float,
+        default=None,
+        metavar="S",
+        help="cut the link S s after start",
+    )
+    parser.add_argument(
+        "--cut-for",
+        type=nonneg_float,
+        default=5.0,
+        metavar="T",
+        help="length of a cut (--cut-at or SIGUSR1), s",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of jitter and loss draws")
     add_signing_argument(parser)
 
@@ -64,15 +87,29 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         config = ProxyConfig(
-            listen=args.listen, vehicle=args.vehicle, gcs=args.gcs, gcs_bind=args.gcs_bind,
-            uplink=DelayConfig(delay_ms=args.uplink_ms, jitter_ms=args.jitter_ms,
-                               loss_pct=args.loss_up, reorder=args.reorder,
-                               dup_pct=args.dup_pct),
-            downlink=DelayConfig(delay_ms=args.downlink_ms, jitter_ms=args.jitter_ms,
-                                 loss_pct=args.loss_down, reorder=args.reorder,
-                                 dup_pct=args.dup_pct),
-            seed=args.seed, cut_at_s=args.cut_at, cut_for_s=args.cut_for,
-            signing_key=signing_key(args))
+            listen=args.listen,
+            vehicle=args.vehicle,
+            gcs=args.gcs,
+            gcs_bind=args.gcs_bind,
+            uplink=DelayConfig(
+                delay_ms=args.uplink_ms,
+                jitter_ms=args.jitter_ms,
+                loss_pct=args.loss_up,
+                reorder=args.reorder,
+                dup_pct=args.dup_pct,
+            ),
+            downlink=DelayConfig(
+                delay_ms=args.downlink_ms,
+                jitter_ms=args.jitter_ms,
+                loss_pct=args.loss_down,
+                reorder=args.reorder,
+                dup_pct=args.dup_pct,
+            ),
+            seed=args.seed,
+            cut_at_s=args.cut_at,
+            cut_for_s=args.cut_for,
+            signing_key=signing_key(args),
+        )
     except ValueError as exc:
         emit(f"proxy: error: {exc}")
         return 2
@@ -90,10 +127,11 @@ def run(args: argparse.Namespace) -> int:
             loop.add_signal_handler(sig, stop.set)
         loop.add_signal_handler(signal.SIGUSR1, proxy.cut_now)
         veh = "auto" if config.vehicle is None else f"{config.vehicle[0]}:{config.vehicle[1]}"
-        emit(f"proxy: listen={listen[0]}:{listen[1]} gcs_side={gcs_side[0]}:{gcs_side[1]} "
-             f"-> gcs={config.gcs[0]}:{config.gcs[1]} vehicle={veh}"
-             + ("" if config.signing_key is None
-                else f" signing_audit={key_id(config.signing_key)}"))
+        emit(
+            f"proxy: listen={listen[0]}:{listen[1]} gcs_side={gcs_side[0]}:{gcs_side[1]} "
+            f"-> gcs={config.gcs[0]}:{config.gcs[1]} vehicle={veh}"
+            + ("" if config.signing_key is None else f" signing_audit={key_id(config.signing_key)}")
+        )
         await proxy.run(stop)
         emit_json({"proxy_stats": proxy.report()})
         return 0

@@ -192,10 +192,17 @@ def scenario_vehicles(
         else:
             n, e, d = thesis.INTRUDER_START_NED_M
             start = (n, e + 3.0 * k, d)
-        out.append(VehicleSpec(
-            sysid=first_sysid + i, role=role, kind=kind,
-            port=first_port + i if first_port else 0, start_pos_ned_m=start,
-            params=dict(params or {}), intruder_index=k if role == "intruder" else 0))
+        out.append(
+            VehicleSpec(
+                sysid=first_sysid + i,
+                role=role,
+                kind=kind,
+                port=first_port + i if first_port else 0,
+                start_pos_ned_m=start,
+                params=dict(params or {}),
+                intruder_index=k if role == "intruder" else 0,
+            )
+        )
     return tuple(out)
 
 
@@ -227,8 +234,7 @@ def _intruder_behaviour(params: ParamStore, seed: int, index: int = 0) -> Intrud
     speed = params.get("SIM_INTR_SPEED")
     if params.intruder_path() == "multi":
         beh = _multi_spec(index).behaviour
-        return dataclasses.replace(beh, kind=kind, cruise_m_s=min(speed, beh.cruise_m_s),
-                                   seed=seed)
+        return dataclasses.replace(beh, kind=kind, cruise_m_s=min(speed, beh.cruise_m_s), seed=seed)
     if params.intruder_path() == "tracking":
         # lazy: the offline scenario module pulls in the MPC, only needed for this path
         from gcs.scenarios_loop import TRACKING_BEHAVIOUR_WAYPOINTS, TRACKING_CRUISE_M_S
@@ -314,15 +320,19 @@ class SimVehicle:
         self.autopilot = build_autopilot(spec, self.params, rng, seed=config.seed + spec.sysid)
         self.endpoint = VehicleEndpoint(
             config=EndpointConfig(sysid=spec.sysid, kind=spec.kind, home=config.home),
-            autopilot=self.autopilot, params=self.params, rng=rng,
-            signing_key=config.signing_key)
+            autopilot=self.autopilot,
+            params=self.params,
+            rng=rng,
+            signing_key=config.signing_key,
+        )
         self._gcs_addr = config.gcs_addr
         self._peer_timeout_s = config.peer_timeout_s
         self.peers: dict[Addr, float] = {}
         """Address -> loop time of its last datagram."""
         self.uplink: DelayLine[tuple[bytes, Addr]] = DelayLine(self.params.uplink_config(), rng)
         self.downlink: DelayLine[tuple[bytes, tuple[Addr, ...]]] = DelayLine(
-            self.params.downlink_config(), rng)
+            self.params.downlink_config(), rng
+        )
         self._params_version = self.params.version
         self._transport: asyncio.DatagramTransport | None = None
         self._up: AsyncDelayLine[tuple[bytes, Addr]] | None = None
@@ -348,12 +358,15 @@ class SimVehicle:
     async def open(self, loop: asyncio.AbstractEventLoop, clock: SimClock, host: str) -> None:
         """Bind the socket and attach the delay lines to ``loop``."""
         self._loop = loop
-        self._up = AsyncDelayLine(self.uplink, self._on_uplink, loop, clock=clock.now,
-                                  time_scale=clock.speedup)
-        self._down = AsyncDelayLine(self.downlink, self._on_downlink, loop, clock=clock.now,
-                                    time_scale=clock.speedup)
+        self._up = AsyncDelayLine(
+            self.uplink, self._on_uplink, loop, clock=clock.now, time_scale=clock.speedup
+        )
+        self._down = AsyncDelayLine(
+            self.downlink, self._on_downlink, loop, clock=clock.now, time_scale=clock.speedup
+        )
         transport, _ = await loop.create_datagram_endpoint(
-            lambda: _VehicleProtocol(self), local_addr=(host, self.spec.port))
+            lambda: _VehicleProtocol(self), local_addr=(host, self.spec.port)
+        )
         self._transport = transport
         sock_addr = transport.get_extra_info("sockname")
         self.local_addr = (str(sock_addr[0]), int(sock_addr[1]))
@@ -399,8 +412,12 @@ class SimVehicle:
             self._params_version = self.params.version
             self.uplink.set_config(self.params.uplink_config())
             self.downlink.set_config(self.params.downlink_config())
-            log.info("sysid %d link now up %s down %s", self.spec.sysid,
-                     self.uplink.config, self.downlink.config)
+            log.info(
+                "sysid %d link now up %s down %s",
+                self.spec.sysid,
+                self.uplink.config,
+                self.downlink.config,
+            )
 
     def destinations(self) -> tuple[Addr, ...]:
         """GCS address plus live peers."""
@@ -541,9 +558,13 @@ class SimRunner:
             if v.spec.role != "controlled" or v.params.get("SIM_ADSB_OUT") < 0.5:
                 continue
             traffic = [
-                Traffic(sysid=o.spec.sysid, pos_ned_m=o.autopilot.body.pos_ned_m,
-                        vel_ned_m_s=o.autopilot.body.vel_ned_m_s)
-                for o in self.vehicles if o is not v
+                Traffic(
+                    sysid=o.spec.sysid,
+                    pos_ned_m=o.autopilot.body.pos_ned_m,
+                    vel_ned_m_s=o.autopilot.body.vel_ned_m_s,
+                )
+                for o in self.vehicles
+                if o is not v
             ]
             for pkt in v.endpoint.poll_traffic(traffic, time.time()):
                 v.send(pkt)
@@ -554,9 +575,9 @@ class SimRunner:
             t_sim = v.autopilot.time_s
             t_unix = self._clock.unix_of(t_sim)
             self._truth.write(
-                truth_record(t_unix=t_unix, t_sim=t_sim, sysid=v.spec.sysid,
-                             body=v.autopilot.body),
-                now_unix_s=time.time())
+                truth_record(t_unix=t_unix, t_sim=t_sim, sysid=v.spec.sysid, body=v.autopilot.body),
+                now_unix_s=time.time(),
+            )
 
     async def run(self, stop: asyncio.Event) -> None:
         """Run until ``stop`` is set, then close sockets and the truth file."""

@@ -115,5 +115,6 @@ def step_log(mission_id: str, service: ServiceDep) -> FileResponse:
 )
 def tlog(mission_id: str, service: ServiceDep) -> FileResponse:
     """The MAVLink telemetry log of the mission (readable by pymavlink/MAVProxy tools)."""
-    return _file(service.get(mission_id).log_dir, "mission.tlog", "application/octet-stream",
-                 mission_id)  # fmt: skip
+    return _file(
+        service.get(mission_id).log_dir, "mission.tlog", "application/octet-stream", mission_id
+    )

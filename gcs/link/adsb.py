@@ -93,16 +93,18 @@ def home_from_event(event: HomePosition) -> tuple[Home, np.ndarray]:
     return home, np.array(event.pos_ned_m, dtype=float)
 
 
-def velocity_ned(heading_deg: float, hor_velocity_m_s: float, ver_velocity_up_m_s: float
-                 ) -> np.ndarray:
+def velocity_ned(
+    heading_deg: float, hor_velocity_m_s: float, ver_velocity_up_m_s: float
+) -> np.ndarray:
     """NED velocity (shape (3,), m/s) from course over ground, ground speed and climb rate.
 
     ``v = [v_h cos(hdg), v_h sin(hdg), -v_v]``, heading clockwise from north,
     climb positive up (MAVLink ADSB_VEHICLE).
     """
     hdg = math.radians(heading_deg)
-    return np.array([hor_velocity_m_s * math.cos(hdg), hor_velocity_m_s * math.sin(hdg),
-                     -ver_velocity_up_m_s])
+    return np.array(
+        [hor_velocity_m_s * math.cos(hdg), hor_velocity_m_s * math.sin(hdg), -ver_velocity_up_m_s]
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -309,10 +311,12 @@ class AdsbTable:
             return None
         try:
             track = decode_track(
-                event, home, home_local_ned_m=home_local_ned_m,
+                event,
+                home,
+                home_local_ned_m=home_local_ned_m,
                 downlink_delay_s=downlink_delay_s,
                 geoid_undulation_m=self.config.geoid_undulation_m,
-            )  # fmt: skip
+            )
         except AdsbRejected as exc:
             self.counters[exc.reason] += 1
             return None

@@ -232,8 +232,7 @@ class PeerStats:
         return sum(self.rejected.values())
 
 
-SIGNING_REJECT_REASONS: tuple[str, ...] = ("unsigned", "bad_signature", "replay",
-                                           "stale_timestamp")  # fmt: skip
+SIGNING_REJECT_REASONS: tuple[str, ...] = ("unsigned", "bad_signature", "replay", "stale_timestamp")
 """The rejection reasons of a codec with a signing key, in :class:`SigningStatus` order."""
 
 
@@ -294,55 +293,91 @@ _I16_MAX = 0x7FFF
 
 def _b_heartbeat(v: Sequence[Any], h: Header) -> TelemetryEvent:
     return Heartbeat(
-        sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3],
-        mav_type=v[0], autopilot=v[1], base_mode=v[2], custom_mode=v[3],
-        system_status=v[4], mavlink_version=v[5],
-    )  # fmt: skip
+        sysid=h[0],
+        compid=h[1],
+        seq=h[2],
+        rx_time_s=h[3],
+        mav_type=v[0],
+        autopilot=v[1],
+        base_mode=v[2],
+        custom_mode=v[3],
+        system_status=v[4],
+        mavlink_version=v[5],
+    )
 
 
 def _b_local_position_ned(v: Sequence[Any], h: Header) -> TelemetryEvent:
     return LocalPositionNed(
-        sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3],
-        time_boot_ms=v[0], pos_ned_m=(v[1], v[2], v[3]), vel_ned_m_s=(v[4], v[5], v[6]),
-    )  # fmt: skip
+        sysid=h[0],
+        compid=h[1],
+        seq=h[2],
+        rx_time_s=h[3],
+        time_boot_ms=v[0],
+        pos_ned_m=(v[1], v[2], v[3]),
+        vel_ned_m_s=(v[4], v[5], v[6]),
+    )
 
 
 def _b_attitude(v: Sequence[Any], h: Header) -> TelemetryEvent:
     return Attitude(
-        sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3],
-        time_boot_ms=v[0], rpy_rad=(v[1], v[2], v[3]), rates_frd_rad_s=(v[4], v[5], v[6]),
-    )  # fmt: skip
+        sysid=h[0],
+        compid=h[1],
+        seq=h[2],
+        rx_time_s=h[3],
+        time_boot_ms=v[0],
+        rpy_rad=(v[1], v[2], v[3]),
+        rates_frd_rad_s=(v[4], v[5], v[6]),
+    )
 
 
 def _b_global_position_int(v: Sequence[Any], h: Header) -> TelemetryEvent:
     # MAVLink GLOBAL_POSITION_INT: lat/lon degE7, alt mm, v cm/s, hdg cdeg (UINT16_MAX unknown)
     return GlobalPositionInt(
-        sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3],
-        time_boot_ms=v[0], lat_deg=v[1] * 1e-7, lon_deg=v[2] * 1e-7,
-        alt_amsl_m=v[3] * 1e-3, relative_alt_m=v[4] * 1e-3,
+        sysid=h[0],
+        compid=h[1],
+        seq=h[2],
+        rx_time_s=h[3],
+        time_boot_ms=v[0],
+        lat_deg=v[1] * 1e-7,
+        lon_deg=v[2] * 1e-7,
+        alt_amsl_m=v[3] * 1e-3,
+        relative_alt_m=v[4] * 1e-3,
         vel_ned_m_s=(v[5] * 1e-2, v[6] * 1e-2, v[7] * 1e-2),
         hdg_deg=None if v[8] == _U16_MAX else v[8] * 1e-2,
-    )  # fmt: skip
+    )
 
 
 def _b_home_position(v: Sequence[Any], h: Header) -> TelemetryEvent:
     return HomePosition(
-        sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3],
-        lat_deg=v[0] * 1e-7, lon_deg=v[1] * 1e-7, alt_amsl_m=v[2] * 1e-3,
-        pos_ned_m=(v[3], v[4], v[5]), q=tuple(v[6]), time_usec=v[10],
-    )  # fmt: skip
+        sysid=h[0],
+        compid=h[1],
+        seq=h[2],
+        rx_time_s=h[3],
+        lat_deg=v[0] * 1e-7,
+        lon_deg=v[1] * 1e-7,
+        alt_amsl_m=v[2] * 1e-3,
+        pos_ned_m=(v[3], v[4], v[5]),
+        q=tuple(v[6]),
+        time_usec=v[10],
+    )
 
 
 def _b_sys_status(v: Sequence[Any], h: Header) -> TelemetryEvent:
     return SysStatus(
-        sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3],
-        sensors_present=v[0], sensors_enabled=v[1], sensors_health=v[2],
+        sysid=h[0],
+        compid=h[1],
+        seq=h[2],
+        rx_time_s=h[3],
+        sensors_present=v[0],
+        sensors_enabled=v[1],
+        sensors_health=v[2],
         load_pct=v[3] * 0.1,
         voltage_battery_v=None if v[4] == _U16_MAX else v[4] * 1e-3,
         current_battery_a=None if v[5] == -1 else v[5] * 1e-2,
         battery_remaining_pct=None if v[6] == -1 else v[6],
-        drop_rate_comm_pct=v[7] * 1e-2, errors_comm=v[8],
-    )  # fmt: skip
+        drop_rate_comm_pct=v[7] * 1e-2,
+        errors_comm=v[8],
+    )
 
 
 def _b_extended_sys_state(v: Sequence[Any], h: Header) -> TelemetryEvent:
@@ -365,14 +400,19 @@ def _masked_group(values: Sequence[float], mask: int, bits: int) -> Vec3 | None:
 def _b_position_target_local_ned(v: Sequence[Any], h: Header) -> TelemetryEvent:
     mask = v[2]
     return PositionTargetLocalNed(
-        sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3],
-        time_boot_ms=v[0], coordinate_frame=v[1], type_mask=mask,
+        sysid=h[0],
+        compid=h[1],
+        seq=h[2],
+        rx_time_s=h[3],
+        time_boot_ms=v[0],
+        coordinate_frame=v[1],
+        type_mask=mask,
         pos_ned_m=_masked_group(v[3:6], mask, 0x007),
         vel_ned_m_s=_masked_group(v[6:9], mask, 0x038),
         acc_ned_m_s2=_masked_group(v[9:12], mask, 0x1C0),
         yaw_rad=None if mask & 0x400 else v[12],
         yaw_rate_rad_s=None if mask & 0x800 else v[13],
-    )  # fmt: skip
+    )
 
 
 def _b_system_time(v: Sequence[Any], h: Header) -> TelemetryEvent:
@@ -387,10 +427,17 @@ def _b_timesync(v: Sequence[Any], h: Header) -> TelemetryEvent:
 
 def _b_command_ack(v: Sequence[Any], h: Header) -> TelemetryEvent:
     return CommandAck(
-        sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3],
-        command=v[0], result=v[1], progress=v[2], result_param2=v[3],
-        target_system=v[4], target_component=v[5],
-    )  # fmt: skip
+        sysid=h[0],
+        compid=h[1],
+        seq=h[2],
+        rx_time_s=h[3],
+        command=v[0],
+        result=v[1],
+        progress=v[2],
+        result_param2=v[3],
+        target_system=v[4],
+        target_component=v[5],
+    )
 
 
 def _text(x: Any) -> str:
@@ -401,36 +448,59 @@ def _text(x: Any) -> str:
 
 def _b_param_value(v: Sequence[Any], h: Header) -> TelemetryEvent:
     return ParamValue(
-        sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3],
-        param_id=_text(v[0]), param_value=float(v[1]), param_type=v[2],
-        param_count=v[3], param_index=v[4],
-    )  # fmt: skip
+        sysid=h[0],
+        compid=h[1],
+        seq=h[2],
+        rx_time_s=h[3],
+        param_id=_text(v[0]),
+        param_value=float(v[1]),
+        param_type=v[2],
+        param_count=v[3],
+        param_index=v[4],
+    )
 
 
 def _b_adsb_vehicle(v: Sequence[Any], h: Header) -> TelemetryEvent:
     # ADSB_VEHICLE: degE7, altitude mm, heading cdeg, velocities cm/s
     return AdsbVehicle(
-        sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3],
-        icao_address=v[0], lat_deg=v[1] * 1e-7, lon_deg=v[2] * 1e-7, altitude_type=v[3],
-        altitude_m=v[4] * 1e-3, heading_deg=v[5] * 1e-2, hor_velocity_m_s=v[6] * 1e-2,
-        ver_velocity_m_s=v[7] * 1e-2, callsign=_text(v[8]), emitter_type=v[9], tslc_s=v[10],
-        flags=v[11], squawk=v[12],
-    )  # fmt: skip
+        sysid=h[0],
+        compid=h[1],
+        seq=h[2],
+        rx_time_s=h[3],
+        icao_address=v[0],
+        lat_deg=v[1] * 1e-7,
+        lon_deg=v[2] * 1e-7,
+        altitude_type=v[3],
+        altitude_m=v[4] * 1e-3,
+        heading_deg=v[5] * 1e-2,
+        hor_velocity_m_s=v[6] * 1e-2,
+        ver_velocity_m_s=v[7] * 1e-2,
+        callsign=_text(v[8]),
+        emitter_type=v[9],
+        tslc_s=v[10],
+        flags=v[11],
+        squawk=v[12],
+    )
 
 
 def _b_battery_status(v: Sequence[Any], h: Header) -> TelemetryEvent:
     # BATTERY_STATUS: temperature cdegC (INT16_MAX unknown), voltages mV (UINT16_MAX unused),
     # current cA (-1 unknown), consumed mAh / hJ (-1 unknown)
     return BatteryStatus(
-        sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3],
-        battery_id=v[0], battery_function=v[1], battery_type=v[2],
+        sysid=h[0],
+        compid=h[1],
+        seq=h[2],
+        rx_time_s=h[3],
+        battery_id=v[0],
+        battery_function=v[1],
+        battery_type=v[2],
         temperature_c=None if v[3] == _I16_MAX else v[3] * 1e-2,
         cell_voltages_v=tuple(c * 1e-3 for c in v[4] if c != _U16_MAX),
         current_battery_a=None if v[5] == -1 else v[5] * 1e-2,
         current_consumed_mah=None if v[6] == -1 else v[6],
         energy_consumed_hj=None if v[7] == -1 else v[7],
         battery_remaining_pct=None if v[8] == -1 else v[8],
-    )  # fmt: skip
+    )
 
 
 def _b_statustext(v: Sequence[Any], h: Header) -> TelemetryEvent:
@@ -629,8 +699,9 @@ class MavlinkCodec:
         self._verified_by_sysid: Counter[int] = Counter()
         self._last_signed: dict[int, bool] = {}
         if signing_key is not None:
-            configure_outgoing(self._tx, signing_key, link_id=signing_link_id,
-                               now_unix_s=signing_clock())  # fmt: skip
+            configure_outgoing(
+                self._tx, signing_key, link_id=signing_link_id, now_unix_s=signing_clock()
+            )
             self._verifier = SignatureVerifier(signing_key)
             self._key_id = key_id(signing_key)
 
@@ -663,8 +734,9 @@ class MavlinkCodec:
         rejections: list[Rejection] = []
         if not data:
             self._reject(state, rejections, key, "empty", 0)
-            return Decoded(peer=key, events=(), rejections=tuple(rejections), nbytes_in=0,
-                           nbytes_accepted=0)  # fmt: skip
+            return Decoded(
+                peer=key, events=(), rejections=tuple(rejections), nbytes_in=0, nbytes_accepted=0
+            )
         buf = data if isinstance(data, bytes) else bytes(data)
         spans, rest = split_frames(buf)
         accepted = 0
@@ -679,9 +751,13 @@ class MavlinkCodec:
         if rest < len(buf):
             self._reject(state, rejections, key, "truncated", len(buf) - rest)
         return Decoded(
-            peer=key, events=tuple(events), rejections=tuple(rejections),
-            nbytes_in=len(buf), nbytes_accepted=accepted, verified_frames=tuple(verified),
-        )  # fmt: skip
+            peer=key,
+            events=tuple(events),
+            rejections=tuple(rejections),
+            nbytes_in=len(buf),
+            nbytes_accepted=accepted,
+            verified_frames=tuple(verified),
+        )
 
     def decode_stream(self, data: bytes | bytearray, *, rx_time_s: float, peer: Peer) -> Decoded:
         """Decode a chunk of a byte stream (TCP); a partial frame waits for the next chunk."""
@@ -700,10 +776,14 @@ class MavlinkCodec:
             else:
                 self._reject(state, rejections, key, "bad_prefix", len(chunk))
         return Decoded(
-            peer=key, events=tuple(events), rejections=tuple(rejections), nbytes_in=len(data),
-            nbytes_accepted=accepted, nbytes_pending=state.splitter.pending,
+            peer=key,
+            events=tuple(events),
+            rejections=tuple(rejections),
+            nbytes_in=len(data),
+            nbytes_accepted=accepted,
+            nbytes_pending=state.splitter.pending,
             verified_frames=tuple(verified),
-        )  # fmt: skip
+        )
 
     def _decode_frame(
         self,
@@ -757,8 +837,16 @@ class MavlinkCodec:
         else:
             msg = self._pymavlink_decode(state, frame)
             if msg is None:
-                self._reject(state, rejections, key, "decode_error", n, None, None,
-                             "pymavlink returned nothing for a complete frame")  # fmt: skip
+                self._reject(
+                    state,
+                    rejections,
+                    key,
+                    "decode_error",
+                    n,
+                    None,
+                    None,
+                    "pymavlink returned nothing for a complete frame",
+                )
                 return 0
             mtype = msg.get_type()
             if mtype == "BAD_DATA":
@@ -851,12 +939,22 @@ class MavlinkCodec:
         key = peer_key(peer)
         s = self._peers.get(key)
         if s is None:
-            return PeerStats(peer=key, datagrams=0, bytes_in=0, frames_ok=0,
-                             rejected=MappingProxyType({}), sysids=frozenset())  # fmt: skip
+            return PeerStats(
+                peer=key,
+                datagrams=0,
+                bytes_in=0,
+                frames_ok=0,
+                rejected=MappingProxyType({}),
+                sysids=frozenset(),
+            )
         return PeerStats(
-            peer=key, datagrams=s.datagrams, bytes_in=s.bytes_in, frames_ok=s.frames_ok,
-            rejected=MappingProxyType(dict(s.rejected)), sysids=frozenset(s.sysids),
-        )  # fmt: skip
+            peer=key,
+            datagrams=s.datagrams,
+            bytes_in=s.bytes_in,
+            frames_ok=s.frames_ok,
+            rejected=MappingProxyType(dict(s.rejected)),
+            sysids=frozenset(s.sysids),
+        )
 
     def rejected_by_sysid(self, sysid: int) -> Mapping[str, int]:
         """Rejections whose frame had a readable, CRC-checked header claiming ``sysid``."""
@@ -866,11 +964,12 @@ class MavlinkCodec:
         """Signing of ``sysid`` as seen here: verified frames, rejections by reason, last frame."""
         by_reason = self._rejected_by_sysid.get(sysid, Counter())
         return SigningStatus(
-            enabled=self._verifier is not None, key_id=self._key_id,
+            enabled=self._verifier is not None,
+            key_id=self._key_id,
             frames_verified=self._verified_by_sysid.get(sysid, 0),
             last_accepted_signed=self._last_signed.get(sysid),
             rejected=MappingProxyType({r: by_reason.get(r, 0) for r in SIGNING_REJECT_REASONS}),
-        )  # fmt: skip
+        )
 
     # ----------------------------------------------------------------- encoding
     def pack(
@@ -921,10 +1020,13 @@ class MavlinkCodec:
         """
         return self.pack(
             self._tx.heartbeat_encode(
-                mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+                mavlink2.MAV_TYPE_GCS,
+                mavlink2.MAV_AUTOPILOT_INVALID,
+                0,
+                0,
                 mavlink2.MAV_STATE_ACTIVE,
             )
-        )  # fmt: skip
+        )
 
     def command_long(
         self,
@@ -970,9 +1072,10 @@ class MavlinkCodec:
     def arm(self, target_sysid: int, armed: bool, *, force: bool = False) -> bytes:
         """MAV_CMD_COMPONENT_ARM_DISARM (param2 = 21196 forces it, as in ArduPilot/PX4)."""
         return self.command_long(
-            target_sysid, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
+            target_sysid,
+            mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
             (1.0 if armed else 0.0, 21196.0 if force else 0.0),
-        )  # fmt: skip
+        )
 
     def takeoff(self, target_sysid: int, altitude_m: float) -> bytes:
         """MAV_CMD_NAV_TAKEOFF to ``altitude_m`` above home (param7)."""
@@ -1028,9 +1131,12 @@ class MavlinkCodec:
         :func:`setpoint_type_mask`.
         """
         mask = setpoint_type_mask(
-            pos=pos_ned_m is not None, vel=vel_ned_m_s is not None, acc=acc_ned_m_s2 is not None,
-            yaw=yaw_rad is not None, yaw_rate=yaw_rate_rad_s is not None,
-        )  # fmt: skip
+            pos=pos_ned_m is not None,
+            vel=vel_ned_m_s is not None,
+            acc=acc_ned_m_s2 is not None,
+            yaw=yaw_rad is not None,
+            yaw_rate=yaw_rate_rad_s is not None,
+        )
         p = _vec3_or_zero("pos_ned_m", pos_ned_m)
         v = _vec3_or_zero("vel_ned_m_s", vel_ned_m_s)
         a = _vec3_or_zero("acc_ned_m_s2", acc_ned_m_s2)
@@ -1040,10 +1146,18 @@ class MavlinkCodec:
             raise ValueError(f"time_boot_ms must fit uint32, got {time_boot_ms}")
         return self.pack(
             self._tx.set_position_target_local_ned_encode(
-                int(time_boot_ms), target_sysid, target_compid, mavlink2.MAV_FRAME_LOCAL_NED,
-                mask, *p, *v, *a, yaw, yaw_rate,
+                int(time_boot_ms),
+                target_sysid,
+                target_compid,
+                mavlink2.MAV_FRAME_LOCAL_NED,
+                mask,
+                *p,
+                *v,
+                *a,
+                yaw,
+                yaw_rate,
             )
-        )  # fmt: skip
+        )
 
     def timesync_request(self, now_s: float) -> tuple[bytes, int]:
         """TIMESYNC request: ``tc1 = 0``, ``ts1 = now`` in ns; returns (bytes, ts1_ns).
@@ -1089,9 +1203,11 @@ class MavlinkCodec:
     def request_message(self, target_sysid: int, msgid: int, *, target_compid: int = 1) -> bytes:
         """MAV_CMD_REQUEST_MESSAGE (512): ask for one instance of message ``msgid``."""
         return self.command_long(
-            target_sysid, mavlink2.MAV_CMD_REQUEST_MESSAGE, (float(msgid),),
+            target_sysid,
+            mavlink2.MAV_CMD_REQUEST_MESSAGE,
+            (float(msgid),),
             target_compid=target_compid,
-        )  # fmt: skip
+        )
 
     def set_message_interval(
         self, target_sysid: int, msgid: int, rate_hz: float, *, target_compid: int = 1
@@ -1105,9 +1221,11 @@ class MavlinkCodec:
             raise ValueError(f"rate_hz must be >= 0, got {rate_hz}")
         interval_us = -1.0 if rate_hz == 0 else 1e6 / rate_hz
         return self.command_long(
-            target_sysid, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, (float(msgid), interval_us),
+            target_sysid,
+            mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
+            (float(msgid), interval_us),
             target_compid=target_compid,
-        )  # fmt: skip
+        )
 
 
 def _b_other(v: Sequence[Any], h: Header) -> TelemetryEvent:

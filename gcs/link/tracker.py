@@ -107,9 +107,9 @@ _MSG_NAMES: dict[type, str] = {
 _UNIX_EPOCH_2001_S = 1e9  # a clock reading above this is a Unix time, not a time since boot
 
 
-
 _MAX_CLOCK_RATE = 100.0
 """How much faster than our clock a vehicle clock may run (a simulator's speed-up)."""
+
 
 @dataclass(frozen=True, kw_only=True, slots=True)
 class TrackerConfig:
@@ -434,17 +434,17 @@ class VehicleTracker:
         veh = self._vehicles.get(sysid)
         if veh is None:
             veh = self._vehicles[sysid] = _Vehicle(self.config)
-        key = tuple(None if g is None else tuple(float(x) for x in g)
-                    for g in (pos_ned_m, vel_ned_m_s, acc_ned_m_s2))  # fmt: skip
+        key = tuple(
+            None if g is None else tuple(float(x) for x in g)
+            for g in (pos_ned_m, vel_ned_m_s, acc_ned_m_s2)
+        )
         last = veh.last_setpoint
         if last is None or not all(_close(a, b) for a, b in zip(key, last, strict=True)):
             veh.markers.append((float(send_time_s), key))
         veh.last_setpoint = key
 
     # ----------------------------------------------------------------- handlers
-    def _newer(
-        self, veh: _Vehicle, old_ms: int | None, new_ms: int, rx_gap_s: float = 0.0
-    ) -> bool:
+    def _newer(self, veh: _Vehicle, old_ms: int | None, new_ms: int, rx_gap_s: float = 0.0) -> bool:
         """Whether a message stamped ``new_ms`` replaces one stamped ``old_ms``.
 
         A forward jump of the vehicle clock far beyond the time between the two
@@ -475,20 +475,32 @@ class VehicleTracker:
 
     def _on_position(self, veh: _Vehicle, ev: LocalPositionNed) -> None:
         old = veh.position
-        if self._newer(veh, None if old is None else old.time_boot_ms, ev.time_boot_ms,
-                       0.0 if old is None else ev.rx_time_s - old.rx_time_s):
+        if self._newer(
+            veh,
+            None if old is None else old.time_boot_ms,
+            ev.time_boot_ms,
+            0.0 if old is None else ev.rx_time_s - old.rx_time_s,
+        ):
             veh.position = ev
 
     def _on_attitude(self, veh: _Vehicle, ev: Attitude) -> None:
         old = veh.attitude
-        if self._newer(veh, None if old is None else old.time_boot_ms, ev.time_boot_ms,
-                       0.0 if old is None else ev.rx_time_s - old.rx_time_s):
+        if self._newer(
+            veh,
+            None if old is None else old.time_boot_ms,
+            ev.time_boot_ms,
+            0.0 if old is None else ev.rx_time_s - old.rx_time_s,
+        ):
             veh.attitude = ev
 
     def _on_global(self, veh: _Vehicle, ev: GlobalPositionInt) -> None:
         old = veh.global_pos
-        if self._newer(veh, None if old is None else old.time_boot_ms, ev.time_boot_ms,
-                       0.0 if old is None else ev.rx_time_s - old.rx_time_s):
+        if self._newer(
+            veh,
+            None if old is None else old.time_boot_ms,
+            ev.time_boot_ms,
+            0.0 if old is None else ev.rx_time_s - old.rx_time_s,
+        ):
             veh.global_pos = ev
 
     def _on_home(self, veh: _Vehicle, ev: HomePosition) -> None:

@@ -119,11 +119,14 @@ class _Link:
     def stats(self) -> LinkStats:
         """A snapshot of the counters."""
         return LinkStats(
-            rx_datagrams=self._rx_datagrams, rx_bytes=self._rx_bytes,
-            rx_dropped=self._rx_dropped, tx_datagrams=self._tx_datagrams,
-            tx_bytes=self._tx_bytes, tx_unroutable=self._tx_unroutable,
+            rx_datagrams=self._rx_datagrams,
+            rx_bytes=self._rx_bytes,
+            rx_dropped=self._rx_dropped,
+            tx_datagrams=self._tx_datagrams,
+            tx_bytes=self._tx_bytes,
+            tx_unroutable=self._tx_unroutable,
             tx_errors=self._tx_errors,
-        )  # fmt: skip
+        )
 
     async def recv(self) -> Datagram:
         """The next received datagram (only when no ``on_datagram`` callback is set)."""
@@ -200,9 +203,15 @@ class UdpLink(_Link, asyncio.DatagramProtocol):
         if not address.is_udp:
             raise ValueError(f"UdpLink needs a udp address, got {address}")
         _Link.__init__(
-            self, address, on_datagram=on_datagram, clock=clock, tlog=tlog,
-            own_sysid=own_sysid, queue_size=queue_size, signing_key=signing_key,
-        )  # fmt: skip
+            self,
+            address,
+            on_datagram=on_datagram,
+            clock=clock,
+            tlog=tlog,
+            own_sysid=own_sysid,
+            queue_size=queue_size,
+            signing_key=signing_key,
+        )
         self._transport: asyncio.DatagramTransport | None = None
         self._remote: Addr | None = None
 
@@ -298,9 +307,15 @@ class TcpLink(_Link):
         if address.is_udp:
             raise ValueError(f"TcpLink needs a tcp address, got {address}")
         _Link.__init__(
-            self, address, on_datagram=on_datagram, clock=clock, tlog=tlog,
-            own_sysid=own_sysid, queue_size=queue_size, signing_key=signing_key,
-        )  # fmt: skip
+            self,
+            address,
+            on_datagram=on_datagram,
+            clock=clock,
+            tlog=tlog,
+            own_sysid=own_sysid,
+            queue_size=queue_size,
+            signing_key=signing_key,
+        )
         self._server: asyncio.Server | None = None
         self._writers: dict[Addr, asyncio.StreamWriter] = {}
         self._tasks: set[asyncio.Task[None]] = set()
@@ -414,9 +429,14 @@ def open_link(
     addr = parse_address(address) if isinstance(address, str) else address
     cls = UdpLink if addr.is_udp else TcpLink
     return cls(
-        addr, on_datagram=on_datagram, clock=clock, tlog=tlog, own_sysid=own_sysid,
-        queue_size=queue_size, signing_key=signing_key,
-    )  # fmt: skip
+        addr,
+        on_datagram=on_datagram,
+        clock=clock,
+        tlog=tlog,
+        own_sysid=own_sysid,
+        queue_size=queue_size,
+        signing_key=signing_key,
+    )
 
 
 class LinkSet:

@@ -49,9 +49,14 @@ def start_server(tmp: Path, **settings: Any) -> LiveServer:
     """Start ``create_app`` on uvicorn (link on a free UDP port of 127.0.0.1)."""
     port = free_tcp_port()
     cfg = Settings(
-        **{"listen": "udpin:127.0.0.1:0", "host": "127.0.0.1", "port": port, "data_dir": tmp,
-           **settings}
-    )  # fmt: skip
+        **{
+            "listen": "udpin:127.0.0.1:0",
+            "host": "127.0.0.1",
+            "port": port,
+            "data_dir": tmp,
+            **settings,
+        }
+    )
     server = uvicorn.Server(
         uvicorn.Config(create_app(cfg), host="127.0.0.1", port=port, log_level="warning")
     )
@@ -98,10 +103,20 @@ class Stack:
 
     def start_serve(self) -> None:
         self.serve = _start_delaygcs(
-            ["serve", "--listen", f"udpin:127.0.0.1:{self.udp_port}", "--host", "127.0.0.1",
-             "--port", str(self.http_port), "--data-dir", str(self.data_dir)],
-            "serve: ready", 30.0,
-        )  # fmt: skip
+            [
+                "serve",
+                "--listen",
+                f"udpin:127.0.0.1:{self.udp_port}",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(self.http_port),
+                "--data-dir",
+                str(self.data_dir),
+            ],
+            "serve: ready",
+            30.0,
+        )
         self.procs.append(self.serve)
 
 
@@ -120,10 +135,20 @@ def running_stack(data_dir: Path) -> Iterator[Stack]:
     """Two simulated vehicles (controlled 1, intruder 2) and ``delaygcs serve`` on free ports."""
     udp, http = free_udp_port(), free_tcp_port()
     sim = _start_delaygcs(
-        ["sim", "--bind", "127.0.0.1", "--vehicles", "controlled,intruder",
-         "--gcs", f"127.0.0.1:{udp}", "--port", "0"],
-        "sim: ready", 30.0,
-    )  # fmt: skip
+        [
+            "sim",
+            "--bind",
+            "127.0.0.1",
+            "--vehicles",
+            "controlled,intruder",
+            "--gcs",
+            f"127.0.0.1:{udp}",
+            "--port",
+            "0",
+        ],
+        "sim: ready",
+        30.0,
+    )
     st = Stack(udp, http, data_dir, sim, sim, [sim])
     try:
         st.start_serve()

@@ -151,8 +151,10 @@ def test_restart_marks_running_mission_aborted(
     with srv.client() as c:
         missions = c.get("/missions").json()
         assert [(m["id"], m["status"]) for m in missions] == [
-            ("m1", "completed"), ("m2", "aborted"), ("m3", "stopped"),
-        ]  # fmt: skip
+            ("m1", "completed"),
+            ("m2", "aborted"),
+            ("m3", "stopped"),
+        ]
         assert missions[1]["reason"] == ABORT_REASON
         assert missions[1]["request"]["goal_ned_m"] == [-82.0, -72.0, -10.0]  # thesis default
         r = c.post("/missions/m2/stop")

@@ -91,15 +91,17 @@ class SseReader(threading.Thread):
 
 def test_avoidance_mission_over_http(stack: Stack) -> None:
     with stack.client() as c:
-        r = c.post("/missions", json={"kind": "avoidance", "controlled_sysid": 1,
-                                      "intruder_sysids": [2]})  # fmt: skip
+        r = c.post(
+            "/missions", json={"kind": "avoidance", "controlled_sysid": 1, "intruder_sysids": [2]}
+        )
         assert r.status_code == 201, r.text
         m = r.json()
         mid = m["id"]
         assert m["status"] in ("pending", "running")
         assert (m["uplink_ms"], m["downlink_ms"]) == (UPLINK_MS, DOWNLINK_MS)  # from /link
-        again = c.post("/missions", json={"kind": "tracking", "controlled_sysid": 1,
-                                          "intruder_sysids": [2]})  # fmt: skip
+        again = c.post(
+            "/missions", json={"kind": "tracking", "controlled_sysid": 1, "intruder_sysids": [2]}
+        )
         assert again.status_code == 409  # one flying mission per controlled vehicle
         sse = SseReader(f"{stack.url}/missions/{mid}/events")
         sse.start()
@@ -149,8 +151,10 @@ def test_avoidance_mission_over_http(stack: Stack) -> None:
                 d = x - np.asarray(p["center_ned_m"])
                 ratios.append(float(d @ np.linalg.solve(np.asarray(p["shape_m2"]), d)))
     assert len(ratios) > 5 * steps
-    print(f"mission: {steps} steps, min separation {min(seps):.2f} m, "
-          f"max containment ratio {max(ratios):.3f} over {len(ratios)} sets")  # fmt: skip
+    print(
+        f"mission: {steps} steps, min separation {min(seps):.2f} m, "
+        f"max containment ratio {max(ratios):.3f} over {len(ratios)} sets"
+    )
     assert max(ratios) <= 1.0
     # the tlog is a real MAVLink log with both directions
     path = stack.data_dir / "missions" / mid / "mission.tlog"
@@ -163,8 +167,12 @@ def test_avoidance_mission_over_http(stack: Stack) -> None:
 
 def test_stop_mid_flight_holds(stack: Stack) -> None:
     with stack.client() as c:
-        body = {"kind": "avoidance", "controlled_sysid": 1, "intruder_sysids": [2],
-                "goal_ned_m": [0, 0, -10]}  # fmt: skip
+        body = {
+            "kind": "avoidance",
+            "controlled_sysid": 1,
+            "intruder_sysids": [2],
+            "goal_ned_m": [0, 0, -10],
+        }
         r = c.post("/missions", json=body)
         assert r.status_code == 201, r.text
         mid = r.json()["id"]
@@ -187,8 +195,9 @@ def test_stop_mid_flight_holds(stack: Stack) -> None:
 
 def test_restart_with_a_flying_mission(stack: Stack) -> None:
     with stack.client() as c:
-        r = c.post("/missions", json={"kind": "avoidance", "controlled_sysid": 1,
-                                      "intruder_sysids": [2]})  # fmt: skip
+        r = c.post(
+            "/missions", json={"kind": "avoidance", "controlled_sysid": 1, "intruder_sysids": [2]}
+        )
         assert r.status_code == 201, r.text
         mid = r.json()["id"]
         wait_until(lambda: _status(c, mid)["status"] == "running", 30, "running")

@@ -37,9 +37,10 @@ def _sock() -> socket.socket:
 def _heartbeat(sysid: int, mav_type: int) -> bytes:
     mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1 if sysid != 255 else 190)
     autopilot = (
-        mavlink2.MAV_AUTOPILOT_INVALID if mav_type == mavlink2.MAV_TYPE_GCS
+        mavlink2.MAV_AUTOPILOT_INVALID
+        if mav_type == mavlink2.MAV_TYPE_GCS
         else mavlink2.MAV_AUTOPILOT_PX4
-    )  # fmt: skip
+    )
     return bytes(mav.heartbeat_encode(mav_type, autopilot, 0, 0, 0).pack(mav))
 
 
@@ -63,8 +64,9 @@ def test_ground_station_sees_vehicle_heartbeats_through_the_gcs_port(
 ) -> None:
     async def main() -> tuple[set[int], set[int]]:
         port = _free_udp_port()
-        settings = Settings(listen=f"udpin:127.0.0.1:{port}", data_dir=tmp_path,
-                            forward_mavlink=forward)  # fmt: skip
+        settings = Settings(
+            listen=f"udpin:127.0.0.1:{port}", data_dir=tmp_path, forward_mavlink=forward
+        )
         service = GcsService(settings, MissionStore(tmp_path / "m.sqlite3"), clock=time.time)
         await service.start()
         vehicle, qgc = _sock(), _sock()

@@ -28,9 +28,14 @@ def _service(tmp_path: Path) -> GcsService:
 
 
 def _fly(service: GcsService, mission_id: str, req: schemas.MissionCreate) -> MissionRunner:
-    runner = MissionRunner(RunnerConfig(controlled_sysid=req.controlled_sysid,
-                                        intruder_sysids=tuple(req.intruder_sysids),
-                                        uplink_ms=100.0, downlink_ms=100.0))  # fmt: skip
+    runner = MissionRunner(
+        RunnerConfig(
+            controlled_sysid=req.controlled_sysid,
+            intruder_sysids=tuple(req.intruder_sysids),
+            uplink_ms=100.0,
+            downlink_ms=100.0,
+        )
+    )
     service.active[mission_id] = _ActiveMission(
         id=mission_id, request=req, runner=runner, log_dir=Path("unused")
     )
@@ -47,28 +52,39 @@ def _fly(service: GcsService, mission_id: str, req: schemas.MissionCreate) -> Mi
     ],
 )
 def test_put_link_updates_the_running_missions_floors(
-    tmp_path: Path, update: dict[str, float], explicit_dn_ms: float | None,
+    tmp_path: Path,
+    update: dict[str, float],
+    explicit_dn_ms: float | None,
     want: tuple[float, float],
-) -> None:  # fmt: skip
+) -> None:
     service = _service(tmp_path)
-    req = schemas.MissionCreate(kind="avoidance", controlled_sysid=1, intruder_sysids=[2],
-                                downlink_ms=explicit_dn_ms)  # fmt: skip
+    req = schemas.MissionCreate(
+        kind="avoidance", controlled_sysid=1, intruder_sysids=[2], downlink_ms=explicit_dn_ms
+    )
     runner = _fly(service, "m1", req)
-    other = _fly(service, "m2", schemas.MissionCreate(kind="avoidance", controlled_sysid=5,
-                                                      intruder_sysids=[6]))  # fmt: skip
+    other = _fly(
+        service,
+        "m2",
+        schemas.MissionCreate(kind="avoidance", controlled_sysid=5, intruder_sysids=[6]),
+    )
     assert runner.delay_floors_ms == (100.0, 100.0)
     public = asyncio.run(service.update_link(schemas.LinkUpdate.model_validate(update)))
     assert runner.delay_floors_ms == pytest.approx(want)
-    assert other.delay_floors_ms[1] == pytest.approx(want[1] if explicit_dn_ms is None
-                                                     else update.get("downlink_ms", 0.0)
-                                                     + update.get("jitter_ms", 0.0))
+    assert other.delay_floors_ms[1] == pytest.approx(
+        want[1]
+        if explicit_dn_ms is None
+        else update.get("downlink_ms", 0.0) + update.get("jitter_ms", 0.0)
+    )
     assert public.applied == []  # no vehicle heard: nothing to PARAM_SET
 
 
 def test_per_sysid_downlink_of_an_intruder_raises_the_floor(tmp_path: Path) -> None:
     service = _service(tmp_path)
-    runner = _fly(service, "m1", schemas.MissionCreate(kind="avoidance", controlled_sysid=1,
-                                                       intruder_sysids=[2]))  # fmt: skip
+    runner = _fly(
+        service,
+        "m1",
+        schemas.MissionCreate(kind="avoidance", controlled_sysid=1, intruder_sysids=[2]),
+    )
     update = schemas.LinkUpdate(per_sysid={2: schemas.LinkValues(downlink_ms=300.0)})
     asyncio.run(service.update_link(update))
     assert runner.delay_floors_ms == pytest.approx((0.0, 300.0))

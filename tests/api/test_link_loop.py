@@ -21,11 +21,23 @@ from gcs.runner import MissionRunner, RunnerConfig
 
 def _mission(store: MissionStore, tmp_path: Path) -> _ActiveMission:
     req = schemas.MissionCreate(kind="tracking", controlled_sysid=1, intruder_sysids=[2])
-    store.add(MissionRecord(
-        id="m1", seq=1, kind="tracking", status="running", reason=None, controlled_sysid=1,
-        intruder_sysids=[2], created_unix=0.0, started_unix=0.0, ended_unix=None,
-        uplink_ms=0.0, downlink_ms=0.0, request=req.model_dump(mode="json"),
-    ))  # fmt: skip
+    store.add(
+        MissionRecord(
+            id="m1",
+            seq=1,
+            kind="tracking",
+            status="running",
+            reason=None,
+            controlled_sysid=1,
+            intruder_sysids=[2],
+            created_unix=0.0,
+            started_unix=0.0,
+            ended_unix=None,
+            uplink_ms=0.0,
+            downlink_ms=0.0,
+            request=req.model_dump(mode="json"),
+        )
+    )
     runner = MissionRunner(RunnerConfig(controlled_sysid=1, intruder_sysids=(2,)))
     return _ActiveMission(id="m1", request=req, runner=runner, log_dir=tmp_path)
 
@@ -33,8 +45,13 @@ def _mission(store: MissionStore, tmp_path: Path) -> _ActiveMission:
 def test_subscribers_on_the_http_loop_get_the_link_loops_records_and_the_end(
     tmp_path: Path,
 ) -> None:
-    settings = Settings(listen="udpin:127.0.0.1:0", host="127.0.0.1", port=0, data_dir=tmp_path,
-                        event_heartbeat_s=30.0)  # fmt: skip
+    settings = Settings(
+        listen="udpin:127.0.0.1:0",
+        host="127.0.0.1",
+        port=0,
+        data_dir=tmp_path,
+        event_heartbeat_s=30.0,
+    )
     store = MissionStore(tmp_path / "m.sqlite3")
     service = GcsService(settings, store)
 

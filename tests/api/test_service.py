@@ -13,14 +13,35 @@ def _record(rng: np.random.Generator, n: int, with_plan: bool) -> dict:
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     shapes = [(m @ m.T + np.eye(3)).tolist() for m in rng.normal(size=(n, 3, 3))]
     rec = {
-        "t_unix": 1000.0, "step": 60,
-        "own": {"sysid": 1, "pos_ned_m": [0.0, 0.0, -10.0], "vel_ned_m_s": [1.0, 0.0, 0.0],
-                "t_unix": 999.8, "age_s": 0.2, "meas_step": 58},
-        "intruders": [{"sysid": 2, "pos_ned_m": [3.0, 4.0, -10.0], "vel_ned_m_s": [0.0, 5.0, 0.0],
-                       "t_unix": 999.7, "age_s": 0.3, "meas_step": 57}],
+        "t_unix": 1000.0,
+        "step": 60,
+        "own": {
+            "sysid": 1,
+            "pos_ned_m": [0.0, 0.0, -10.0],
+            "vel_ned_m_s": [1.0, 0.0, 0.0],
+            "t_unix": 999.8,
+            "age_s": 0.2,
+            "meas_step": 58,
+        },
+        "intruders": [
+            {
+                "sysid": 2,
+                "pos_ned_m": [3.0, 4.0, -10.0],
+                "vel_ned_m_s": [0.0, 5.0, 0.0],
+                "t_unix": 999.7,
+                "age_s": 0.3,
+                "meas_step": 57,
+            }
+        ],
         "predicted_sets": [
-            {"sysid": 2, "t_unix": 1000.1 + 0.1 * j, "target_step": 62 + j, "plan_index": j + 1,
-             "center_ned_m": [float(j), 0.0, -10.0], "shape_m2": shapes[j]}
+            {
+                "sysid": 2,
+                "t_unix": 1000.1 + 0.1 * j,
+                "target_step": 62 + j,
+                "plan_index": j + 1,
+                "center_ned_m": [float(j), 0.0, -10.0],
+                "shape_m2": shapes[j],
+            }
             for j in range(n)
         ],
         "own_predicted": {"pos_ned_m": [0.1, 0.0, -10.0]},
@@ -28,7 +49,7 @@ def _record(rng: np.random.Generator, n: int, with_plan: bool) -> dict:
         "command": {"pos_ned_m": [0.2, 0.0, -10.0]},
         "solver": {"status": "SOLVED", "solve_time_ms": 0.5},
         "delays": {"uplink_steps": 1},
-    }  # fmt: skip
+    }
     if with_plan:
         rec["plan"] = {"pos_ned_m": [[0.1 * i, 0.0, -10.0] for i in range(n + 1)]}
     return rec

@@ -97,20 +97,25 @@ def test_vehicles_show_signing_and_every_rejection_keeps_the_state(
         vehicle.sock.sendto(heartbeat + captured, gcs)
         v = wait_until(
             lambda: (x := _vehicle(server, 1)) is not None and x["pos_ned_m"] is not None and x,
-            10, "the signed vehicle on /vehicles",
-        )  # fmt: skip
+            10,
+            "the signed vehicle on /vehicles",
+        )
         assert v["pos_ned_m"] == [1.0, 1.0, -10.0]
         assert v["signing"] == {
-            "enabled": True, "key_id": signing.key_id(KEY), "vehicle_signed": True,
-            "last_frame_signed": True, "frames_verified": 2,
+            "enabled": True,
+            "key_id": signing.key_id(KEY),
+            "vehicle_signed": True,
+            "last_frame_signed": True,
+            "frames_verified": 2,
             "rejected": {"unsigned": 0, "bad_signature": 0, "replay": 0, "stale_timestamp": 0},
-        }  # fmt: skip
+        }
 
         def rejected(reason: str, n: int) -> dict[str, Any]:
             return wait_until(
                 lambda: (x := _vehicle(server, 1)) and x["signing"]["rejected"][reason] == n and x,
-                10, f"{n} {reason} on /vehicles",
-            )  # fmt: skip
+                10,
+                f"{n} {reason} on /vehicles",
+            )
 
         # (a) unsigned telemetry, also from a second, never-signed system in the same datagram
         other_sys = Peer(None, sysid=2)
@@ -124,15 +129,21 @@ def test_vehicles_show_signing_and_every_rejection_keeps_the_state(
         # (c) a captured frame replayed after newer ones: the tracker alone would take it
         # (a time_boot_ms this far back reads as a reboot)
         vehicle.sock.sendto(vehicle.position(1000 + jump_ms + 5000, (7.0, 7.0, -10.0)), gcs)
-        wait_until(lambda: (x := _vehicle(server, 1)) and x["pos_ned_m"] == [7.0, 7.0, -10.0],
-                   10, "the newer signed position")  # fmt: skip
+        wait_until(
+            lambda: (x := _vehicle(server, 1)) and x["pos_ned_m"] == [7.0, 7.0, -10.0],
+            10,
+            "the newer signed position",
+        )
         vehicle.sock.sendto(captured, gcs)
         v = rejected("replay", 1)
         assert v["pos_ned_m"] == [7.0, 7.0, -10.0]
         assert v["signing"]["frames_verified"] == 3
         assert v["signing"]["rejected"] == {
-            "unsigned": 1, "bad_signature": 1, "replay": 1, "stale_timestamp": 0
-        }  # fmt: skip
+            "unsigned": 1,
+            "bad_signature": 1,
+            "replay": 1,
+            "stale_timestamp": 0,
+        }
         with server.client() as c:
             assert PASSPHRASE not in c.get("/vehicles").text
             assert KEY.hex() not in c.get("/vehicles").text
@@ -159,9 +170,11 @@ def _messages(datagrams: list[bytes], sysid: int, mtype: str) -> list[Any]:
     mav = mavlink2.MAVLink(None)
     mav.robust_parsing = True
     return [
-        m for d in datagrams for m in mav.parse_buffer(d) or []
+        m
+        for d in datagrams
+        for m in mav.parse_buffer(d) or []
         if m.get_type() == mtype and m.get_srcSystem() == sysid
-    ]  # fmt: skip
+    ]
 
 
 def test_forwarding_with_signing_relays_only_verified_frames(tmp_path: Path) -> None:
@@ -176,8 +189,9 @@ def test_forwarding_with_signing_relays_only_verified_frames(tmp_path: Path) -> 
 
     async def main() -> None:
         port = free_udp_port()
-        settings = Settings(listen=f"udpin:{HOST}:{port}", data_dir=tmp_path,
-                            signing_key_file=_key_file(tmp_path))  # fmt: skip
+        settings = Settings(
+            listen=f"udpin:{HOST}:{port}", data_dir=tmp_path, signing_key_file=_key_file(tmp_path)
+        )
         service = GcsService(settings, MissionStore(tmp_path / "m.sqlite3"))
         await service.start()
         gcs = (HOST, port)
@@ -202,8 +216,10 @@ def test_forwarding_with_signing_relays_only_verified_frames(tmp_path: Path) -> 
                 buf.extend(peer.drain())
                 return len(_messages(buf, sysid, mtype)) >= n
 
-            await until(lambda: arrived(got, vehicle, 254, "COMMAND_LONG", 1),
-                        "MAVProxy's command at the vehicle")  # fmt: skip
+            await until(
+                lambda: arrived(got, vehicle, 254, "COMMAND_LONG", 1),
+                "MAVProxy's command at the vehicle",
+            )
             cmds = _messages(got, 254, "COMMAND_LONG")
             assert [bytes(m.get_msgbuf()) for m in cmds] == [signed_arm]  # untouched
             # the vehicle's telemetry goes to MAVProxy only; two heartbeats, so that the
@@ -211,8 +227,10 @@ def test_forwarding_with_signing_relays_only_verified_frames(tmp_path: Path) -> 
             vehicle.sock.sendto(vehicle.heartbeat(), gcs)
             vehicle.sock.sendto(vehicle.heartbeat(), gcs)
             to_mavproxy: list[bytes] = []
-            await until(lambda: arrived(to_mavproxy, mavproxy, 1, "HEARTBEAT", 2),
-                        "the vehicle's heartbeats at MAVProxy")  # fmt: skip
+            await until(
+                lambda: arrived(to_mavproxy, mavproxy, 1, "HEARTBEAT", 2),
+                "the vehicle's heartbeats at MAVProxy",
+            )
             assert foreign.drain() == [] and forged.drain() == []  # nothing at all for them
             assert service.forward_dropped == 4
             assert service.codec.peer_stats(foreign.sock.getsockname()).rejected == {"unsigned": 2}
@@ -229,9 +247,13 @@ def test_forwarding_with_signing_relays_only_verified_frames(tmp_path: Path) -> 
 
 def _delaygcs(args: list[str], env: dict[str, str]) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "gcs.cli", *args], cwd=REPO_ROOT, capture_output=True,
-        text=True, timeout=60, env={**os.environ, **env},
-    )  # fmt: skip
+        [sys.executable, "-m", "gcs.cli", *args],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, **env},
+    )
 
 
 @pytest.mark.parametrize(
@@ -241,10 +263,13 @@ def _delaygcs(args: list[str], env: dict[str, str]) -> subprocess.CompletedProce
         (["serve"], {"DELAYGCS_SIGNING_KEY": "two secret-words"}, "DELAYGCS_SIGNING_KEY"),
         (["serve"], {"DELAYGCS_SIGNING_KEY_FILE": "/nonexistent/key"}, "/nonexistent/key"),
         (["run", "avoidance", "--signing-key-file", "/nonexistent/key"], {}, "/nonexistent/key"),
-        (["run", "avoidance"], {"DELAYGCS_SIGNING_KEY": "two secret-words"},
-         "DELAYGCS_SIGNING_KEY"),
+        (
+            ["run", "avoidance"],
+            {"DELAYGCS_SIGNING_KEY": "two secret-words"},
+            "DELAYGCS_SIGNING_KEY",
+        ),
     ],
-)  # fmt: skip
+)
 def test_a_bad_key_is_a_clear_error_that_does_not_echo_it(
     args: list[str], env: dict[str, str], message: str, tmp_path: Path
 ) -> None:

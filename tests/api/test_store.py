@@ -11,12 +11,22 @@ from api.store import ABORT_REASON, MissionRecord, MissionStore
 
 def _rec(seq: int, status: str) -> MissionRecord:
     return MissionRecord(
-        id=f"m{seq}", seq=seq, kind="avoidance", status=status, reason=None,
-        controlled_sysid=1, intruder_sysids=[2], created_unix=1000.0 + seq, started_unix=None,
-        ended_unix=None, uplink_ms=100.0, downlink_ms=200.0,
+        id=f"m{seq}",
+        seq=seq,
+        kind="avoidance",
+        status=status,
+        reason=None,
+        controlled_sysid=1,
+        intruder_sysids=[2],
+        created_unix=1000.0 + seq,
+        started_unix=None,
+        ended_unix=None,
+        uplink_ms=100.0,
+        downlink_ms=200.0,
         request={"kind": "avoidance", "controlled_sysid": 1, "intruder_sysids": [2]},
-        metrics={"step": seq}, log_dir=f"/logs/m{seq}",
-    )  # fmt: skip
+        metrics={"step": seq},
+        log_dir=f"/logs/m{seq}",
+    )
 
 
 def test_round_trip_and_update(tmp_path: Path) -> None:

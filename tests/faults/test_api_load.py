@@ -33,10 +33,22 @@ def stack(tmp_path: Path) -> Iterator[Stack]:
     """The API tests' stack, but the intruder hovers (a steady mission through both windows)."""
     udp, http = free_udp_port(), free_tcp_port()
     sim = _start_delaygcs(
-        ["sim", "--bind", "127.0.0.1", "--vehicles", "controlled,intruder",
-         "--gcs", f"127.0.0.1:{udp}", "--port", "0", "--param", "SIM_INTR_DELAY_S=3600"],
-        "sim: ready", 30.0,
-    )  # fmt: skip
+        [
+            "sim",
+            "--bind",
+            "127.0.0.1",
+            "--vehicles",
+            "controlled,intruder",
+            "--gcs",
+            f"127.0.0.1:{udp}",
+            "--port",
+            "0",
+            "--param",
+            "SIM_INTR_DELAY_S=3600",
+        ],
+        "sim: ready",
+        30.0,
+    )
     st = Stack(udp, http, tmp_path / "serve", sim, sim, [sim])
     try:
         st.start_serve()
@@ -55,8 +67,12 @@ def _heard(c: httpx.Client) -> bool:
 
 def test_step_timing_finds_latency_skips_and_late_steps() -> None:
     grid = np.array([10.0, 10.1, 10.3, 10.4])  # step 2 (10.2) skipped
-    t = StepTiming(t_grid_s=grid, latency_s=np.array([0.002, 0.004, np.nan, 0.003]),
-                   skipped_grid_s=np.array([10.2]), dt_s=0.1)
+    t = StepTiming(
+        t_grid_s=grid,
+        latency_s=np.array([0.002, 0.004, np.nan, 0.003]),
+        skipped_grid_s=np.array([10.2]),
+        dt_s=0.1,
+    )
     w = t.window(10.0, 10.5)
     assert w["steps"] == 5 and w["misses"] == 2 and w["miss_rate"] == pytest.approx(0.4)
     assert w["p50_ms"] == pytest.approx(3.0)
@@ -66,17 +82,28 @@ def test_step_timing_finds_latency_skips_and_late_steps() -> None:
 def test_control_loop_on_time_under_concurrent_readers(stack: Stack) -> None:
     with stack.client() as c:
         time.sleep(2.0)  # a GCS heartbeat through before arming
-        r = c.post("/missions", json={"kind": "tracking", "controlled_sysid": 1,
-                                      "intruder_sysids": [2], "duration_s": 22.0})
+        r = c.post(
+            "/missions",
+            json={
+                "kind": "tracking",
+                "controlled_sysid": 1,
+                "intruder_sysids": [2],
+                "duration_s": 22.0,
+            },
+        )
         assert r.status_code == 201, r.text
         mid = r.json()["id"]
-        wait_until(lambda: c.get(f"/missions/{mid}").json()["metrics"]["step"] >= 10, 45,
-                   "the mission to run")
+        wait_until(
+            lambda: c.get(f"/missions/{mid}").json()["metrics"]["step"] >= 10,
+            45,
+            "the mission to run",
+        )
         t_idle0 = time.time()
         time.sleep(7.0)
         t_load0 = time.time()
-        load = asyncio.run(run_load(stack.url, mid, pollers=20, streams=5, period_s=0.1,
-                                    duration_s=8.0))
+        load = asyncio.run(
+            run_load(stack.url, mid, pollers=20, streams=5, period_s=0.1, duration_s=8.0)
+        )
         t_load1 = time.time()
         assert c.get(f"/missions/{mid}").json()["status"] == "running"
         assert c.post(f"/missions/{mid}/stop").status_code == 200

@@ -32,8 +32,9 @@ from vehicle_sim.proxy import LatencyProxy, ProxyConfig
 LOCALHOST = "127.0.0.1"
 
 
-def run_line(line: DelayLine[int], push_times_s: np.ndarray, until_s: float,
-             step_s: float = 1e-3) -> list[tuple[float, int]]:
+def run_line(
+    line: DelayLine[int], push_times_s: np.ndarray, until_s: float, step_s: float = 1e-3
+) -> list[tuple[float, int]]:
     """Push item i at ``push_times_s[i]`` and pop on a fake clock ticking every ``step_s``."""
     out: list[tuple[float, int]] = []
     k_push = 0
@@ -49,8 +50,9 @@ def run_line(line: DelayLine[int], push_times_s: np.ndarray, until_s: float,
 @pytest.mark.parametrize("dup_pct", [0.0, 10.0, 50.0, 100.0])
 def test_duplication_rate_and_every_copy_delivered(dup_pct: float) -> None:
     n = 2000
-    line: DelayLine[int] = DelayLine(DelayConfig(delay_ms=20.0, dup_pct=dup_pct),
-                                     np.random.default_rng(3))
+    line: DelayLine[int] = DelayLine(
+        DelayConfig(delay_ms=20.0, dup_pct=dup_pct), np.random.default_rng(3)
+    )
     got = run_line(line, np.arange(n) * 2e-3, n * 2e-3 + 0.1)
     counts = np.bincount([i for _, i in got], minlength=n)
     assert set(np.unique(counts)) <= {1, 2}
@@ -66,7 +68,8 @@ def test_duplication_rate_and_every_copy_delivered(dup_pct: float) -> None:
 def test_duplicate_copies_take_their_own_jitter_when_reordering() -> None:
     line: DelayLine[int] = DelayLine(
         DelayConfig(delay_ms=10.0, jitter_ms=50.0, dup_pct=100.0, reorder=True),
-        np.random.default_rng(4))
+        np.random.default_rng(4),
+    )
     due = {}
     for i in range(200):
         first = line.push(i, i * 1e-3)
@@ -86,8 +89,8 @@ def test_reorder_lets_later_items_overtake_and_fifo_does_not() -> None:
     times = np.arange(500) * 2e-3
     for reorder, expect_inversions in ((True, True), (False, False)):
         line: DelayLine[int] = DelayLine(
-            DelayConfig(delay_ms=5.0, jitter_ms=40.0, reorder=reorder),
-            np.random.default_rng(5))
+            DelayConfig(delay_ms=5.0, jitter_ms=40.0, reorder=reorder), np.random.default_rng(5)
+        )
         order = [i for _, i in run_line(line, times, 1.2)]
         assert sorted(order) == list(range(500))
         assert bool(np.any(np.diff(order) < 0)) is expect_inversions
@@ -181,10 +184,18 @@ def test_proxy_scheduled_cut_and_duplication_over_udp() -> None:
         loop = asyncio.get_running_loop()
         tv, vehicle = await loop.create_datagram_endpoint(_Recorder, local_addr=(LOCALHOST, 0))
         tg, gcs = await loop.create_datagram_endpoint(_Recorder, local_addr=(LOCALHOST, 0))
-        proxy = LatencyProxy(ProxyConfig(
-            listen=(LOCALHOST, 0), vehicle=tv.get_extra_info("sockname")[:2],
-            gcs=tg.get_extra_info("sockname")[:2], uplink=DelayConfig(dup_pct=100.0),
-            downlink=DelayConfig(), cut_at_s=0.3, cut_for_s=0.4, seed=1))
+        proxy = LatencyProxy(
+            ProxyConfig(
+                listen=(LOCALHOST, 0),
+                vehicle=tv.get_extra_info("sockname")[:2],
+                gcs=tg.get_extra_info("sockname")[:2],
+                uplink=DelayConfig(dup_pct=100.0),
+                downlink=DelayConfig(),
+                cut_at_s=0.3,
+                cut_for_s=0.4,
+                seed=1,
+            )
+        )
         t0 = loop.time()
         listen, gcs_side = await proxy.start()
         sent: list[tuple[float, int]] = []
@@ -198,8 +209,12 @@ def test_proxy_scheduled_cut_and_duplication_over_udp() -> None:
         proxy.close()
         tv.close()
         tg.close()
-        return {"sent": sent, "down": [(t - t0, d) for t, d in gcs.got],
-                "up": [(t - t0, d) for t, d in vehicle.got], "report": report}
+        return {
+            "sent": sent,
+            "down": [(t - t0, d) for t, d in gcs.got],
+            "up": [(t - t0, d) for t, d in vehicle.got],
+            "report": report,
+        }
 
     r = asyncio.run(main())
     sent_t = {k: t for t, k in r["sent"]}
@@ -230,12 +245,16 @@ def _param_set_all(ports: dict[int, int], name: str, value: float, *, ack: bool 
     try:
         for sysid, port in ports.items():
             if not ack:
-                peer.send(mavlink2.MAVLink_param_set_message(sysid, 1, name.encode(), value, 9),
-                          (LOCALHOST, port))
+                peer.send(
+                    mavlink2.MAVLink_param_set_message(sysid, 1, name.encode(), value, 9),
+                    (LOCALHOST, port),
+                )
                 continue
             for _ in range(5):
-                peer.send(mavlink2.MAVLink_param_set_message(sysid, 1, name.encode(), value, 9),
-                          (LOCALHOST, port))
+                peer.send(
+                    mavlink2.MAVLink_param_set_message(sysid, 1, name.encode(), value, 9),
+                    (LOCALHOST, port),
+                )
                 got = peer.wait_for("PARAM_VALUE", 1.0, cond=lambda m: m.param_id == name)
                 if got is not None and got[1].param_value == value:
                     break
@@ -254,26 +273,68 @@ def _wait_steps(path: Path, n: int, timeout_s: float) -> None:
     raise AssertionError(f"{path}: fewer than {n} steps after {timeout_s} s")
 
 
-def _fly(tmp_path: Path, udp_port: Callable[[], int], start_sim: Callable[..., SimProcess],
-         delaygcs: Callable[..., _Proc], *sim_args: str) -> tuple[_Proc, SimProcess, Path, Path]:
+def _fly(
+    tmp_path: Path,
+    udp_port: Callable[[], int],
+    start_sim: Callable[..., SimProcess],
+    delaygcs: Callable[..., _Proc],
+    *sim_args: str,
+) -> tuple[_Proc, SimProcess, Path, Path]:
     gcs_port = udp_port()
     truth, log_dir = tmp_path / "truth.jsonl", tmp_path / "log"
     run = delaygcs(
-        "run", "avoidance", "--listen", f"udpin:{LOCALHOST}:{gcs_port}", "--controlled", "1",
-        "--intruder", "2", "--uplink-ms", "100", "--downlink-ms", "100",
-        "--log-dir", str(log_dir), "--timeout-s", "55", "--infeasible-hold-s", "3", "--json",
-    )  # fmt: skip
-    sim = start_sim("--vehicles", "controlled,intruder", "--sysid", "1", "--port", "0",
-                    "--gcs", f"{LOCALHOST}:{gcs_port}", "--truth", str(truth),
-                    "--uplink-ms", "100", "--downlink-ms", "100", "--jitter-ms", "20",
-                    "--param", "SIM_INTR_DELAY_S=8", *sim_args)  # fmt: skip
+        "run",
+        "avoidance",
+        "--listen",
+        f"udpin:{LOCALHOST}:{gcs_port}",
+        "--controlled",
+        "1",
+        "--intruder",
+        "2",
+        "--uplink-ms",
+        "100",
+        "--downlink-ms",
+        "100",
+        "--log-dir",
+        str(log_dir),
+        "--timeout-s",
+        "55",
+        "--infeasible-hold-s",
+        "3",
+        "--json",
+    )
+    sim = start_sim(
+        "--vehicles",
+        "controlled,intruder",
+        "--sysid",
+        "1",
+        "--port",
+        "0",
+        "--gcs",
+        f"{LOCALHOST}:{gcs_port}",
+        "--truth",
+        str(truth),
+        "--uplink-ms",
+        "100",
+        "--downlink-ms",
+        "100",
+        "--jitter-ms",
+        "20",
+        "--param",
+        "SIM_INTR_DELAY_S=8",
+        *sim_args,
+    )
     return run, sim, log_dir / "steps.jsonl", truth
 
 
 def _assert_clean_and_safe(summary: dict[str, Any], steps: Path, truth: Path) -> dict[str, Any]:
     """No collision (truth), 100 % containment, a mission end with a reason."""
-    assert summary["status"] in ("goal_reached", "infeasible_hold", "vehicle_lost",
-                                 "vehicle_failsafe"), summary
+    assert summary["status"] in (
+        "goal_reached",
+        "infeasible_hold",
+        "vehicle_lost",
+        "vehicle_failsafe",
+    ), summary
     assert summary["reason"], summary
     metrics = evaluate(steps, [truth], 100)
     assert metrics["steps_evaluated"] > 50, metrics
@@ -286,15 +347,18 @@ def _assert_clean_and_safe(summary: dict[str, Any], steps: Path, truth: Path) ->
 @pytest.mark.integration
 @pytest.mark.slow
 def test_mission_with_30_pct_loss_both_ways_jitter_reorder_and_dups_is_safe(
-    tmp_path: Path, udp_port: Callable[[], int], start_sim: Callable[..., SimProcess],
+    tmp_path: Path,
+    udp_port: Callable[[], int],
+    start_sim: Callable[..., SimProcess],
     delaygcs: Callable[..., _Proc],
 ) -> None:
     # The simulator's default failsafes (GCS heartbeat lost 3 s -> HOLD) and 1 Hz
     # heartbeats both ways: at 30 % loss 3 lost in a row (p = 0.027 per beat) may put
     # the vehicle in its failsafe HOLD once in a mission; the GCS resumes from it, and its
     # 10 s stale limit needs 10 lost heartbeats in a row (p = 6e-6) to give up.
-    run, sim, steps, truth = _fly(tmp_path, udp_port, start_sim, delaygcs,
-                                  "--reorder", "--dup-pct", "10")
+    run, sim, steps, truth = _fly(
+        tmp_path, udp_port, start_sim, delaygcs, "--reorder", "--dup-pct", "10"
+    )
     _wait_steps(steps, 3, 40)  # the mission runs: from now on 30 % loss each way
     for name in ("SIM_LOSS_DN", "SIM_LOSS_UP"):
         _param_set_all(sim.ports, name, 30.0)
@@ -311,9 +375,19 @@ def test_mission_with_30_pct_loss_both_ways_jitter_reorder_and_dups_is_safe(
         assert v["downlink"]["duplicated"] > 0.05 * v["downlink"]["pushed"], v
     lines = list(read_jsonl(steps))
     ages = np.array([ln["intruders"][0]["age_s"] for ln in lines if ln["intruders"]])
-    print(json.dumps({"summary": summary, "metrics": metrics, "sim": stats,
-                      "age_p50": float(np.median(ages)), "age_max": float(ages.max()),
-                      "hold_steps": summary["hold_steps"], "resumes": summary["resumes"]}))
+    print(
+        json.dumps(
+            {
+                "summary": summary,
+                "metrics": metrics,
+                "sim": stats,
+                "age_p50": float(np.median(ages)),
+                "age_max": float(ages.max()),
+                "hold_steps": summary["hold_steps"],
+                "resumes": summary["resumes"],
+            }
+        )
+    )
 
 
 def _cut_phases(lines: list[dict[str, Any]], t_cut: float) -> dict[str, Any]:
@@ -321,17 +395,24 @@ def _cut_phases(lines: list[dict[str, Any]], t_cut: float) -> dict[str, Any]:
     after = [ln for ln in lines if ln["t_unix"] > t_cut]
     gap = [ln for ln in after if ln["link"]["gap"]]
     assert gap, "no link gap seen"
-    t_back = next(ln["t_unix"] for ln in after if ln["t_unix"] > gap[0]["t_unix"]
-                  and not ln["link"]["gap"])
+    t_back = next(
+        ln["t_unix"] for ln in after if ln["t_unix"] > gap[0]["t_unix"] and not ln["link"]["gap"]
+    )
     resumed = [ln for ln in after if ln["t_unix"] >= t_back and ln["command"]["source"] == "mpc"]
-    return {"gap": gap, "t_gap0": gap[0]["t_unix"], "t_back": t_back,
-            "t_resumed": resumed[0]["t_unix"] if resumed else None}
+    return {
+        "gap": gap,
+        "t_gap0": gap[0]["t_unix"],
+        "t_back": t_back,
+        "t_resumed": resumed[0]["t_unix"] if resumed else None,
+    }
 
 
 @pytest.mark.integration
 @pytest.mark.slow
 def test_mission_with_a_5_s_cut_of_both_links_holds_then_resumes_to_the_goal(
-    tmp_path: Path, udp_port: Callable[[], int], start_sim: Callable[..., SimProcess],
+    tmp_path: Path,
+    udp_port: Callable[[], int],
+    start_sim: Callable[..., SimProcess],
     delaygcs: Callable[..., _Proc],
 ) -> None:
     # the simulator's defaults: setpoint timeout 1 s -> HOLD, GCS heartbeat lost 3 s -> HOLD,
@@ -375,23 +456,42 @@ def test_mission_with_a_5_s_cut_of_both_links_holds_then_resumes_to_the_goal(
     moving = (t_own > ph["t_resumed"] + 1.0) & (t_own < ph["t_resumed"] + 3.0)
     assert float(speed[moving].max()) > 0.5
     assert own[-1]["pos_ned_m"][2] < -thesis.ALTITUDE_M + 1.0  # left holding in the air
-    print(json.dumps({"summary": summary, "metrics": metrics, "cut_stats": stats,
-                      "t_gap_from_cut_s": ph["t_gap0"] - t_cut,
-                      "t_back_from_cut_s": ph["t_back"] - t_cut,
-                      "resume_after_link_back_s": ph["t_resumed"] - ph["t_back"],
-                      "ages": ages.tolist()[::5], "trace_m2": size.tolist()[::5],
-                      "hold_speed_max": float(speed[held].max())}))
+    print(
+        json.dumps(
+            {
+                "summary": summary,
+                "metrics": metrics,
+                "cut_stats": stats,
+                "t_gap_from_cut_s": ph["t_gap0"] - t_cut,
+                "t_back_from_cut_s": ph["t_back"] - t_cut,
+                "resume_after_link_back_s": ph["t_resumed"] - ph["t_back"],
+                "ages": ages.tolist()[::5],
+                "trace_m2": size.tolist()[::5],
+                "hold_speed_max": float(speed[held].max()),
+            }
+        )
+    )
 
 
 @pytest.mark.integration
 @pytest.mark.slow
 def test_cut_longer_than_the_vehicle_failsafe_ends_the_mission_without_overriding_it(
-    tmp_path: Path, udp_port: Callable[[], int], start_sim: Callable[..., SimProcess],
+    tmp_path: Path,
+    udp_port: Callable[[], int],
+    start_sim: Callable[..., SimProcess],
     delaygcs: Callable[..., _Proc],
 ) -> None:
     # GCS failsafe at 1.5 s, LAND 1 s later: the vehicle is landing when the 5 s cut ends
-    run, sim, steps, truth = _fly(tmp_path, udp_port, start_sim, delaygcs,
-                                  "--param", "FS_GCS_TIMEOUT=1.5", "--param", "FS_GCS_LAND_S=1")
+    run, sim, steps, truth = _fly(
+        tmp_path,
+        udp_port,
+        start_sim,
+        delaygcs,
+        "--param",
+        "FS_GCS_TIMEOUT=1.5",
+        "--param",
+        "FS_GCS_LAND_S=1",
+    )
     _wait_steps(steps, 60, 45)
     t_cut = time.time()
     _param_set_all(sim.ports, "SIM_CUT_S", 5.0, ack=False)
@@ -413,6 +513,14 @@ def test_cut_longer_than_the_vehicle_failsafe_ends_the_mission_without_overridin
     z_end = own[-1]["pos_ned_m"][2]
     z_cut_end = next(r["pos_ned_m"][2] for r in own if r["t_unix"] > t_cut + 5.0)
     assert z_end > z_cut_end + 1.0, (z_cut_end, z_end)  # lower (NED z grows downwards)
-    print(json.dumps({"summary": summary, "metrics": metrics,
-                      "t_back_from_cut_s": ph["t_back"] - t_cut, "z_cut_end": z_cut_end,
-                      "z_end": z_end}))
+    print(
+        json.dumps(
+            {
+                "summary": summary,
+                "metrics": metrics,
+                "t_back_from_cut_s": ph["t_back"] - t_cut,
+                "z_cut_end": z_cut_end,
+                "z_end": z_end,
+            }
+        )
+    )

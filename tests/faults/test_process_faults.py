@@ -59,24 +59,42 @@ def test_sigkill_mid_mission_vehicle_holds_then_lands_and_restart_is_clean(
     data_dir = tmp_path / "data"
     udp, http = free_udp_port(), free_tcp_port()
     sim = _start_delaygcs(
-        ["sim", "--bind", "127.0.0.1", "--vehicles", "controlled,intruder",
-         "--gcs", f"127.0.0.1:{udp}", "--port", "0", "--truth", str(truth),
-         "--param", f"FS_GCS_LAND_S={LAND_AFTER_S:g}", "--param", "SIM_INTR_DELAY_S=30"],
-        "sim: ready", 30.0,
-    )  # fmt: skip
+        [
+            "sim",
+            "--bind",
+            "127.0.0.1",
+            "--vehicles",
+            "controlled,intruder",
+            "--gcs",
+            f"127.0.0.1:{udp}",
+            "--port",
+            "0",
+            "--truth",
+            str(truth),
+            "--param",
+            f"FS_GCS_LAND_S={LAND_AFTER_S:g}",
+            "--param",
+            "SIM_INTR_DELAY_S=30",
+        ],
+        "sim: ready",
+        30.0,
+    )
     st = Stack(udp, http, data_dir, sim, sim, [sim])
     try:
         st.start_serve()
         with st.client() as c:
             wait_until(lambda: _heard(c), 15, "both vehicles on /vehicles")
-            r = c.post("/missions", json={"kind": "avoidance", "controlled_sysid": 1,
-                                          "intruder_sysids": [2]})  # fmt: skip
+            r = c.post(
+                "/missions",
+                json={"kind": "avoidance", "controlled_sysid": 1, "intruder_sysids": [2]},
+            )
             assert r.status_code == 201, r.text
             mid = r.json()["id"]
             wait_until(lambda: _status(c, mid)["metrics"]["step"] >= 30, 45, "30 steps")
         st.serve.proc.send_signal(signal.SIGKILL)
         st.serve.proc.wait(10)
         t_kill = time.time()
+
         # no GCS at all now: watch the vehicle in the truth log until it is down (and,
         # 2 s on the ground later, disarmed)
         def landed() -> bool:
@@ -126,19 +144,32 @@ def test_sigkill_mid_mission_vehicle_holds_then_lands_and_restart_is_clean(
             wait_until(lambda: _heard(c), 15, "both vehicles heard again")
             # posted at once: the runner sends a heartbeat before arming, so the vehicle's
             # GCS-loss failsafe (still dating from the killed process) does not hold it
-            r = c.post("/missions", json={"kind": "avoidance", "controlled_sysid": 1,
-                                          "intruder_sysids": [2]})  # fmt: skip
+            r = c.post(
+                "/missions",
+                json={"kind": "avoidance", "controlled_sysid": 1, "intruder_sysids": [2]},
+            )
             assert r.status_code == 201, r.text
             new_id = r.json()["id"]
             assert new_id != mid
             final = wait_until(
-                lambda: (s := _status(c, new_id))["status"] != "pending" and s, 40,
-                "the new mission to leave pending")
+                lambda: (s := _status(c, new_id))["status"] != "pending" and s,
+                40,
+                "the new mission to leave pending",
+            )
             assert final["status"] == "running", final
             assert c.post(f"/missions/{new_id}/stop").status_code == 200
-        print(json.dumps({"hold_drift_m": drift_m, "hold_alt_m": alt_hold_m,
-                          "touchdown_after_kill_s": t_low - t_kill, "steps_logged": len(recs),
-                          "tlog_messages": n_msgs, "tlog_last_before_kill_s": t_kill - last_ts}))
+        print(
+            json.dumps(
+                {
+                    "hold_drift_m": drift_m,
+                    "hold_alt_m": alt_hold_m,
+                    "touchdown_after_kill_s": t_low - t_kill,
+                    "steps_logged": len(recs),
+                    "tlog_messages": n_msgs,
+                    "tlog_last_before_kill_s": t_kill - last_ts,
+                }
+            )
+        )
     finally:
         for proc in reversed(st.procs):
             proc.stop()

@@ -114,8 +114,13 @@ def test_signed_endpoint_handles_only_intact_signed_frames() -> None:
     """Mutated, unsigned and replayed frames into a signing vehicle: only intact ones act."""
     key = signing.key_from_passphrase("fuzz-key")
     ep = _endpoint()
-    ep = VehicleEndpoint(config=ep.config, autopilot=ep.autopilot, params=ep.params,
-                         rng=np.random.default_rng(1), signing_key=key)
+    ep = VehicleEndpoint(
+        config=ep.config,
+        autopilot=ep.autopilot,
+        params=ep.params,
+        rng=np.random.default_rng(1),
+        signing_key=key,
+    )
     rng = np.random.default_rng(20261214)
     keyed = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
     signing.configure_outgoing(keyed, key, now_unix_s=T_UNIX)
@@ -123,7 +128,8 @@ def test_signed_endpoint_handles_only_intact_signed_frames() -> None:
     msgs = [
         ENC.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0),
         ENC.set_position_target_local_ned_encode(
-            0, 1, 1, 1, 0b110111111000, 1.0, 2.0, -5.0, 0, 0, 0, 0, 0, 0, 0, 0),
+            0, 1, 1, 1, 0b110111111000, 1.0, 2.0, -5.0, 0, 0, 0, 0, 0, 0, 0, 0
+        ),
         ENC.heartbeat_encode(6, 8, 0, 0, 0, 3),
         ENC.timesync_encode(0, 1),
     ]

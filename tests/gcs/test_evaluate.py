@@ -24,10 +24,24 @@ def _truth(n: int, gap_m: float, rng: np.random.Generator) -> list[dict[str, Any
     for i in range(n):
         t = T0 + 0.02 * i + rng.uniform(0, 1e-4)
         p_i = [2.0 * (t - T0), 0.0, -10.0]
-        out.append({"t_unix": t, "t_sim": t - T0, "sysid": INTR, "pos_ned_m": p_i,
-                    "vel_ned_m_s": [2.0, 0.0, 0.0]})
-        out.append({"t_unix": t, "t_sim": t - T0, "sysid": OWN,
-                    "pos_ned_m": [p_i[0], gap_m, -10.0], "vel_ned_m_s": [2.0, 0.0, 0.0]})
+        out.append(
+            {
+                "t_unix": t,
+                "t_sim": t - T0,
+                "sysid": INTR,
+                "pos_ned_m": p_i,
+                "vel_ned_m_s": [2.0, 0.0, 0.0],
+            }
+        )
+        out.append(
+            {
+                "t_unix": t,
+                "t_sim": t - T0,
+                "sysid": OWN,
+                "pos_ned_m": [p_i[0], gap_m, -10.0],
+                "vel_ned_m_s": [2.0, 0.0, 0.0],
+            }
+        )
     return out
 
 
@@ -40,17 +54,32 @@ def _steps(n: int, *, center_offset_m: float, radius_m: float, gap_m: float) -> 
         for j in range(1, 4):
             tj = t + j * DT
             c = [2.0 * (tj - T0) + center_offset_m, 0.0, -10.0]
-            sets.append({"sysid": INTR, "t_unix": tj, "center_ned_m": c,
-                         "shape_m2": (radius_m**2 * np.eye(3)).tolist()})
-        recs.append({
-            "t_unix": t, "step": 50 + k,
-            "own": {"sysid": OWN, "pos_ned_m": [2.0 * (t - 0.2 - T0), gap_m, -10.0],
-                    "t_unix": t - 0.2, "meas_step_t_unix": t - 0.2},
-            "predicted_sets": sets,
-            "own_predicted": {"t_unix": t + 0.2,
-                              "pos_ned_m": [2.0 * (t + 0.2 - T0) + 0.1, gap_m, -10.0]},
-            "delays": {"downlink_ms": 205.0 + (k % 3)},
-        })  # fmt: skip
+            sets.append(
+                {
+                    "sysid": INTR,
+                    "t_unix": tj,
+                    "center_ned_m": c,
+                    "shape_m2": (radius_m**2 * np.eye(3)).tolist(),
+                }
+            )
+        recs.append(
+            {
+                "t_unix": t,
+                "step": 50 + k,
+                "own": {
+                    "sysid": OWN,
+                    "pos_ned_m": [2.0 * (t - 0.2 - T0), gap_m, -10.0],
+                    "t_unix": t - 0.2,
+                    "meas_step_t_unix": t - 0.2,
+                },
+                "predicted_sets": sets,
+                "own_predicted": {
+                    "t_unix": t + 0.2,
+                    "pos_ned_m": [2.0 * (t + 0.2 - T0) + 0.1, gap_m, -10.0],
+                },
+                "delays": {"downlink_ms": 205.0 + (k % 3)},
+            }
+        )
     return recs
 
 
@@ -63,8 +92,9 @@ def test_containment_rate_of_balls_around_the_truth(
 ) -> None:
     rng = np.random.default_rng(5)
     truth = TruthTable(_truth(300, 3.0, rng))
-    res = evaluate(_steps(20, center_offset_m=offset_m, radius_m=radius_m, gap_m=3.0), truth,
-                   downlink_ms=200.0)
+    res = evaluate(
+        _steps(20, center_offset_m=offset_m, radius_m=radius_m, gap_m=3.0), truth, downlink_ms=200.0
+    )
     assert res["containment_rate"] == pytest.approx(expected_rate)
     assert res["sets_evaluated"] == 60
     assert res["steps_evaluated"] == 20
@@ -87,10 +117,12 @@ def test_sets_outside_the_truth_span_are_not_evaluated_and_collisions_are_flagge
 
 
 def test_truth_interpolates_linearly_and_is_nan_outside() -> None:
-    tt = TruthTable([
-        {"t_unix": 10.0, "sysid": 3, "pos_ned_m": [0.0, 0.0, 0.0]},
-        {"t_unix": 12.0, "sysid": 3, "pos_ned_m": [2.0, -4.0, 1.0]},
-    ])  # fmt: skip
+    tt = TruthTable(
+        [
+            {"t_unix": 10.0, "sysid": 3, "pos_ned_m": [0.0, 0.0, 0.0]},
+            {"t_unix": 12.0, "sysid": 3, "pos_ned_m": [2.0, -4.0, 1.0]},
+        ]
+    )
     np.testing.assert_allclose(tt.position(3, 11.0), [1.0, -2.0, 0.5])
     assert np.all(np.isnan(tt.position(3, 12.5)))
     assert np.all(np.isnan(tt.position(9, 11.0)))
@@ -104,11 +136,17 @@ def test_cli_json_joins_real_files(tmp_path: Path, capsys: pytest.CaptureFixture
             w.write(rec)
     truth.write_text("".join(json.dumps(r) + "\n" for r in _truth(200, 2.0, rng)) + '{"torn')
     assert len(list(read_jsonl(log))) == 10
-    code = cli.main(["evaluate", "--log", str(log), "--truth", str(truth),
-                     "--downlink-ms", "200", "--json"])  # fmt: skip
+    code = cli.main(
+        ["evaluate", "--log", str(log), "--truth", str(truth), "--downlink-ms", "200", "--json"]
+    )
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert code == 0
-    for key in ("containment_rate", "steps_evaluated", "min_separation_m", "collision",
-                "downlink_delay_error_ms"):
+    for key in (
+        "containment_rate",
+        "steps_evaluated",
+        "min_separation_m",
+        "collision",
+        "downlink_delay_error_ms",
+    ):
         assert key in out
     assert out["containment_rate"] == 1.0 and out["steps_evaluated"] == 10

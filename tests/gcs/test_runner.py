@@ -30,8 +30,15 @@ from tests.conftest import LOCALHOST, REPO_ROOT, SimProcess
 
 @pytest.mark.parametrize(
     ("k", "age_s", "expected"),
-    [(10, 0.0, 10), (10, -0.01, 10), (10, 0.1, 9), (10, 0.1000001, 9), (10, 0.15, 8),
-     (10, 0.2, 8), (10, 0.21, 7)],
+    [
+        (10, 0.0, 10),
+        (10, -0.01, 10),
+        (10, 0.1, 9),
+        (10, 0.1000001, 9),
+        (10, 0.15, 8),
+        (10, 0.2, 8),
+        (10, 0.21, 7),
+    ],
 )
 def test_measurement_step_is_k_minus_ceil_age(k: int, age_s: float, expected: int) -> None:
     assert measurement_step(k, age_s, 0.1) == expected
@@ -49,8 +56,14 @@ def test_delay_steps_is_ceil_of_the_larger(
 
 @pytest.mark.parametrize(
     ("bound_ms", "measured_s", "slack_s", "expected"),
-    [(100.0, 0.118, 0.02, 1), (100.0, 0.121, 0.02, 2), (200.0, 0.218, 0.02, 2),
-     (200.0, 0.25, 0.02, 3), (100.0, 0.01, 0.02, 1), (300.0, None, 0.02, 3)],
+    [
+        (100.0, 0.118, 0.02, 1),
+        (100.0, 0.121, 0.02, 2),
+        (200.0, 0.218, 0.02, 2),
+        (200.0, 0.25, 0.02, 3),
+        (100.0, 0.01, 0.02, 1),
+        (300.0, None, 0.02, 3),
+    ],
 )
 def test_delay_steps_discounts_the_measurement_bias(
     bound_ms: float, measured_s: float | None, slack_s: float, expected: int
@@ -64,9 +77,13 @@ class _Proc:
     def __init__(self, args: list[str]) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "gcs.cli", *args], cwd=REPO_ROOT, env=env,
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )  # fmt: skip
+            [sys.executable, "-m", "gcs.cli", *args],
+            cwd=REPO_ROOT,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         self.lines: list[str] = []
         self._seen = threading.Condition()
         self._thread = threading.Thread(target=self._read, daemon=True)
@@ -127,16 +144,45 @@ def test_avoidance_end_to_end_reaches_goal_safely_with_full_containment(
     truth = tmp_path / "truth.jsonl"
     log_dir = tmp_path / "log"
     run = delaygcs(
-        "run", "avoidance", "--listen", f"udpin:{LOCALHOST}:{gcs_port}", "--controlled", "1",
-        "--intruder", "2", "--uplink-ms", "100", "--downlink-ms", "200",
-        "--log-dir", str(log_dir), "--timeout-s", "85",
-    )  # fmt: skip
+        "run",
+        "avoidance",
+        "--listen",
+        f"udpin:{LOCALHOST}:{gcs_port}",
+        "--controlled",
+        "1",
+        "--intruder",
+        "2",
+        "--uplink-ms",
+        "100",
+        "--downlink-ms",
+        "200",
+        "--log-dir",
+        str(log_dir),
+        "--timeout-s",
+        "85",
+    )
     # one simulator process: the intruder hovers at its start for the ~8 s the controlled
     # vehicle needs to arm and climb, then flies its Table 3.1 path
-    start_sim("--vehicles", "controlled,intruder", "--sysid", "1", "--port", "0",
-              "--gcs", f"{LOCALHOST}:{gcs_port}", "--truth", str(truth),
-              "--uplink-ms", "100", "--downlink-ms", "200", "--jitter-ms", "20",
-              "--param", "SIM_INTR_DELAY_S=8")  # fmt: skip
+    start_sim(
+        "--vehicles",
+        "controlled,intruder",
+        "--sysid",
+        "1",
+        "--port",
+        "0",
+        "--gcs",
+        f"{LOCALHOST}:{gcs_port}",
+        "--truth",
+        str(truth),
+        "--uplink-ms",
+        "100",
+        "--downlink-ms",
+        "200",
+        "--jitter-ms",
+        "20",
+        "--param",
+        "SIM_INTR_DELAY_S=8",
+    )
     run.proc.wait(timeout=85)
     run.stop()  # joins the reader
     assert run.proc.returncode == 0, "\n".join(run.lines)
@@ -146,18 +192,45 @@ def test_avoidance_end_to_end_reaches_goal_safely_with_full_containment(
     while (msg := tlog.recv_match()) is not None:
         senders.add((msg.get_srcSystem(), msg.get_type()))
     tlog.close()
-    assert {(255, "SET_POSITION_TARGET_LOCAL_NED"), (255, "HEARTBEAT"),
-            (1, "LOCAL_POSITION_NED"), (2, "LOCAL_POSITION_NED")} <= senders
+    assert {
+        (255, "SET_POSITION_TARGET_LOCAL_NED"),
+        (255, "HEARTBEAT"),
+        (1, "LOCAL_POSITION_NED"),
+        (2, "LOCAL_POSITION_NED"),
+    } <= senders
     first = next(read_jsonl(log_dir / "steps.jsonl"))
-    assert {"t_unix", "step", "own", "intruders", "predicted_sets", "halfspaces", "command",
-            "solver"} <= set(first)
+    assert {
+        "t_unix",
+        "step",
+        "own",
+        "intruders",
+        "predicted_sets",
+        "halfspaces",
+        "command",
+        "solver",
+    } <= set(first)
     assert {"sysid", "t_unix", "center_ned_m", "shape_m2"} <= set(first["predicted_sets"][0])
 
     ev = subprocess.run(
-        [sys.executable, "-m", "gcs.cli", "evaluate", "--log", str(log_dir / "steps.jsonl"),
-         "--truth", str(truth), "--downlink-ms", "200", "--json"],
-        cwd=REPO_ROOT, capture_output=True, text=True, timeout=60, check=False,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "gcs.cli",
+            "evaluate",
+            "--log",
+            str(log_dir / "steps.jsonl"),
+            "--truth",
+            str(truth),
+            "--downlink-ms",
+            "200",
+            "--json",
+        ],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert ev.returncode == 0, ev.stdout + ev.stderr
     metrics = json.loads(ev.stdout.strip().splitlines()[-1])
     assert metrics["steps_evaluated"] > 100
@@ -171,8 +244,15 @@ def test_avoidance_end_to_end_reaches_goal_safely_with_full_containment(
 def test_run_json_without_vehicles_reports_setup_failed(
     udp_port: Callable[[], int], delaygcs: Callable[..., _Proc]
 ) -> None:
-    run = delaygcs("run", "avoidance", "--listen", f"udpin:{LOCALHOST}:{udp_port()}",
-                   "--timeout-s", "1.5", "--json")  # fmt: skip
+    run = delaygcs(
+        "run",
+        "avoidance",
+        "--listen",
+        f"udpin:{LOCALHOST}:{udp_port()}",
+        "--timeout-s",
+        "1.5",
+        "--json",
+    )
     run.proc.wait(timeout=30)
     run.stop()
     assert run.proc.returncode == 1

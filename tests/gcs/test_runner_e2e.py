@@ -41,10 +41,24 @@ def evaluate(steps: Path, truths: list[Path], downlink_ms: float) -> dict[str, A
     """``delaygcs evaluate --json`` on a step log and truth logs."""
     truth_args = [a for t in truths for a in ("--truth", str(t))]
     ev = subprocess.run(
-        [sys.executable, "-m", "gcs.cli", "evaluate", "--log", str(steps), *truth_args,
-         "--downlink-ms", str(downlink_ms), "--json"],
-        cwd=REPO_ROOT, capture_output=True, text=True, timeout=60, check=False,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "gcs.cli",
+            "evaluate",
+            "--log",
+            str(steps),
+            *truth_args,
+            "--downlink-ms",
+            str(downlink_ms),
+            "--json",
+        ],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert ev.returncode == 0, ev.stdout + ev.stderr
     result: dict[str, Any] = json.loads(ev.stdout.strip().splitlines()[-1])
     return result
@@ -87,7 +101,7 @@ def following_from_intruder_start(truths: list[Path], window_s: float) -> dict[s
     return {
         "t_start": t_start,
         "own_speed_m_s": float(np.mean(np.linalg.norm(v[1][own, :2], axis=1))),
-        "gap_m": float(np.mean(gaps[len(gaps) // 2:])),
+        "gap_m": float(np.mean(gaps[len(gaps) // 2 :])),
         "speed_from_common_start_m_s": (path_m - float(gaps[-1])) / window_s,
     }
 
@@ -112,18 +126,48 @@ def test_tracking_two_delays_safe_slower_with_more_delay_and_delays_measured(
         truth = tmp_path / f"truth_{steps}.jsonl"
         log_dir = tmp_path / f"log_{steps}"
         run = delaygcs(
-            "run", "tracking", "--listen", f"udpin:{LOCALHOST}:{gcs_port}", "--controlled", "1",
-            "--intruder", "2", "--uplink-ms", str(ms), "--downlink-ms", str(ms),
-            "--duration-s", "19", "--timeout-s", "60", "--log-dir", str(log_dir), "--json",
-        )  # fmt: skip
+            "run",
+            "tracking",
+            "--listen",
+            f"udpin:{LOCALHOST}:{gcs_port}",
+            "--controlled",
+            "1",
+            "--intruder",
+            "2",
+            "--uplink-ms",
+            str(ms),
+            "--downlink-ms",
+            str(ms),
+            "--duration-s",
+            "19",
+            "--timeout-s",
+            "60",
+            "--log-dir",
+            str(log_dir),
+            "--json",
+        )
         # one process; the intruder hovers until sim time 16 s, so the follower (airborne
         # after ~8-10 s) first settles at its equilibrium gap behind it in both runs
         sim = start_sim(
-            "--vehicles", "controlled,intruder", "--sysid", "1", "--port", "0",
-            "--gcs", f"{LOCALHOST}:{gcs_port}", "--truth", str(truth),
-            "--uplink-ms", str(ms), "--downlink-ms", str(ms),
-            "--param", "SIM_INTR_PATH=1", "--param", "SIM_INTR_DELAY_S=16",
-        )  # fmt: skip
+            "--vehicles",
+            "controlled,intruder",
+            "--sysid",
+            "1",
+            "--port",
+            "0",
+            "--gcs",
+            f"{LOCALHOST}:{gcs_port}",
+            "--truth",
+            str(truth),
+            "--uplink-ms",
+            str(ms),
+            "--downlink-ms",
+            str(ms),
+            "--param",
+            "SIM_INTR_PATH=1",
+            "--param",
+            "SIM_INTR_DELAY_S=16",
+        )
         summary = summary_of(run, 75)
         sim.stop()
         assert summary["status"] == "completed", summary
@@ -145,8 +189,9 @@ def test_tracking_two_delays_safe_slower_with_more_delay_and_delays_measured(
     # both match the intruder's 2 m/s, so over a fixed horizon from a common start (the
     # thesis' set-up, §3.3.2) the follower with the larger delay has the lower mean speed.
     assert follow[2]["gap_m"] > follow[1]["gap_m"] + 0.2, follow
-    assert (follow[2]["speed_from_common_start_m_s"]
-            < follow[1]["speed_from_common_start_m_s"]), follow  # fmt: skip
+    assert follow[2]["speed_from_common_start_m_s"] < follow[1]["speed_from_common_start_m_s"], (
+        follow
+    )
 
 
 def test_ardupilot_avoidance_through_the_proxy_is_safe_and_logged(
@@ -160,18 +205,65 @@ def test_ardupilot_avoidance_through_the_proxy_is_safe_and_logged(
     truth_c, truth_i = tmp_path / "truth_c.jsonl", tmp_path / "truth_i.jsonl"
     log_dir = tmp_path / "log"
     run = delaygcs(
-        "run", "avoidance", "--listen", f"udpin:{LOCALHOST}:{gcs_port}", "--controlled", "1",
-        "--intruder", "2", "--uplink-ms", "100", "--downlink-ms", "200",
-        "--log-dir", str(log_dir), "--timeout-s", "85", "--json",
-    )  # fmt: skip
-    start_proxy("--listen", f"{LOCALHOST}:{proxy_port}", "--gcs", f"{LOCALHOST}:{gcs_port}",
-                "--uplink-ms", "100", "--downlink-ms", "200")  # fmt: skip
+        "run",
+        "avoidance",
+        "--listen",
+        f"udpin:{LOCALHOST}:{gcs_port}",
+        "--controlled",
+        "1",
+        "--intruder",
+        "2",
+        "--uplink-ms",
+        "100",
+        "--downlink-ms",
+        "200",
+        "--log-dir",
+        str(log_dir),
+        "--timeout-s",
+        "85",
+        "--json",
+    )
+    start_proxy(
+        "--listen",
+        f"{LOCALHOST}:{proxy_port}",
+        "--gcs",
+        f"{LOCALHOST}:{gcs_port}",
+        "--uplink-ms",
+        "100",
+        "--downlink-ms",
+        "200",
+    )
     # the controlled ArduPilot-style vehicle has no latency of its own: only the proxy's
-    start_sim("--autopilot", "ardupilot", "--sysid", "1", "--port", "0",
-              "--gcs", f"{LOCALHOST}:{proxy_port}", "--truth", str(truth_c))  # fmt: skip
-    start_sim("--role", "intruder", "--sysid", "2", "--port", "0", "--gcs",
-              f"{LOCALHOST}:{gcs_port}", "--truth", str(truth_i), "--uplink-ms", "100",
-              "--downlink-ms", "200", "--param", "SIM_INTR_DELAY_S=9")  # fmt: skip
+    start_sim(
+        "--autopilot",
+        "ardupilot",
+        "--sysid",
+        "1",
+        "--port",
+        "0",
+        "--gcs",
+        f"{LOCALHOST}:{proxy_port}",
+        "--truth",
+        str(truth_c),
+    )
+    start_sim(
+        "--role",
+        "intruder",
+        "--sysid",
+        "2",
+        "--port",
+        "0",
+        "--gcs",
+        f"{LOCALHOST}:{gcs_port}",
+        "--truth",
+        str(truth_i),
+        "--uplink-ms",
+        "100",
+        "--downlink-ms",
+        "200",
+        "--param",
+        "SIM_INTR_DELAY_S=9",
+    )
     summary = summary_of(run, 95)
     assert summary["status"] == "goal_reached", summary
     metrics = evaluate(log_dir / "steps.jsonl", [truth_c, truth_i], 200)
@@ -180,9 +272,18 @@ def test_ardupilot_avoidance_through_the_proxy_is_safe_and_logged(
     # acceptance 6: pymavlink's mavlogdump reads the tlog; both directions are in it
     dump = subprocess.run(
         [sys.executable, str(MAVLOGDUMP), "--show-source", str(log_dir / "mission.tlog")],
-        capture_output=True, text=True, timeout=120, check=False,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert dump.returncode == 0, dump.stderr[-2000:]
     senders = {(int(m.group(2)), m.group(1)) for m in _DUMP_LINE.finditer(dump.stdout)}
-    assert {(255, "SET_POSITION_TARGET_LOCAL_NED"), (255, "HEARTBEAT"), (255, "COMMAND_LONG"),
-            (1, "LOCAL_POSITION_NED"), (1, "COMMAND_ACK"), (2, "LOCAL_POSITION_NED")} <= senders
+    assert {
+        (255, "SET_POSITION_TARGET_LOCAL_NED"),
+        (255, "HEARTBEAT"),
+        (255, "COMMAND_LONG"),
+        (1, "LOCAL_POSITION_NED"),
+        (1, "COMMAND_ACK"),
+        (2, "LOCAL_POSITION_NED"),
+    } <= senders

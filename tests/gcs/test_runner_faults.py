@@ -50,14 +50,50 @@ def test_silent_intruder_sets_grow_with_age_and_mission_holds(
     truth_c, truth_i = tmp_path / "truth_c.jsonl", tmp_path / "truth_i.jsonl"
     log_dir = tmp_path / "log"
     run = delaygcs(
-        "run", "avoidance", "--listen", f"udpin:{LOCALHOST}:{gcs_port}", "--controlled", "1",
-        "--intruder", "2", "--uplink-ms", "100", "--downlink-ms", "100", "--log-dir",
-        str(log_dir), "--timeout-s", "60", "--infeasible-hold-s", "2", "--json",
-    )  # fmt: skip
-    ctrl = start_sim("--sysid", "1", "--port", "0", "--gcs", f"{LOCALHOST}:{gcs_port}",
-                     "--truth", str(truth_c), *delays)  # fmt: skip
-    intruder = start_sim("--role", "intruder", "--sysid", "2", "--port", "0", "--gcs",
-                         f"{LOCALHOST}:{gcs_port}", "--truth", str(truth_i), *delays)
+        "run",
+        "avoidance",
+        "--listen",
+        f"udpin:{LOCALHOST}:{gcs_port}",
+        "--controlled",
+        "1",
+        "--intruder",
+        "2",
+        "--uplink-ms",
+        "100",
+        "--downlink-ms",
+        "100",
+        "--log-dir",
+        str(log_dir),
+        "--timeout-s",
+        "60",
+        "--infeasible-hold-s",
+        "2",
+        "--json",
+    )
+    ctrl = start_sim(
+        "--sysid",
+        "1",
+        "--port",
+        "0",
+        "--gcs",
+        f"{LOCALHOST}:{gcs_port}",
+        "--truth",
+        str(truth_c),
+        *delays,
+    )
+    intruder = start_sim(
+        "--role",
+        "intruder",
+        "--sysid",
+        "2",
+        "--port",
+        "0",
+        "--gcs",
+        f"{LOCALHOST}:{gcs_port}",
+        "--truth",
+        str(truth_i),
+        *delays,
+    )
     steps_log = log_dir / "steps.jsonl"
     _wait_steps(steps_log, 30, 45)
     intruder.proc.kill()  # silent at once: no goodbye, no more telemetry
@@ -101,12 +137,19 @@ def test_silent_intruder_sets_grow_with_age_and_mission_holds(
 
 # --- the stale limit and the vehicle's mode after a link loss (issue 8), sans sockets ---
 
+
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("stale_limit_s", 0.5), ("stale_limit_s", float("nan")), ("stale_limit_s", float("inf")),
-     ("stale_limit_s", -3.0), ("link_gap_s", 0.0), ("link_gap_s", float("nan")),
-     ("max_resumes", -1)],
-)  # fmt: skip
+    [
+        ("stale_limit_s", 0.5),
+        ("stale_limit_s", float("nan")),
+        ("stale_limit_s", float("inf")),
+        ("stale_limit_s", -3.0),
+        ("link_gap_s", 0.0),
+        ("link_gap_s", float("nan")),
+        ("max_resumes", -1),
+    ],
+)
 def test_runner_config_rejects_bad_link_fault_settings(field: str, value: float) -> None:
     with pytest.raises(ValueError, match=field):
         RunnerConfig(**{field: value})  # type: ignore[arg-type]
@@ -126,7 +169,8 @@ def _heartbeat_bytes(autopilot: int, mode: str, *, armed: bool = True, seq: int 
     mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
     mav.seq = seq
     msg = mavlink2.MAVLink_heartbeat_message(
-        mavlink2.MAV_TYPE_QUADROTOR, autopilot, base, custom, mavlink2.MAV_STATE_ACTIVE, 3)
+        mavlink2.MAV_TYPE_QUADROTOR, autopilot, base, custom, mavlink2.MAV_STATE_ACTIVE, 3
+    )
     return bytes(msg.pack(mav))
 
 
@@ -146,15 +190,16 @@ def _heartbeat_bytes(autopilot: int, mode: str, *, armed: bool = True, seq: int 
         (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "LAND", True, "failsafe"),
         (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "STABILIZE", True, "other"),
     ],
-)  # fmt: skip
+)
 def test_vehicle_state_from_the_heartbeat_mode(
     autopilot: int, mode: str, armed: bool, expected: str
 ) -> None:
     runner = MissionRunner(RunnerConfig(), clock=lambda: 1000.0)
     runner._autopilot = autopilot  # what setup found
     runner._mode_set_rx_s = 990.0  # the mission mode was set 10 s ago
-    dec = runner.codec.decode_datagram(_heartbeat_bytes(autopilot, mode, armed=armed),
-                                       rx_time_s=999.5, peer=("127.0.0.1", 14555))
+    dec = runner.codec.decode_datagram(
+        _heartbeat_bytes(autopilot, mode, armed=armed), rx_time_s=999.5, peer=("127.0.0.1", 14555)
+    )
     runner.tracker.ingest_all(dec.events)
     assert runner._vehicle_state(runner.tracker.snapshot(1, 1000.0)) == expected
 
@@ -164,13 +209,17 @@ def test_a_heartbeat_that_may_predate_the_mode_change_does_not_count() -> None:
     runner._autopilot = mavlink2.MAV_AUTOPILOT_PX4
     runner._mode_set_rx_s = 999.8  # OFFBOARD acknowledged 0.2 s before this heartbeat came
     dec = runner.codec.decode_datagram(
-        _heartbeat_bytes(mavlink2.MAV_AUTOPILOT_PX4, "AUTO.LOITER"), rx_time_s=1000.0,
-        peer=("127.0.0.1", 14555))  # fmt: skip
+        _heartbeat_bytes(mavlink2.MAV_AUTOPILOT_PX4, "AUTO.LOITER"),
+        rx_time_s=1000.0,
+        peer=("127.0.0.1", 14555),
+    )
     runner.tracker.ingest_all(dec.events)
     assert runner._vehicle_state(runner.tracker.snapshot(1, 1000.0)) == "engaged"
     # one received 0.5 s after the ACK does
     dec = runner.codec.decode_datagram(
-        _heartbeat_bytes(mavlink2.MAV_AUTOPILOT_PX4, "AUTO.LOITER", seq=1), rx_time_s=1000.4,
-        peer=("127.0.0.1", 14555))  # fmt: skip
+        _heartbeat_bytes(mavlink2.MAV_AUTOPILOT_PX4, "AUTO.LOITER", seq=1),
+        rx_time_s=1000.4,
+        peer=("127.0.0.1", 14555),
+    )
     runner.tracker.ingest_all(dec.events)
     assert runner._vehicle_state(runner.tracker.snapshot(1, 1000.5)) == "hold"

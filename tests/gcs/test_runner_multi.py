@@ -48,20 +48,21 @@ from vehicle_sim.adsb import SIM_ICAO_BASE, icao_of_sysid
 @pytest.mark.parametrize("model", ["double_integrator3", "quadrotor12"])
 def test_batched_halfspaces_equal_the_per_intruder_ones(method: Method, model: str) -> None:
     rng = np.random.default_rng(9)
-    cfg = MissionConfig(horizon_steps=20, n_intruders=10, halfspace_method=method,
-                        model=model)  # type: ignore[arg-type]  # fmt: skip
+    cfg = MissionConfig(horizon_steps=20, n_intruders=10, halfspace_method=method, model=model)  # type: ignore[arg-type]
     batched, each = MissionCore(cfg), MissionCore(cfg)
     each.batched = False
     for k in range(20, 26):
-        own = OwnMeasurement(state=np.r_[rng.normal(size=3) * 4, rng.normal(size=batched.nx - 3)],
-                             step=k - 1)  # fmt: skip
+        own = OwnMeasurement(
+            state=np.r_[rng.normal(size=3) * 4, rng.normal(size=batched.nx - 3)], step=k - 1
+        )
         ints = [
             IntruderMeasurement(
-                sysid=2 + i, state=np.r_[rng.normal(size=3) * 6, rng.normal(size=3)],
+                sysid=2 + i,
+                state=np.r_[rng.normal(size=3) * 6, rng.normal(size=3)],
                 step=k - 1 - int(rng.integers(0, 40)),
             )
             for i in range(int(rng.integers(1, 11)))
-        ]  # fmt: skip
+        ]
         if method == "behind":
             ints[0] = IntruderMeasurement(sysid=2, state=np.r_[1.0, 2.0, -3.0, 0, 0, 0], step=k)
         a = batched.step(k, own, ints, CommandHistory(), 1)
@@ -133,32 +134,52 @@ def test_live_delay_floors() -> None:
 
 
 def _datagram(mav: mavlink2.MAVLink, msg: Any, rx_s: float) -> Datagram:
-    return Datagram(data=msg.pack(mav), addr=(LOCALHOST, 14555), rx_time_s=rx_s,
-                    link="udpin:127.0.0.1:14550")  # fmt: skip
+    return Datagram(
+        data=msg.pack(mav), addr=(LOCALHOST, 14555), rx_time_s=rx_s, link="udpin:127.0.0.1:14550"
+    )
 
 
 def test_adsb_datagrams_become_keyed_intruders_on_the_grid() -> None:
     t0 = 1.7e9
-    runner = MissionRunner(RunnerConfig(intruder_sysids=(), adsb_intruders=1),
-                           clock=lambda: t0)  # fmt: skip
+    runner = MissionRunner(RunnerConfig(intruder_sysids=(), adsb_intruders=1), clock=lambda: t0)
     mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
     home = Home(lat_deg=47.0, lon_deg=8.0, alt_m=500.0)
     target = np.array([30.0, -20.0, -10.0])
     lat, lon, alt = ned_to_global(target, home)
     icao = icao_of_sysid(4)
     adsb = mavlink2.MAVLink_adsb_vehicle_message(
-        icao, round(lat * 1e7), round(lon * 1e7), mavlink2.ADSB_ALTITUDE_TYPE_PRESSURE_QNH,
-        round(alt * 1e3), 9000, 200, 0, b"SIM004", 14, 0,
-        mavlink2.ADSB_FLAGS_VALID_COORDS | mavlink2.ADSB_FLAGS_VALID_ALTITUDE
-        | mavlink2.ADSB_FLAGS_VALID_HEADING | mavlink2.ADSB_FLAGS_VALID_VELOCITY
-        | mavlink2.ADSB_FLAGS_VERTICAL_VELOCITY_VALID, 0,
-    )  # fmt: skip
+        icao,
+        round(lat * 1e7),
+        round(lon * 1e7),
+        mavlink2.ADSB_ALTITUDE_TYPE_PRESSURE_QNH,
+        round(alt * 1e3),
+        9000,
+        200,
+        0,
+        b"SIM004",
+        14,
+        0,
+        mavlink2.ADSB_FLAGS_VALID_COORDS
+        | mavlink2.ADSB_FLAGS_VALID_ALTITUDE
+        | mavlink2.ADSB_FLAGS_VALID_HEADING
+        | mavlink2.ADSB_FLAGS_VALID_VELOCITY
+        | mavlink2.ADSB_FLAGS_VERTICAL_VELOCITY_VALID,
+        0,
+    )
     runner._on_datagram(_datagram(mav, adsb, t0))  # no home yet: counted, dropped
     assert runner.adsb.counters["no_home"] == 1
     hp = mavlink2.MAVLink_home_position_message(
-        round(home.lat_deg * 1e7), round(home.lon_deg * 1e7), round(home.alt_m * 1e3),
-        0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
-    )  # fmt: skip
+        round(home.lat_deg * 1e7),
+        round(home.lon_deg * 1e7),
+        round(home.alt_m * 1e3),
+        0.0,
+        0.0,
+        0.0,
+        [1.0, 0.0, 0.0, 0.0],
+        0.0,
+        0.0,
+        0.0,
+    )
     runner._on_datagram(_datagram(mav, hp, t0))
     runner._on_datagram(_datagram(mav, adsb, t0))
     assert runner.adsb.counters["accepted"] == 1
@@ -174,8 +195,7 @@ def test_adsb_datagrams_become_keyed_intruders_on_the_grid() -> None:
     # position carried back at the measured velocity to the grid instant of its step
     vel = np.array([0.0, 2.0, 0.0])  # heading 90 deg, 2 m/s, level
     np.testing.assert_allclose(pv[3:], vel, atol=1e-9)
-    np.testing.assert_allclose(pv[:3], target - vel * (t_meas - (t_origin + step * dt)),
-                               atol=0.05)  # fmt: skip
+    np.testing.assert_allclose(pv[:3], target - vel * (t_meas - (t_origin + step * dt)), atol=0.05)
     assert age == pytest.approx(0.35)
 
 
@@ -196,10 +216,14 @@ def per_intruder_metrics(steps_path: Path, truths: list[Path]) -> dict[int, dict
         icao = icao_of_key(key)
         sysid = key if icao is None else icao - SIM_ICAO_BASE
         only = [
-            {**r, "predicted_sets": [{**p, "sysid": sysid} for p in r["predicted_sets"]
-                                     if int(p["sysid"]) == key]}
+            {
+                **r,
+                "predicted_sets": [
+                    {**p, "sysid": sysid} for p in r["predicted_sets"] if int(p["sysid"]) == key
+                ],
+            }
             for r in records
-        ]  # fmt: skip
+        ]
         out[sysid] = evaluate(only, truth)
     return out
 
@@ -215,19 +239,54 @@ def test_three_intruders_one_only_by_adsb_goal_reached_safely_all_contained(
     gcs_port = udp_port()
     truth, log_dir = tmp_path / "truth.jsonl", tmp_path / "log"
     run = delaygcs(
-        "run", "avoidance", "--listen", f"udpin:{LOCALHOST}:{gcs_port}", "--controlled", "1",
-        "--intruder", "2,3", "--adsb-intruders", "1", "--uplink-ms", "100",
+        "run",
+        "avoidance",
+        "--listen",
+        f"udpin:{LOCALHOST}:{gcs_port}",
+        "--controlled",
+        "1",
+        "--intruder",
+        "2,3",
+        "--adsb-intruders",
+        "1",
+        "--uplink-ms",
+        "100",
         # the simulated receiver reports every other vehicle: 2 and 3 are tracked by
         # telemetry, so their transponders are not ADS-B intruders (4 is heard only so)
-        "--adsb-ignore", f"{icao_of_sysid(2):X},{icao_of_sysid(3):X}",
-        "--downlink-ms", "100", "--log-dir", str(log_dir), "--timeout-s", "100", "--json",
-    )  # fmt: skip
-    start_sim("--vehicles", "controlled,intruder,intruder,intruder", "--sysid", "1",
-              "--port", "0", "--gcs", f"{LOCALHOST}:{gcs_port}", "--truth", str(truth),
-              "--uplink-ms", "100", "--downlink-ms", "100",
-              "--param", "SIM_INTR_PATH=2", "--param", "SIM_INTR_DELAY_S=9",
-              "--vehicle-param", "1:SIM_ADSB_OUT=1",
-              "--vehicle-param", "4:SIM_TELEM_OFF=1")  # fmt: skip
+        "--adsb-ignore",
+        f"{icao_of_sysid(2):X},{icao_of_sysid(3):X}",
+        "--downlink-ms",
+        "100",
+        "--log-dir",
+        str(log_dir),
+        "--timeout-s",
+        "100",
+        "--json",
+    )
+    start_sim(
+        "--vehicles",
+        "controlled,intruder,intruder,intruder",
+        "--sysid",
+        "1",
+        "--port",
+        "0",
+        "--gcs",
+        f"{LOCALHOST}:{gcs_port}",
+        "--truth",
+        str(truth),
+        "--uplink-ms",
+        "100",
+        "--downlink-ms",
+        "100",
+        "--param",
+        "SIM_INTR_PATH=2",
+        "--param",
+        "SIM_INTR_DELAY_S=9",
+        "--vehicle-param",
+        "1:SIM_ADSB_OUT=1",
+        "--vehicle-param",
+        "4:SIM_TELEM_OFF=1",
+    )
     run.proc.wait(timeout=120)
     run.stop()
     assert run.proc.returncode == 0, "\n".join(run.lines[-40:])
@@ -271,14 +330,32 @@ def test_downlink_100_to_400_ms_mid_mission_is_followed_and_stays_safe(
     gcs_port = udp_port()
     truth, log_dir = tmp_path / "truth.jsonl", tmp_path / "log"
     config = RunnerConfig(
-        listen=(f"udpin:{LOCALHOST}:{gcs_port}",), intruder_sysids=(2,), uplink_ms=100.0,
-        downlink_ms=100.0, timeout_s=100.0, log_dir=log_dir,
-    )  # fmt: skip
+        listen=(f"udpin:{LOCALHOST}:{gcs_port}",),
+        intruder_sysids=(2,),
+        uplink_ms=100.0,
+        downlink_ms=100.0,
+        timeout_s=100.0,
+        log_dir=log_dir,
+    )
     runner = MissionRunner(config)
-    start_sim("--vehicles", "controlled,intruder", "--sysid", "1", "--port", "0",
-              "--gcs", f"{LOCALHOST}:{gcs_port}", "--truth", str(truth),
-              "--uplink-ms", "100", "--downlink-ms", "100",
-              "--param", "SIM_INTR_DELAY_S=9")  # fmt: skip
+    start_sim(
+        "--vehicles",
+        "controlled,intruder",
+        "--sysid",
+        "1",
+        "--port",
+        "0",
+        "--gcs",
+        f"{LOCALHOST}:{gcs_port}",
+        "--truth",
+        str(truth),
+        "--uplink-ms",
+        "100",
+        "--downlink-ms",
+        "100",
+        "--param",
+        "SIM_INTR_DELAY_S=9",
+    )
     summary, t_change = asyncio.run(_fly_with_delay_change(runner, (1, 2), 3.0, 400.0))
     assert summary.status == "goal_reached", summary
     lines = list(read_jsonl(log_dir / "steps.jsonl"))
@@ -289,8 +366,9 @@ def test_downlink_100_to_400_ms_mid_mission_is_followed_and_stays_safe(
     # the measurement ages (vehicle timestamps, independent of the floor) follow too
     after = t >= t_change + 2.0
     own_age = np.array([ln["own"]["age_s"] for ln in lines])
-    intr_age = np.array([min((r["age_s"] for r in ln["intruders"]), default=np.inf)
-                         for ln in lines])
+    intr_age = np.array(
+        [min((r["age_s"] for r in ln["intruders"]), default=np.inf) for ln in lines]
+    )
     assert own_age[after].min() >= 0.38 and intr_age[after].min() >= 0.38
     # the measured downlink (not only the floor) reaches the new delay
     meas = np.array([ln["delays"]["downlink_ms"] or 0.0 for ln in lines])

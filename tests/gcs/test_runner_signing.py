@@ -69,8 +69,11 @@ class SignedVehicle:
         loop = asyncio.get_running_loop()
         t_ms = 1000
         while True:
-            self._send(self.mav.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR,
-                                                 mavlink2.MAV_AUTOPILOT_PX4, 1, 0, 3))  # fmt: skip
+            self._send(
+                self.mav.heartbeat_encode(
+                    mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, 1, 0, 3
+                )
+            )
             self._send(self.mav.local_position_ned_encode(t_ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
             t_ms += 50
             with contextlib.suppress(TimeoutError):
@@ -92,16 +95,20 @@ class SignedVehicle:
 
 def _runner(port: int) -> MissionRunner:
     cfg = RunnerConfig(
-        listen=(f"udpin:{HOST}:{port}",), intruder_sysids=(2,), heartbeat_wait_s=1.5,
-        ack_timeout_s=0.2, timeout_s=20.0,
-    )  # fmt: skip
+        listen=(f"udpin:{HOST}:{port}",),
+        intruder_sysids=(2,),
+        heartbeat_wait_s=1.5,
+        ack_timeout_s=0.2,
+        timeout_s=20.0,
+    )
     return MissionRunner(cfg, signing_key=KEY)
 
 
 @pytest.mark.parametrize(
-    ("vehicle_key", "reason"), [(None, "unsigned"), (OTHER, "bad_signature")],
+    ("vehicle_key", "reason"),
+    [(None, "unsigned"), (OTHER, "bad_signature")],
     ids=["unsigned", "wrong_key"],
-)  # fmt: skip
+)
 def test_gcs_with_a_key_never_hears_an_unauthenticated_vehicle(
     vehicle_key: bytes | None, reason: str
 ) -> None:
@@ -213,12 +220,36 @@ def test_signed_tracking_mission_with_the_real_simulator_completes(
     gcs_port = udp_port()
     log_dir = tmp_path / "log"
     run = delaygcs(
-        "run", "tracking", "--listen", f"udpin:{HOST}:{gcs_port}", "--controlled", "1",
-        "--intruder", "2", "--duration-s", "4", "--timeout-s", "50", "--log-dir", str(log_dir),
-        "--signing-key-file", str(key_file), "--json",
-    )  # fmt: skip
-    start_sim("--vehicles", "controlled,intruder", "--sysid", "1", "--port", "0",
-              "--gcs", f"{HOST}:{gcs_port}", "--signing-key-file", str(key_file))  # fmt: skip
+        "run",
+        "tracking",
+        "--listen",
+        f"udpin:{HOST}:{gcs_port}",
+        "--controlled",
+        "1",
+        "--intruder",
+        "2",
+        "--duration-s",
+        "4",
+        "--timeout-s",
+        "50",
+        "--log-dir",
+        str(log_dir),
+        "--signing-key-file",
+        str(key_file),
+        "--json",
+    )
+    start_sim(
+        "--vehicles",
+        "controlled,intruder",
+        "--sysid",
+        "1",
+        "--port",
+        "0",
+        "--gcs",
+        f"{HOST}:{gcs_port}",
+        "--signing-key-file",
+        str(key_file),
+    )
     run.proc.wait(timeout=60)
     run.stop()
     assert run.proc.returncode == 0, "\n".join(run.lines)

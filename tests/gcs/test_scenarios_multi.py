@@ -15,8 +15,13 @@ from gcs.scenarios_loop import COLLISION_DISTANCE_M, LoopConfig, multi_intruder_
 
 
 def _delaygcs(*args: str) -> str:
-    proc = subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True,
-                          text=True, timeout=120, check=False)
+    proc = subprocess.run(
+        [sys.executable, "-m", "gcs.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     return proc.stdout
 
@@ -77,10 +82,19 @@ def test_builtin_geometry_bounds(n: int) -> None:
 
 
 def test_cli_avoidance_with_three_intruders_writes_plot_and_set_figure(tmp_path: Path) -> None:
-    m = json.loads(_delaygcs("scenario", "avoidance", "--intruders", "3", "--json",
-                             "--out", str(tmp_path)))
-    for key in ("goal_reached", "collision", "min_separation_m", "containment_rate",
-                "path_length_m", "solve_ms_p99", "n_intruders", "intruders"):
+    m = json.loads(
+        _delaygcs("scenario", "avoidance", "--intruders", "3", "--json", "--out", str(tmp_path))
+    )
+    for key in (
+        "goal_reached",
+        "collision",
+        "min_separation_m",
+        "containment_rate",
+        "path_length_m",
+        "solve_ms_p99",
+        "n_intruders",
+        "intruders",
+    ):
         assert key in m, key
     assert m["goal_reached"] and not m["collision"] and m["containment_rate"] == 1.0
     assert all(r["containment_rate"] == 1.0 for r in m["intruders"])

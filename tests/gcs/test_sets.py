@@ -96,7 +96,9 @@ def fusion_min_volume(e: Ellipsoid, a: np.ndarray, mid: float, half: float) -> f
     vals = np.array([logdet(g) for g in grid])
     i = int(np.argmin(vals))
     res = scipy.optimize.minimize_scalar(
-        logdet, bounds=(grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]), method="bounded",
+        logdet,
+        bounds=(grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]),
+        method="bounded",
         options={"xatol": 1e-10},
     )
     best = min(float(res.fun), float(vals[i]), float(np.linalg.slogdet(q0)[1]))
@@ -125,8 +127,10 @@ def test_minkowski_sums_are_sound_and_direction_tight(
     e2 = random_ellipsoid(rng, n, r2, 10.0**log_cond)
     dirs = directions(rng, n, e1.shape, e2.shape)
     exact = e1.support(dirs) + e2.support(dirs)
-    scale = np.abs(dirs @ e1.center) + np.abs(dirs @ e2.center) + np.sqrt(
-        np.einsum("ki,ij,kj->k", dirs, e1.shape + e2.shape, dirs).clip(0.0)
+    scale = (
+        np.abs(dirs @ e1.center)
+        + np.abs(dirs @ e2.center)
+        + np.sqrt(np.einsum("ki,ij,kj->k", dirs, e1.shape + e2.shape, dirs).clip(0.0))
     )
     radius = exact - dirs @ (e1.center + e2.center)  # sqrt(l'Q1 l) + sqrt(l'Q2 l)
 
@@ -544,7 +548,10 @@ def test_closest_point_matches_constrained_optimisation(seed: int) -> None:
     q_inv = np.linalg.inv(e.shape)  # reference only
     cons = {"type": "ineq", "fun": lambda y: 1.0 - (y - e.center) @ q_inv @ (y - e.center)}
     ref = scipy.optimize.minimize(
-        lambda y: float((y - p) @ (y - p)), e.center, constraints=[cons], method="SLSQP",
+        lambda y: float((y - p) @ (y - p)),
+        e.center,
+        constraints=[cons],
+        method="SLSQP",
         options={"ftol": 1e-14, "maxiter": 500},
     )
     if e.contains(p):

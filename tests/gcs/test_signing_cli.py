@@ -65,20 +65,34 @@ def exit_counters(sim: SimProcess) -> dict[str, int]:
 
 def ack_of_arm(peer: MavPeer, timeout_s: float) -> bool:
     """Whether ``peer`` receives a COMMAND_ACK of ARM within ``timeout_s``."""
-    return peer.wait_for("COMMAND_ACK", timeout_s,
-                         cond=lambda m: m.command == M.MAV_CMD_COMPONENT_ARM_DISARM) is not None
+    return (
+        peer.wait_for(
+            "COMMAND_ACK", timeout_s, cond=lambda m: m.command == M.MAV_CMD_COMPONENT_ARM_DISARM
+        )
+        is not None
+    )
 
 
 @pytest.mark.integration
 def test_setup_provisions_an_unsigned_sim_over_udpout(
-    start_sim: Callable[..., SimProcess], mav_peer: Callable[..., MavPeer],
-    tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    start_sim: Callable[..., SimProcess],
+    mav_peer: Callable[..., MavPeer],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
 ) -> None:
     gcs = mav_peer()  # where the simulator sends its telemetry: not the CLI
     sim = start_sim("--port", "0", "--gcs", f"{LOCALHOST}:{gcs.port}")
     assert "sim: signing off" in sim.output()
-    code, res = cli(capsys, "setup", "--connect", f"udpout:{LOCALHOST}:{sim.ports[1]}",
-                    "--sysid", "1", "--signing-key-file", key_file(tmp_path, NEW))
+    code, res = cli(
+        capsys,
+        "setup",
+        "--connect",
+        f"udpout:{LOCALHOST}:{sim.ports[1]}",
+        "--sysid",
+        "1",
+        "--signing-key-file",
+        key_file(tmp_path, NEW),
+    )
     key = signing.key_from_passphrase(NEW)
     assert code == 0, res
     assert res["status"] == "confirmed" and res["key_id"] == signing.key_id(key)
@@ -96,8 +110,16 @@ def test_setup_provisions_an_unsigned_sim_over_udpout(
     gcs.send(gcs.command_long(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1))
     assert ack_of_arm(gcs, 3.0)
     # over udpout the CLI is answered only once it signs with the vehicle's key
-    code, res = cli(capsys, "remove", "--connect", f"udpout:{LOCALHOST}:{sim.ports[1]}",
-                    "--sysid", "1", "--current-key-file", key_file(tmp_path, NEW))
+    code, res = cli(
+        capsys,
+        "remove",
+        "--connect",
+        f"udpout:{LOCALHOST}:{sim.ports[1]}",
+        "--sysid",
+        "1",
+        "--current-key-file",
+        key_file(tmp_path, NEW),
+    )
     assert code == 0 and res["status"] == "confirmed", res
     c = exit_counters(sim)
     assert c["setup_signing_on"] >= 1 and c["sign_unsigned"] >= 1 and c["sign_ok"] >= 1
@@ -106,21 +128,32 @@ def test_setup_provisions_an_unsigned_sim_over_udpout(
 
 @pytest.mark.integration
 def test_rotate_status_and_remove_a_signed_sim_over_udpin(
-    start_sim: Callable[..., SimProcess], mav_peer: Callable[..., MavPeer],
-    udp_port: Callable[[], int], tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    start_sim: Callable[..., SimProcess],
+    mav_peer: Callable[..., MavPeer],
+    udp_port: Callable[[], int],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
 ) -> None:
     old, new = signing.key_from_passphrase(OLD), signing.key_from_passphrase(NEW)
     port = udp_port()  # the simulator sends here; the CLI listens on it
-    sim = start_sim("--port", "0", "--gcs", f"{LOCALHOST}:{port}",
-                    "--signing-key-file", key_file(tmp_path, OLD))
+    sim = start_sim(
+        "--port", "0", "--gcs", f"{LOCALHOST}:{port}", "--signing-key-file", key_file(tmp_path, OLD)
+    )
     link = ("--connect", f"udpin:{LOCALHOST}:{port}", "--sysid", "1")
 
     code, res = cli(capsys, *STATUS, *link, "--signing-key-file", key_file(tmp_path, OLD))
     assert code == 0 and res["signs"] is True and res["verifies"] is True
     assert res["key_id"] == signing.key_id(old)
 
-    code, res = cli(capsys, "setup", *link, "--signing-key-file", key_file(tmp_path, NEW),
-                    "--current-key-file", key_file(tmp_path, OLD))
+    code, res = cli(
+        capsys,
+        "setup",
+        *link,
+        "--signing-key-file",
+        key_file(tmp_path, NEW),
+        "--current-key-file",
+        key_file(tmp_path, OLD),
+    )
     assert code == 0, res
     assert res["status"] == "confirmed" and res["key_id"] == signing.key_id(new)
 
@@ -145,16 +178,19 @@ def test_rotate_status_and_remove_a_signed_sim_over_udpin(
 @pytest.mark.integration
 @pytest.mark.parametrize("current", [WRONG, None], ids=["wrong_current_key", "no_current_key"])
 def test_a_vehicle_signing_with_another_key_is_left_unchanged(
-    start_sim: Callable[..., SimProcess], udp_port: Callable[[], int], tmp_path: Path,
-    capsys: pytest.CaptureFixture[str], current: str | None,
+    start_sim: Callable[..., SimProcess],
+    udp_port: Callable[[], int],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    current: str | None,
 ) -> None:
     port = udp_port()
-    sim = start_sim("--port", "0", "--gcs", f"{LOCALHOST}:{port}",
-                    "--signing-key-file", key_file(tmp_path, OLD))
+    sim = start_sim(
+        "--port", "0", "--gcs", f"{LOCALHOST}:{port}", "--signing-key-file", key_file(tmp_path, OLD)
+    )
     link = ("--connect", f"udpin:{LOCALHOST}:{port}", "--sysid", "1")
     extra = () if current is None else ("--current-key-file", key_file(tmp_path, current))
-    code, res = cli(capsys, "setup", *link, "--signing-key-file", key_file(tmp_path, NEW),
-                    *extra)
+    code, res = cli(capsys, "setup", *link, "--signing-key-file", key_file(tmp_path, NEW), *extra)
     assert code == 1 and res["status"] == "refused" and res["setup_signing_sent"] == 0
     assert "vehicle unchanged" in res["message"]
     code, res = cli(capsys, "remove", *link, "--current-key-file", key_file(tmp_path, WRONG))
@@ -169,15 +205,34 @@ def test_a_vehicle_signing_with_another_key_is_left_unchanged(
 def test_no_vehicle_times_out_with_exit_1(
     udp_port: Callable[[], int], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    code, res = cli(capsys, "setup", "--connect", f"udpin:{LOCALHOST}:{udp_port()}",
-                    "--sysid", "1", "--signing-key-file", key_file(tmp_path, NEW),
-                    "--timeout-s", "0.3")
+    code, res = cli(
+        capsys,
+        "setup",
+        "--connect",
+        f"udpin:{LOCALHOST}:{udp_port()}",
+        "--sysid",
+        "1",
+        "--signing-key-file",
+        key_file(tmp_path, NEW),
+        "--timeout-s",
+        "0.3",
+    )
     assert code == 1 and res["status"] == "no_heartbeat"
     assert "no heartbeat from sysid 1" in res["message"]
 
 
-@pytest.mark.parametrize("case", ["missing_file", "empty_file", "spaces", "bad_address",
-                                  "bad_sysid", "bad_timeout", "current_missing"])
+@pytest.mark.parametrize(
+    "case",
+    [
+        "missing_file",
+        "empty_file",
+        "spaces",
+        "bad_address",
+        "bad_sysid",
+        "bad_timeout",
+        "current_missing",
+    ],
+)
 def test_bad_arguments_exit_2(
     case: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -209,8 +264,13 @@ DT_S = 0.05
 def endpoint(key: bytes | None) -> VehicleEndpoint:
     rng = np.random.default_rng(0)
     ap = Autopilot(AutopilotConfig(role="controlled"), Airframe(), np.zeros(3), rng)
-    return VehicleEndpoint(config=EndpointConfig(sysid=1), autopilot=ap,
-                           params=ParamStore(None), rng=rng, signing_key=key)
+    return VehicleEndpoint(
+        config=EndpointConfig(sysid=1),
+        autopilot=ap,
+        params=ParamStore(None),
+        rng=rng,
+        signing_key=key,
+    )
 
 
 def fly(machine: Provisioner, ep: VehicleEndpoint, drop_setups: int) -> int:
@@ -239,9 +299,14 @@ def fly(machine: Provisioner, ep: VehicleEndpoint, drop_setups: int) -> int:
 def test_setup_is_resent_until_confirmed(vehicle_key: str | None, drop: int) -> None:
     old, new = signing.key_from_passphrase(OLD), signing.key_from_passphrase(NEW)
     ep = endpoint(None if vehicle_key is None else old)
-    machine = Provisioner(action="setup", sysid=1, new_key=new,
-                          current_key=None if vehicle_key is None else old,
-                          start_s=T0_UNIX_S, timeout_s=6.0)
+    machine = Provisioner(
+        action="setup",
+        sysid=1,
+        new_key=new,
+        current_key=None if vehicle_key is None else old,
+        start_s=T0_UNIX_S,
+        timeout_s=6.0,
+    )
     assert fly(machine, ep, drop) == drop
     assert machine.outcome is not None and machine.outcome.exit_code == 0
     assert machine.outcome.report["setup_signing_sent"] >= drop + 1
@@ -251,8 +316,14 @@ def test_setup_is_resent_until_confirmed(vehicle_key: str | None, drop: int) -> 
 
 def test_setup_dropped_every_time_times_out_with_the_vehicle_unchanged() -> None:
     ep = endpoint(None)
-    machine = Provisioner(action="setup", sysid=1, new_key=signing.key_from_passphrase(NEW),
-                          current_key=None, start_s=T0_UNIX_S, timeout_s=5.0)
+    machine = Provisioner(
+        action="setup",
+        sysid=1,
+        new_key=signing.key_from_passphrase(NEW),
+        current_key=None,
+        start_s=T0_UNIX_S,
+        timeout_s=5.0,
+    )
     assert fly(machine, ep, 100) == MAX_SENDS
     assert machine.outcome is not None and machine.outcome.exit_code == 1
     assert machine.outcome.report["status"] == "timeout"
@@ -265,8 +336,9 @@ def test_setup_dropped_every_time_times_out_with_the_vehicle_unchanged() -> None
 def test_remove_is_resent_until_an_unsigned_heartbeat(drop: int) -> None:
     key = signing.key_from_passphrase(OLD)
     ep = endpoint(key)
-    machine = Provisioner(action="remove", sysid=1, new_key=None, current_key=key,
-                          start_s=T0_UNIX_S, timeout_s=6.0)
+    machine = Provisioner(
+        action="remove", sysid=1, new_key=None, current_key=key, start_s=T0_UNIX_S, timeout_s=6.0
+    )
     assert fly(machine, ep, drop) == drop
     assert machine.outcome is not None and machine.outcome.exit_code == 0
     assert not ep.signing_enabled and ep.counters["setup_signing_off"] >= 1

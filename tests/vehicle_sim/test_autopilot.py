@@ -437,8 +437,9 @@ def test_ardupilot_order_guided_then_arm_then_takeoff_stays_guided() -> None:
     from vehicle_sim.airframe import Airframe
     from vehicle_sim.autopilot import Autopilot, AutopilotConfig, CommandResult, FlightMode
 
-    ap = Autopilot(AutopilotConfig(guided_on_ground=True),
-                   Airframe(), np.zeros(3), np.random.default_rng(0))
+    ap = Autopilot(
+        AutopilotConfig(guided_on_ground=True), Airframe(), np.zeros(3), np.random.default_rng(0)
+    )
     assert ap.set_mode(FlightMode.GUIDED) is CommandResult.ACCEPTED
     assert ap.arm() is CommandResult.ACCEPTED
     assert ap.mode is FlightMode.GUIDED
@@ -455,6 +456,5 @@ def test_px4_semantics_refuse_guided_while_disarmed() -> None:
     from vehicle_sim.airframe import Airframe
     from vehicle_sim.autopilot import Autopilot, AutopilotConfig, CommandResult, FlightMode
 
-    ap = Autopilot(AutopilotConfig(), Airframe(), np.zeros(3),
-                   np.random.default_rng(0))
+    ap = Autopilot(AutopilotConfig(), Airframe(), np.zeros(3), np.random.default_rng(0))
     assert ap.set_mode(FlightMode.GUIDED) is CommandResult.DENIED

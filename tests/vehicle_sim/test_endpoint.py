@@ -53,8 +53,9 @@ class Gcs:
         assert all(m.get_type() != "BAD_DATA" for m in out)
         return out
 
-    def command(self, ep: VehicleEndpoint, command: int, *params: float,
-                target: int = SYSID) -> list[Any]:
+    def command(
+        self, ep: VehicleEndpoint, command: int, *params: float, target: int = SYSID
+    ) -> list[Any]:
         p = [*params, *([0.0] * (7 - len(params)))]
         msg = M.MAVLink_command_long_message(target, 1, command, 0, *p)
         return self.parse(ep.receive(self.pack(msg), T_UNIX))
@@ -63,8 +64,9 @@ class Gcs:
         return self.parse(ep.receive(self.pack(msg), T_UNIX))
 
 
-def make_endpoint(kind: str = "px4", role: str = "controlled",
-                  params: dict[str, float] | None = None) -> VehicleEndpoint:
+def make_endpoint(
+    kind: str = "px4", role: str = "controlled", params: dict[str, float] | None = None
+) -> VehicleEndpoint:
     rng = np.random.default_rng(0)
     if role == "intruder":
         cfg = AutopilotConfig(role="intruder", intruder=IntruderBehaviour(), start_in_air=True)
@@ -73,8 +75,12 @@ def make_endpoint(kind: str = "px4", role: str = "controlled",
         cfg = AutopilotConfig(role="controlled", setpoint_timeout_s=1.0)
         start = np.array([-2.0, 8.0, 0.0])
     ap = Autopilot(cfg, Airframe(), start, rng)
-    return VehicleEndpoint(config=EndpointConfig(sysid=SYSID, kind=kind),  # type: ignore[arg-type]
-                           autopilot=ap, params=ParamStore(params), rng=rng)
+    return VehicleEndpoint(
+        config=EndpointConfig(sysid=SYSID, kind=kind),  # type: ignore[arg-type]
+        autopilot=ap,
+        params=ParamStore(params),
+        rng=rng,
+    )
 
 
 def acks(msgs: list[Any]) -> list[tuple[int, int]]:
@@ -118,7 +124,8 @@ def test_arm_takeoff_mode_land_sequence_px4() -> None:
     assert base & M.MAV_MODE_FLAG_SAFETY_ARMED
     # PX4 style: NaN altitude = default takeoff altitude
     assert acks(g.command(ep, M.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, nan)) == [
-        (22, 0)]
+        (22, 0)
+    ]
     step(ep, 8.0)
     assert ep.autopilot.body.pos_ned_m[2] == pytest.approx(-10.0, abs=0.5)
     # MAVSDK's DO_SET_MODE for PX4 AUTO.LOITER: base, main 4, sub 3
@@ -126,7 +133,8 @@ def test_arm_takeoff_mode_land_sequence_px4() -> None:
     assert ep.autopilot.mode == FlightMode.HOLD
     assert ep.encoded_mode()[1] == (4 << 16) | (3 << 24)
     assert acks(g.command(ep, M.MAV_CMD_DO_SET_MODE, 1, 5, 0)) == [
-        (176, M.MAV_RESULT_UNSUPPORTED)]  # ACRO: not a mode we fly
+        (176, M.MAV_RESULT_UNSUPPORTED)
+    ]  # ACRO: not a mode we fly
     assert acks(g.command(ep, M.MAV_CMD_NAV_LAND)) == [(21, 0)]
     assert ep.autopilot.mode == FlightMode.LAND
     # disarm in the air refused, forced accepted
@@ -149,8 +157,20 @@ def test_set_mode_message_ardupilot_guided_and_reposition() -> None:
     goal = np.array([3.0, 12.0, -6.0])
     lat, lon, _ = ned_to_global(goal, ep.config.home)
     msg = M.MAVLink_command_int_message(
-        SYSID, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_REPOSITION, 0, 0,
-        -1, 1, 0, math.nan, round(lat * 1e7), round(lon * 1e7), 6.0)
+        SYSID,
+        1,
+        M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        M.MAV_CMD_DO_REPOSITION,
+        0,
+        0,
+        -1,
+        1,
+        0,
+        math.nan,
+        round(lat * 1e7),
+        round(lon * 1e7),
+        6.0,
+    )
     assert acks(g.send(ep, msg)) == [(192, 0)]
     assert ep.autopilot.mode == FlightMode.GUIDED and ep.encoded_mode()[1] == 4
     step(ep, 10.0)
@@ -165,7 +185,8 @@ def test_position_target_type_masks() -> None:
     step(ep, 6.0)
     # MAVSDK set_position_ned: type_mask 0x09F8 (position + yaw)
     sp = M.MAVLink_set_position_target_local_ned_message(
-        0, SYSID, 1, M.MAV_FRAME_LOCAL_NED, 0x09F8, 3.0, 8.0, -10.0, 0, 0, 0, 0, 0, 0, 0.5, 0)
+        0, SYSID, 1, M.MAV_FRAME_LOCAL_NED, 0x09F8, 3.0, 8.0, -10.0, 0, 0, 0, 0, 0, 0, 0.5, 0
+    )
     assert g.send(ep, sp) == []
     assert acks(g.command(ep, M.MAV_CMD_DO_SET_MODE, 1, 6, 0)) == [(176, 0)]
     assert ep.encoded_mode()[1] == 393216
@@ -179,14 +200,16 @@ def test_position_target_type_masks() -> None:
     assert (pt.x, pt.y, pt.z) == (3.0, 8.0, -10.0)
     # velocity-only target (ArduCopter mask 0x0DC7)
     sp = M.MAVLink_set_position_target_local_ned_message(
-        0, SYSID, 1, M.MAV_FRAME_LOCAL_NED, 0x0DC7, 0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0, 0)
+        0, SYSID, 1, M.MAV_FRAME_LOCAL_NED, 0x0DC7, 0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0, 0
+    )
     g.send(ep, sp)
     tgt = ep.autopilot.current_target
     assert tgt.vel_ned_m_s is not None and list(tgt.vel_ned_m_s) == [1.0, 0.0, 0.0]
     # NaN in a used field, everything ignored, or a global frame: refused and counted
     for frame, mask, x in [(1, 0x09F8, math.nan), (1, 0x0FFF, 0.0), (5, 0x09F8, 1.0)]:
         sp = M.MAVLink_set_position_target_local_ned_message(
-            0, SYSID, 1, frame, mask, x, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+            0, SYSID, 1, frame, mask, x, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0
+        )
         g.send(ep, sp)
     assert ep.counters["bad_setpoint"] == 3
 
@@ -210,8 +233,15 @@ def test_heartbeat_and_streams_at_default_rates() -> None:
     assert counts["HEARTBEAT"] in (2, 3)
     assert 95 <= counts["LOCAL_POSITION_NED"] <= 101
     assert 95 <= counts["ATTITUDE"] <= 101
-    for name in ("SYS_STATUS", "GLOBAL_POSITION_INT", "HOME_POSITION", "EXTENDED_SYS_STATE",
-                 "POSITION_TARGET_LOCAL_NED", "SYSTEM_TIME", "BATTERY_STATUS"):
+    for name in (
+        "SYS_STATUS",
+        "GLOBAL_POSITION_INT",
+        "HOME_POSITION",
+        "EXTENDED_SYS_STATE",
+        "POSITION_TARGET_LOCAL_NED",
+        "SYSTEM_TIME",
+        "BATTERY_STATUS",
+    ):
         assert counts.get(name, 0) >= 1, name
     hb = g.parse([ep._pack(ep._heartbeat(T_UNIX))])[0]
     assert (hb.type, hb.autopilot, hb.custom_mode) == (M.MAV_TYPE_QUADROTOR, 3, 0)
@@ -275,7 +305,11 @@ def test_timesync_and_ping() -> None:
     assert g.send(ep, M.MAVLink_timesync_message(5, 1)) == []  # a reply, not a request
     out = g.send(ep, M.MAVLink_ping_message(42, 7, 0, 0))
     assert (out[0].time_usec, out[0].seq, out[0].target_system, out[0].target_component) == (
-        42, 7, 255, 190)
+        42,
+        7,
+        255,
+        190,
+    )
 
 
 def test_parameter_protocol() -> None:
@@ -286,8 +320,9 @@ def test_parameter_protocol() -> None:
     assert [m.param_index for m in out] == list(range(ep.params.count))
     byname = {m.param_id: m for m in out}
     assert byname["SIM_LAT_UP_MS"].param_value == 50.0
-    assert all(m.param_type == M.MAV_PARAM_TYPE_REAL32 and m.param_count == ep.params.count
-               for m in out)
+    assert all(
+        m.param_type == M.MAV_PARAM_TYPE_REAL32 and m.param_count == ep.params.count for m in out
+    )
     out = g.send(ep, M.MAVLink_param_request_read_message(SYSID, 1, b"SIM_LOSS_UP", -1))
     assert out[0].param_id == "SIM_LOSS_UP"
     out = g.send(ep, M.MAVLink_param_request_read_message(SYSID, 1, b"", 0))
@@ -394,8 +429,9 @@ def test_mavlink_ftp_is_refused_with_a_nak() -> None:
     payload = list(req) + [0] * (251 - len(req))
     out = g.send(ep, M.MAVLink_file_transfer_protocol_message(0, SYSID, 1, payload))
     assert len(out) == 1 and out[0].target_system == 255
-    seq, _session, opcode, size, req_opcode, *_ = struct.unpack_from("<HBBBBBBI",
-                                                                    bytes(out[0].payload))
+    seq, _session, opcode, size, req_opcode, *_ = struct.unpack_from(
+        "<HBBBBBBI", bytes(out[0].payload)
+    )
     assert (seq, opcode, size, req_opcode, out[0].payload[12]) == (8, 129, 1, 4, 10)
 
 
@@ -408,8 +444,13 @@ OTHER_KEY = hashlib.sha256(b"someone-else").digest()
 class SignedGcs(Gcs):
     """A GCS whose packer signs with ``key`` and whose parser verifies with ``verify_key``."""
 
-    def __init__(self, key: bytes | None, sysid: int = 255, verify_key: bytes | None = KEY,
-                 now: float = T_UNIX) -> None:
+    def __init__(
+        self,
+        key: bytes | None,
+        sysid: int = 255,
+        verify_key: bytes | None = KEY,
+        now: float = T_UNIX,
+    ) -> None:
         super().__init__(sysid)
         signing.configure_outgoing(self.tx, key, now_unix_s=now)
         self.rx.signing.secret_key = verify_key
@@ -417,15 +458,25 @@ class SignedGcs(Gcs):
 
 def make_signed_endpoint(key: bytes | None = KEY) -> VehicleEndpoint:
     rng = np.random.default_rng(0)
-    ap = Autopilot(AutopilotConfig(role="controlled", setpoint_timeout_s=1.0), Airframe(),
-                   np.array([-2.0, 8.0, 0.0]), rng)
-    return VehicleEndpoint(config=EndpointConfig(sysid=SYSID), autopilot=ap,
-                           params=ParamStore(None), rng=rng, signing_key=key)
+    ap = Autopilot(
+        AutopilotConfig(role="controlled", setpoint_timeout_s=1.0),
+        Airframe(),
+        np.array([-2.0, 8.0, 0.0]),
+        rng,
+    )
+    return VehicleEndpoint(
+        config=EndpointConfig(sysid=SYSID),
+        autopilot=ap,
+        params=ParamStore(None),
+        rng=rng,
+        signing_key=key,
+    )
 
 
 def _arm_msg() -> Any:
-    return M.MAVLink_command_long_message(SYSID, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                                          1, 0, 0, 0, 0, 0, 0)
+    return M.MAVLink_command_long_message(
+        SYSID, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+    )
 
 
 def test_signed_endpoint_accepts_key_holders_and_signs_everything() -> None:
@@ -446,16 +497,20 @@ def test_signed_endpoint_accepts_key_holders_and_signs_everything() -> None:
     assert ep.counters["sign_ok"] == 1 and ep.signing_rejected_count == 0
 
 
-@pytest.mark.parametrize(("sender_key", "reason"), [(None, "sign_unsigned"),
-                                                   (OTHER_KEY, "sign_bad_signature")],
-                         ids=["unsigned", "wrong_key"])
-def test_signed_endpoint_refuses_unsigned_and_wrong_key(sender_key: bytes | None,
-                                                        reason: str) -> None:
+@pytest.mark.parametrize(
+    ("sender_key", "reason"),
+    [(None, "sign_unsigned"), (OTHER_KEY, "sign_bad_signature")],
+    ids=["unsigned", "wrong_key"],
+)
+def test_signed_endpoint_refuses_unsigned_and_wrong_key(
+    sender_key: bytes | None, reason: str
+) -> None:
     ep = make_signed_endpoint()
     g = SignedGcs(sender_key)
     assert ep.receive(g.pack(_arm_msg()), T_UNIX) == []
-    assert ep.receive(g.pack(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, 8, 0, 0, 0, 3)),
-                      T_UNIX) == []
+    assert (
+        ep.receive(g.pack(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, 8, 0, 0, 0, 3)), T_UNIX) == []
+    )
     assert ep.receive(g.pack(M.MAVLink_timesync_message(0, 5)), T_UNIX) == []
     assert not ep.autopilot.armed
     assert ep.autopilot.last_gcs_heartbeat_time_s is None  # no failsafe feeding either
@@ -469,8 +524,14 @@ def test_signed_endpoint_refuses_replay_and_stale_frames() -> None:
     g = SignedGcs(KEY)
     frame = g.pack(_arm_msg())
     assert ep.receive(frame, T_UNIX)
-    ep.receive(g.pack(M.MAVLink_command_long_message(
-        SYSID, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)), T_UNIX)
+    ep.receive(
+        g.pack(
+            M.MAVLink_command_long_message(
+                SYSID, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+        ),
+        T_UNIX,
+    )
     assert not ep.autopilot.armed
     assert ep.receive(frame, T_UNIX + 1) == []  # the captured arm command, verbatim
     assert not ep.autopilot.armed and ep.counters["sign_replay"] == 1

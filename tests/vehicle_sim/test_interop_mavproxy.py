@@ -41,8 +41,13 @@ class MavProxy:
     def __init__(self, master: str, cwd: Path) -> None:
         self.proc = subprocess.Popen(
             [sys.executable, _mavproxy(), f"--master={master}", "--nowait"],
-            cwd=cwd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+            cwd=cwd,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        )
         self.lines: list[str] = []
         self._t = threading.Thread(target=self._read, daemon=True)
         self._t.start()
@@ -88,8 +93,20 @@ def test_mavproxy_mode_arm_guided_reposition_and_params(
 ) -> None:
     port = udp_port()
     truth = tmp_path / "truth.jsonl"
-    start_sim("--port", "0", "--gcs", f"{LOCALHOST}:{port}", "--autopilot", "ardupilot",
-              "--speedup", "2", "--truth", str(truth), "--uplink-ms", "20")
+    start_sim(
+        "--port",
+        "0",
+        "--gcs",
+        f"{LOCALHOST}:{port}",
+        "--autopilot",
+        "ardupilot",
+        "--speedup",
+        "2",
+        "--truth",
+        str(truth),
+        "--uplink-ms",
+        "20",
+    )
     mp = MavProxy(f"udpin:{LOCALHOST}:{port}", tmp_path)
     try:
         # heartbeat seen and decoded in the ArduCopter encoding
@@ -117,14 +134,15 @@ def test_mavproxy_mode_arm_guided_reposition_and_params(
         # 'guided LAT LON ALT': COMMAND_INT MAV_CMD_DO_REPOSITION, altitude above home
         goal = (6.0, 8.0, -12.0)
         lat = HOME_LAT + math.degrees(goal[0] / EARTH_RADIUS_M)
-        lon = 8.545594 + math.degrees(
-            goal[1] / (EARTH_RADIUS_M * math.cos(math.radians(HOME_LAT))))
+        lon = 8.545594 + math.degrees(goal[1] / (EARTH_RADIUS_M * math.cos(math.radians(HOME_LAT))))
         i = len(mp.lines)
         mp.send(f"guided {lat:.8f} {lon:.8f} 12")
         mp.wait_for(r"DO_REPOSITION: ACCEPTED", 10, start=i)
         deadline = time.monotonic() + 25
-        while math.dist((row := last_truth(truth) or {"pos_ned_m": [0, 0, 0]})["pos_ned_m"],
-                        goal) > 0.5:
+        while (
+            math.dist((row := last_truth(truth) or {"pos_ned_m": [0, 0, 0]})["pos_ned_m"], goal)
+            > 0.5
+        ):
             assert time.monotonic() < deadline, row
             time.sleep(0.2)
         mp.send("exit")
@@ -141,8 +159,16 @@ def test_mavproxy_with_the_passphrase_controls_a_signed_sim(
     port = udp_port()
     key_file = tmp_path / "key"
     key_file.write_text(SIGNING_PASSPHRASE)
-    sim = start_sim("--port", "0", "--gcs", f"{LOCALHOST}:{port}", "--autopilot", "ardupilot",
-                    "--signing-key-file", str(key_file))
+    sim = start_sim(
+        "--port",
+        "0",
+        "--gcs",
+        f"{LOCALHOST}:{port}",
+        "--autopilot",
+        "ardupilot",
+        "--signing-key-file",
+        str(key_file),
+    )
     mp = MavProxy(f"udpin:{LOCALHOST}:{port}", tmp_path)
     try:
         # pymavlink without a key reads signed frames without checking them

@@ -48,8 +48,16 @@ def test_mavsdk_telemetry_arm_offboard_position_and_stop_holds(
 
     port = udp_port()
     speedup = 2.0
-    start_sim("--port", "0", "--gcs", f"{LOCALHOST}:{port}", "--autopilot", "px4",
-              "--speedup", str(speedup))
+    start_sim(
+        "--port",
+        "0",
+        "--gcs",
+        f"{LOCALHOST}:{port}",
+        "--autopilot",
+        "px4",
+        "--speedup",
+        str(speedup),
+    )
 
     async def main() -> None:
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
@@ -72,8 +80,9 @@ def test_mavsdk_telemetry_arm_offboard_position_and_stop_holds(
             await action.arm()
             await wait_until(tel.subscribe_armed(), bool, 5)
             await action.takeoff()
-            await wait_until(tel.subscribe_position_velocity_ned(),
-                             lambda p: p.position.down_m < -9.5, 30)
+            await wait_until(
+                tel.subscribe_position_velocity_ned(), lambda p: p.position.down_m < -9.5, 30
+            )
 
             pv = await first(tel.subscribe_position_velocity_ned())
             goal = (pv.position.north_m + 5.0, pv.position.east_m, -10.0)
@@ -82,8 +91,7 @@ def test_mavsdk_telemetry_arm_offboard_position_and_stop_holds(
             await wait_until(tel.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD, 5)
 
             def dist(p: Any) -> float:
-                return math.dist((p.position.north_m, p.position.east_m, p.position.down_m),
-                                 goal)
+                return math.dist((p.position.north_m, p.position.east_m, p.position.down_m), goal)
 
             def speed(p: Any) -> float:
                 v = p.velocity
@@ -91,8 +99,11 @@ def test_mavsdk_telemetry_arm_offboard_position_and_stop_holds(
 
             await wait_until(tel.subscribe_position_velocity_ned(), lambda p: dist(p) < 0.5, 30)
             # settled at the target
-            await wait_until(tel.subscribe_position_velocity_ned(),
-                             lambda p: dist(p) < 0.3 and speed(p) < 0.1, 30)
+            await wait_until(
+                tel.subscribe_position_velocity_ned(),
+                lambda p: dist(p) < 0.3 and speed(p) < 0.1,
+                30,
+            )
 
             await offboard.stop()
             await wait_until(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 5)

@@ -110,7 +110,8 @@ def test_config_rejects_bad_values(kwargs: dict[str, float]) -> None:
 def test_fifo_property(delay: float, jitter: float, gaps: list[float], seed: int) -> None:
     """Without reordering, release times are monotone and never before push + delay."""
     line: DelayLine[int] = DelayLine(
-        DelayConfig(delay_ms=delay, jitter_ms=jitter), np.random.default_rng(seed))
+        DelayConfig(delay_ms=delay, jitter_ms=jitter), np.random.default_rng(seed)
+    )
     t = 0.0
     last = -math.inf
     for i, g in enumerate(gaps):
@@ -158,8 +159,9 @@ def test_async_adapter_scales_time() -> None:
             done.set()
 
         line: DelayLine[int] = DelayLine(DelayConfig(delay_ms=500.0), np.random.default_rng(7))
-        adl = AsyncDelayLine(line, deliver, loop, clock=lambda: (loop.time() - t0) * 10.0,
-                             time_scale=10.0)
+        adl = AsyncDelayLine(
+            line, deliver, loop, clock=lambda: (loop.time() - t0) * 10.0, time_scale=10.0
+        )
         adl.push(1)
         await asyncio.wait_for(done.wait(), 2.0)
         return at[0]

@@ -37,8 +37,10 @@ ENCODINGS = [
 ]
 
 # modes whose encoding is shared with another one decode to that other one
-ALIASES = {("px4", FlightMode.BRAKE): FlightMode.HOLD,
-           ("ardupilot", FlightMode.TAKEOFF): FlightMode.GUIDED}
+ALIASES = {
+    ("px4", FlightMode.BRAKE): FlightMode.HOLD,
+    ("ardupilot", FlightMode.TAKEOFF): FlightMode.GUIDED,
+}
 
 
 @pytest.mark.parametrize(("kind", "mode", "custom", "name"), ENCODINGS)
@@ -73,8 +75,9 @@ def test_every_mode_has_an_encoding() -> None:
         ("ardupilot", 1, 999, None),
     ],
 )
-def test_decode_other_firmware_modes(kind: str, base: int, custom: int,
-                                     expected: FlightMode | None) -> None:
+def test_decode_other_firmware_modes(
+    kind: str, base: int, custom: int, expected: FlightMode | None
+) -> None:
     assert decode_mode(kind, base, custom) == expected  # type: ignore[arg-type]
 
 

@@ -9,9 +9,20 @@ import pytest
 from vehicle_sim.latency import DelayConfig
 from vehicle_sim.params import INTRUDER_KINDS, PARAM_SPECS, ParamStore
 
-REQUIRED = ["SYSID_THISMAV", "SIM_LAT_UP_MS", "SIM_LAT_DN_MS", "SIM_JITTER_MS", "SIM_LOSS_UP",
-            "SIM_LOSS_DN", "SIM_REORDER", "SIM_INTR_KIND", "SIM_INTR_SPEED", "SIM_POS_NOISE",
-            "FS_GCS_TIMEOUT", "FS_SP_TIMEOUT"]
+REQUIRED = [
+    "SYSID_THISMAV",
+    "SIM_LAT_UP_MS",
+    "SIM_LAT_DN_MS",
+    "SIM_JITTER_MS",
+    "SIM_LOSS_UP",
+    "SIM_LOSS_DN",
+    "SIM_REORDER",
+    "SIM_INTR_KIND",
+    "SIM_INTR_SPEED",
+    "SIM_POS_NOISE",
+    "FS_GCS_TIMEOUT",
+    "FS_SP_TIMEOUT",
+]
 
 
 def test_table_has_the_issue_parameters_with_valid_names() -> None:
@@ -56,11 +67,18 @@ def test_set(name: str, value: float, accepted: bool, stored: float | None) -> N
 
 
 def test_overrides_and_link_configs() -> None:
-    ps = ParamStore({"SIM_LAT_UP_MS": 100, "SIM_LAT_DN_MS": 200, "SIM_JITTER_MS": 5,
-                     "SIM_LOSS_UP": 1, "SIM_LOSS_DN": 2, "SIM_REORDER": 1})
+    ps = ParamStore(
+        {
+            "SIM_LAT_UP_MS": 100,
+            "SIM_LAT_DN_MS": 200,
+            "SIM_JITTER_MS": 5,
+            "SIM_LOSS_UP": 1,
+            "SIM_LOSS_DN": 2,
+            "SIM_REORDER": 1,
+        }
+    )
     assert ps.uplink_config() == DelayConfig(delay_ms=100, jitter_ms=5, loss_pct=1, reorder=True)
-    assert ps.downlink_config() == DelayConfig(delay_ms=200, jitter_ms=5, loss_pct=2,
-                                               reorder=True)
+    assert ps.downlink_config() == DelayConfig(delay_ms=200, jitter_ms=5, loss_pct=2, reorder=True)
     with pytest.raises(ValueError):
         ParamStore({"SIM_LAT_UP_MS": -5})
     with pytest.raises(ValueError):

@@ -43,10 +43,16 @@ def test_forwards_untouched_with_per_direction_delay_and_loss() -> None:
         loop = asyncio.get_running_loop()
         vehicle, vehicle_addr = await _endpoint(loop)
         gcs, gcs_addr = await _endpoint(loop)
-        proxy = LatencyProxy(ProxyConfig(
-            listen=(LOCALHOST, 0), vehicle=vehicle_addr, gcs=gcs_addr,
-            uplink=DelayConfig(delay_ms=80.0), downlink=DelayConfig(delay_ms=30.0, loss_pct=50),
-            seed=1))
+        proxy = LatencyProxy(
+            ProxyConfig(
+                listen=(LOCALHOST, 0),
+                vehicle=vehicle_addr,
+                gcs=gcs_addr,
+                uplink=DelayConfig(delay_ms=80.0),
+                downlink=DelayConfig(delay_ms=30.0, loss_pct=50),
+                seed=1,
+            )
+        )
         listen, gcs_side = await proxy.start()
         assert vehicle.transport is not None and gcs.transport is not None
         rng = np.random.default_rng(2)
@@ -67,10 +73,16 @@ def test_forwards_untouched_with_per_direction_delay_and_loss() -> None:
         proxy.close()
         up_lat = [t - sent_up[d] for t, d, _ in vehicle.got]
         down_lat = [t - sent_down[d] for t, d, _ in gcs.got]
-        return {"report": report, "payloads": payloads,
-                "vehicle_got": [d for _, d, _ in vehicle.got],
-                "up_lat": up_lat, "down_lat": down_lat, "n_down": len(gcs.got),
-                "from": {a for _, _, a in vehicle.got}, "listen": listen}
+        return {
+            "report": report,
+            "payloads": payloads,
+            "vehicle_got": [d for _, d, _ in vehicle.got],
+            "up_lat": up_lat,
+            "down_lat": down_lat,
+            "n_down": len(gcs.got),
+            "from": {a for _, _, a in vehicle.got},
+            "listen": listen,
+        }
 
     r = asyncio.run(main())
     assert r["vehicle_got"] == r["payloads"]  # byte for byte, in order
@@ -88,15 +100,27 @@ def test_forwards_untouched_with_per_direction_delay_and_loss() -> None:
 
 
 def test_delaygcs_proxy_in_front_of_the_simulator(
-    start_sim: Callable[..., Any], start_proxy: Callable[..., Any],
-    mav_peer: Callable[..., Any], udp_port: Callable[[], int],
+    start_sim: Callable[..., Any],
+    start_proxy: Callable[..., Any],
+    mav_peer: Callable[..., Any],
+    udp_port: Callable[[], int],
 ) -> None:
     peer = mav_peer()
     listen, vehicle_port, gcs_side = udp_port(), udp_port(), udp_port()
-    proxy = start_proxy("--listen", f"{LOCALHOST}:{listen}", "--vehicle",
-                        f"{LOCALHOST}:{vehicle_port}", "--gcs", f"{LOCALHOST}:{peer.port}",
-                        "--gcs-bind", f"{LOCALHOST}:{gcs_side}", "--uplink-ms", "120",
-                        "--downlink-ms", "70")
+    proxy = start_proxy(
+        "--listen",
+        f"{LOCALHOST}:{listen}",
+        "--vehicle",
+        f"{LOCALHOST}:{vehicle_port}",
+        "--gcs",
+        f"{LOCALHOST}:{peer.port}",
+        "--gcs-bind",
+        f"{LOCALHOST}:{gcs_side}",
+        "--uplink-ms",
+        "120",
+        "--downlink-ms",
+        "70",
+    )
     start_sim("--port", str(vehicle_port), "--gcs", f"{LOCALHOST}:{listen}")
     peer.target = (LOCALHOST, gcs_side)
     got = peer.wait_for("HEARTBEAT", 10.0)
@@ -128,10 +152,16 @@ def test_signed_frames_pass_byte_identical_and_are_audited() -> None:
         loop = asyncio.get_running_loop()
         vehicle, vehicle_addr = await _endpoint(loop)
         gcs, gcs_addr = await _endpoint(loop)
-        proxy = LatencyProxy(ProxyConfig(
-            listen=(LOCALHOST, 0), vehicle=vehicle_addr, gcs=gcs_addr,
-            uplink=DelayConfig(delay_ms=10.0), downlink=DelayConfig(delay_ms=10.0),
-            signing_key=key))
+        proxy = LatencyProxy(
+            ProxyConfig(
+                listen=(LOCALHOST, 0),
+                vehicle=vehicle_addr,
+                gcs=gcs_addr,
+                uplink=DelayConfig(delay_ms=10.0),
+                downlink=DelayConfig(delay_ms=10.0),
+                signing_key=key,
+            )
+        )
         listen, gcs_side = await proxy.start()
         assert vehicle.transport is not None and gcs.transport is not None
         up = frames(key, 5, 255) + frames(None, 2, 254) + frames(b"\x01" * 32, 3, 253)
@@ -145,9 +175,13 @@ def test_signed_frames_pass_byte_identical_and_are_audited() -> None:
         await asyncio.sleep(0.2)
         report = proxy.report()
         proxy.close()
-        return {"up": up, "down": down, "report": report,
-                "vehicle_got": [d for _, d, _ in vehicle.got],
-                "gcs_got": [d for _, d, _ in gcs.got]}
+        return {
+            "up": up,
+            "down": down,
+            "report": report,
+            "vehicle_got": [d for _, d, _ in vehicle.got],
+            "gcs_got": [d for _, d, _ in gcs.got],
+        }
 
     r = asyncio.run(main())
     assert r["vehicle_got"] == r["up"] and r["gcs_got"] == r["down"]  # not re-signed

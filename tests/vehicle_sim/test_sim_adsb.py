@@ -40,12 +40,13 @@ SimProcess = Any
         ((1.0, -1.0, 0.0), 31500, 141, 0),
     ],
 )
-def test_message_fields(vel_ned: tuple[float, float, float], heading_cdeg: int, hor_cm_s: int,
-                        ver_cm_s: int) -> None:
+def test_message_fields(
+    vel_ned: tuple[float, float, float], heading_cdeg: int, hor_cm_s: int, ver_cm_s: int
+) -> None:
     home = Home()
     msg = adsb_vehicle_message(
-        Traffic(sysid=7, pos_ned_m=np.array([0.0, 0.0, -10.0]), vel_ned_m_s=np.array(vel_ned)),
-        home)
+        Traffic(sysid=7, pos_ned_m=np.array([0.0, 0.0, -10.0]), vel_ned_m_s=np.array(vel_ned)), home
+    )
     assert (msg.heading, msg.hor_velocity, msg.ver_velocity) == (heading_cdeg, hor_cm_s, ver_cm_s)
     assert msg.ICAO_address == icao_of_sysid(7) and msg.flags == ADSB_OUT_FLAGS
     assert msg.altitude == round((home.alt_m + 10.0) * 1e3) and msg.tslc == 0
@@ -70,12 +71,15 @@ def test_adsb_out_rate() -> None:
 
 
 def _endpoint(params: dict[str, float]) -> VehicleEndpoint:
-    spec = VehicleSpec(sysid=1, role="controlled", start_pos_ned_m=(0.0, 0.0, 0.0),
-                       params=params)
+    spec = VehicleSpec(sysid=1, role="controlled", start_pos_ned_m=(0.0, 0.0, 0.0), params=params)
     store = build_params(spec, 1.0)
     rng = np.random.default_rng(0)
-    return VehicleEndpoint(config=EndpointConfig(sysid=1), autopilot=build_autopilot(
-        spec, store, rng), params=store, rng=rng)
+    return VehicleEndpoint(
+        config=EndpointConfig(sysid=1),
+        autopilot=build_autopilot(spec, store, rng),
+        params=store,
+        rng=rng,
+    )
 
 
 @pytest.mark.parametrize(
@@ -102,10 +106,20 @@ def test_controlled_vehicle_reports_intruders_over_udp(
 ) -> None:
     truth_path = tmp_path / "truth.jsonl"
     peer = mav_peer()
-    sim = start_sim("--port", "0", "--gcs", f"{LOCALHOST}:{peer.port}",
-                    "--vehicles", "controlled,intruder,intruder,intruder",
-                    "--param", "SIM_ADSB_OUT=1", "--vehicle-param", "4:SIM_TELEM_OFF=1",
-                    "--truth", str(truth_path))
+    sim = start_sim(
+        "--port",
+        "0",
+        "--gcs",
+        f"{LOCALHOST}:{peer.port}",
+        "--vehicles",
+        "controlled,intruder,intruder,intruder",
+        "--param",
+        "SIM_ADSB_OUT=1",
+        "--vehicle-param",
+        "4:SIM_TELEM_OFF=1",
+        "--truth",
+        str(truth_path),
+    )
     assert peer.wait_for("HEARTBEAT", 10.0) is not None
     got: list[tuple[float, Any]] = []
     sources: set[int] = set()
@@ -146,8 +160,10 @@ def test_controlled_vehicle_reports_intruders_over_udp(
             if abs(t_unix[i] - t_rx) < 0.05:
                 err = float(np.linalg.norm(pos[i] - rep))
                 assert err <= 0.1 + float(speed.max()) * 0.3, (err, sysid)
-            vel = (m.hor_velocity * 1e-2 * math.cos(math.radians(m.heading * 1e-2)),
-                   m.hor_velocity * 1e-2 * math.sin(math.radians(m.heading * 1e-2)))
+            vel = (
+                m.hor_velocity * 1e-2 * math.cos(math.radians(m.heading * 1e-2)),
+                m.hor_velocity * 1e-2 * math.sin(math.radians(m.heading * 1e-2)),
+            )
             assert math.hypot(*vel) <= float(speed.max()) + 0.05
 
 
@@ -156,8 +172,9 @@ def test_multi_path_places_intruders_of_the_offline_multi_scenario() -> None:
     from gcs.scenarios_loop import multi_intruder_specs
     from vehicle_sim.runner import scenario_vehicles
 
-    specs = scenario_vehicles(("controlled", "intruder", "intruder", "intruder"),
-                              params={"SIM_INTR_PATH": 2})
+    specs = scenario_vehicles(
+        ("controlled", "intruder", "intruder", "intruder"), params={"SIM_INTR_PATH": 2}
+    )
     offline = multi_intruder_specs(3)
     intruders = [s for s in specs if s.role == "intruder"]
     assert [s.intruder_index for s in intruders] == [0, 1, 2]

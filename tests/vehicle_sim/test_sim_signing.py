@@ -43,13 +43,24 @@ def keyed(peer: MavPeer, key: bytes | None) -> MavPeer:
     return peer
 
 
-def signed_sim(start_sim: Callable[..., SimProcess], mav_peer: Callable[..., MavPeer],
-               tmp_path: Path, *args: str) -> tuple[SimProcess, MavPeer]:
+def signed_sim(
+    start_sim: Callable[..., SimProcess],
+    mav_peer: Callable[..., MavPeer],
+    tmp_path: Path,
+    *args: str,
+) -> tuple[SimProcess, MavPeer]:
     key_file = tmp_path / "signing.key"
     key_file.write_text(PASSPHRASE + "\n")
     peer = keyed(mav_peer(), KEY)
-    sim = start_sim("--port", "0", "--gcs", f"{LOCALHOST}:{peer.port}",
-                    "--signing-key-file", str(key_file), *args)
+    sim = start_sim(
+        "--port",
+        "0",
+        "--gcs",
+        f"{LOCALHOST}:{peer.port}",
+        "--signing-key-file",
+        str(key_file),
+        *args,
+    )
     assert f"sim: signing key_id={signing.key_id(KEY)}" in sim.output()
     assert PASSPHRASE not in sim.output() and KEY.hex() not in sim.output()
     peer.target = (LOCALHOST, sim.ports[1])
@@ -72,8 +83,11 @@ def raw_frames(peer: MavPeer, duration_s: float) -> list[bytes]:
 
 
 def heartbeats(peer: MavPeer, duration_s: float) -> list[Any]:
-    return [m for _t, m in peer.collect(duration_s)
-            if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1]
+    return [
+        m
+        for _t, m in peer.collect(duration_s)
+        if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1
+    ]
 
 
 def command(peer: MavPeer, cmd: int, *params: float) -> Any:
@@ -100,20 +114,27 @@ def test_keyed_gcs_commands_a_signed_sim_and_gets_signed_telemetry(
     assert c["sign_ok"] >= 1 and c.get("sign_unsigned", 0) == 0
 
 
-@pytest.mark.parametrize(("sender_key", "reason"), [(None, "sign_unsigned"),
-                                                   (WRONG_KEY, "sign_bad_signature")],
-                         ids=["unsigned", "wrong_key"])
+@pytest.mark.parametrize(
+    ("sender_key", "reason"),
+    [(None, "sign_unsigned"), (WRONG_KEY, "sign_bad_signature")],
+    ids=["unsigned", "wrong_key"],
+)
 def test_unsigned_and_wrong_key_commands_are_refused_and_counted(
-    start_sim: Callable[..., SimProcess], mav_peer: Callable[..., MavPeer], tmp_path: Path,
-    sender_key: bytes | None, reason: str,
+    start_sim: Callable[..., SimProcess],
+    mav_peer: Callable[..., MavPeer],
+    tmp_path: Path,
+    sender_key: bytes | None,
+    reason: str,
 ) -> None:
     sim, peer = signed_sim(start_sim, mav_peer, tmp_path)
     # the same GCS socket (so replies would reach it), but not the key
     signing.configure_outgoing(peer.mav, sender_key, now_unix_s=time.time())
     n = 0
-    for msg in (command(peer, M.MAV_CMD_COMPONENT_ARM_DISARM, 1),
-                M.MAVLink_set_mode_message(1, 1, 6 << 16),
-                command(peer, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 510.0)):
+    for msg in (
+        command(peer, M.MAV_CMD_COMPONENT_ARM_DISARM, 1),
+        M.MAVLink_set_mode_message(1, 1, 6 << 16),
+        command(peer, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 510.0),
+    ):
         for _ in range(3):
             peer.send(msg)
             n += 1
@@ -196,7 +217,10 @@ def test_foreign_process_on_the_same_port_cannot_command_the_vehicle(
     assert ack(peer, M.MAV_CMD_NAV_TAKEOFF) == M.MAV_RESULT_ACCEPTED
     foreign = subprocess.Popen(
         [sys.executable, "-c", FOREIGN, str(sim.ports[1]), WRONG_KEY.hex(), "2.0"],
-        cwd=Path(__file__).resolve().parents[2], stdout=subprocess.PIPE, text=True)
+        cwd=Path(__file__).resolve().parents[2],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     # while the barrage lasts the keyed GCS keeps the vehicle: armed, never landing,
     # still above its start point, heartbeats it can verify
     seen: list[Any] = []
@@ -214,8 +238,9 @@ def test_foreign_process_on_the_same_port_cannot_command_the_vehicle(
     assert report["sent"] > 100 and report["received"] == 0  # no replies, no telemetry
     assert seen and all(m.base_mode & ARMED for m in seen)
     assert not any(m.custom_mode == PX4_LAND for m in seen)
-    assert positions and all(abs(p.x - positions[0].x) < 1.0 and abs(p.y - positions[0].y) < 1.0
-                             for p in positions)
+    assert positions and all(
+        abs(p.x - positions[0].x) < 1.0 and abs(p.y - positions[0].y) < 1.0 for p in positions
+    )
     # and it still obeys its own GCS
     peer.send(command(peer, M.MAV_CMD_NAV_LAND))
     assert ack(peer, M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
@@ -236,8 +261,9 @@ def test_setup_signing_provisions_an_unsigned_sim(
     assert peer.wait_for("HEARTBEAT", 10.0) is not None
     # exactly MAVProxy's cmd_signing_setup: key bytes as a list, the clock's timestamp,
     # sent unsigned; then cmd_signing_key signs the link with the same key
-    peer.send(M.MAVLink_setup_signing_message(
-        1, 1, list(KEY), signing.signing_timestamp(time.time())))
+    peer.send(
+        M.MAVLink_setup_signing_message(1, 1, list(KEY), signing.signing_timestamp(time.time()))
+    )
     keyed(peer, KEY)
     raw_frames(peer, 0.3)  # drain what was on its way before the key was set
     frames = raw_frames(peer, 0.5)
@@ -253,20 +279,39 @@ def test_setup_signing_provisions_an_unsigned_sim(
 
 
 def test_delaygcs_proxy_forwards_a_signed_link_and_reports_it_signed(
-    start_sim: Callable[..., SimProcess], start_proxy: Callable[..., SimProcess],
-    mav_peer: Callable[..., MavPeer], udp_port: Callable[[], int], tmp_path: Path,
+    start_sim: Callable[..., SimProcess],
+    start_proxy: Callable[..., SimProcess],
+    mav_peer: Callable[..., MavPeer],
+    udp_port: Callable[[], int],
+    tmp_path: Path,
 ) -> None:
     key_file = tmp_path / "signing.key"
     key_file.write_text(PASSPHRASE)
     peer = keyed(mav_peer(), KEY)
     listen, vehicle_port, gcs_side = udp_port(), udp_port(), udp_port()
-    proxy = start_proxy("--listen", f"{LOCALHOST}:{listen}", "--vehicle",
-                        f"{LOCALHOST}:{vehicle_port}", "--gcs", f"{LOCALHOST}:{peer.port}",
-                        "--gcs-bind", f"{LOCALHOST}:{gcs_side}", "--uplink-ms", "30",
-                        "--signing-key-file", str(key_file))
+    proxy = start_proxy(
+        "--listen",
+        f"{LOCALHOST}:{listen}",
+        "--vehicle",
+        f"{LOCALHOST}:{vehicle_port}",
+        "--gcs",
+        f"{LOCALHOST}:{peer.port}",
+        "--gcs-bind",
+        f"{LOCALHOST}:{gcs_side}",
+        "--uplink-ms",
+        "30",
+        "--signing-key-file",
+        str(key_file),
+    )
     assert f"signing_audit={signing.key_id(KEY)}" in proxy.output()
-    start_sim("--port", str(vehicle_port), "--gcs", f"{LOCALHOST}:{listen}",
-              "--signing-key-file", str(key_file))
+    start_sim(
+        "--port",
+        str(vehicle_port),
+        "--gcs",
+        f"{LOCALHOST}:{listen}",
+        "--signing-key-file",
+        str(key_file),
+    )
     peer.target = (LOCALHOST, gcs_side)
     assert peer.wait_for("HEARTBEAT", 10.0) is not None  # still verifies: bytes untouched
     peer.send(command(peer, M.MAV_CMD_COMPONENT_ARM_DISARM, 1))

@@ -26,8 +26,9 @@ PX4_LOITER = (4 << 16) | (3 << 24)
 PX4_LAND = (4 << 16) | (6 << 24)
 
 
-def connect(start_sim: Callable[..., SimProcess], mav_peer: Callable[..., MavPeer],
-            *args: str) -> tuple[SimProcess, MavPeer]:
+def connect(
+    start_sim: Callable[..., SimProcess], mav_peer: Callable[..., MavPeer], *args: str
+) -> tuple[SimProcess, MavPeer]:
     """A sim sending to a fresh peer; the peer targets vehicle sysid 1 (or the first)."""
     peer = mav_peer()
     sim = start_sim("--port", "0", "--gcs", f"{LOCALHOST}:{peer.port}", *args)
@@ -36,8 +37,9 @@ def connect(start_sim: Callable[..., SimProcess], mav_peer: Callable[..., MavPee
     return sim, peer
 
 
-def timesync_rtts_ms(peer: MavPeer, n: int, gap_s: float = 0.02,
-                     settle_s: float = 1.0) -> list[float]:
+def timesync_rtts_ms(
+    peer: MavPeer, n: int, gap_s: float = 0.02, settle_s: float = 1.0
+) -> list[float]:
     """Round trips (ms) of n TIMESYNC requests sent every ``gap_s``, pipelined, in send order."""
     sent: list[int] = []
     got: dict[int, float] = {}
@@ -68,11 +70,14 @@ def exit_stats(sim: SimProcess) -> list[dict[str, Any]]:
 
 @pytest.mark.parametrize(("up_ms", "down_ms"), [(100, 200), (0, 50), (300, 300)])
 def test_timesync_round_trip_is_uplink_plus_downlink(
-    start_sim: Callable[..., SimProcess], mav_peer: Callable[..., MavPeer], up_ms: int,
+    start_sim: Callable[..., SimProcess],
+    mav_peer: Callable[..., MavPeer],
+    up_ms: int,
     down_ms: int,
 ) -> None:
-    _sim, peer = connect(start_sim, mav_peer, "--uplink-ms", str(up_ms),
-                        "--downlink-ms", str(down_ms))
+    _sim, peer = connect(
+        start_sim, mav_peer, "--uplink-ms", str(up_ms), "--downlink-ms", str(down_ms)
+    )
     rtts = timesync_rtts_ms(peer, 8)
     assert len(rtts) == 8
     err = np.array(rtts) - (up_ms + down_ms)
@@ -97,12 +102,24 @@ def test_param_set_changes_delay_at_run_time(
     assert np.median(after) == pytest.approx(210.0, abs=10.0), after
 
 
-def test_jitter_spread(start_sim: Callable[..., SimProcess],
-                       mav_peer: Callable[..., MavPeer]) -> None:
+def test_jitter_spread(
+    start_sim: Callable[..., SimProcess], mav_peer: Callable[..., MavPeer]
+) -> None:
     """With reordering, RTT = U + D + j_up + j_down, j ~ U[0, J] each (triangular on [0, 2J])."""
     up, down, jit = 50.0, 50.0, 40.0
-    _sim, peer = connect(start_sim, mav_peer, "--uplink-ms", "50", "--downlink-ms", "50",
-                        "--jitter-ms", "40", "--reorder", "--seed", "3")
+    _sim, peer = connect(
+        start_sim,
+        mav_peer,
+        "--uplink-ms",
+        "50",
+        "--downlink-ms",
+        "50",
+        "--jitter-ms",
+        "40",
+        "--reorder",
+        "--seed",
+        "3",
+    )
     rtts = np.array(timesync_rtts_ms(peer, 40, gap_s=0.01))
     assert len(rtts) == 40
     extra = rtts - (up + down)
@@ -112,10 +129,8 @@ def test_jitter_spread(start_sim: Callable[..., SimProcess],
     assert extra.max() - extra.min() > jit  # the spread is really there
 
 
-def test_loss_rates(start_sim: Callable[..., SimProcess],
-                    mav_peer: Callable[..., MavPeer]) -> None:
-    sim, peer = connect(start_sim, mav_peer, "--loss-up", "30", "--loss-down", "20",
-                        "--seed", "5")
+def test_loss_rates(start_sim: Callable[..., SimProcess], mav_peer: Callable[..., MavPeer]) -> None:
+    sim, peer = connect(start_sim, mav_peer, "--loss-up", "30", "--loss-down", "20", "--seed", "5")
     n = 300
     # read while sending: a reader that sleeps overflows its socket buffer, which is loss too
     replies = timesync_rtts_ms(peer, n, gap_s=0.004, settle_s=0.5)
@@ -180,8 +195,11 @@ class Streamer:
                 next_hb = now + self._hb_period_s
             if self.sp.is_set():
                 n, e, d = self.target
-                self.peer.send(M.MAVLink_set_position_target_local_ned_message(
-                    0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0x09F8, n, e, d, 0, 0, 0, 0, 0, 0, 0, 0))
+                self.peer.send(
+                    M.MAVLink_set_position_target_local_ned_message(
+                        0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0x09F8, n, e, d, 0, 0, 0, 0, 0, 0, 0, 0
+                    )
+                )
             time.sleep(self._sp_period_s)
 
     def close(self) -> None:
@@ -191,8 +209,9 @@ class Streamer:
 
 def wait_mode(peer: MavPeer, custom: int, timeout_s: float) -> float | None:
     """Wall time at which a HEARTBEAT first shows ``custom``, or None."""
-    got = peer.wait_for("HEARTBEAT", timeout_s,
-                        cond=lambda m: m.get_srcSystem() == 1 and m.custom_mode == custom)
+    got = peer.wait_for(
+        "HEARTBEAT", timeout_s, cond=lambda m: m.get_srcSystem() == 1 and m.custom_mode == custom
+    )
     return None if got is None else got[0]
 
 
@@ -201,8 +220,13 @@ def wait_mode(peer: MavPeer, custom: int, timeout_s: float) -> float | None:
     [("px4", PX4_OFFBOARD, PX4_LOITER, PX4_LAND, 1.0), ("ardupilot", 4, 5, 9, 3.0)],
 )
 def test_setpoint_timeout_then_gcs_loss_hold_then_land(
-    start_sim: Callable[..., SimProcess], mav_peer: Callable[..., MavPeer], kind: str,
-    guided: int, hold: int, land: int, sp_timeout_s: float,
+    start_sim: Callable[..., SimProcess],
+    mav_peer: Callable[..., MavPeer],
+    kind: str,
+    guided: int,
+    hold: int,
+    land: int,
+    sp_timeout_s: float,
 ) -> None:
     k = 5.0  # speed-up: 1 s of simulation is 0.2 s of wall time
     _sim, peer = connect(start_sim, mav_peer, "--autopilot", kind, "--speedup", str(k))
@@ -211,8 +235,11 @@ def test_setpoint_timeout_then_gcs_loss_hold_then_land(
         st.hb.set()
         peer.send(peer.command_long(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1))
         assert peer.wait_for("COMMAND_ACK", 3.0, cond=lambda m: m.result == 0)
-        peer.send(peer.command_long(1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0,
-                                    488.0 + 10.0 if kind == "px4" else 10.0))
+        peer.send(
+            peer.command_long(
+                1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 488.0 + 10.0 if kind == "px4" else 10.0
+            )
+        )
         assert peer.wait_for("LOCAL_POSITION_NED", 20.0, cond=lambda m: m.z < -9.5)
         st.sp.set()
         time.sleep(0.5 / k)
@@ -231,8 +258,7 @@ def test_setpoint_timeout_then_gcs_loss_hold_then_land(
         # 2) back to guided with setpoints, then the GCS heartbeat stops
         st.sp.set()
         time.sleep(0.5 / k)
-        peer.send(peer.command_long(1, M.MAV_CMD_DO_SET_MODE, 1,
-                                    6 if kind == "px4" else 4, 0))
+        peer.send(peer.command_long(1, M.MAV_CMD_DO_SET_MODE, 1, 6 if kind == "px4" else 4, 0))
         assert wait_mode(peer, guided, 3.0) is not None
         st.hb.clear()
         t_hb = time.monotonic()
@@ -251,8 +277,18 @@ def test_two_vehicles_ports_sysids_truth_and_speedup(
 ) -> None:
     truth = tmp_path / "truth.jsonl"
     peer = mav_peer()
-    sim = start_sim("--vehicles", "controlled,intruder", "--port", "0", "--gcs",
-                    f"{LOCALHOST}:{peer.port}", "--truth", str(truth), "--speedup", "2")
+    sim = start_sim(
+        "--vehicles",
+        "controlled,intruder",
+        "--port",
+        "0",
+        "--gcs",
+        f"{LOCALHOST}:{peer.port}",
+        "--truth",
+        str(truth),
+        "--speedup",
+        "2",
+    )
     assert sorted(sim.ports) == [1, 2] and sim.ports[1] != sim.ports[2]
     seen: dict[int, Any] = {}
     times: dict[int, list[tuple[float, int]]] = {1: [], 2: []}
@@ -278,8 +314,15 @@ def test_two_vehicles_ports_sysids_truth_and_speedup(
     rows = [json.loads(line) for line in truth.read_text().splitlines()]
     by_id = {1: [r for r in rows if r["sysid"] == 1], 2: [r for r in rows if r["sysid"] == 2]}
     for rs in by_id.values():
-        assert set(rs[0]) == {"t_unix", "t_sim", "sysid", "pos_ned_m", "vel_ned_m_s",
-                              "acc_ned_m_s2", "quat_wxyz"}
+        assert set(rs[0]) == {
+            "t_unix",
+            "t_sim",
+            "sysid",
+            "pos_ned_m",
+            "vel_ned_m_s",
+            "acc_ned_m_s2",
+            "quat_wxyz",
+        }
         dt = np.diff([r["t_sim"] for r in rs])
         assert np.allclose(dt, 0.02)  # 50 Hz of simulation time
         assert abs(rs[-1]["t_unix"] - t_before_stop) < 1.0
@@ -289,8 +332,9 @@ def test_two_vehicles_ports_sysids_truth_and_speedup(
     assert np.linalg.norm(moved) > 1.0  # the intruder flies its waypoints
 
 
-def test_sigint_shuts_down_cleanly(start_sim: Callable[..., SimProcess],
-                                   mav_peer: Callable[..., MavPeer]) -> None:
+def test_sigint_shuts_down_cleanly(
+    start_sim: Callable[..., SimProcess], mav_peer: Callable[..., MavPeer]
+) -> None:
     sim, _peer = connect(start_sim, mav_peer)
     sim.proc.send_signal(signal.SIGINT)
     assert sim.proc.wait(timeout=10) == 0

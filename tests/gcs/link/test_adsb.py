@@ -21,8 +21,14 @@ M = mavlink2
 PEER = ("127.0.0.1", 14555)
 R_EARTH = 6_371_008.8  # mean Earth radius, m (IUGG), written out for the hand computation
 HOME = Home(lat_deg=47.397742, lon_deg=8.545594, alt_m=488.0)
-ALL_VALID = (adsb.FLAG_COORDS | adsb.FLAG_ALTITUDE | adsb.FLAG_HEADING | adsb.FLAG_VELOCITY
-             | adsb.FLAG_VERTICAL_VELOCITY | adsb.FLAG_CALLSIGN)
+ALL_VALID = (
+    adsb.FLAG_COORDS
+    | adsb.FLAG_ALTITUDE
+    | adsb.FLAG_HEADING
+    | adsb.FLAG_VELOCITY
+    | adsb.FLAG_VERTICAL_VELOCITY
+    | adsb.FLAG_CALLSIGN
+)
 
 
 def _decode(msg: Any, *, rx: float = 1000.0, sysid: int = 1) -> AdsbVehicle:
@@ -36,12 +42,34 @@ def _decode(msg: Any, *, rx: float = 1000.0, sysid: int = 1) -> AdsbVehicle:
     return ev
 
 
-def _msg(*, lat_e7: int, lon_e7: int, alt_mm: int, heading_cdeg: int = 0, hor_cm_s: int = 0,
-         ver_cm_s: int = 0, tslc: int = 0, flags: int = ALL_VALID, icao: int = 0xABC123,
-         altitude_type: int = adsb.ALTITUDE_QNH) -> Any:
+def _msg(
+    *,
+    lat_e7: int,
+    lon_e7: int,
+    alt_mm: int,
+    heading_cdeg: int = 0,
+    hor_cm_s: int = 0,
+    ver_cm_s: int = 0,
+    tslc: int = 0,
+    flags: int = ALL_VALID,
+    icao: int = 0xABC123,
+    altitude_type: int = adsb.ALTITUDE_QNH,
+) -> Any:
     return M.MAVLink_adsb_vehicle_message(
-        icao, lat_e7, lon_e7, altitude_type, alt_mm, heading_cdeg, hor_cm_s, ver_cm_s,
-        b"TEST1", M.ADSB_EMITTER_TYPE_UAV, tslc, flags, 0)
+        icao,
+        lat_e7,
+        lon_e7,
+        altitude_type,
+        alt_mm,
+        heading_cdeg,
+        hor_cm_s,
+        ver_cm_s,
+        b"TEST1",
+        M.ADSB_EMITTER_TYPE_UAV,
+        tslc,
+        flags,
+        0,
+    )
 
 
 def test_hand_computed_case_lat_lon_to_ned_within_0_1_m() -> None:
@@ -51,8 +79,13 @@ def test_hand_computed_case_lat_lon_to_ned_within_0_1_m() -> None:
     lat0 = math.radians(HOME.lat_deg)
     lat = HOME.lat_deg + math.degrees(n_true / R_EARTH)
     lon = HOME.lon_deg + math.degrees(e_true / (R_EARTH * math.cos(lat0)))
-    ev = _decode(_msg(lat_e7=round(lat * 1e7), lon_e7=round(lon * 1e7),
-                      alt_mm=round((HOME.alt_m - d_true) * 1e3)))
+    ev = _decode(
+        _msg(
+            lat_e7=round(lat * 1e7),
+            lon_e7=round(lon * 1e7),
+            alt_mm=round((HOME.alt_m - d_true) * 1e3),
+        )
+    )
     track = adsb.decode_track(ev, HOME)
     np.testing.assert_allclose(track.pos_ned_m, [n_true, e_true, d_true], atol=0.1)
     # and the other way: north = dlat R, east = dlon R cos(lat0) from the received integers
@@ -63,10 +96,17 @@ def test_hand_computed_case_lat_lon_to_ned_within_0_1_m() -> None:
 
 
 def test_home_local_offset_and_geometric_altitude() -> None:
-    ev = _decode(_msg(lat_e7=round(HOME.lat_deg * 1e7), lon_e7=round(HOME.lon_deg * 1e7),
-                      alt_mm=548_000, altitude_type=adsb.ALTITUDE_GEOMETRIC))
-    track = adsb.decode_track(ev, HOME, home_local_ned_m=np.array([1.0, 2.0, 0.5]),
-                              geoid_undulation_m=48.0)
+    ev = _decode(
+        _msg(
+            lat_e7=round(HOME.lat_deg * 1e7),
+            lon_e7=round(HOME.lon_deg * 1e7),
+            alt_mm=548_000,
+            altitude_type=adsb.ALTITUDE_GEOMETRIC,
+        )
+    )
+    track = adsb.decode_track(
+        ev, HOME, home_local_ned_m=np.array([1.0, 2.0, 0.5]), geoid_undulation_m=48.0
+    )
     # ellipsoid height 548 m - undulation 48 m = 500 m AMSL, 12 m above home
     np.testing.assert_allclose(track.pos_ned_m, [1.0, 2.0, 0.5 - 12.0], atol=1e-6)
 
@@ -84,8 +124,16 @@ def test_home_local_offset_and_geometric_altitude() -> None:
 def test_velocity_from_heading_ground_speed_and_climb(
     heading_cdeg: int, hor_cm_s: int, ver_cm_s: int, vel_ned: tuple[float, float, float]
 ) -> None:
-    ev = _decode(_msg(lat_e7=473977420, lon_e7=85455940, alt_mm=500_000,
-                      heading_cdeg=heading_cdeg, hor_cm_s=hor_cm_s, ver_cm_s=ver_cm_s))
+    ev = _decode(
+        _msg(
+            lat_e7=473977420,
+            lon_e7=85455940,
+            alt_mm=500_000,
+            heading_cdeg=heading_cdeg,
+            hor_cm_s=hor_cm_s,
+            ver_cm_s=ver_cm_s,
+        )
+    )
     track = adsb.decode_track(ev, HOME)
     assert track.vel_ned_m_s is not None
     np.testing.assert_allclose(track.vel_ned_m_s, vel_ned, atol=1e-9)
@@ -119,8 +167,16 @@ def test_invalid_position_is_rejected_with_reason(flags: int, reason: str) -> No
     ],
 )
 def test_velocity_used_only_when_flags_vouch_for_it(flags: int, has_velocity: bool) -> None:
-    ev = _decode(_msg(lat_e7=473977420, lon_e7=85455940, alt_mm=500_000, heading_cdeg=9000,
-                      hor_cm_s=300, flags=flags))
+    ev = _decode(
+        _msg(
+            lat_e7=473977420,
+            lon_e7=85455940,
+            alt_mm=500_000,
+            heading_cdeg=9000,
+            hor_cm_s=300,
+            flags=flags,
+        )
+    )
     track = adsb.decode_track(ev, HOME)
     assert (track.vel_ned_m_s is not None) is has_velocity
     assert (track.state() is not None) is has_velocity
@@ -157,8 +213,17 @@ def test_stale_traffic_gives_larger_predicted_sets() -> None:
     dirs = np.vstack([np.eye(6)[:3], -np.eye(6)[:3]])
     volumes, widths = [], []
     for tslc in (0, 1, 2, 5):
-        ev = _decode(_msg(lat_e7=473977420, lon_e7=85455940, alt_mm=500_000, heading_cdeg=9000,
-                          hor_cm_s=300, tslc=tslc), rx=100.0)
+        ev = _decode(
+            _msg(
+                lat_e7=473977420,
+                lon_e7=85455940,
+                alt_mm=500_000,
+                heading_cdeg=9000,
+                hor_cm_s=300,
+                tslc=tslc,
+            ),
+            rx=100.0,
+        )
         track = adsb.decode_track(ev, HOME, downlink_delay_s=0.1)
         x = track.state()
         assert x is not None

@@ -125,8 +125,7 @@ def test_round_trip_every_event_type(
 @pytest.mark.parametrize("v1", [False, True])
 def test_fast_path_and_pymavlink_path_agree(v1: bool) -> None:
     veh = Vehicle(sysid=7, compid=1)
-    frames = [veh.pack(r[1](), v1=v1) for r in ROUND_TRIPS
-              if not (v1 and r[1]().id > 255)]  # fmt: skip
+    frames = [veh.pack(r[1](), v1=v1) for r in ROUND_TRIPS if not (v1 and r[1]().id > 255)]
     fast = MavlinkCodec(fast_path=True)
     slow = MavlinkCodec(fast_path=False)
     for f in frames:
@@ -375,9 +374,11 @@ def test_fuzz_20000_mutated_datagrams_are_all_accounted_for() -> None:
 _datagram = st.one_of(
     st.binary(max_size=300),
     st.tuples(st.sampled_from(VALID), st.integers(0, 10_000), st.integers(0, 7)).map(
-        lambda t: t[0][: t[1] % (len(t[0]) + 1)]
-        + bytes([t[0][t[1] % len(t[0])] ^ (1 << t[2])])
-        + t[0][t[1] % len(t[0]) + 1 :]
+        lambda t: (
+            t[0][: t[1] % (len(t[0]) + 1)]
+            + bytes([t[0][t[1] % len(t[0])] ^ (1 << t[2])])
+            + t[0][t[1] % len(t[0]) + 1 :]
+        )
     ),
     st.lists(st.sampled_from(VALID), min_size=1, max_size=3).map(b"".join),
     st.tuples(st.binary(max_size=20), st.sampled_from(VALID), st.binary(max_size=20)).map(
@@ -484,8 +485,12 @@ def test_command_encoders() -> None:
     m = _vehicle_parse(codec.takeoff(1, 10.0))
     assert (m.command, m.param7) == (22, 10.0)
     m = _vehicle_parse(codec.param_set(1, "SIM_LAT_UP_MS", 200.0))
-    assert (m.get_type(), m.param_id, m.param_value, m.param_type) == ("PARAM_SET", "SIM_LAT_UP_MS",
-                                                                       200.0, 9)  # fmt: skip
+    assert (m.get_type(), m.param_id, m.param_value, m.param_type) == (
+        "PARAM_SET",
+        "SIM_LAT_UP_MS",
+        200.0,
+        9,
+    )
     m = _vehicle_parse(codec.param_request_read(1, "SIM_LAT_UP_MS"))
     assert (m.param_id, m.param_index) == ("SIM_LAT_UP_MS", -1)
     m = _vehicle_parse(codec.param_request_list(1))
@@ -536,11 +541,28 @@ def test_mode_decoding_and_encoding(
 
 def test_event_constructors_validate() -> None:
     with pytest.raises(ValueError, match="sysid"):
-        ev.Heartbeat(sysid=0, compid=1, seq=0, rx_time_s=0.0, mav_type=2, autopilot=12,
-                     base_mode=0, custom_mode=0, system_status=0, mavlink_version=3)  # fmt: skip
+        ev.Heartbeat(
+            sysid=0,
+            compid=1,
+            seq=0,
+            rx_time_s=0.0,
+            mav_type=2,
+            autopilot=12,
+            base_mode=0,
+            custom_mode=0,
+            system_status=0,
+            mavlink_version=3,
+        )
     with pytest.raises(ValueError, match="pos_ned_m"):
-        ev.LocalPositionNed(sysid=1, compid=1, seq=0, rx_time_s=0.0, time_boot_ms=0,
-                            pos_ned_m=(0.0, 0.0), vel_ned_m_s=(0.0, 0.0, 0.0))  # type: ignore[arg-type]  # fmt: skip
+        ev.LocalPositionNed(
+            sysid=1,
+            compid=1,
+            seq=0,
+            rx_time_s=0.0,
+            time_boot_ms=0,
+            pos_ned_m=(0.0, 0.0),
+            vel_ned_m_s=(0.0, 0.0, 0.0),
+        )  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="reason"):
         ev.Rejection(peer="x", reason="because", nbytes=1)
     with pytest.raises(ValueError, match="unknown mode"):

@@ -217,10 +217,18 @@ def test_without_a_key_signed_frames_pass_unverified() -> None:
 def test_verified_sysids_with_a_verifier_needs_the_signature() -> None:
     ver = SignatureVerifier(KEY)
     signed = _position(Sender(KEY, sysid=3), 1, (0.0, 0.0, 0.0))
-    assert verified_sysids(_position(Sender(None, sysid=4), 1, (0, 0, 0)), verifier=ver,
-                           now_unix_s=NOW) == set()  # fmt: skip
-    assert verified_sysids(_position(Sender(OTHER, sysid=4), 1, (0, 0, 0)), verifier=ver,
-                           now_unix_s=NOW) == set()  # fmt: skip
+    assert (
+        verified_sysids(
+            _position(Sender(None, sysid=4), 1, (0, 0, 0)), verifier=ver, now_unix_s=NOW
+        )
+        == set()
+    )
+    assert (
+        verified_sysids(
+            _position(Sender(OTHER, sysid=4), 1, (0, 0, 0)), verifier=ver, now_unix_s=NOW
+        )
+        == set()
+    )
     assert verified_sysids(signed, verifier=ver, now_unix_s=NOW) == {3}
     assert verified_sysids(signed, verifier=ver, now_unix_s=NOW) == set()  # replayed
     assert verified_sysids(signed) == {3}  # no verifier: the CRC is enough
@@ -247,8 +255,12 @@ def test_everything_packed_is_signed_and_pymavlink_verifies_it() -> None:
     assert all(signing.is_signed(f) for f in frames)
     good, wrong = _pymavlink_receiver(KEY), _pymavlink_receiver(OTHER)
     got = [good.parse_buffer(f)[0] for f in frames]
-    assert [m.get_type() for m in got] == ["HEARTBEAT", "COMMAND_LONG",
-                                           "SET_POSITION_TARGET_LOCAL_NED", "TIMESYNC"]  # fmt: skip
+    assert [m.get_type() for m in got] == [
+        "HEARTBEAT",
+        "COMMAND_LONG",
+        "SET_POSITION_TARGET_LOCAL_NED",
+        "TIMESYNC",
+    ]
     assert all(m._signed for m in got)
     assert [m.get_type() for f in frames for m in wrong.parse_buffer(f) or []] == ["BAD_DATA"] * 4
     # our own verifier agrees, frame by frame (one stream, growing timestamps)

@@ -70,10 +70,16 @@ def test_pymavlink_signed_frames_verify_and_pymavlink_accepts_ours() -> None:
 
 def test_unsigned_wrong_key_replay_and_stale() -> None:
     ver = SignatureVerifier(KEY)
-    unsigned = bytes(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(
-        mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)))  # fmt: skip
-    v1 = bytes(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(
-        mavlink2.MAVLink(None, srcSystem=1, srcComponent=1), force_mavlink1=True))  # fmt: skip
+    unsigned = bytes(
+        mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(
+            mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        )
+    )
+    v1 = bytes(
+        mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(
+            mavlink2.MAVLink(None, srcSystem=1, srcComponent=1), force_mavlink1=True
+        )
+    )
     assert ver.check(unsigned, NOW) == "unsigned"
     assert ver.check(v1, NOW) == "unsigned"
     assert ver.check(_frame(_signer(OTHER)), NOW) == "bad_signature"
@@ -87,8 +93,13 @@ def test_unsigned_wrong_key_replay_and_stale() -> None:
     bad = bytearray(_frame(_signer(KEY, sysid=8)))
     bad[-1] ^= 0x01
     assert ver.check(bytes(bad), NOW) == "bad_signature"
-    assert ver.counts == {"unsigned": 2, "bad_signature": 2, "ok": 1, "replay": 1,
-                          "stale_timestamp": 1}  # fmt: skip
+    assert ver.counts == {
+        "unsigned": 2,
+        "bad_signature": 2,
+        "ok": 1,
+        "replay": 1,
+        "stale_timestamp": 1,
+    }
 
 
 def test_forged_future_timestamp_does_not_lock_out_the_sender() -> None:

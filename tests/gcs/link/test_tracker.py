@@ -44,15 +44,34 @@ class Feed:
         seq: int | None = None,
         compid: int | None = None,
     ) -> None:
-        self.tracker.ingest(ev.Heartbeat(
-            **self._hdr(rx, seq, compid), mav_type=mav_type, autopilot=autopilot, base_mode=base,
-            custom_mode=custom, system_status=4, mavlink_version=3))  # fmt: skip
+        self.tracker.ingest(
+            ev.Heartbeat(
+                **self._hdr(rx, seq, compid),
+                mav_type=mav_type,
+                autopilot=autopilot,
+                base_mode=base,
+                custom_mode=custom,
+                system_status=4,
+                mavlink_version=3,
+            )
+        )
 
-    def position(self, rx: float, boot_ms: int, pos: tuple[float, float, float] = (1.0, 2.0, -3.0),
-                 *, seq: int | None = None) -> None:  # fmt: skip
-        self.tracker.ingest(ev.LocalPositionNed(
-            **self._hdr(rx, seq, None), time_boot_ms=boot_ms, pos_ned_m=pos,
-            vel_ned_m_s=(0.1, 0.2, 0.3)))  # fmt: skip
+    def position(
+        self,
+        rx: float,
+        boot_ms: int,
+        pos: tuple[float, float, float] = (1.0, 2.0, -3.0),
+        *,
+        seq: int | None = None,
+    ) -> None:
+        self.tracker.ingest(
+            ev.LocalPositionNed(
+                **self._hdr(rx, seq, None),
+                time_boot_ms=boot_ms,
+                pos_ned_m=pos,
+                vel_ned_m_s=(0.1, 0.2, 0.3),
+            )
+        )
 
     def system_time(self, rx: float, unix_usec: int, boot_ms: int) -> None:
         hdr = self._hdr(rx, None, None)
@@ -62,10 +81,19 @@ class Feed:
         self.tracker.ingest(ev.Timesync(**self._hdr(rx, None, None), tc1=tc1, ts1=ts1))
 
     def target(self, rx: float, boot_ms: int, pos: tuple[float, float, float]) -> None:
-        self.tracker.ingest(ev.PositionTargetLocalNed(
-            **self._hdr(rx, None, None), time_boot_ms=boot_ms, coordinate_frame=1,
-            type_mask=0x0DF8, pos_ned_m=pos, vel_ned_m_s=None, acc_ned_m_s2=None, yaw_rad=None,
-            yaw_rate_rad_s=None))  # fmt: skip
+        self.tracker.ingest(
+            ev.PositionTargetLocalNed(
+                **self._hdr(rx, None, None),
+                time_boot_ms=boot_ms,
+                coordinate_frame=1,
+                type_mask=0x0DF8,
+                pos_ned_m=pos,
+                vel_ned_m_s=None,
+                acc_ned_m_s2=None,
+                yaw_rad=None,
+                yaw_rate_rad_s=None,
+            )
+        )
 
 
 @pytest.fixture
@@ -134,7 +162,11 @@ def test_sequence_gap_loss(
         f.position(T0 + i * 0.02, boot_ms=1000 + i, seq=s)
     c = tracker.snapshot(1, T0 + 1).counters
     assert (c.lost, c.reordered, c.duplicates, c.received) == (
-        lost, reordered, duplicates, len(seqs))  # fmt: skip
+        lost,
+        reordered,
+        duplicates,
+        len(seqs),
+    )
     assert c.loss_ratio == pytest.approx(lost / (lost + len(seqs)))
 
 
@@ -172,8 +204,9 @@ def test_downlink_delay_boot_offset_and_age_from_system_time(tracker: VehicleTra
     delay = 0.080
     for k in range(5):
         sent = T0 + k * 1.0
-        f.system_time(sent + delay, unix_usec=round(sent * 1e6),
-                      boot_ms=round((sent - boot_unix) * 1e3))  # fmt: skip
+        f.system_time(
+            sent + delay, unix_usec=round(sent * 1e6), boot_ms=round((sent - boot_unix) * 1e3)
+        )
     measured_at = T0 + 4.5  # the measurement was taken at this instant (vehicle clock)
     f.position(measured_at + delay, boot_ms=round((measured_at - boot_unix) * 1e3))
     now = T0 + 4.7
@@ -304,10 +337,27 @@ def test_snapshot_is_immutable(tracker: VehicleTracker) -> None:
 
 def test_acks_params_and_statustext_are_kept(tracker: VehicleTracker) -> None:
     hdr: dict[str, Any] = {"sysid": 1, "compid": 1, "seq": 0, "rx_time_s": T0}
-    tracker.ingest(ev.CommandAck(**hdr, command=400, result=0, progress=0, result_param2=0,
-                                 target_system=255, target_component=190))  # fmt: skip
-    tracker.ingest(ev.ParamValue(**{**hdr, "seq": 1}, param_id="SIM_LAT_UP_MS", param_value=150.0,
-                                 param_type=9, param_count=10, param_index=0))  # fmt: skip
+    tracker.ingest(
+        ev.CommandAck(
+            **hdr,
+            command=400,
+            result=0,
+            progress=0,
+            result_param2=0,
+            target_system=255,
+            target_component=190,
+        )
+    )
+    tracker.ingest(
+        ev.ParamValue(
+            **{**hdr, "seq": 1},
+            param_id="SIM_LAT_UP_MS",
+            param_value=150.0,
+            param_type=9,
+            param_count=10,
+            param_index=0,
+        )
+    )
     ack = tracker.last_ack(1, 400)
     assert ack is not None and ack.result == 0
     p = tracker.param(1, "SIM_LAT_UP_MS")

@@ -20,12 +20,14 @@ def test_boot_offset_follows_a_slip_at_the_next_system_time(slip_s: float) -> No
     boot_unix = T0 - 100.0
     for k in range(10):  # 2 Hz, steady
         sent = T0 + 0.5 * k
-        f.system_time(sent + 0.1, unix_usec=round(sent * 1e6),
-                      boot_ms=round((sent - boot_unix) * 1e3))  # fmt: skip
+        f.system_time(
+            sent + 0.1, unix_usec=round(sent * 1e6), boot_ms=round((sent - boot_unix) * 1e3)
+        )
     # the vehicle's physics paused for slip_s: its boot clock is now behind by that much
     sent = T0 + 5.5  # no SYSTEM_TIME during the pause; the boot clock never goes back
-    f.system_time(sent + 0.1, unix_usec=round(sent * 1e6),
-                  boot_ms=round((sent - slip_s - boot_unix) * 1e3))  # fmt: skip
+    f.system_time(
+        sent + 0.1, unix_usec=round(sent * 1e6), boot_ms=round((sent - slip_s - boot_unix) * 1e3)
+    )
     measured_at = sent + 0.2
     f.position(measured_at + 0.1, boot_ms=round((measured_at - slip_s - boot_unix) * 1e3))
     snap = tracker.snapshot(1, measured_at + 0.3)

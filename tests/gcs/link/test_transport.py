@@ -196,8 +196,9 @@ def test_tcp_client_splits_the_stream_into_frames() -> None:
             got = [await _wait(link.recv()) for _ in frames]
             assert [dg.data for dg in got] == frames
             codec = MavlinkCodec()
-            events = [codec.decode_datagram(dg.data, rx_time_s=1.0, peer=dg.addr).events[0]
-                      for dg in got]  # fmt: skip
+            events = [
+                codec.decode_datagram(dg.data, rx_time_s=1.0, peer=dg.addr).events[0] for dg in got
+            ]
             assert [e.time_boot_ms for e in events] == [0, 1, 2, 3, 4]  # type: ignore[attr-defined]
             assert 1 in link.routes
             assert link.send(1, codec.heartbeat())
