@@ -50,7 +50,8 @@ $(VENV)/.browser-installed: | $(VENV)/bin/python
 	touch $@
 
 lint: $(VENV)/.test-installed
-	$(VENV)/bin/ruff check gcs vehicle_sim api tests bench
+	$(VENV)/bin/ruff check gcs vehicle_sim api tests bench docker
+	$(VENV)/bin/ruff format --check gcs vehicle_sim api tests bench docker
 	$(VENV)/bin/mypy gcs vehicle_sim api
 
 # $(call suite,PYTHON): the whole test suite. Most tests wait on real time (UDP, simulators,
