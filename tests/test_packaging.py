@@ -14,6 +14,7 @@ from __future__ import annotations
 import importlib.metadata as md
 import os
 import re
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -117,9 +118,21 @@ def test_venv_made_by_make_holds_exactly_the_locked_versions() -> None:
         assert installed[name] == pins[name], name
 
 
+SDIST_FILES = ("pyproject.toml", "README.md", "LICENSE", "gcs", "vehicle_sim", "api")
+"""What a build of the package reads (docker/Dockerfile copies the same)."""
+
+
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
-    """The project's wheel, built with this environment's setuptools; (path, build output)."""
+    """The project's wheel, built from a copy of its sources with this environment's
+    setuptools (a build in the checkout would leave build/ there); (path, build output)."""
+    src = tmp_path_factory.mktemp("src")
+    for name in SDIST_FILES:
+        path = REPO_ROOT / name
+        if path.is_dir():
+            shutil.copytree(path, src / name, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            shutil.copy2(path, src / name)
     out = tmp_path_factory.mktemp("wheel")
     proc = subprocess.run(
         [
@@ -133,7 +146,7 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
             "-v",
             "-w",
             str(out),
-            str(REPO_ROOT),
+            str(src),
         ],
         capture_output=True,
         text=True,
