@@ -83,7 +83,7 @@ import json
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -99,7 +99,8 @@ from gcs.mission import (
     OwnMeasurement,
 )
 from gcs.models import ATT, POS, VEL
-from gcs.scenarios_loop import COLLISION_DISTANCE_M
+from gcs.mpc import LIVE_TIME_LIMIT_S
+from gcs.scenarios_loop import COLLISION_DISTANCE_M, offline_mission_config
 
 if TYPE_CHECKING:
     from vehicle_sim.physics import BodyState
@@ -110,10 +111,6 @@ BEHAVIOURS: tuple[BehaviourKind, ...] = ("line", "waypoints", "circle", "random"
 ENCOUNTER_DISTANCE_M = 3.0
 """A mission is an encounter when the intruder passes within this distance of the
 straight route start -> goal while the mission runs, m (our choice: 5x the safety radius)."""
-
-OFFLINE_TIME_LIMIT_S = 1.0
-"""MPC wall-clock limit in campaign missions, s (the real-time default is 0.05 s): high
-enough never to bind, so a campaign's figures depend on its seed only."""
 
 INTRUDER_HEAD_START_S = 2.0
 """The intruder has been flying this long when a campaign mission starts, s."""
@@ -424,7 +421,7 @@ def run_mission(spec: MissionSpec, *, keep_trajectories: bool = True) -> Mission
     )
     # offline there is no control deadline: a wall-clock limit would make the outcome
     # depend on the machine's load; the solve-time distribution shows what it would cut
-    mcfg = replace(mcfg, mpc=replace(mcfg.mpc_config(), time_limit_s=OFFLINE_TIME_LIMIT_S))
+    mcfg = offline_mission_config(mcfg)
     core = MissionCore(mcfg)
     n = spec.steps
     n_h = mcfg.horizon_steps
@@ -602,6 +599,7 @@ def summarise(
         "control_steps": int(solve.size),
         "min_separation_m": _quantiles(sep),
         "solve_ms": _quantiles(solve),
+        "over_time_limit_steps": int(np.count_nonzero(solve > 1e3 * LIVE_TIME_LIMIT_S)),
         "collision_distance_m": COLLISION_DISTANCE_M,
         "safety_radius_m": thesis.SAFETY_RADIUS_M,
         "behaviours": by_behaviour,

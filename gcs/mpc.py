@@ -71,6 +71,7 @@ from __future__ import annotations
 
 import enum
 import logging
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
@@ -185,6 +186,10 @@ _STATUS_MAP: dict[str, MPCStatus] = {
 }
 
 
+LIVE_TIME_LIMIT_S = 0.05
+"""Default wall-clock limit of one solve, s: half the thesis' 0.1 s control period."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class MPCConfig:
     """Configuration of one MPC controller (model, horizon, weights, bounds, solver).
@@ -280,8 +285,11 @@ class MPCConfig:
     solve time on this problem without changing the first input by more than 1e-6."""
     max_iter: int = 50
     """Clarabel iteration limit."""
-    time_limit_s: float = 0.05
-    """Clarabel time limit per solve, s (half the default control period)."""
+    time_limit_s: float | None = LIVE_TIME_LIMIT_S
+    """Clarabel wall-clock limit per solve, s; ``None``: no limit. Live runners keep a limit
+    (half the default control period), so a late solve falls back instead of missing the
+    step; offline runs have none, so no wall clock can change their results
+    (:func:`gcs.scenarios_loop.offline_mission_config`)."""
     accept_violation: float = 1e-4
     """Largest constraint violation (scaled units of each row) for accepting AlmostSolved."""
     stop_margin_m: float = 1e-3
@@ -318,12 +326,16 @@ class MPCConfig:
             "tol_gap_rel",
             "tol_feas",
             "tol_infeas",
-            "time_limit_s",
             "accept_violation",
         ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"MPCConfig.{name} must be finite and > 0, got {value!r}")
+        limit = self.time_limit_s
+        if limit is not None and not (math.isfinite(limit) and limit > 0):
+            raise ValueError(
+                f"MPCConfig.time_limit_s must be None or finite and > 0, got {limit!r}"
+            )
         if not (0 < self.max_step_fraction < 1):
             raise ValueError(
                 f"MPCConfig.max_step_fraction must be in (0, 1), got {self.max_step_fraction!r}"
@@ -1004,7 +1016,7 @@ class LinearMPC:
         s.chordal_decomposition_enable = False
         s.max_iter = cfg.max_iter
         s.max_step_fraction = cfg.max_step_fraction
-        s.time_limit = cfg.time_limit_s
+        s.time_limit = math.inf if cfg.time_limit_s is None else cfg.time_limit_s
         s.tol_gap_abs = cfg.tol_gap_abs
         s.tol_gap_rel = cfg.tol_gap_rel
         s.tol_feas = cfg.tol_feas

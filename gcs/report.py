@@ -291,8 +291,8 @@ def write_thesis(avoid: list[Any], track: list[Any], out_dir: Path) -> Path:
         "## Collision avoidance (thesis Fig. 3.4: more delay, larger sets, longer path)",
         "",
         "| delay (steps each way) | goal reached | collision | min separation, m | "
-        "path length, m | time to goal, s | infeasible steps | containment | solve p99, ms |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "path length, m | time to goal, s | infeasible steps | containment |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in avoid:
         m = r.metrics
@@ -300,7 +300,7 @@ def write_thesis(avoid: list[Any], track: list[Any], out_dir: Path) -> Path:
         lines.append(
             f"| {m['uplink_steps']} | {m['goal_reached']} | {m['collision']} | "
             f"{m['min_separation_m']:.2f} | {m['path_length_m']:.2f} | {t_goal} | "
-            f"{m['infeasible_steps']} | {m['containment_rate']:.3f} | {m['solve_ms_p99']:.2f} |"
+            f"{m['infeasible_steps']} | {m['containment_rate']:.3f} |"
         )
     lines += ["", *[f"![avoidance]({write_loop(r, out_dir).name})" for r in avoid], ""]
     lines += [
@@ -318,6 +318,22 @@ def write_thesis(avoid: list[Any], track: list[Any], out_dir: Path) -> Path:
             f"{m['stops']} | {m['containment_rate']:.3f} |"
         )
     lines += ["", *[f"![tracking]({write_loop(r, out_dir).name})" for r in track], ""]
+    lines += [
+        "## Solver time on this machine",
+        "",
+        "Wall clock: the only figures of this report that change from run to run. Offline no",
+        "solve is cut by the clock; a live runner would cut the steps counted in the last column.",
+        "",
+        "| run | tau_u | tau_d | solve median, ms | solve p99, ms | steps over the live limit |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in [*avoid, *track]:
+        m = r.metrics
+        lines.append(
+            f"| {m['kind']} | {m['uplink_steps']} | {m['downlink_steps']} | "
+            f"{m['solve_ms_median']:.2f} | {m['solve_ms_p99']:.2f} | {m['over_time_limit_steps']} |"
+        )
+    lines.append("")
     path = out_dir / "thesis_report.md"
     path.write_text("\n".join(lines) + "\n")
     return path

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -40,6 +40,7 @@ from gcs import thesis
 from gcs.compensation import CommandHistory, SentCommand
 from gcs.mission import IntruderMeasurement, MissionConfig, MissionCore, OwnMeasurement
 from gcs.models import POS
+from gcs.mpc import LIVE_TIME_LIMIT_S
 from gcs.scenarios import IntruderFlight, fly_intruder
 
 COLLISION_DISTANCE_M = 0.45
@@ -84,6 +85,25 @@ MULTI_INTRUDER_SPEED_M_S = 2.0
 
 MAX_BUILTIN_INTRUDERS = 3
 """Intruders :func:`multi_intruder_specs` can place."""
+
+ACTIVE_MARGIN_M = 1e-3
+"""A half-space counts as active (the intruder constrained the plan) when some planned
+position is within this distance of it, m; the solver leaves active rows within about
+1e-6 m (:attr:`gcs.mpc.MPCConfig.tol_feas`)."""
+
+WALL_CLOCK_METRICS: tuple[str, ...] = ("solve_ms_median", "solve_ms_p99", "over_time_limit_steps")
+"""Metrics of :func:`run_loop` that are measured on the machine's clock, not results of the
+run: every other metric is the same run after run on the same machine and lock."""
+
+
+def offline_mission_config(config: MissionConfig) -> MissionConfig:
+    """``config`` with no wall-clock limit on the MPC's solves.
+
+    Offline no solve is cut by the clock (a step that a live runner would cut is
+    counted in ``over_time_limit_steps`` instead), so a loaded machine cannot change
+    an offline result.
+    """
+    return replace(config, mpc=replace(config.mpc_config(), time_limit_s=None))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -214,20 +234,24 @@ def run_loop(config: LoopConfig) -> LoopResult:
     LoopResult
         ``metrics`` holds the keys the CLI prints (see :func:`run_cli`); with
         several intruders also ``n_intruders`` and ``intruders`` (per sysid:
-        ``min_separation_m``, ``containment_rate``, ``collision``).
+        ``min_separation_m``, ``containment_rate``, ``collision`` and
+        ``constrained_steps``, the steps at which that intruder's half-space was
+        active in the plan, :data:`ACTIVE_MARGIN_M`).
     """
     from gcs.sets import Ellipsoid
 
     cfg = config
     u_steps, d_steps = cfg.uplink_steps, cfg.downlink_steps
     specs = _intruder_specs(cfg)
-    mission_cfg = MissionConfig(
-        kind=cfg.kind,
-        model=cfg.model,
-        estimator=cfg.estimator,
-        uplink_steps=u_steps,
-        downlink_steps=d_steps,
-        n_intruders=len(specs),
+    mission_cfg = offline_mission_config(
+        MissionConfig(
+            kind=cfg.kind,
+            model=cfg.model,
+            estimator=cfg.estimator,
+            uplink_steps=u_steps,
+            downlink_steps=d_steps,
+            n_intruders=len(specs),
+        )
     )
     core = MissionCore(mission_cfg)
     n_h = mission_cfg.horizon_steps
@@ -262,6 +286,7 @@ def run_loop(config: LoopConfig) -> LoopResult:
     statuses: list[str] = []
     contained = {s.sysid: 0 for s in specs}
     checked = {s.sysid: 0 for s in specs}
+    constrained = {s.sysid: 0 for s in specs}
     snapshots: list[dict[str, Any]] = []
     reached_step: int | None = None
     effort = 0.0
@@ -285,6 +310,11 @@ def run_loop(config: LoopConfig) -> LoopResult:
             checked[ps.sysid] += 1
             inside = Ellipsoid(center=ps.center_ned_m, shape=ps.shape_m2).contains(truth)
             contained[ps.sysid] += bool(inside)
+        if out.result.status.ok:
+            # half-space row j bounds the plan's position j + 1 (plan index 0 is x0)
+            plan_pos = out.result.plan_states[1:, POS]
+            for spec, hs in zip(specs, out.halfspaces, strict=True):
+                constrained[spec.sysid] += bool(hs.margins(plan_pos).min() <= ACTIVE_MARGIN_M)
         if k % cfg.snapshot_every == 0:
             snapshots.append(_snapshot(k, out, n_h))
         u_now = sent.get(k - u_steps, np.zeros(nu))
@@ -320,6 +350,7 @@ def run_loop(config: LoopConfig) -> LoopResult:
         "infeasible_steps": not_ok,
         "solve_ms_median": float(np.median(solve)),
         "solve_ms_p99": float(np.percentile(solve, 99)),
+        "over_time_limit_steps": int(np.count_nonzero(solve > 1e3 * LIVE_TIME_LIMIT_S)),
         "containment_rate": sum(contained.values()) / n_checked if n_checked else 1.0,
         "control_effort": effort,
     }
@@ -341,6 +372,7 @@ def run_loop(config: LoopConfig) -> LoopResult:
                 "min_separation_m": float(seps[sid].min()),
                 "collision": bool(float(seps[sid].min()) < COLLISION_DISTANCE_M),
                 "containment_rate": contained[sid] / checked[sid] if checked[sid] else 1.0,
+                "constrained_steps": constrained[sid],
             }
             for sid in flights
         ]

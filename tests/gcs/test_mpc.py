@@ -10,8 +10,8 @@ from gcs.mpc import AvoidanceMPC, LinearMPC, MPCConfig, MPCResult, MPCStatus, Tr
 from gcs.safety import HalfSpaces, halfspaces
 
 TOL = 1e-6  # constraint tolerance of our solution (solver tolerances are 3e-7 by default)
-MATCH_TOLS: dict[str, float] = {
-    "time_limit_s": 1.0,
+MATCH_TOLS: dict[str, float | None] = {
+    "time_limit_s": None,
     "tol_gap_abs": 1e-9,
     "tol_gap_rel": 1e-10,
     "tol_feas": 1e-9,
@@ -152,7 +152,7 @@ def test_matches_cvxpy_reference(model: str, n_instances: int, horizon: int) -> 
 
 
 def test_one_solver_over_a_200_step_closed_loop_with_a_moving_intruder() -> None:
-    cfg = MPCConfig(horizon_steps=9, time_limit_s=1.0)
+    cfg = MPCConfig(horizon_steps=9, time_limit_s=None)
     ctrl = AvoidanceMPC(cfg)
     goal = np.array([20.0, 0.0, -10.0])
     x_ref = ctrl.state_reference(goal)
@@ -163,6 +163,7 @@ def test_one_solver_over_a_200_step_closed_loop_with_a_moving_intruder() -> None
     p_bar = np.tile(x[:3], (n_h, 1))
     statuses = []
     min_dist = np.inf
+    min_margin = np.inf  # of the half-space over the plans: 0 where it binds
     for k in range(200):
         # an intruder (a ball) crossing the path from east to west at north = 10 m
         t = (k + np.arange(1, n_h + 1)) * cfg.dt_s
@@ -175,6 +176,7 @@ def test_one_solver_over_a_200_step_closed_loop_with_a_moving_intruder() -> None
         hs = halfspaces(p_bar, centers, shapes, exact, r_safe)
         res = ctrl.solve(x, x_ref, [hs])
         statuses.append(res.status)
+        min_margin = min(min_margin, float(hs.margins(res.plan_states[1:, :3]).min()))
         x = ctrl.A @ x + ctrl.B @ res.u0  # the plant is the model
         p_bar = np.vstack([res.plan_states[2:, :3], res.plan_states[-1:, :3]])
         c_now = np.array([10.0, 8.0 - 2.0 * (k + 1) * cfg.dt_s, -10.0])
@@ -183,7 +185,7 @@ def test_one_solver_over_a_200_step_closed_loop_with_a_moving_intruder() -> None
     assert LinearMPC.total_solver_constructions >= 1
     assert all(s is MPCStatus.SOLVED for s in statuses)
     assert min_dist >= r_safe - 1e-4  # stayed out of the intruder grown by r
-    assert min_dist < r_safe + 0.05  # ... and the constraint was active on the way
+    assert abs(min_margin) <= 1e-4  # ... and the half-space bound the plan on the way
     np.testing.assert_allclose(x[:3], goal, atol=0.05)
 
 
@@ -245,7 +247,7 @@ def test_limits_map_to_status_with_fallback(
 
 
 def test_tracking_follows_and_stops_when_it_would_touch() -> None:
-    cfg = MPCConfig(horizon_steps=9, time_limit_s=1.0)
+    cfg = MPCConfig(horizon_steps=9, time_limit_s=None)
     ctrl = TrackingMPC(cfg)
     n_h = cfg.horizon_steps
     # intruder flies north at 2 m/s; its measured past positions are the reference
@@ -298,6 +300,9 @@ def test_setpoint_acceleration_is_the_models() -> None:
         ({"cost_scale": 0.0}, "cost_scale"),
         ({"max_step_fraction": 1.0}, "max_step_fraction"),
         ({"condense_block_steps": 0}, "condense_block_steps"),
+        ({"time_limit_s": 0.0}, "time_limit_s"),
+        ({"time_limit_s": float("nan")}, "time_limit_s"),
+        ({"time_limit_s": float("inf")}, "time_limit_s"),
     ],
 )
 def test_config_validation(kwargs: dict[str, object], match: str) -> None:
@@ -379,7 +384,7 @@ def test_yaw_chain_outside_the_qp_is_exact_also_where_its_bounds_bind() -> None:
     rng = np.random.default_rng(7)
     split, joint = (
         AvoidanceMPC(
-            MPCConfig(horizon_steps=12, split_free_chains=s, time_limit_s=1.0, **EXACT_TOLS)  # type: ignore[arg-type]
+            MPCConfig(horizon_steps=12, split_free_chains=s, time_limit_s=None, **EXACT_TOLS)  # type: ignore[arg-type]
         )
         for s in (True, False)
     )
@@ -427,7 +432,7 @@ def test_block_length_does_not_change_the_solution(model: str) -> None:
                 model=model,  # type: ignore[arg-type]
                 horizon_steps=10,
                 condense_block_steps=m,
-                time_limit_s=1.0,
+                time_limit_s=None,
                 **EXACT_TOLS,  # type: ignore[arg-type]
             )
         )
@@ -446,7 +451,7 @@ def test_cost_scale_does_not_change_the_minimiser() -> None:
     rng = np.random.default_rng(5)
     tight = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, "max_iter": 100}
     ctrls = [
-        AvoidanceMPC(MPCConfig(horizon_steps=10, cost_scale=s, time_limit_s=1.0, **tight))
+        AvoidanceMPC(MPCConfig(horizon_steps=10, cost_scale=s, time_limit_s=None, **tight))
         for s in (1.0, 0.3, 0.05)
     ]
     for _ in range(5):

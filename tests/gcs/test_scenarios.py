@@ -7,12 +7,16 @@ avoidance for delays 1-4, tracking for (1,1), (2,2), (3,1)).
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from itertools import pairwise
 from pathlib import Path
+from typing import Any
 
 import pytest
+
+from gcs.scenarios_loop import WALL_CLOCK_METRICS
 
 
 def _delaygcs(*args: str) -> str:
@@ -114,3 +118,57 @@ def test_tracking_never_collides_and_slows_with_delay() -> None:
         assert m["containment_rate"] == 1.0
         speeds[(u, d)] = m["mean_speed_m_s"]
     assert speeds[(2, 2)] <= speeds[(1, 1)]
+
+
+def _twice(*args: str) -> tuple[str, str]:
+    """Run ``delaygcs ARGS`` in two processes at once (different hash seeds, both cores
+    busy, so the clock and the load differ between them); both outputs."""
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-m", "gcs.cli", *args, *extra],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**os.environ, "PYTHONHASHSEED": seed},
+        )
+        for seed, extra in (("1", ("--out", "run1")), ("2", ("--out", "run2")))
+    ]
+    outs = []
+    for proc in procs:
+        out, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err
+        outs.append(out)
+    return outs[0], outs[1]
+
+
+def _without_wall_clock(metrics: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in metrics.items() if k not in WALL_CLOCK_METRICS}
+
+
+def test_avoidance_scenario_is_the_same_run_after_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # no solver time limit offline: every metric but the measured solve times is identical
+    monkeypatch.chdir(tmp_path)
+    first, second = (json.loads(out) for out in _twice("scenario", "avoidance", "--json"))
+    assert set(first) == set(second) and set(WALL_CLOCK_METRICS) <= set(first)
+    for m in (first, second):
+        m.pop("figure")
+    assert _without_wall_clock(first) == _without_wall_clock(second)
+    assert (tmp_path / "run1" / "avoidance_u1_d1.png").exists()
+
+
+@pytest.mark.slow
+def test_thesis_report_is_the_same_run_after_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    first, second = (json.loads(out) for out in _twice("scenario", "thesis", "--json"))
+    for a, b in zip(first["rows"], second["rows"], strict=True):
+        a.pop("solve_p99_ms")
+        b.pop("solve_p99_ms")
+        assert a == b
+    # the report differs only in its section of solver times
+    reports = [(tmp_path / f"run{i}" / "thesis_report.md").read_text() for i in (1, 2)]
+    head = [r.split("## Solver time on this machine")[0] for r in reports]
+    assert head[0] == head[1] and "## Tracking" in head[0]
