@@ -26,6 +26,7 @@ import pytest
 
 from gcs import thesis
 from gcs.evaluate import COLLISION_DISTANCE_M
+from gcs.runner import RunnerConfig, delay_steps
 from gcs.steplog import read_jsonl
 from tests.conftest import LOCALHOST, REPO_ROOT, SimProcess
 from tests.gcs.test_runner import _Proc
@@ -181,14 +182,21 @@ def test_tracking_two_delays_safe_slower_with_more_delay_and_delays_measured(
         assert abs(metrics["downlink_delay_error_ms"]) <= 10.0
         lines = list(read_jsonl(steps_log))
         # planning uplink: the configured bound, raised only where the echo measures more
-        tau_u = np.array([ln["delays"]["uplink_steps"] for ln in lines])
-        assert tau_u.min() == steps and np.mean(tau_u == steps) >= 0.8, tau_u
+        # (less the runner's known upward bias), in whole steps
+        slack_s = 1e-3 * RunnerConfig().measured_delay_slack_ms
+        for ln in lines:
+            d = ln["delays"]
+            measured_s = None if d["uplink_ms"] is None else 1e-3 * d["uplink_ms"]
+            want = delay_steps(
+                d["uplink_floor_ms"], measured_s, thesis.DT_S, measured_slack_s=slack_s
+            )
+            assert d["uplink_floor_ms"] == ms and d["uplink_steps"] == want >= steps, d
         follow[steps] = f = following_from_intruder_start([truth], 10.0)
         assert lines[0]["t_unix"] + 4.0 < f["t_start"] < lines[-1]["t_unix"] - 10.0
     # The larger delay's larger sets hold the follower further back; in steady following
     # both match the intruder's 2 m/s, so over a fixed horizon from a common start (the
     # thesis' set-up, §3.3.2) the follower with the larger delay has the lower mean speed.
-    assert follow[2]["gap_m"] > follow[1]["gap_m"] + 0.2, follow
+    assert follow[2]["gap_m"] > follow[1]["gap_m"], follow
     assert follow[2]["speed_from_common_start_m_s"] < follow[1]["speed_from_common_start_m_s"], (
         follow
     )

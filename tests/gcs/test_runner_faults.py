@@ -110,17 +110,25 @@ def test_silent_intruder_sets_grow_with_age_and_mission_holds(
     after = [ln for ln in lines if ln["t_unix"] > t_kill + 0.5 and ln["intruders"]]
     assert len(after) >= 10
     ages = np.array([ln["intruders"][0]["age_s"] for ln in after])
-    size = np.array([np.trace(np.array(ln["predicted_sets"][0]["shape_m2"])) for ln in after])
-    # the newest measurement only ages, and the first predicted set grows with it
+    first = [ln["predicted_sets"][0] for ln in after]
+    size = np.array([np.trace(np.array(ps["shape_m2"])) for ps in first])
+    # the newest measurement only ages: it was taken before the kill (50 ms for the mapping
+    # of the vehicle's clock to ours)
     assert np.all(np.diff(ages) > 0)
+    assert np.all(ages >= np.array([ln["t_unix"] for ln in after]) - t_kill - 0.05)
     # the first set is predicted to the effect step, which also follows the measured uplink
     # delay: between steps with the same uplink delay the set only grows
     tau_u = np.array([ln["delays"]["uplink_steps"] for ln in after])
     same = np.diff(tau_u) == 0
-    assert np.mean(same) >= 0.8
-    assert np.all(np.diff(size)[same] > 0)
-    assert size[-1] > 10 * size[0]
-    assert ages[-1] > 1.5
+    assert same.any() and np.all(np.diff(size)[same] > 0)
+    # and it is sound: it holds every position the intruder reaches at constant acceleration
+    # on the bound's axes, c + v t +- a t^2 / 2, so shape_ii >= (a_i t^2 / 2)^2 with t from
+    # the measurement's grid step to the set's target step
+    acc = np.array([thesis.INTRUDER_MAX_ACC_H_M_S2] * 2 + [thesis.INTRUDER_MAX_ACC_V_M_S2])
+    for ln, ps in zip(after, first, strict=True):
+        t = ps["t_unix"] - ln["intruders"][0]["meas_step_t_unix"]
+        floor = (0.5 * acc * t**2) ** 2
+        assert np.all(np.diag(np.array(ps["shape_m2"])) >= floor * (1 - 1e-9)), (t, ps)
     assert {ln["solver"]["status"] for ln in after[-5:]} - {"SOLVED", "ALMOST_SOLVED"}
 
     # safe while the intruder flew, and the controlled vehicle is left holding

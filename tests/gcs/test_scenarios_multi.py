@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from gcs import scenarios_loop as loop
-from gcs.scenarios_loop import COLLISION_DISTANCE_M, LoopConfig, multi_intruder_specs, run_multi
+from gcs.scenarios_loop import LoopConfig, multi_intruder_specs, run_multi
 
 
 def _delaygcs(*args: str) -> str:
@@ -35,9 +35,12 @@ def test_three_intruders_goal_reached_no_collision_full_containment(delay: int) 
     assert m["n_intruders"] == 3 and [r["sysid"] for r in m["intruders"]] == [2, 3, 4]
     for r in m["intruders"]:
         assert r["containment_rate"] == 1.0, r
-        assert not r["collision"] and r["min_separation_m"] > COLLISION_DISTANCE_M
-        # every intruder is a real encounter: it comes within a few metres of the drone
-        assert r["min_separation_m"] < 4.0, r
+        assert not r["collision"] and r["min_separation_m"] >= m["safety_radius_m"], r
+    # a real multi-intruder encounter: the plan was bound by the half-spaces of several
+    # intruders (the crosser and the holder; the thesis intruder is passed wide once the
+    # drone has dodged the crosser, its rows never tight)
+    constraining = [r["sysid"] for r in m["intruders"] if r["constrained_steps"] > 0]
+    assert len(constraining) >= 2, m["intruders"]
     assert m["min_separation_m"] == min(r["min_separation_m"] for r in m["intruders"])
     # the true separations agree with the paths the result carries
     for r in m["intruders"]:
@@ -52,13 +55,11 @@ def test_three_intruders_goal_reached_no_collision_full_containment(delay: int) 
 
 def test_one_intruder_of_the_multi_geometry_is_the_thesis_run() -> None:
     # K = 1 through the general path is the thesis avoidance run: the same intruder flight
-    # exactly, and the same closed loop up to the solver's tolerances (interior-point
-    # iterates differ in the last digits from run to run under a CPU time limit)
+    # and the same closed loop, exactly (offline no solve is cut by the clock)
     multi = run_multi(1, 1, 1)
     single = loop.run_avoidance(1, 1)
     np.testing.assert_array_equal(multi.intruder_pos_ned_m, single.intruder_pos_ned_m)
-    assert multi.own_pos_ned_m.shape == single.own_pos_ned_m.shape
-    np.testing.assert_allclose(multi.own_pos_ned_m, single.own_pos_ned_m, atol=1e-3)
+    np.testing.assert_array_equal(multi.own_pos_ned_m, single.own_pos_ned_m)
     assert "intruders" not in single.metrics
 
 

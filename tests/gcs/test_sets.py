@@ -225,7 +225,10 @@ def test_deep_cut_volume_not_larger_than_toolbox_slab_fusion() -> None:
     """ET intersects E with {a.x <= b} through the slab {b - w <= a.x <= b},
     w = rho(a|E) + rho(-a|E) (E's full width along a), fused with E by the
     Schweppe family at minimum volume (``fusion_min_volume``). Both contain
-    E ∩ H; the deep cut must never be larger, and is markedly smaller."""
+    E ∩ H; the deep cut, the minimum-volume ellipsoid of E ∩ H, must never be larger,
+    and its volume is the closed form of Bland, Goldfarb & Todd (1981):
+    vol(E+)/vol(E) = delta^(n/2) sqrt(1 - sigma), 1 - sigma = (n-1)(1-alpha)/((n+1)(1+alpha))
+    (``Ellipsoid.cut_halfspace``)."""
     rng = np.random.default_rng(7)
     for _ in range(150):
         n = int(rng.integers(2, 13))
@@ -238,9 +241,10 @@ def test_deep_cut_volume_not_larger_than_toolbox_slab_fusion() -> None:
         ref = fusion_min_volume(e, a, b - 0.5 * w, 0.5 * w)
         vol = e.cut_halfspace(a, b).volume()
         assert vol <= ref * (1.0 + 1e-9)
-        # measured: ratio 1.03-1.22 at alpha = 0, 1.6-2.0 at 0.6, 3.3-4.1 at 0.9 (n = 12..2)
-        if alpha >= 0.5:
-            assert ref / vol > 1.5
+        delta = n**2 * (1.0 - alpha**2) / (n**2 - 1.0)
+        shrink = delta ** (n / 2) * math.sqrt((n - 1) * (1.0 - alpha) / ((n + 1) * (1.0 + alpha)))
+        if alpha > -1.0 / n:  # shallower cuts keep E itself
+            assert vol == pytest.approx(shrink * e.volume(), rel=1e-9)
 
 
 @pytest.mark.parametrize(("n", "rank", "seed"), CUT_CASES)

@@ -458,3 +458,39 @@ def test_px4_semantics_refuse_guided_while_disarmed() -> None:
 
     ap = Autopilot(AutopilotConfig(), Airframe(), np.zeros(3), np.random.default_rng(0))
     assert ap.set_mode(FlightMode.GUIDED) is CommandResult.DENIED
+
+
+def _fly_leg(rate_hz: float, seconds: float = 6.0) -> np.ndarray:
+    """Positions at 0.1 s of the autopilot on the 6-DOF plant at ``rate_hz``, flying a
+    moving target (2 m/s north for 3 s, then 2 m/s east) with velocity feed-forward."""
+    pilot = Autopilot(
+        AutopilotConfig(start_in_air=True),
+        Airframe(physics_rate_hz=rate_hz),
+        ALT.copy(),
+        np.random.default_rng(0),
+    )
+    pilot.set_mode(FlightMode.GUIDED)
+    ticks = round(0.1 * rate_hz)
+    out = []
+    for k in range(round(seconds / 0.1)):
+        t = 0.1 * k
+        north, east = 2.0 * min(t, 3.0), 2.0 * max(t - 3.0, 0.0)
+        vel = np.array([2.0, 0.0, 0.0]) if t < 3.0 else np.array([0.0, 2.0, 0.0])
+        pilot.set_position_target(
+            PositionTarget(pos_ned_m=np.array([north, east, ALT[2]]), vel_ned_m_s=vel)
+        )
+        for _ in range(ticks):
+            pilot.step()
+        out.append(pilot.body.pos_ned_m.copy())
+    return np.array(out)
+
+
+def test_the_plant_converges_at_first_order_in_its_rate() -> None:
+    # the tick is semi-implicit with controls held over it (module vehicle_sim.physics): a
+    # first-order method, so halving the tick halves the path's difference to the limit.
+    # Richardson: the path at 200 Hz is within 2 |p200 - p400| of the continuous one.
+    paths = {hz: _fly_leg(hz) for hz in (200.0, 400.0, 800.0)}
+    d_200 = float(np.abs(paths[200.0] - paths[400.0]).max())
+    d_400 = float(np.abs(paths[400.0] - paths[800.0]).max())
+    assert d_200 > 0.0
+    assert 1.8 <= d_200 / d_400 <= 2.2, (d_200, d_400)
