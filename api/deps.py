@@ -2,7 +2,7 @@
 
 They are ``async``: FastAPI runs a plain ``def`` dependency in its thread pool, and on
 every request such hops hand the GIL back and forth with the link thread the control
-loop runs on (issue 8, API load); these do no I/O, so they run inline.
+loop runs on; these do no I/O, so they run inline.
 """
 
 from __future__ import annotations

@@ -4,14 +4,14 @@ The service owns what lives as long as the process: the MAVLink links
 (:class:`gcs.link.transport.LinkSet`), the codec and the
 :class:`gcs.link.tracker.VehicleTracker` fed by every datagram, the GCS
 heartbeat, the delay settings of ``/link`` and the mission store. A mission
-is one :class:`gcs.runner.MissionRunner` flown on *these* links and this
+is one :class:`gcs.live.runner.MissionRunner` flown on *these* links and this
 tracker (:meth:`GcsService._fly`), so several missions in a row -- or at once,
 on different controlled vehicles -- share one listening socket. The API routes
 only read snapshots from here and call its coroutines; no math is done here.
 
 Started from the HTTP server, the links, tracker, heartbeat and mission runners
 live on their own thread and event loop (:class:`LinkLoop`, the *link loop*), so a
-burst of HTTP requests on uvicorn's loop cannot hold back a control step (issue 8).
+burst of HTTP requests on uvicorn's loop cannot hold back a control step.
 The service's coroutines run themselves on the link loop
 (:meth:`GcsService.on_link`); the routes' hot reads (``/predictions``, the event
 stream) touch only values the link loop swaps whole -- a mission's newest step
@@ -48,7 +48,7 @@ from gcs.link.codec import MavlinkCodec, split_frames, verified_sysids
 from gcs.link.tlog import TlogWriter
 from gcs.link.tracker import VehicleTracker
 from gcs.link.transport import Addr, Datagram, LinkSet, open_link
-from gcs.runner import MissionRunner, MissionSummary, RunnerConfig
+from gcs.live.runner import MissionRunner, MissionSummary, RunnerConfig
 from gcs.steplog import StepLogWriter, jsonable
 
 logger = logging.getLogger(__name__)
@@ -81,7 +81,7 @@ _END_STATUS: Mapping[str, str] = {
     "timeout": "failed",
     "setup_failed": "failed",
 }
-"""The runner's :data:`gcs.runner.MissionStatus` -> the API's mission status."""
+"""The runner's :data:`gcs.live.runner.MissionStatus` -> the API's mission status."""
 
 
 class ServiceError(Exception):
@@ -546,7 +546,7 @@ class GcsService:
         A mission started with explicit ``uplink_ms``/``downlink_ms`` keeps them
         as a lower limit. Applied before the PARAM_SETs go out: an increase is
         planned for before the simulator injects it (conservative); the
-        measured delays raise the floors every step (:func:`gcs.runner.delay_steps`).
+        measured delays raise the floors every step (:func:`gcs.live.runner.delay_steps`).
         """
         for run in self.active.values():
             req = run.request
@@ -736,7 +736,8 @@ class GcsService:
         _publish(run, rec)
 
     async def _fly(self, run: _ActiveMission) -> None:
-        """Fly ``run`` on the service's links (gcs.runner.MissionRunner.run minus the sockets)."""
+        """Fly ``run`` on the service's links (``MissionRunner.run`` of gcs.live.runner minus
+        the sockets)."""
         runner = run.runner
         steplog = _LiveStepLog(run.log_dir / "steps.jsonl", lambda r: self._on_record(run, r))
         tlog = TlogWriter(run.log_dir / "mission.tlog")
@@ -920,7 +921,7 @@ def _offer(queues: list[asyncio.Queue[dict[str, Any] | None]], rec: dict[str, An
 def snapshot_public(
     mission_id: str, status: str, rec: Mapping[str, Any], goal_ned_m: tuple[float, float, float]
 ) -> schemas.PredictionsPublic:
-    """A step record (:mod:`gcs.runner`'s step log line) as the ``/predictions`` body."""
+    """A step record (:mod:`gcs.live.runner`'s step log line) as the ``/predictions`` body."""
     halfspaces = rec.get("halfspaces") or []
     plan = (rec.get("plan") or {}).get("pos_ned_m")
     order: list[int] = []

@@ -1,14 +1,14 @@
 """Benchmark: one GCS cycle on loopback, telemetry datagram in -> SET_POSITION_TARGET out.
 
-What is timed (``time.perf_counter``, per cycle) is the path of :mod:`gcs.runner`
+What is timed (``time.perf_counter``, per cycle) is the path of :mod:`gcs.live.runner`
 between the kernel handing us the controlled vehicle's LOCAL_POSITION_NED
 datagram and the setpoint datagram leaving through ``sendto``:
 
 1. decode (:class:`gcs.link.codec.MavlinkCodec`) and ingest
    (:class:`gcs.link.tracker.VehicleTracker`) of that datagram;
 2. the tracker snapshots of both vehicles, their measurement steps from their
-   ages (:func:`gcs.runner.measurement_step`);
-3. :meth:`gcs.mission.MissionCore.step` (prediction, half-spaces, Clarabel MPC),
+   ages (:func:`gcs.live.runner.measurement_step`);
+3. :meth:`gcs.core.mission.MissionCore.step` (prediction, half-spaces, Clarabel MPC),
    the command history update;
 4. the SET_POSITION_TARGET_LOCAL_NED encode and ``sendto``.
 
@@ -21,7 +21,7 @@ Time for the link layer is a virtual clock on the 0.1 s grid with one step of
 downlink delay, so every cycle is a full avoidance step; an episode is the
 thesis' avoidance run until the goal (or 300 steps), then a fresh core.
 
-Rows: cycle p50/p99/max over ``cycles`` cycles (target p99 <= 2 ms, issue 5),
+Rows: cycle p50/p99/max over ``cycles`` cycles (target p99 <= 2 ms),
 and the same for its mission-step part, in wall time and in this thread's CPU
 time (the machine is shared: wall-time tails include preemption).
 Run with ``python -m bench.bench_gcs_cycle``.
@@ -37,11 +37,11 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs import thesis
-from gcs.compensation import CommandHistory, SentCommand
+from gcs.core.compensation import CommandHistory, SentCommand
+from gcs.core.mission import IntruderMeasurement, MissionConfig, MissionCore, OwnMeasurement
 from gcs.link.codec import MavlinkCodec
 from gcs.link.tracker import VehicleTracker
-from gcs.mission import IntruderMeasurement, MissionConfig, MissionCore, OwnMeasurement
-from gcs.runner import measurement_step
+from gcs.live.runner import measurement_step
 from vehicle_sim.intruder import IntruderBehaviour, IntruderGuidance, fly_kinematic
 
 T0 = 1_765_700_000.0

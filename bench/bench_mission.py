@@ -2,8 +2,8 @@
 
 Each row is one thesis avoidance run (delays 1-4 steps both ways, 12-state
 model, horizon 9 as Table 3.1 and also N = 20): the wall time of every
-:meth:`gcs.mission.MissionCore.step` call, median and p99, against the
-Clarabel solve time inside it. Target (issue 3): p99 <= 2 ms.
+:meth:`gcs.core.mission.MissionCore.step` call, median and p99, against the
+Clarabel solve time inside it. Target: p99 <= 2 ms.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-import gcs.scenarios_loop as loop
-from gcs.mission import MissionConfig, MissionCore, StepOutput
+from gcs.core.mission import MissionConfig, MissionCore, StepOutput
+from gcs.experiments import loop
 
 
 class _TimedCore(MissionCore):

@@ -2,15 +2,15 @@
 
 A closed loop (plant = the model) of ``steps`` steps flies the controlled drone
 back and forth between two points while an elongated intruder ellipsoid sweeps
-across the path, so the half-space (tangent rule, :mod:`gcs.safety`) is active
+across the path, so the half-space (tangent rule, :mod:`gcs.core.safety`) is active
 during every encounter. The sequence of QP instances (x0, reference, half-space)
 is recorded once, then the SAME sequence is solved by
 
-* ``persistent``: :class:`gcs.mpc.AvoidanceMPC` (one Clarabel solver, ``update``);
+* ``persistent``: :class:`gcs.core.mpc.AvoidanceMPC` (one Clarabel solver, ``update``);
 * ``cvxpy_clarabel``: cvxpy with DPP parameters (x0, reference, half-space
   normals and offsets) -> Clarabel, same tolerances;
 * ``osqp_warm``: OSQP (default tolerances 1e-3) on the identical QP
-  (:meth:`gcs.mpc.LinearMPC.qp_data`: partially condensed, without the yaw chain the
+  (:meth:`gcs.core.mpc.LinearMPC.qp_data`: partially condensed, without the yaw chain the
   controller solves on its own, so its first-input error is over thrust and the roll
   and pitch torques), warm-started, updating q, l, u and the half-space values of A each
   step;
@@ -38,8 +38,8 @@ from typing import Any
 import numpy as np
 
 from gcs.console import emit_table
-from gcs.mpc import AvoidanceMPC, MPCConfig
-from gcs.safety import HalfSpaces, halfspaces
+from gcs.core.mpc import AvoidanceMPC, MPCConfig
+from gcs.core.safety import HalfSpaces, halfspaces
 
 Instance = tuple[np.ndarray, np.ndarray, HalfSpaces]
 

@@ -1,6 +1,6 @@
-"""Ten intruders at once (issue 9): MPC step, prediction + half-spaces, full mission step.
+"""Ten intruders at once: MPC step, prediction + half-spaces, full mission step.
 
-A closed loop of :class:`gcs.mission.MissionCore` (12-state quadrotor model,
+A closed loop of :class:`gcs.core.mission.MissionCore` (12-state quadrotor model,
 N = 20, ``n_intruders`` = 10, delays of one step each way) flies the thesis
 route (:mod:`gcs.thesis`) past ten intruders that come in from
 :data:`APPROACH_M` off the route and hold :data:`HOLD_OFFSET_M` beside it, at
@@ -14,12 +14,12 @@ timed three ways:
   (display sets and the exact support function, Alg. 1 / Eq. 2.6) and their
   tangent half-spaces for the same step, computed again on their own, on the
   batched path :meth:`MissionCore.step` uses (all K x N rows in one pass,
-  :meth:`gcs.mission.MissionCore.delayed_state_sets`);
+  :meth:`gcs.core.mission.MissionCore.delayed_state_sets`);
 * ``prediction_halfspaces_per_intruder``: the same with one
-  :meth:`~gcs.mission.MissionCore.intruder_sets` + :func:`gcs.safety.halfspaces`
+  :meth:`~gcs.core.mission.MissionCore.intruder_sets` + :func:`gcs.core.safety.halfspaces`
   call per intruder (the path before batching, for comparison);
 * ``mpc_solve``: the recorded QP instances (x0, reference, ten half-space sets)
-  solved again in sequence by a fresh persistent :class:`gcs.mpc.AvoidanceMPC`.
+  solved again in sequence by a fresh persistent :class:`gcs.core.mpc.AvoidanceMPC`.
 
 Wall-clock per step (the machine is shared: p99 includes preemption by other
 processes); ``cpu_p99_ms`` is the same step's thread CPU time.
@@ -35,13 +35,13 @@ from typing import Any
 import numpy as np
 
 from gcs import thesis
-from gcs.compensation import CommandHistory, SentCommand
 from gcs.console import emit_table
-from gcs.mission import IntruderMeasurement, MissionConfig, MissionCore, OwnMeasurement
-from gcs.models import POS
-from gcs.mpc import AvoidanceMPC
-from gcs.safety import HalfSpaces, halfspaces
-from gcs.scenarios import fly_intruder
+from gcs.core.compensation import CommandHistory, SentCommand
+from gcs.core.mission import IntruderMeasurement, MissionConfig, MissionCore, OwnMeasurement
+from gcs.core.models import POS
+from gcs.core.mpc import AvoidanceMPC
+from gcs.core.safety import HalfSpaces, halfspaces
+from gcs.experiments.scenarios import fly_intruder
 
 N_INTRUDERS = 10
 """Intruders of the benchmark (the issue's K)."""
@@ -61,7 +61,7 @@ TARGETS_MS = {
     "prediction_halfspaces_per_intruder": 1.0,
     "mission_step": 5.0,
 }
-"""p99 targets of issue 9, ms."""
+"""p99 targets of the ten-intruder benchmark, ms."""
 
 
 def _route_point(fraction: float, side_m: float) -> np.ndarray:

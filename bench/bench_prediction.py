@@ -3,11 +3,11 @@
 For one delayed state measurement and horizon ``N = 20``, the MPC needs, for
 each future step ``j = tau + 1 .. tau + N`` (``tau`` = delay in steps), the
 exact support value of the predicted set along one half-space normal per step
-(DESIGN.md, "Reachable sets" and "Safety constraints"):
+(ARCHITECTURE.md, "Reachable sets" and "Safety constraints"):
 
     rho_j = l_j^T A^{n_j} x + sum_{i < n_j} sqrt(l_j^T A^i G W G^T A^iT l_j),  n_j = tau + j.
 
-Rows compare :meth:`gcs.prediction.DelayedStatePredictor.support_many` (cached
+Rows compare :meth:`gcs.core.prediction.DelayedStatePredictor.support_many` (cached
 factors, one batched matmul and a cumulative sum) with a plain-loop numpy
 baseline measured in the same run (a Python loop over j and i with
 ``numpy.linalg.matrix_power`` each time), for the double integrator and the
@@ -65,9 +65,9 @@ def rows_prediction(repeats: int = 15) -> list[dict[str, object]]:
         Keys ``model``, ``dim``, ``delay_steps``, ``horizon``, ``support_many_us``,
         ``loop_us``, ``speedup``, ``max_abs_diff`` (agreement of the two).
     """
-    from gcs.models import double_integrator3, quadrotor12
-    from gcs.prediction import DelayedStatePredictor, sound_acceleration_disturbance
-    from gcs.sets import Ellipsoid
+    from gcs.core.models import double_integrator3, quadrotor12
+    from gcs.core.prediction import DelayedStatePredictor, sound_acceleration_disturbance
+    from gcs.core.sets import Ellipsoid
 
     rng = np.random.default_rng(0)
     qa = np.diag([9.0, 9.0, 4.0])

@@ -1,4 +1,4 @@
-"""Micro-benchmarks of the ellipsoid calculus (gcs/sets.py) and, later, the predictors.
+"""Micro-benchmarks of the ellipsoid calculus (gcs/core/sets.py) and, later, the predictors.
 
 Run ``python -m bench.bench_sets``. Each section is a ``rows_*() -> list[dict]``
 function; :func:`main` prints every section listed in :data:`SECTIONS` through
@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from gcs.console import emit_table
-from gcs.sets import Ellipsoid
+from gcs.core.sets import Ellipsoid
 
 #: Dimensions benchmarked: the 6-state double integrator and the 12-state quadrotor.
 DIMS = (6, 12)

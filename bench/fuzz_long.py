@@ -14,7 +14,7 @@ and by the long run behind ``make fuzz`` (``python -m bench.fuzz_long``,
   after, overwritten length byte, random bytes, oversized datagrams (up to
   the 65 507-byte UDP payload limit).
 
-The invariant checked per datagram is the h11 one (STYLE.md): nothing raises,
+The invariant checked per datagram is the h11 one (gcs/link/codec.py): nothing raises,
 and every byte is accounted for -- ``nbytes_accepted + sum(rejection.nbytes) ==
 len(datagram)`` and at least one event or rejection per datagram -- and per
 run ``frames_ok + rejected_total`` of the codec's counters equals the events

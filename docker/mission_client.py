@@ -31,7 +31,7 @@ from typing import Any
 
 ACTIVE = ("pending", "running")
 COLLISION_DISTANCE_M = 0.45
-"""Centre-to-centre distance below which two airframes touch, m (gcs.evaluate)."""
+"""Centre-to-centre distance below which two airframes touch, m (gcs.experiments.evaluate)."""
 
 
 def say(text: str) -> None:

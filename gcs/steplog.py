@@ -6,7 +6,7 @@ of position ellipsoids, each ``{"sysid", "t_unix", "center_ned_m",
 "shape_m2", ...}``, ``t_unix`` being the instant it predicts), the
 half-spaces, the command sent and the solver's status and time. The names are
 kept stable so users can join the log with the simulator's truth log
-(:mod:`vehicle_sim.truth`) with their own tools; :mod:`gcs.evaluate` does it.
+(:mod:`vehicle_sim.truth`) with their own tools; :mod:`gcs.experiments.evaluate` does it.
 """
 
 from __future__ import annotations

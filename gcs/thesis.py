@@ -21,7 +21,7 @@ gives no time step, disturbance bound or intruder path. Our stated choices:
   allow; the controlled drone's speed is capped so the mission lasts well under
   a minute.
 
-The same numbers drive the offline scenarios (:mod:`gcs.scenarios`), the
+The same numbers drive the offline scenarios (:mod:`gcs.experiments.scenarios`), the
 simulator's default scenario (:mod:`vehicle_sim`) and the end-to-end missions.
 """
 

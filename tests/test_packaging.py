@@ -208,7 +208,7 @@ def test_a_missing_extra_is_one_line_that_names_it(tmp_path: Path) -> None:
     # dask absent (the outside world, faked by blocking its import): no traceback, exit 2
     code = (
         "import sys; sys.modules['dask'] = None\n"
-        "from gcs.cli import main\n"
+        "from gcs.cli.main import main\n"
         f"sys.exit(main(['campaign', '--missions', '2', '--out', {str(tmp_path)!r}]))\n"
     )
     proc = subprocess.run(

@@ -1,7 +1,7 @@
 """The simulated quadrotor's airframe and its onboard autopilot's limits and gains, in one place.
 
-The rigid-body numbers are :class:`gcs.models.QuadrotorParams` -- the same
-mass and inertia the GCS's linear model :func:`gcs.models.quadrotor12` uses,
+The rigid-body numbers are :class:`gcs.core.models.QuadrotorParams` -- the same
+mass and inertia the GCS's linear model :func:`gcs.core.models.quadrotor12` uses,
 so that model is the hover linearisation of this plant. Everything else is
 the autopilot's: limits in the style of PX4's ``MPC_TILTMAX_AIR``,
 ``MC_*RATE_MAX``, ``MPC_XY_VEL_MAX``, ``MPC_Z_VEL_MAX_*``, and the gains of
@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from gcs.models import QuadrotorParams
+from gcs.core.models import QuadrotorParams
 
 #: Sign of each motor's thrust in the roll torque tau_x = l * sum(s_i T_i) (FRD).
 ROLL_SIGNS: tuple[float, float, float, float] = (-1.0, 1.0, 1.0, -1.0)
@@ -38,7 +38,7 @@ class Airframe:
     """Plant parameters plus the autopilot's limits and gains (units on every line)."""
 
     params: QuadrotorParams = field(default_factory=QuadrotorParams)
-    """Mass, inertia, arm, drag, motor limits and lag (shared with gcs.models)."""
+    """Mass, inertia, arm, drag, motor limits and lag (shared with gcs.core.models)."""
     physics_rate_hz: float = 400.0
     """Fixed integration and control rate, Hz."""
     tilt_limit_rad: float = math.radians(35.0)
@@ -87,7 +87,7 @@ class Airframe:
 
     def __post_init__(self) -> None:
         if not isinstance(self.params, QuadrotorParams):
-            raise TypeError("Airframe.params must be a gcs.models.QuadrotorParams")
+            raise TypeError("Airframe.params must be a gcs.core.models.QuadrotorParams")
         positive = (
             "physics_rate_hz",
             "max_rate_rad_s",

@@ -56,8 +56,8 @@ from typing import Literal
 
 import numpy as np
 
-from gcs._validate import as_finite_array
 from gcs.thesis import ALTITUDE_M
+from gcs.validation import as_finite_array
 from vehicle_sim.airframe import Airframe
 from vehicle_sim.intruder import IntruderBehaviour, IntruderGuidance
 from vehicle_sim.physics import (

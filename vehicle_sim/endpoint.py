@@ -1,13 +1,13 @@
 """The vehicle's MAVLink endpoint: bytes in -> autopilot calls; autopilot state -> bytes out.
 
-Sans-I/O (STYLE.md habit 2): :class:`VehicleEndpoint` never touches a socket
+Sans-I/O (ARCHITECTURE.md "Layers"): :class:`VehicleEndpoint` never touches a socket
 or a clock. The runner hands it each received datagram (after the uplink
 delay) with the wall-clock Unix time, and polls it for due stream messages;
 simulation time is the autopilot's own ``time_s``. Everything it returns is a
 list of packed MAVLink 2 packets for the downlink.
 
-What a GCS sees is modelled on PX4/ArduPilot SITL (see
-``/work/shared/notes/mavlink-peers.md`` for what MAVSDK and MAVProxy need):
+What a GCS sees is modelled on PX4/ArduPilot SITL (what MAVSDK and MAVProxy
+need of it is tested in ``tests/vehicle_sim/test_interop_*.py``):
 
 * streams (default rates in :data:`DEFAULT_RATES_HZ`, simulation time):
   HEARTBEAT, SYS_STATUS, SYSTEM_TIME, ATTITUDE, ATTITUDE_QUATERNION,

@@ -2,7 +2,7 @@ r"""The intruder's own guidance: scripted or random paths with a hard accelerati
 
 The GCS's reachable sets assume that the intruder's kinematic acceleration
 stays in the ellipsoid :math:`E(0, Q_a)`, :math:`Q_a = \mathrm{diag}(a_h^2, a_h^2, a_v^2)`
-(DESIGN.md, "Reachable sets"; the thesis' bounded disturbance set :math:`W`,
+(ARCHITECTURE.md, "Reachable sets"; the thesis' bounded disturbance set :math:`W`,
 §2.1, Eq. 2.2), i.e.
 
 .. math::
@@ -53,7 +53,6 @@ from typing import Literal
 
 import numpy as np
 
-from gcs._validate import as_finite_array
 from gcs.thesis import (
     INTRUDER_CRUISE_M_S,
     INTRUDER_MAX_ACC_H_M_S2,
@@ -61,6 +60,7 @@ from gcs.thesis import (
     INTRUDER_START_NED_M,
     INTRUDER_WAYPOINTS_NED_M,
 )
+from gcs.validation import as_finite_array
 
 IntruderKind = Literal["waypoints", "line", "circle", "random"]
 
@@ -450,7 +450,7 @@ def fly_kinematic(
 
     The acceleration is held over each step (zero-order hold), integrated exactly:
     :math:`p^+ = p + v\,\Delta t + a\,\Delta t^2/2`, :math:`v^+ = v + a\,\Delta t`
-    (:func:`gcs.models.double_integrator3`).
+    (:func:`gcs.core.models.double_integrator3`).
 
     Parameters
     ----------

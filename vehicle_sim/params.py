@@ -204,8 +204,8 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
         max_value=len(INTRUDER_PATHS) - 1,
         unit="",
         description="intruder waypoints: 0 the thesis encounter (Table 3.1), "
-        "1 the tracking scenario's open S (gcs.scenarios_loop), 2 the multi-intruder "
-        "encounter (gcs.scenarios_loop.multi_intruder_specs, by intruder order)",
+        "1 the tracking scenario's open S (gcs.experiments.loop), 2 the multi-intruder "
+        "encounter (vehicle_sim.scenarios.multi_intruder_specs, by intruder order)",
         integer=True,
     ),
     ParamSpec(

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs._validate import as_finite_array
+from gcs.validation import as_finite_array
 from vehicle_sim.airframe import Airframe
 
 

@@ -18,7 +18,7 @@ Timing (all in simulation seconds, ``t_sim = (loop.time() - t0) * speedup``):
 * truth: one :func:`~vehicle_sim.truth.truth_record` per vehicle every
   ``physics_rate_hz / truth_rate_hz`` ticks.
 
-Addressing (DESIGN.md "Ports"): each vehicle sends its traffic to the GCS
+Addressing (ARCHITECTURE.md "MAVLink"): each vehicle sends its traffic to the GCS
 address (default 127.0.0.1:14550) and to every peer that sent it a datagram
 within the last ``peer_timeout_s``; it answers whoever talks to it. With
 MAVLink 2 signing on (``SimConfig.signing_key``; every vehicle of the run uses
@@ -173,7 +173,7 @@ def scenario_vehicles(
     ``params`` the controlled vehicle starts below
     :func:`tracking_controlled_start` instead, behind the intruder as in the
     offline tracking scenario. With ``SIM_INTR_PATH`` = 2 (multi) the i-th
-    intruder starts where :func:`gcs.scenarios_loop.multi_intruder_specs` puts
+    intruder starts where :func:`vehicle_sim.scenarios.multi_intruder_specs` puts
     intruder ``i % 3`` (3 m further east per round) and flies its path.
     """
     out: list[VehicleSpec] = []
@@ -209,11 +209,11 @@ def scenario_vehicles(
 def tracking_controlled_start() -> tuple[float, float, float]:
     """Controlled start of the tracking scenario, NED m: behind the intruder's first leg.
 
-    :data:`gcs.scenarios_loop.TRACKING_START_GAP_M` behind
+    :data:`vehicle_sim.scenarios.TRACKING_START_GAP_M` behind
     INTRUDER_START_NED_M, against the direction of the first tracking waypoint
     (the same placement as the offline tracking run).
     """
-    from gcs.scenarios_loop import TRACKING_BEHAVIOUR_WAYPOINTS, TRACKING_START_GAP_M
+    from vehicle_sim.scenarios import TRACKING_BEHAVIOUR_WAYPOINTS, TRACKING_START_GAP_M
 
     start = np.array(thesis.INTRUDER_START_NED_M)
     leg = np.array(TRACKING_BEHAVIOUR_WAYPOINTS[0]) - start
@@ -223,7 +223,7 @@ def tracking_controlled_start() -> tuple[float, float, float]:
 
 def _multi_spec(index: int) -> Any:
     """Intruder ``index % 3`` of the offline multi-intruder scenario (lazy: it pulls in the MPC)."""
-    from gcs.scenarios_loop import MAX_BUILTIN_INTRUDERS, multi_intruder_specs
+    from vehicle_sim.scenarios import MAX_BUILTIN_INTRUDERS, multi_intruder_specs
 
     return multi_intruder_specs(MAX_BUILTIN_INTRUDERS)[index % MAX_BUILTIN_INTRUDERS]
 
@@ -237,7 +237,7 @@ def _intruder_behaviour(params: ParamStore, seed: int, index: int = 0) -> Intrud
         return dataclasses.replace(beh, kind=kind, cruise_m_s=min(speed, beh.cruise_m_s), seed=seed)
     if params.intruder_path() == "tracking":
         # lazy: the offline scenario module pulls in the MPC, only needed for this path
-        from gcs.scenarios_loop import TRACKING_BEHAVIOUR_WAYPOINTS, TRACKING_CRUISE_M_S
+        from vehicle_sim.scenarios import TRACKING_BEHAVIOUR_WAYPOINTS, TRACKING_CRUISE_M_S
 
         return IntruderBehaviour(
             kind=kind,  # type: ignore[arg-type]

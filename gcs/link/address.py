@@ -22,7 +22,7 @@ _KINDS: dict[str, LinkKind] = {
 }
 _LISTENING: frozenset[str] = frozenset({"udpin", "tcpin"})
 
-#: Where the GCS listens by default: vehicles send to udp 14550 (DESIGN.md "MAVLink").
+#: Where the GCS listens by default: vehicles send to udp 14550 (ARCHITECTURE.md "MAVLink").
 DEFAULT_LISTEN = "udpin:0.0.0.0:14550"
 
 

@@ -37,16 +37,12 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.geo import Home, global_to_ned
 from gcs.link.events import AdsbVehicle, HomePosition
-
-if TYPE_CHECKING:
-    from gcs.mission import IntruderMeasurement
 
 ADSB_KEY_BASE = 1 << 24
 """Intruder keys of ADS-B traffic are ``ADSB_KEY_BASE + icao_address`` (> any sysid)."""
@@ -195,20 +191,6 @@ class AdsbTrack:
             return None
         return np.concatenate([self.pos_ned_m, self.vel_ned_m_s])
 
-    def intruder_measurement(self, step: int) -> IntruderMeasurement:
-        """The mission's measurement of this track, measured at grid ``step``.
-
-        ``step`` is the caller's grid step of ``t_meas_s`` (rounded down, so
-        the prediction spans at least the true age). Raises ``ValueError``
-        when the track has no valid velocity.
-        """
-        from gcs.mission import IntruderMeasurement
-
-        x = self.state()
-        if x is None:
-            raise ValueError(f"ADS-B track {self.icao_address:06X} has no valid velocity")
-        return IntruderMeasurement(sysid=self.key, state=x, step=int(step))
-
 
 def decode_track(
     event: AdsbVehicle,
@@ -277,7 +259,7 @@ def decode_track(
 
 
 def steps_for_age(age_s: float, dt_s: float) -> int:
-    """Whole prediction steps that cover an age: ``ceil(age / dt)`` (DESIGN.md "Time")."""
+    """Whole prediction steps that cover an age: ``ceil(age / dt)`` (ARCHITECTURE.md "Time")."""
     if not (math.isfinite(age_s) and age_s >= 0 and dt_s > 0):
         raise ValueError(f"need age_s >= 0 and dt_s > 0, got {age_s!r}, {dt_s!r}")
     return math.ceil(age_s / dt_s - 1e-9)

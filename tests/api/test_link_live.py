@@ -1,10 +1,10 @@
 """``PUT /link`` during a mission changes that mission's planning floors (issue 9).
 
 The service's :meth:`api.service.GcsService.update_link` hands the new planner
-bounds (delay + jitter) to every flying :class:`gcs.runner.MissionRunner`; a
+bounds (delay + jitter) to every flying :class:`gcs.live.runner.MissionRunner`; a
 mission started with explicit bounds keeps them as a lower limit. The runners
 here are real but not flying (no vehicle is needed to check the hand-over; the
-flight itself is ``tests/gcs/test_runner_multi.py``, acceptance 2).
+flight itself is ``tests/gcs/live/test_runner_multi.py``, acceptance 2).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from api import schemas
 from api.service import GcsService, _ActiveMission
 from api.settings import Settings
 from api.store import MissionStore
-from gcs.runner import MissionRunner, RunnerConfig
+from gcs.live.runner import MissionRunner, RunnerConfig
 
 
 def _service(tmp_path: Path) -> GcsService:

@@ -22,9 +22,9 @@ from pymavlink.dialects.v20 import common as mavlink2
 from gcs import thesis
 from gcs.steplog import read_jsonl
 from tests.conftest import MavPeer, SimProcess
-from tests.gcs.test_runner import _Proc
-from tests.gcs.test_runner import delaygcs as delaygcs  # the fixture
-from tests.gcs.test_runner_e2e import evaluate
+from tests.gcs.live.test_runner import _Proc
+from tests.gcs.live.test_runner import delaygcs as delaygcs  # the fixture
+from tests.gcs.live.test_runner_e2e import evaluate
 from vehicle_sim.latency import DelayConfig, DelayLine
 from vehicle_sim.params import ParamStore
 from vehicle_sim.proxy import LatencyProxy, ProxyConfig

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from gcs.models import QuadrotorParams, quadrotor12, quadrotor12_continuous
+from gcs.core.models import QuadrotorParams, quadrotor12, quadrotor12_continuous
 from vehicle_sim.airframe import PITCH_SIGNS, ROLL_SIGNS, YAW_SIGNS, Airframe
 from vehicle_sim.physics import (
     BodyState,

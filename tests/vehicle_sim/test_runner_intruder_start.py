@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from gcs import thesis
-from gcs.scenarios_loop import TRACKING_BEHAVIOUR_WAYPOINTS
 from vehicle_sim.autopilot import FlightMode
 from vehicle_sim.runner import SimConfig, SimRunner, scenario_vehicles, tracking_controlled_start
+from vehicle_sim.scenarios import TRACKING_BEHAVIOUR_WAYPOINTS
 
 
 def _runner(params: dict[str, float]) -> SimRunner:

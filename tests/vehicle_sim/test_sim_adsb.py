@@ -169,8 +169,8 @@ def test_controlled_vehicle_reports_intruders_over_udp(
 
 def test_multi_path_places_intruders_of_the_offline_multi_scenario() -> None:
     # SIM_INTR_PATH = 2: the sim's intruders are the offline multi scenario's, by order
-    from gcs.scenarios_loop import multi_intruder_specs
     from vehicle_sim.runner import scenario_vehicles
+    from vehicle_sim.scenarios import multi_intruder_specs
 
     specs = scenario_vehicles(
         ("controlled", "intruder", "intruder", "intruder"), params={"SIM_INTR_PATH": 2}

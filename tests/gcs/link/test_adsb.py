@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
+from gcs.core.models import double_integrator3
+from gcs.core.prediction import DelayedStatePredictor, sound_acceleration_disturbance
 from gcs.geo import Home
 from gcs.link import adsb
 from gcs.link.codec import MavlinkCodec
 from gcs.link.events import AdsbVehicle
-from gcs.models import double_integrator3
-from gcs.prediction import DelayedStatePredictor, sound_acceleration_disturbance
 
 M = mavlink2
 PEER = ("127.0.0.1", 14555)
@@ -180,12 +180,10 @@ def test_velocity_used_only_when_flags_vouch_for_it(flags: int, has_velocity: bo
     track = adsb.decode_track(ev, HOME)
     assert (track.vel_ned_m_s is not None) is has_velocity
     assert (track.state() is not None) is has_velocity
+    state = track.state()
     if has_velocity:
-        meas = track.intruder_measurement(step=7)
-        assert meas.sysid == track.key and meas.step == 7 and meas.state.shape == (6,)
-    else:
-        with pytest.raises(ValueError, match="no valid velocity"):
-            track.intruder_measurement(step=7)
+        assert state is not None and state.shape == (6,)
+        assert state[3:] == pytest.approx(track.vel_ned_m_s)
     assert (track.callsign == "TEST1") is bool(flags & adsb.FLAG_CALLSIGN)
 
 

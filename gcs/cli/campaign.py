@@ -1,0 +1,124 @@
+"""``delaygcs campaign``: the Monte Carlo safety campaign (:mod:`gcs.experiments.campaign`) on Dask.
+
+``delaygcs campaign --missions N [--workers W | --scheduler tcp://HOST:8786]
+[--out DIR] [--seed S] [--steps K] [--physics-hz HZ] [--horizon-steps N] [--json]`` draws N random
+encounter missions (the controlled drone flown by the simulator's autopilot on
+its 6-DOF plant, in-process), runs them on a Dask ``LocalCluster`` of W worker processes (or on
+the workers of a running scheduler), prints a text progress bar and the
+summary, and writes ``campaign.md``, ``campaign.json`` and the plots into DIR.
+Exit status 1 when any mission collided or a predicted set missed the truth.
+Dask is an optional dependency (``pip install 'delaygcs[campaign]'``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+_BAR_WIDTH = 30
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the campaign options to the ``campaign`` subcommand's parser."""
+    parser.add_argument("--missions", type=int, default=200, help="missions to run (200)")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=2, help="LocalCluster worker processes (2)")
+    where.add_argument(
+        "--scheduler", default=None, help="a running Dask scheduler, tcp://HOST:PORT"
+    )
+    parser.add_argument("--out", type=Path, default=Path("out/campaign"), help="report directory")
+    parser.add_argument("--seed", type=int, default=0, help="campaign seed (0)")
+    parser.add_argument("--steps", type=int, default=80, help="steps per mission (80 = 8 s)")
+    parser.add_argument("--batch-size", type=int, default=5, help="missions per Dask task (5)")
+    parser.add_argument(
+        "--physics-hz",
+        type=float,
+        default=None,
+        help="rate of the 6-DOF plant, Hz (default 200; the live simulator runs 400)",
+    )
+    parser.add_argument(
+        "--horizon-steps",
+        type=int,
+        default=None,
+        help="MPC horizon, steps (default 15 = 1.5 s, the time to stop from the speed cap)",
+    )
+    parser.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+
+
+def progress_line(done: int, total: int, elapsed_s: float) -> str:
+    """A text progress bar: ``[#####.....]  50/100 missions  12.3 s  244 missions/min``."""
+    filled = round(_BAR_WIDTH * done / total) if total else _BAR_WIDTH
+    rate = 60.0 * done / elapsed_s if elapsed_s > 0 else 0.0
+    width = len(str(total))
+    return (
+        f"[{'#' * filled}{'.' * (_BAR_WIDTH - filled)}] {done:>{width}}/{total} missions"
+        f"  {elapsed_s:6.1f} s  {rate:5.0f} missions/min"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the campaign, print the summary, write the report; 0 when it is safe."""
+    from gcs import console
+    from gcs.experiments.campaign import CampaignConfig, run_campaign, write_report
+
+    try:
+        config = CampaignConfig(missions=args.missions, seed=args.seed, steps=args.steps)
+        if args.physics_hz is not None:
+            config = replace(config, physics_rate_hz=args.physics_hz)
+        if args.horizon_steps is not None:
+            config = replace(config, horizon_steps=args.horizon_steps)
+    except ValueError as exc:
+        console.emit(f"campaign: error: {exc}", stream=sys.stderr)
+        return 2
+    last_tenth = [-1]
+
+    def progress(done: int, total: int, elapsed_s: float) -> None:
+        tenth = 10 * done // total
+        if tenth != last_tenth[0] or done == total:  # about ten lines per campaign
+            last_tenth[0] = tenth
+            if not args.json:
+                console.emit(progress_line(done, total, elapsed_s))
+
+    outcomes, summary = run_campaign(
+        config,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        batch_size=args.batch_size,
+        progress=progress,
+    )
+    paths = write_report(outcomes, summary, args.out)
+    safe = summary["collisions"] == 0 and summary["containment_rate"] == 1.0
+    if args.json:
+        console.emit_json({"summary": summary, "report": {k: str(v) for k, v in paths.items()}})
+    else:
+        row: dict[str, Any] = {
+            k: summary[k]
+            for k in (
+                "missions",
+                "workers",
+                "collisions",
+                "containment_rate",
+                "infeasible_stops",
+                "encounters",
+                "missions_per_minute",
+            )
+        }
+        row["min_sep_m"] = summary["min_separation_m"]["min"]
+        row["solve_p99_ms"] = summary["solve_ms"]["p99"]
+        console.emit_table([row], title="Monte Carlo safety campaign")
+        console.emit(f"report written to {paths['markdown']}")
+    return 0 if safe else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m gcs.cli.campaign ...``: the same as ``delaygcs campaign ...``."""
+    parser = argparse.ArgumentParser(prog="delaygcs campaign", description=__doc__)
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

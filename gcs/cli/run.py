@@ -1,0 +1,206 @@
+"""``delaygcs run avoidance|tracking``: fly a mission over real MAVLink (:mod:`gcs.live.runner`)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def _goal(text: str) -> tuple[float, float, float]:
+    parts = [float(p) for p in text.split(",")]
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError("--goal takes N,E,D in metres")
+    return (parts[0], parts[1], parts[2])
+
+
+def _sysids(text: str) -> list[int]:
+    try:
+        out = [int(p) for p in text.split(",") if p.strip()]
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError("--intruder takes SYSID[,SYSID...]") from exc
+    if not out or not all(1 <= s <= 255 for s in out):
+        raise argparse.ArgumentTypeError("--intruder takes sysids 1..255")
+    return out
+
+
+def _icaos(text: str) -> list[int]:
+    try:
+        out = [int(p, 16) for p in text.split(",") if p.strip()]
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError("--adsb-ignore takes hex ICAO[,ICAO...]") from exc
+    if not all(0 <= a < 1 << 24 for a in out):
+        raise argparse.ArgumentTypeError("--adsb-ignore takes 24-bit ICAO addresses")
+    return out
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``delaygcs run``."""
+    from gcs import thesis
+
+    parser.add_argument("mission", choices=("avoidance", "tracking"))
+    parser.add_argument(
+        "--listen",
+        action="append",
+        default=None,
+        metavar="ADDRESS",
+        help="link address, repeatable (default udpin:0.0.0.0:14550)",
+    )
+    parser.add_argument("--controlled", type=int, default=1, metavar="SYSID")
+    parser.add_argument(
+        "--intruder",
+        type=_sysids,
+        action="append",
+        default=None,
+        metavar="SYSID[,SYSID...]",
+        help="intruder sysids, comma-separated and/or repeatable (default 2, "
+        "none with --adsb-intruders)",
+    )
+    parser.add_argument(
+        "--adsb-intruders",
+        type=int,
+        default=0,
+        metavar="K",
+        help="also take up to K ADS-B tracks relayed by the controlled "
+        "vehicle (ADSB_VEHICLE) as intruders (default 0: ignore ADS-B)",
+    )
+    parser.add_argument(
+        "--adsb-ignore",
+        type=_icaos,
+        action="append",
+        default=None,
+        metavar="ICAO[,ICAO...]",
+        help="hex ICAO addresses never taken as ADS-B intruders (e.g. the "
+        "transponders of intruders already tracked by telemetry)",
+    )
+    parser.add_argument(
+        "--goal",
+        type=_goal,
+        default=thesis.GOAL_NED_M,
+        metavar="N,E,D",
+        help="avoidance goal, NED m (default Table 3.1's)",
+    )
+    parser.add_argument("--uplink-ms", type=float, default=100.0, help="uplink delay bound, ms")
+    parser.add_argument("--downlink-ms", type=float, default=100.0, help="downlink delay bound, ms")
+    parser.add_argument(
+        "--model",
+        choices=("double_integrator3", "quadrotor12"),
+        default="double_integrator3",
+        help="MPC model",
+    )
+    parser.add_argument("--timeout-s", type=float, default=120.0, help="give up after, s")
+    parser.add_argument(
+        "--duration-s", type=float, default=25.0, help="tracking: length of the mission, s"
+    )
+    parser.add_argument(
+        "--infeasible-hold-s",
+        type=float,
+        default=3.0,
+        help="end with infeasible-hold after no safe plan for this long, s",
+    )
+    parser.add_argument(
+        "--stale-limit-s",
+        type=float,
+        default=10.0,
+        help="end the mission (vehicle_lost) when the controlled vehicle has "
+        "sent no heartbeat for this long, s (>= 1; shorter link outages "
+        "are held through and resumed; default 10)",
+    )
+    parser.add_argument(
+        "--max-resumes",
+        type=int,
+        default=5,
+        help="switch a vehicle that holds after a link loss back to "
+        "OFFBOARD/GUIDED at most this often (0: a hold ends the mission)",
+    )
+    parser.add_argument(
+        "--log-dir", type=Path, default=None, help="write steps.jsonl and mission.tlog here"
+    )
+    parser.add_argument(
+        "--signing-key-file",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing: FILE holds a passphrase, the key is its "
+        "SHA-256 (as MAVProxy's 'signing setup'); sign every command, "
+        "accept only telemetry signed with it (default: "
+        "$DELAYGCS_SIGNING_KEY_FILE, else the passphrase in "
+        "$DELAYGCS_SIGNING_KEY, else no signing)",
+    )
+    parser.add_argument(
+        "--json",
+        action="store_true",
+        help="print the summary as JSON (progress lines go to stderr)",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Fly the mission; exit 0 when it ended as planned (goal reached / tracking completed)."""
+    import asyncio
+    import signal
+    import sys
+
+    from gcs import console, thesis
+    from gcs.link.adsb import AdsbConfig
+    from gcs.link.signing import key_from_environment, key_id
+    from gcs.live.runner import MissionRunner, MissionSummary, RunnerConfig
+
+    try:
+        signing_key = key_from_environment(args.signing_key_file)
+    except ValueError as exc:  # the message names the file or variable, never the key
+        console.emit(f"run: error: {exc}")
+        return 2
+
+    try:
+        config = RunnerConfig(
+            kind=args.mission,
+            listen=tuple(args.listen or ("udpin:0.0.0.0:14550",)),
+            controlled_sysid=args.controlled,
+            intruder_sysids=tuple(
+                s
+                for group in (args.intruder or ([] if args.adsb_intruders else [[2]]))
+                for s in group
+            ),
+            adsb_intruders=args.adsb_intruders,
+            adsb=AdsbConfig(
+                ignore_icao=frozenset(a for group in (args.adsb_ignore or []) for a in group)
+            ),
+            goal_ned_m=args.goal,
+            uplink_ms=args.uplink_ms,
+            downlink_ms=args.downlink_ms,
+            model=args.model,
+            timeout_s=args.timeout_s,
+            duration_s=args.duration_s,
+            infeasible_hold_steps=max(1, round(args.infeasible_hold_s / thesis.DT_S)),
+            stale_limit_s=args.stale_limit_s,
+            max_resumes=args.max_resumes,
+            log_dir=args.log_dir,
+        )
+    except ValueError as exc:
+        console.emit(f"run: error: {exc}")
+        return 2
+    # with --json stdout carries only the summary; progress still goes to stderr
+    stream = sys.stderr if args.json else None
+    progress = lambda line: console.emit(f"run: {line}", stream=stream)  # noqa: E731
+    runner = MissionRunner(config, progress=progress, signing_key=signing_key)
+    if signing_key is not None:
+        progress(f"MAVLink signing on (key id {key_id(signing_key)})")
+
+    async def main() -> MissionSummary:
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, runner.stop)
+        return await runner.run()
+
+    try:
+        summary = asyncio.run(main())
+    except OSError as exc:
+        console.emit(f"run: error: {exc}")
+        return 1
+    if args.json:
+        console.emit_json(summary.as_dict())
+    else:
+        row = summary.as_dict()
+        row.pop("measured_delays_ms")
+        console.emit_table([row], title="mission summary")
+        console.emit(f"run: measured delays (ms): {summary.measured_delays_ms}")
+    return 0 if summary.status in ("goal_reached", "completed") else 1

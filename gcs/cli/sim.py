@@ -1,0 +1,319 @@
+"""``delaygcs sim``: SITL quadrotor(s) speaking MAVLink 2 over UDP, with injectable latency.
+
+Examples::
+
+    delaygcs sim --sysid 1 --role controlled --port 18570
+    delaygcs sim --vehicles controlled,intruder --port 18570 --uplink-ms 100 --downlink-ms 200
+    delaygcs sim --autopilot ardupilot --speedup 5 --truth truth.jsonl
+    delaygcs sim --vehicles controlled,intruder --param SIM_INTR_DELAY_S=8
+    delaygcs sim --vehicles controlled,intruder --param SIM_INTR_PATH=1 --param SIM_INTR_DELAY_S=12
+    delaygcs sim --vehicles controlled,intruder,intruder,intruder --param SIM_ADSB_OUT=1 \\
+        --vehicle-param 4:SIM_TELEM_OFF=1
+
+``SIM_ADSB_OUT=1`` makes the controlled vehicle report every other vehicle as
+ADSB_VEHICLE traffic (:mod:`vehicle_sim.adsb`); ``--vehicle-param
+4:SIM_TELEM_OFF=1`` silences sysid 4's own telemetry, so it is seen only as
+ADS-B traffic.
+
+``SIM_INTR_DELAY_S`` keeps the intruder hovering at its start for that many
+simulation seconds (the controlled vehicle needs about 8 s to arm and climb), so
+one process gives a timed encounter; ``SIM_INTR_PATH=1`` flies the tracking
+scenario's path (:data:`vehicle_sim.scenarios.TRACKING_BEHAVIOUR_WAYPOINTS`) with the
+controlled vehicle starting behind the intruder.
+
+``--signing-key-file FILE`` (or ``DELAYGCS_SIGNING_KEY_FILE`` /
+``DELAYGCS_SIGNING_KEY``, see :func:`gcs.link.signing.key_from_environment`)
+turns MAVLink 2 signing on for every vehicle: the file holds a passphrase, the
+key is its SHA-256 as MAVProxy's ``signing setup PASSPHRASE`` derives it.
+Unsigned, wrongly signed and replayed frames are refused and counted. Without
+a key a vehicle can still be provisioned at run time with SETUP_SIGNING
+(MAVProxy ``signing setup PASSPHRASE``). Only the key's id is ever printed.
+
+On start it prints one line per vehicle (``sim: sysid=1 role=controlled
+autopilot=px4 udp=127.0.0.1:18570 gcs=127.0.0.1:14550``), ``sim: signing
+key_id=1a2b3c4d`` or ``sim: signing off``, and then ``sim: ready``;
+SIGINT/SIGTERM stop it cleanly and it prints its counters.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from typing import Any
+
+
+def parse_addr(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` -> (host, port); raises ``argparse.ArgumentTypeError``."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host:
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    try:
+        p = int(port)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"bad port in {text!r}") from None
+    if not 0 <= p <= 65535:
+        raise argparse.ArgumentTypeError(f"port out of range in {text!r}")
+    return host, p
+
+
+def _gcs_addr(text: str) -> tuple[str, int] | None:
+    return None if text.lower() == "none" else parse_addr(text)
+
+
+def _home(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected LAT,LON,ALT, got {text!r}")
+    try:
+        lat, lon, alt = (float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers in {text!r}") from None
+    return lat, lon, alt
+
+
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    try:
+        return name.strip().upper(), float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"bad value in {text!r}") from None
+
+
+def _vehicle_param(text: str) -> tuple[int, str, float]:
+    sysid, sep, rest = text.partition(":")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected SYSID:NAME=VALUE, got {text!r}")
+    try:
+        sid = int(sysid)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"bad sysid in {text!r}") from None
+    name, value = _param(rest)
+    return sid, name, value
+
+
+def nonneg_float(text: str) -> float:
+    """A finite number >= 0 from the command line."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (v >= 0 and v != float("inf")):
+        raise argparse.ArgumentTypeError(f"must be finite and >= 0, got {text!r}")
+    return v
+
+
+def add_delay_arguments(parser: argparse.ArgumentParser) -> None:
+    """The delay-line options shared by ``delaygcs sim`` and ``delaygcs proxy``."""
+    parser.add_argument("--uplink-ms", type=nonneg_float, default=0.0, help="GCS->vehicle delay")
+    parser.add_argument("--downlink-ms", type=nonneg_float, default=0.0, help="vehicle->GCS delay")
+    parser.add_argument(
+        "--jitter-ms",
+        type=nonneg_float,
+        default=0.0,
+        help="extra uniform delay U[0, J] per datagram, both directions",
+    )
+    parser.add_argument("--loss-up", type=nonneg_float, default=0.0, help="uplink loss, percent")
+    parser.add_argument(
+        "--loss-down", type=nonneg_float, default=0.0, help="downlink loss, percent"
+    )
+    parser.add_argument("--reorder", action="store_true", help="let jitter reorder datagrams")
+    parser.add_argument(
+        "--dup-pct",
+        type=nonneg_float,
+        default=0.0,
+        help="datagram duplication, percent, both directions",
+    )
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``delaygcs sim``."""
+    parser.add_argument("--sysid", type=int, default=1, help="(first) MAVLink system id")
+    parser.add_argument(
+        "--role",
+        choices=("controlled", "intruder"),
+        default="controlled",
+        help="role of a single vehicle",
+    )
+    parser.add_argument(
+        "--vehicles",
+        default=None,
+        help="several vehicles, e.g. 'controlled,intruder' (sysids and ports "
+        "count up from --sysid and --port)",
+    )
+    parser.add_argument(
+        "--autopilot",
+        choices=("px4", "ardupilot"),
+        default="px4",
+        help="firmware whose MAVLink flavour is mimicked",
+    )
+    parser.add_argument(
+        "--gcs",
+        type=_gcs_addr,
+        default=("127.0.0.1", 14550),
+        help="GCS address telemetry goes to (HOST:PORT or 'none')",
+    )
+    parser.add_argument("--bind", default="127.0.0.1", help="local address to bind")
+    parser.add_argument(
+        "--port",
+        type=int,
+        default=18570,
+        help="local UDP port of the (first) vehicle; 0 = any free port",
+    )
+    add_delay_arguments(parser)
+    parser.add_argument(
+        "--speedup",
+        type=float,
+        default=1.0,
+        help="simulation speed-up (physics, streams, timeouts and delays)",
+    )
+    parser.add_argument(
+        "--truth", default=None, metavar="FILE", help="write ground truth as JSON Lines"
+    )
+    parser.add_argument(
+        "--home",
+        type=_home,
+        default=None,
+        metavar="LAT,LON,ALT",
+        help="home position (deg, deg, m AMSL)",
+    )
+    parser.add_argument(
+        "--param",
+        type=_param,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="start value of a parameter (repeatable)",
+    )
+    parser.add_argument(
+        "--vehicle-param",
+        type=_vehicle_param,
+        action="append",
+        default=[],
+        metavar="SYSID:NAME=VALUE",
+        help="start value of a parameter of one vehicle only (repeatable), e.g. 4:SIM_TELEM_OFF=1",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of all random draws")
+    add_signing_argument(parser)
+
+
+def add_signing_argument(parser: argparse.ArgumentParser) -> None:
+    """``--signing-key-file`` (shared by ``delaygcs sim`` and ``delaygcs proxy``)."""
+    parser.add_argument(
+        "--signing-key-file",
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing passphrase file (key = SHA-256 of the "
+        "passphrase, as MAVProxy); default $DELAYGCS_SIGNING_KEY_FILE, "
+        "then $DELAYGCS_SIGNING_KEY",
+    )
+
+
+def signing_key(args: argparse.Namespace) -> bytes | None:
+    """The signing key the arguments and environment give (None: signing off).
+
+    Raises
+    ------
+    ValueError
+        An unreadable file or a bad passphrase (message names the source, never the key).
+    """
+    from gcs.link.signing import key_from_environment
+
+    return key_from_environment(getattr(args, "signing_key_file", None))
+
+
+def build_config(args: argparse.Namespace) -> Any:
+    """The :class:`~vehicle_sim.runner.SimConfig` the arguments describe."""
+    from vehicle_sim.endpoint import Home
+    from vehicle_sim.runner import SimConfig, scenario_vehicles
+
+    if args.vehicles:
+        roles = tuple(r.strip() for r in args.vehicles.split(",") if r.strip())
+        bad = [r for r in roles if r not in ("controlled", "intruder")]
+        if bad or not roles:
+            raise ValueError(f"--vehicles takes controlled/intruder names, got {args.vehicles!r}")
+    else:
+        roles = (args.role,)
+    params: dict[str, float] = {
+        "SIM_LAT_UP_MS": args.uplink_ms,
+        "SIM_LAT_DN_MS": args.downlink_ms,
+        "SIM_JITTER_MS": args.jitter_ms,
+        "SIM_LOSS_UP": args.loss_up,
+        "SIM_LOSS_DN": args.loss_down,
+        "SIM_REORDER": 1.0 if args.reorder else 0.0,
+        "SIM_DUP_PCT": getattr(args, "dup_pct", 0.0),
+    }
+    params.update(dict(args.param))
+    vehicles = scenario_vehicles(
+        roles, first_sysid=args.sysid, kind=args.autopilot, first_port=args.port, params=params
+    )
+    by_sysid: dict[int, dict[str, float]] = {}
+    for sysid, name, value in getattr(args, "vehicle_param", []):
+        by_sysid.setdefault(sysid, {})[name] = value
+    unknown = sorted(set(by_sysid) - {v.sysid for v in vehicles})
+    if unknown:
+        raise ValueError(f"--vehicle-param names sysids that are not simulated: {unknown}")
+    vehicles = tuple(
+        dataclasses.replace(v, params={**v.params, **by_sysid[v.sysid]})
+        if v.sysid in by_sysid
+        else v
+        for v in vehicles
+    )
+    home = (
+        Home()
+        if args.home is None
+        else Home(lat_deg=args.home[0], lon_deg=args.home[1], alt_m=args.home[2])
+    )
+    return SimConfig(
+        vehicles=vehicles,
+        bind_host=args.bind,
+        gcs_addr=args.gcs,
+        speedup=args.speedup,
+        home=home,
+        truth_path=args.truth,
+        seed=args.seed,
+        signing_key=signing_key(args),
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the simulator until SIGINT/SIGTERM."""
+    import asyncio
+    import signal
+
+    from gcs.console import emit, emit_json
+    from gcs.link.signing import key_id
+    from vehicle_sim.runner import SimRunner
+
+    try:
+        config = build_config(args)
+        runner = SimRunner(config)  # validates parameters
+    except ValueError as exc:
+        emit(f"sim: error: {exc}")
+        return 2
+
+    async def main() -> int:
+        try:
+            bound = await runner.start()
+        except OSError as exc:
+            emit(f"sim: error: cannot bind: {exc}")
+            return 1
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        gcs = "none" if config.gcs_addr is None else f"{config.gcs_addr[0]}:{config.gcs_addr[1]}"
+        for spec, (_sysid, (host, port)) in zip(config.vehicles, bound, strict=True):
+            emit(
+                f"sim: sysid={spec.sysid} role={spec.role} autopilot={spec.kind} "
+                f"udp={host}:{port} gcs={gcs}"
+            )
+        key = config.signing_key
+        emit("sim: signing off" if key is None else f"sim: signing key_id={key_id(key)}")
+        emit(f"sim: ready speedup={config.speedup:g}")
+        await runner.run(stop)
+        emit_json({"sim_stats": runner.stats()})
+        return 0
+
+    return asyncio.run(main())

@@ -1,0 +1,647 @@
+r"""The control loop of thesis Algorithm 5 as one step function, shared by every runner.
+
+At GCS step :math:`k` (time :math:`k\,\Delta t`) the newest own measurement is
+from step :math:`k - \tau_d` and a command sent now takes effect at
+:math:`k + \tau_u`. One call of :meth:`MissionCore.step`:
+
+1. predicts the own state to :math:`k + \tau_u` through the commands already
+   in flight (:mod:`gcs.core.compensation`, ARCHITECTURE.md "Delay compensation");
+2. predicts each intruder's reachable set at the plan instants
+   :math:`k + \tau_u + j`, :math:`j = 1..N`, from its newest measurement
+   (``StatePrediction`` of Alg. 5: :class:`gcs.core.prediction.DelayedStatePredictor`,
+   Alg. 1; or the output filter of Alg. 2; or the initial condition, Eq. 2.2);
+3. builds one safety half-space per intruder per step around the previous
+   plan (``SafetyConstraints``, :func:`gcs.core.safety.halfspaces`, offsets from the
+   *exact* support);
+4. solves the avoidance or tracking MPC (``MPC_AvoidanceorTracking``,
+   problem 3.10) on its one persistent Clarabel solver;
+5. returns the command for :math:`k + \tau_u`, the setpoint, and a snapshot of
+   everything for logs and the API. If the MPC is not solved the result's
+   fallback is returned with the reason: the brake/hold (the thesis' "stop")
+   when it keeps out of this step's predicted intruder sets, else the escape
+   manoeuvre of :meth:`gcs.core.mpc.LinearMPC.fallback_plan` that maximises the
+   margin to the nearest of them -- without breaking the loop. The setpoint is
+   the plan at the effect step.
+
+The core has no sockets, clocks or threads: steps are integers on the
+``dt_s`` grid and the caller supplies measurements with the step they were
+taken at. The MPC solver is the only state that persists between calls
+(besides the previous plan and the output filter), kept in the
+:class:`MissionCore` object.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+
+from gcs import thesis
+from gcs.core.compensation import CommandHistory, SentCommand, predict_own_state
+from gcs.core.models import POS, VEL, double_integrator3
+from gcs.core.mpc import AvoidanceMPC, MPCConfig, MPCResult, MPCStatus, Setpoint, TrackingMPC
+from gcs.core.prediction import (
+    DelayedOutputPredictor,
+    DelayedStatePredictor,
+    InitialConditionPredictor,
+    OutputFilterState,
+    sound_acceleration_disturbance,
+)
+from gcs.core.safety import (
+    ExactSupport,
+    HalfSpaces,
+    Method,
+    embed_position_directions,
+    halfspaces,
+    split_halfspaces,
+)
+from gcs.core.sets import Ellipsoid
+
+MissionKind = Literal["avoidance", "tracking"]
+Estimator = Literal["delayed_state", "delayed_output", "initial_condition"]
+ModelName = Literal["quadrotor12", "double_integrator3"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class MissionConfig:
+    """What a mission is: kind, models, horizon, estimator, safety radius, delay bounds.
+
+    Defaults are the thesis experiment of :mod:`gcs.thesis` (Table 3.1 goal,
+    horizon 9).
+    """
+
+    kind: MissionKind = "avoidance"
+    """``"avoidance"`` (Alg. 3) or ``"tracking"`` (Alg. 4)."""
+    model: ModelName = "quadrotor12"
+    """The controlled drone's MPC model."""
+    estimator: Estimator = "delayed_state"
+    """How intruder sets are predicted: Alg. 1, Alg. 2 or Eq. 2.2."""
+    dt_s: float = thesis.DT_S
+    """Control period, s."""
+    horizon_steps: int = thesis.HORIZON_STEPS
+    """MPC horizon N, steps."""
+    safety_radius_m: float = thesis.SAFETY_RADIUS_M
+    """Radius the intruder sets are grown by, m."""
+    goal_ned_m: tuple[float, float, float] = thesis.GOAL_NED_M
+    """Avoidance: terminal position, NED m."""
+    goal_tolerance_m: float = 0.5
+    """Avoidance: distance to the goal that counts as reached, m."""
+    uplink_steps: int = 1
+    """Planning bound on the uplink delay, steps."""
+    downlink_steps: int = 1
+    """Planning bound on the downlink delay, steps (used when a measurement's step is unknown)."""
+    intruder_max_acc_h_m_s2: float = thesis.INTRUDER_MAX_ACC_H_M_S2
+    """Intruder's horizontal acceleration bound, m/s^2."""
+    intruder_max_acc_v_m_s2: float = thesis.INTRUDER_MAX_ACC_V_M_S2
+    """Intruder's vertical acceleration bound, m/s^2."""
+    position_noise_m: float = 0.05
+    """Delayed-output estimator: radius of the position-noise ball V, m."""
+    n_intruders: int = 1
+    """K: intruders the MPC's half-space rows are sized for."""
+    halfspace_method: Method | None = None
+    """Normal rule; default tangent for avoidance, behind for tracking."""
+    tracking_lag_steps: int | None = None
+    """Tracking: the reference at plan step j is the intruder's measured position
+    this many steps earlier; default ``uplink + downlink + N`` (every reference
+    point already measured)."""
+    altitude_weight: float = 50.0
+    """Weight on the down position error in the MPC cost (the others are 1): the
+    thesis' experiments are planar, so the drone holds its altitude firmly and
+    avoids in the horizontal plane."""
+    mpc: MPCConfig | None = None
+    """Full MPC settings; default derived from the fields above."""
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("avoidance", "tracking"):
+            raise ValueError(f"MissionConfig.kind must be avoidance or tracking, got {self.kind!r}")
+        if self.estimator not in ("delayed_state", "delayed_output", "initial_condition"):
+            raise ValueError(f"MissionConfig.estimator is unknown: {self.estimator!r}")
+        for name in (
+            "dt_s",
+            "safety_radius_m",
+            "goal_tolerance_m",
+            "intruder_max_acc_h_m_s2",
+            "intruder_max_acc_v_m_s2",
+            "position_noise_m",
+            "altitude_weight",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"MissionConfig.{name} must be finite and > 0, got {value!r}")
+        for name in ("horizon_steps", "n_intruders"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"MissionConfig.{name} must be >= 1")
+        for name in ("uplink_steps", "downlink_steps"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"MissionConfig.{name} must be >= 0")
+        if len(self.goal_ned_m) != 3 or not all(math.isfinite(v) for v in self.goal_ned_m):
+            raise ValueError("MissionConfig.goal_ned_m must be three finite numbers")
+
+    def mpc_config(self) -> MPCConfig:
+        """The MPC settings: ``mpc`` if given, else derived from this config."""
+        if self.mpc is not None:
+            return self.mpc
+        base = MPCConfig(
+            model=self.model,
+            dt_s=self.dt_s,
+            horizon_steps=self.horizon_steps,
+            n_intruders=self.n_intruders,
+        )
+        q_diag = np.array(base.weights()[0], dtype=float)
+        q_diag[2] = self.altitude_weight
+        return replace(base, state_weights=tuple(float(v) for v in q_diag))
+
+    @property
+    def method(self) -> Method:
+        """The half-space normal rule in force."""
+        if self.halfspace_method is not None:
+            return self.halfspace_method
+        return "behind" if self.kind == "tracking" else "tangent"
+
+    @property
+    def lag_steps(self) -> int:
+        """Tracking lag in steps (see ``tracking_lag_steps``)."""
+        if self.tracking_lag_steps is not None:
+            return self.tracking_lag_steps
+        return self.uplink_steps + self.downlink_steps + self.horizon_steps
+
+
+@dataclass(frozen=True, kw_only=True)
+class OwnMeasurement:
+    """The controlled drone's newest state as the GCS has it.
+
+    Attributes
+    ----------
+    state : ndarray, shape (nx,)
+        Full model state (12 for the quadrotor model, 6 for the double integrator).
+    step : int
+        Grid step at which the vehicle measured it.
+    """
+
+    state: np.ndarray
+    step: int
+
+
+@dataclass(frozen=True, kw_only=True)
+class IntruderMeasurement:
+    """An intruder's newest measurement.
+
+    Attributes
+    ----------
+    sysid : int
+        Who it is (MAVLink system id or an ADS-B key).
+    state : ndarray, shape (6,)
+        ``[pos_ned_m, vel_ned_m_s]`` (delayed-state estimator); for the
+        delayed-output estimator only the position is used, as ``z``.
+    step : int
+        Grid step at which it was measured.
+    history_pos_ned_m : ndarray, shape (h, 3)
+        Measured positions at steps ``step - h + 1 .. step`` (tracking references).
+    """
+
+    sysid: int
+    state: np.ndarray
+    step: int
+    history_pos_ned_m: np.ndarray | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class PredictedSet:
+    """One intruder's predicted position set at one plan instant (for logs and the API)."""
+
+    sysid: int
+    plan_index: int
+    target_step: int
+    center_ned_m: np.ndarray
+    shape_m2: np.ndarray
+
+
+@dataclass(frozen=True, kw_only=True)
+class StepOutput:
+    """Everything one control step decided.
+
+    Attributes
+    ----------
+    step : int
+        GCS step k.
+    effect_step : int
+        k + tau_u: when the command takes effect; plan index 0.
+    u : ndarray, shape (nu,)
+        The input to apply from ``effect_step`` (the MPC's u0, or the fallback's).
+    setpoint : Setpoint
+        Position/velocity/acceleration for SET_POSITION_TARGET_LOCAL_NED.
+    result : MPCResult
+    own_predicted : ndarray, shape (nx,)
+        Own state predicted to ``effect_step`` (the MPC's x0).
+    predicted_sets : tuple of PredictedSet
+    halfspaces : tuple of HalfSpaces
+        One per intruder (N steps each).
+    """
+
+    step: int
+    effect_step: int
+    u: np.ndarray
+    setpoint: Setpoint
+    result: MPCResult
+    own_predicted: np.ndarray
+    predicted_sets: tuple[PredictedSet, ...]
+    halfspaces: tuple[HalfSpaces, ...]
+    goal_reached: bool = False
+
+    @property
+    def status(self) -> MPCStatus:
+        """The MPC's status."""
+        return self.result.status
+
+
+@dataclass
+class _IntruderTrack:
+    initial_state: np.ndarray | None = None
+    filter_state: OutputFilterState | None = None
+    filter_step: int = -1
+
+
+def _position_blocks(
+    sets: Sequence[Ellipsoid], steps: np.ndarray, at_zero: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Position centres (N, 3) and shapes (N, 3, 3) of ``sets[steps - 1]``; step 0 is a point."""
+    centers = np.empty((steps.shape[0], 3))
+    shapes = np.zeros((steps.shape[0], 3, 3))
+    for j, n in enumerate(steps):
+        if n > 0:
+            e = sets[n - 1]
+            centers[j] = e.center[:3]
+            shapes[j] = e.shape[:3, :3]
+        else:
+            centers[j] = np.asarray(at_zero)[:3]
+    return centers, shapes
+
+
+class MissionCore:
+    """Algorithm 5: the state that persists between control steps, and :meth:`step`.
+
+    Parameters
+    ----------
+    config : MissionConfig
+    """
+
+    def __init__(self, config: MissionConfig | None = None) -> None:
+        cfg = config if config is not None else MissionConfig()
+        self.config = cfg
+        mpc_cfg = cfg.mpc_config()
+        self.mpc: AvoidanceMPC | TrackingMPC = (
+            TrackingMPC(mpc_cfg) if cfg.kind == "tracking" else AvoidanceMPC(mpc_cfg)
+        )
+        self.a, self.b = self.mpc.A, self.mpc.B
+        self.nx = self.mpc.nx
+        a_i, _ = double_integrator3(cfg.dt_s)
+        qa = np.diag(
+            [
+                cfg.intruder_max_acc_h_m_s2**2,
+                cfg.intruder_max_acc_h_m_s2**2,
+                cfg.intruder_max_acc_v_m_s2**2,
+            ]
+        )
+        w = sound_acceleration_disturbance(qa, cfg.dt_s)
+        self._a_intruder = a_i
+        self._w = w
+        self._ds = DelayedStatePredictor(a_i, None, w)
+        self._powers = np.eye(6)[None]  # A^n of the intruder model, n = 0 .. len - 1
+        self._ds_offsets = np.zeros((1, 6))  # centre of the n-step set of x = 0
+        self._ds_shapes = np.zeros((1, 6, 6))  # its (min-trace) shape; n = 0: a point
+        self._ic = InitialConditionPredictor(a_i, None, w)
+        self._tracks: dict[int, _IntruderTrack] = {}
+        self._outputs: dict[int, DelayedOutputPredictor] = {}
+        self._prev_plan_pos: np.ndarray | None = None
+        self._goal = np.asarray(cfg.goal_ned_m, dtype=float)
+        self.batched = True
+        """Delayed-state intruders in one pass over K x N rows (:meth:`delayed_state_sets`);
+        False runs one :meth:`intruder_sets` + :func:`gcs.core.safety.halfspaces` per intruder
+        (the same rows, for comparison)."""
+
+    # ------------------------------------------------------------------ prediction
+    def _track(self, meas: IntruderMeasurement) -> _IntruderTrack:
+        track = self._tracks.get(meas.sysid)
+        if track is None:
+            track = _IntruderTrack(initial_state=np.array(meas.state, dtype=float))
+            self._tracks[meas.sysid] = track
+        return track
+
+    def _output_predictor(self, sysid: int, x0: np.ndarray) -> DelayedOutputPredictor:
+        pred = self._outputs.get(sysid)
+        if pred is None:
+            h = np.zeros((3, 6))
+            h[:, :3] = np.eye(3)
+            r = self.config.position_noise_m
+            v = Ellipsoid(center=np.zeros(3), shape=r**2 * np.eye(3))
+            # X0: the first measurement's position within the noise, velocity within
+            # what the cruise allows (a generous but finite prior)
+            speed = 2.0 * max(thesis.INTRUDER_CRUISE_M_S, 1.0)
+            x0_shape = np.diag([3 * r**2] * 3 + [3 * speed**2] * 3)
+            x0_center = np.concatenate([x0[:3], x0[3:6]])
+            pred = DelayedOutputPredictor(
+                self._a_intruder, None, self._w, h, v, Ellipsoid(center=x0_center, shape=x0_shape)
+            )
+            self._outputs[sysid] = pred
+        return pred
+
+    def intruder_sets(
+        self, meas: IntruderMeasurement, target_steps: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, ExactSupport]:
+        """Displayed position sets at ``target_steps`` and an exact-support callable.
+
+        The position projection of ``E(c, Q)`` is ``E(c[:3], Q[:3, :3])``
+        (the affine map onto the position coordinates).
+
+        Returns
+        -------
+        centers_ned_m : ndarray, shape (N, 3)
+        shapes_m2 : ndarray, shape (N, 3, 3)
+        exact_support : callable normals (N, 3) -> (N,)
+        """
+        cfg = self.config
+        track = self._track(meas)
+        n_max = int(target_steps.max())
+        if cfg.estimator == "delayed_state":
+            steps = target_steps - meas.step
+            if np.any(steps < 0):
+                raise ValueError("an intruder measurement is newer than the plan instants")
+            c6, q6 = self._ds.predict_blocks(meas.state, np.maximum(steps, 1))
+            centers, shapes = c6[:, :3].copy(), q6[:, :3, :3].copy()
+            at_meas = steps == 0  # a plan instant at the measurement itself: a point
+            centers[at_meas] = meas.state[:3]
+            shapes[at_meas] = 0.0
+
+            def support(normals: np.ndarray) -> np.ndarray:
+                return self._ds.support_many(
+                    meas.state, steps, embed_position_directions(normals, 6)
+                )
+
+            return centers, shapes, support
+        if cfg.estimator == "initial_condition":
+            assert track.initial_state is not None
+            x0_set = Ellipsoid(center=track.initial_state, shape=np.zeros((6, 6)))
+            full = self._ic.predict(x0_set, n_max)
+            centers, shapes = _position_blocks(full, target_steps, track.initial_state)
+
+            def support_ic(normals: np.ndarray) -> np.ndarray:
+                return self._ic.support_many(
+                    x0_set, target_steps, embed_position_directions(normals, 6)
+                )
+
+            return centers, shapes, support_ic
+        # delayed output: advance the filter to the measurement's step, one update per step
+        pred = self._output_predictor(meas.sysid, meas.state)
+        if track.filter_state is None:
+            track.filter_state = pred.initial_state()
+            track.filter_step = meas.step
+        while track.filter_step < meas.step:
+            z = meas.state[:3] if track.filter_step + 1 == meas.step else None
+            track.filter_state = pred.update(track.filter_state, z)
+            track.filter_step += 1
+        fstate = track.filter_state
+        steps = target_steps - track.filter_step
+        full_o = pred.predict(fstate, int(steps.max()))
+        centers, shapes = _position_blocks(full_o, steps, fstate.estimate.center)
+
+        def support_o(normals: np.ndarray) -> np.ndarray:
+            return pred.support_many(fstate, steps, embed_position_directions(normals, 6))
+
+        return centers, shapes, support_o
+
+    def _ds_tables(self, n_max: int) -> None:
+        """Grow the shared delayed-state tables to ``n_max`` steps (A^n, offsets, shapes)."""
+        have = self._powers.shape[0] - 1
+        if n_max <= have:
+            return
+        n_new = max(n_max, 2 * have)
+        powers = [self._powers[-1]]
+        for _ in range(n_new - have):
+            powers.append(self._a_intruder @ powers[-1])
+        self._powers = np.concatenate([self._powers, np.array(powers[1:])])
+        c0, q0 = self._ds.predict_blocks(np.zeros(6), np.arange(1, n_new + 1))
+        self._ds_offsets = np.concatenate([np.zeros((1, 6)), c0])
+        self._ds_shapes = np.concatenate([np.zeros((1, 6, 6)), q0])
+
+    def delayed_state_sets(
+        self, intruders: Sequence[IntruderMeasurement], target_steps: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, ExactSupport]:
+        r"""All K intruders' delayed-state position sets at once (Alg. 1 / Eq. 2.6, batched).
+
+        Every delayed-state intruder shares one model, so the set ``n`` steps after
+        a measurement ``x`` is :math:`E(A^n x + o_n, Q_n)` with the offset
+        :math:`o_n = \sum_{i<n} A^i G w_c` and the shape :math:`Q_n` (min-trace
+        sums) independent of ``x``: both are one table, and the K x N centres are
+        one ``einsum``. The exact support (Le Guernic & Girard 2009) splits the
+        same way, :math:`\rho(l) = l^T A^n x + \rho(l \mid X_n(0))`: one
+        :meth:`gcs.core.prediction.DelayedStatePredictor.support_many` call at
+        :math:`x = 0` over all K x N rows, plus the point term.
+
+        Parameters
+        ----------
+        intruders : sequence of IntruderMeasurement, length K
+        target_steps : ndarray of int, shape (N,)
+
+        Returns
+        -------
+        centers_ned_m : ndarray, shape (K, N, 3)
+        shapes_m2 : ndarray, shape (K, N, 3, 3)
+        steps : ndarray of int, shape (K, N)
+            Steps after each measurement.
+        exact_support : callable normals (K N, 3) -> (K N,)
+            Rows ordered intruder-major (row ``i N + j``: intruder i, plan step j).
+        """
+        x = np.array([m.state for m in intruders], dtype=float).reshape(-1, 6)
+        meas_steps = np.array([m.step for m in intruders], dtype=np.intp)
+        steps = target_steps[None, :] - meas_steps[:, None]
+        if np.any(steps < 0):
+            raise ValueError("an intruder measurement is newer than the plan instants")
+        self._ds_tables(int(steps.max()) if steps.size else 0)
+        a_n = self._powers[steps]  # (K, N, 6, 6)
+        c6 = np.einsum("knij,kj->kni", a_n, x) + self._ds_offsets[steps]
+        centers = c6[:, :, :3]
+        shapes = self._ds_shapes[steps][:, :, :3, :3]
+        flat_steps = steps.reshape(-1)
+        point = a_n.reshape(-1, 6, 6)[:, :3, :] @ x.repeat(steps.shape[1], axis=0)[:, :, None]
+        point_pos = point[:, :, 0]  # (K N, 3): position part of A^n x
+        zero = np.zeros(6)
+
+        def support(normals: np.ndarray) -> np.ndarray:
+            dist = self._ds.support_many(zero, flat_steps, embed_position_directions(normals, 6))
+            return np.asarray(dist + np.einsum("ij,ij->i", normals, point_pos))
+
+        return centers, shapes, steps, support
+
+    def _batched_halfspaces(
+        self,
+        intruders: Sequence[IntruderMeasurement],
+        target_steps: np.ndarray,
+        p_bar: np.ndarray,
+        x0: np.ndarray,
+    ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[HalfSpaces]]:
+        """Sets and half-spaces of every delayed-state intruder in one pass over K x N rows.
+
+        The same rows as one :func:`gcs.core.safety.halfspaces` call per intruder: the
+        normal rules and the exact support are row-wise, so stacking the K
+        intruders' N rows changes nothing but the number of calls.
+        """
+        cfg = self.config
+        n_h = target_steps.shape[0]
+        k = len(intruders)
+        centers, shapes, _, support = self.delayed_state_sets(intruders, target_steps)
+        travel: np.ndarray | None = None
+        if cfg.method == "behind":
+            rows = []
+            for meas in intruders:
+                t = np.asarray(meas.state[VEL], dtype=float)
+                if float(np.linalg.norm(t)) < 1e-6:
+                    t = np.asarray(x0[POS] - meas.state[POS])
+                    t = -t if float(np.linalg.norm(t)) > 0 else np.array([1.0, 0, 0])
+                rows.append(np.broadcast_to(t, (n_h, 3)))
+            travel = np.concatenate(rows)
+        hs_all = halfspaces(
+            np.tile(p_bar, (k, 1)),
+            centers.reshape(-1, 3),
+            shapes.reshape(-1, 3, 3),
+            support,
+            cfg.safety_radius_m,
+            cfg.method,
+            travel_ned=travel,
+        )
+        sets = [(centers[i], shapes[i]) for i in range(k)]
+        return sets, list(split_halfspaces(hs_all, k))
+
+    # ------------------------------------------------------------------------ step
+    def step(
+        self,
+        k: int,
+        own: OwnMeasurement,
+        intruders: Sequence[IntruderMeasurement],
+        commands_in_flight: Sequence[SentCommand] | CommandHistory,
+        uplink_steps: int | None = None,
+    ) -> StepOutput:
+        """One pass of Algorithm 5 at GCS step ``k``.
+
+        Parameters
+        ----------
+        k : int
+            Current GCS step.
+        own : OwnMeasurement
+            Newest own measurement (its step is ``k - tau_d``).
+        intruders : sequence of IntruderMeasurement
+            Newest measurement of each intruder (at most ``n_intruders``).
+        commands_in_flight : sequence of SentCommand
+            Commands sent so far whose effect may still matter (send step and input).
+        uplink_steps : int, optional
+            Planning bound on the uplink delay for this step (default the config's).
+
+        Returns
+        -------
+        StepOutput
+        """
+        cfg = self.config
+        n_h = cfg.horizon_steps
+        tau_u = cfg.uplink_steps if uplink_steps is None else int(uplink_steps)
+        if len(intruders) > cfg.n_intruders:
+            raise ValueError(
+                f"{len(intruders)} intruders but the MPC is sized for {cfg.n_intruders}"
+            )
+        effect = k + tau_u
+        x0 = predict_own_state(
+            self.a, self.b, own.state, own.step, commands_in_flight, tau_u, effect
+        )
+        target_steps = effect + 1 + np.arange(n_h)
+        if self._prev_plan_pos is None:
+            p_bar = np.repeat(x0[None, POS], n_h, axis=0)
+        else:
+            prev = self._prev_plan_pos
+            p_bar = np.vstack([prev[2:], prev[-1:]])[:n_h]
+        all_sets: list[PredictedSet] = []
+        hs_list: list[HalfSpaces] = []
+        sets: list[tuple[np.ndarray, np.ndarray]] = []
+        if cfg.estimator == "delayed_state" and self.batched and intruders:
+            sets, hs_list = self._batched_halfspaces(intruders, target_steps, p_bar, x0)
+        else:
+            for meas in intruders:
+                centers, shapes, support = self.intruder_sets(meas, target_steps)
+                travel = meas.state[VEL] if cfg.method == "behind" else None
+                if travel is not None and float(np.linalg.norm(travel)) < 1e-6:
+                    travel = np.asarray(x0[POS] - meas.state[POS])  # no motion: our side
+                    travel = -travel if float(np.linalg.norm(travel)) > 0 else np.array([1.0, 0, 0])
+                hs_list.append(
+                    halfspaces(
+                        p_bar,
+                        centers,
+                        shapes,
+                        support,
+                        cfg.safety_radius_m,
+                        cfg.method,
+                        travel_ned=travel,
+                    )
+                )
+                sets.append((centers, shapes))
+        for meas, (centers, shapes) in zip(intruders, sets, strict=True):
+            all_sets += [
+                PredictedSet(
+                    sysid=meas.sysid,
+                    plan_index=j + 1,
+                    target_step=int(target_steps[j]),
+                    center_ned_m=centers[j],
+                    shape_m2=shapes[j],
+                )
+                for j in range(n_h)
+            ]
+        if isinstance(self.mpc, TrackingMPC):
+            ref = self._tracking_reference(intruders, effect, x0)
+            result = self.mpc.solve(x0, ref, hs_list)
+        else:
+            x_ref = self.mpc.state_reference(self._goal)
+            result = self.mpc.solve(x0, x_ref, hs_list)
+        if result.fallback and sets:
+            # not solved: brake if that keeps out of the predicted sets, else escape them
+            result = self.mpc.escape_fallback(
+                result,
+                np.array([c for c, _ in sets]),
+                np.array([q for _, q in sets]),
+                cfg.safety_radius_m,
+            )
+        self._prev_plan_pos = np.array(result.plan_states[:, POS])
+        # the plan at the effect step (x_0, u_0): the vehicle applies the setpoint on arrival,
+        # at or before k + tau_u; plan index 1 made it lead the plan by one to two steps
+        # (0.3-0.9 m at 3-4 m/s, more than the safety radius; measured in gcs.experiments.campaign)
+        setpoint = self.mpc.setpoint(result, 0)
+        reached = cfg.kind == "avoidance" and bool(
+            np.linalg.norm(own.state[POS] - self._goal) <= cfg.goal_tolerance_m
+        )
+        return StepOutput(
+            step=k,
+            effect_step=effect,
+            u=np.array(result.u0),
+            setpoint=setpoint,
+            result=result,
+            own_predicted=x0,
+            predicted_sets=tuple(all_sets),
+            halfspaces=tuple(hs_list),
+            goal_reached=reached,
+        )
+
+    def _tracking_reference(
+        self, intruders: Sequence[IntruderMeasurement], effect: int, x0: np.ndarray
+    ) -> np.ndarray:
+        """Reference positions: the intruder's measured past positions, lagged (Alg. 4)."""
+        n1 = self.config.horizon_steps + 1
+        if not intruders or intruders[0].history_pos_ned_m is None:
+            return np.repeat(x0[None, POS], n1, axis=0)
+        meas = intruders[0]
+        hist = np.asarray(meas.history_pos_ned_m, dtype=float)
+        first_step = meas.step - hist.shape[0] + 1
+        want = effect + np.arange(n1) - self.config.lag_steps
+        idx = np.clip(want - first_step, 0, hist.shape[0] - 1)
+        ref = hist[idx]
+        # before the intruder's history reaches back that far, hold where we are
+        early = want < first_step
+        ref[early] = x0[POS]
+        return ref

@@ -1,0 +1,395 @@
+r"""Offline closed loops of thesis §3.3 (Algorithm 5) with delays as step queues.
+
+No sockets: the controlled drone is simulated by its own linear model (the
+MPC's, so a plan is followed exactly), the intruder by the continuous-time
+bounded-acceleration flight of :func:`gcs.experiments.scenarios.fly_intruder`, the downlink
+delay by handing the GCS the states of step ``k - tau_d`` and the uplink delay
+by applying the command sent at step ``k - tau_u`` at step ``k``.
+
+The controlled drone starts hovering at its start position; before its first
+command arrives it keeps hovering (zero input deviation), as the thesis'
+assumption 3 ("UAVc starts moving after receiving the first command").
+
+Several intruders (:func:`run_multi`): one measurement, predictor
+and half-space row per intruder per horizon step in the same MPC
+(``MissionConfig(n_intruders=K)``), in the built-in geometry of
+:func:`vehicle_sim.scenarios.multi_intruder_specs`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
+
+import numpy as np
+
+from gcs import thesis
+from gcs.core.compensation import CommandHistory, SentCommand
+from gcs.core.mission import (
+    IntruderMeasurement,
+    MissionConfig,
+    MissionCore,
+    OwnMeasurement,
+    StepOutput,
+)
+from gcs.core.models import POS
+from gcs.core.mpc import LIVE_TIME_LIMIT_S
+from gcs.core.sets import Ellipsoid
+from gcs.experiments.scenarios import IntruderFlight, fly_intruder
+from vehicle_sim.intruder import IntruderBehaviour
+from vehicle_sim.scenarios import (
+    TRACKING_BEHAVIOUR_WAYPOINTS,
+    TRACKING_CRUISE_M_S,
+    TRACKING_START_GAP_M,
+    IntruderSpec,
+    multi_intruder_specs,
+)
+
+COLLISION_DISTANCE_M = 0.45
+"""Centre-to-centre distance below which two of our airframes touch, m
+(two 0.225 m arms, :class:`gcs.core.models.QuadrotorParams`)."""
+
+ACTIVE_MARGIN_M = 1e-3
+"""A half-space counts as active (the intruder constrained the plan) when some planned
+position is within this distance of it, m; the solver leaves active rows within about
+1e-6 m (:attr:`gcs.core.mpc.MPCConfig.tol_feas`)."""
+
+WALL_CLOCK_METRICS: tuple[str, ...] = ("solve_ms_median", "solve_ms_p99", "over_time_limit_steps")
+"""Metrics of :func:`run_loop` that are measured on the machine's clock, not results of the
+run: every other metric is the same run after run on the same machine and lock."""
+
+
+def offline_mission_config(config: MissionConfig) -> MissionConfig:
+    """``config`` with no wall-clock limit on the MPC's solves.
+
+    Offline no solve is cut by the clock (a step that a live runner would cut is
+    counted in ``over_time_limit_steps`` instead), so a loaded machine cannot change
+    an offline result.
+    """
+    return replace(config, mpc=replace(config.mpc_config(), time_limit_s=None))
+
+
+@dataclass(frozen=True, kw_only=True)
+class LoopConfig:
+    """One offline closed-loop run."""
+
+    kind: Literal["avoidance", "tracking"] = "avoidance"
+    uplink_steps: int = 1
+    downlink_steps: int = 1
+    model: Literal["quadrotor12", "double_integrator3"] = "quadrotor12"
+    estimator: Literal["delayed_state", "delayed_output", "initial_condition"] = "delayed_state"
+    seed: int = 0
+    max_steps: int = 700
+    """Avoidance: give up after this many steps (70 s at 0.1 s)."""
+    tracking_steps: int = 250
+    """Tracking: length of the run, steps."""
+    snapshot_every: int = 10
+    """Keep a snapshot of sets and half-spaces every this many steps (plots)."""
+    intruder_head_start_s: float = thesis.INTRUDER_HEAD_START_S
+    """How long the intruder has been flying when the mission starts, s."""
+    intruder: IntruderBehaviour | None = None
+    """The intruder's path (a :class:`vehicle_sim.intruder.IntruderBehaviour`);
+    default: the thesis path (avoidance) or :data:`TRACKING_BEHAVIOUR_WAYPOINTS`."""
+    intruders: tuple[IntruderSpec, ...] | None = None
+    """Several intruders (avoidance only; overrides ``intruder``), e.g.
+    :func:`multi_intruder_specs`; the MPC is sized for ``len(intruders)``."""
+
+    def __post_init__(self) -> None:
+        if self.uplink_steps < 0 or self.downlink_steps < 0:
+            raise ValueError("LoopConfig: delays must be >= 0 steps")
+        if self.intruders is not None:
+            if not self.intruders:
+                raise ValueError("LoopConfig.intruders must not be empty")
+            if self.kind != "avoidance":
+                raise ValueError("LoopConfig.intruders: several intruders need kind='avoidance'")
+            sysids = [i.sysid for i in self.intruders]
+            if len(set(sysids)) != len(sysids):
+                raise ValueError(f"LoopConfig.intruders: duplicate sysids {sysids}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class LoopResult:
+    """Metrics and trajectories of one run (:mod:`gcs.experiments.report` draws it)."""
+
+    config: LoopConfig
+    metrics: dict[str, Any]
+    own_pos_ned_m: np.ndarray
+    intruder_pos_ned_m: np.ndarray
+    goal_ned_m: np.ndarray
+    snapshots: tuple[dict[str, Any], ...] = field(default_factory=tuple)
+    intruders_pos_ned_m: dict[int, np.ndarray] = field(default_factory=dict)
+    """Every intruder's true path by sysid, (steps + 1, 3) each (``intruder_pos_ned_m``
+    is the first's)."""
+
+
+def _initial_state(nx: int, pos: np.ndarray) -> np.ndarray:
+    x = np.zeros(nx)
+    x[POS] = pos
+    return x
+
+
+def run_loop(config: LoopConfig) -> LoopResult:
+    """Run one avoidance or tracking mission offline and measure it.
+
+    Returns
+    -------
+    LoopResult
+        ``metrics`` holds the keys ``delaygcs scenario`` prints (:mod:`gcs.cli.scenario`); with
+        several intruders also ``n_intruders`` and ``intruders`` (per sysid:
+        ``min_separation_m``, ``containment_rate``, ``collision`` and
+        ``constrained_steps``, the steps at which that intruder's half-space was
+        active in the plan, :data:`ACTIVE_MARGIN_M`).
+    """
+    cfg = config
+    u_steps, d_steps = cfg.uplink_steps, cfg.downlink_steps
+    specs = _intruder_specs(cfg)
+    mission_cfg = offline_mission_config(
+        MissionConfig(
+            kind=cfg.kind,
+            model=cfg.model,
+            estimator=cfg.estimator,
+            uplink_steps=u_steps,
+            downlink_steps=d_steps,
+            n_intruders=len(specs),
+        )
+    )
+    core = MissionCore(mission_cfg)
+    n_h = mission_cfg.horizon_steps
+    rng = np.random.default_rng(cfg.seed)
+    total = cfg.max_steps if cfg.kind == "avoidance" else cfg.tracking_steps
+    if cfg.kind == "avoidance" or cfg.intruder is not None:
+        own_start = np.array(thesis.CONTROLLED_START_NED_M)
+    else:
+        intr_start = np.array(thesis.INTRUDER_START_NED_M)
+        first_leg = np.array(TRACKING_BEHAVIOUR_WAYPOINTS[0]) - intr_start
+        own_start = intr_start - TRACKING_START_GAP_M * first_leg / np.linalg.norm(first_leg)
+    head = round(cfg.intruder_head_start_s / mission_cfg.dt_s)
+    flights: dict[int, IntruderFlight] = {}
+    for spec in specs:
+        flown = fly_intruder(
+            steps=head + total + u_steps + n_h + 2,
+            dt_s=mission_cfg.dt_s,
+            behaviour=spec.behaviour,
+            start_pos_ned_m=spec.start_pos_ned_m,
+            rng=rng,
+        )
+        # the mission's step 0 is the intruder's step ``head``: it has been flying that long
+        flights[spec.sysid] = IntruderFlight(
+            t_s=flown.t_s[head:] - flown.t_s[head], state=flown.state[head:]
+        )
+    nx, nu = core.nx, core.mpc.nu
+    x_own = np.zeros((total + 1, nx))
+    x_own[0] = _initial_state(nx, own_start)
+    sent: dict[int, np.ndarray] = {}
+    history = CommandHistory()
+    solve_ms: list[float] = []
+    statuses: list[str] = []
+    contained = {s.sysid: 0 for s in specs}
+    checked = {s.sysid: 0 for s in specs}
+    constrained = {s.sysid: 0 for s in specs}
+    snapshots: list[dict[str, Any]] = []
+    reached_step: int | None = None
+    effort = 0.0
+    k = 0
+    for k in range(total):
+        ms = max(k - d_steps, 0)
+        own = OwnMeasurement(state=x_own[ms], step=ms)
+        meas = [
+            IntruderMeasurement(
+                sysid=sid, state=f.state[ms], step=ms, history_pos_ned_m=f.state[: ms + 1, :3]
+            )
+            for sid, f in flights.items()
+        ]
+        out = core.step(k, own, meas, history, u_steps)
+        history = history.append(SentCommand(send_step=k, u=out.u)).prune(ms, u_steps)
+        sent[k] = out.u
+        solve_ms.append(1e3 * out.result.solve_time_s)
+        statuses.append(out.result.status.name)
+        for ps in out.predicted_sets:
+            truth = flights[ps.sysid].state[ps.target_step, :3]
+            checked[ps.sysid] += 1
+            inside = Ellipsoid(center=ps.center_ned_m, shape=ps.shape_m2).contains(truth)
+            contained[ps.sysid] += bool(inside)
+        if out.result.status.ok:
+            # half-space row j bounds the plan's position j + 1 (plan index 0 is x0)
+            plan_pos = out.result.plan_states[1:, POS]
+            for spec, hs in zip(specs, out.halfspaces, strict=True):
+                constrained[spec.sysid] += bool(hs.margins(plan_pos).min() <= ACTIVE_MARGIN_M)
+        if k % cfg.snapshot_every == 0:
+            snapshots.append(_snapshot(k, out, n_h))
+        u_now = sent.get(k - u_steps, np.zeros(nu))
+        effort += float(u_now @ u_now) * mission_cfg.dt_s
+        x_own[k + 1] = core.a @ x_own[k] + core.b @ u_now
+        if cfg.kind == "avoidance" and reached_step is None:
+            dist = float(np.linalg.norm(x_own[k + 1, POS] - core._goal))
+            if dist <= mission_cfg.goal_tolerance_m:
+                reached_step = k + 1
+                break
+    steps_run = k + 1
+    own_pos = x_own[: steps_run + 1, POS]
+    intr_paths = {sid: f.state[: steps_run + 1, :3] for sid, f in flights.items()}
+    seps = {sid: np.linalg.norm(own_pos - p, axis=1) for sid, p in intr_paths.items()}
+    first = specs[0].sysid
+    sep = seps[first]
+    min_sep = float(min(float(v.min()) for v in seps.values()))
+    path = float(np.linalg.norm(np.diff(own_pos, axis=0), axis=1).sum())
+    solve = np.array(solve_ms)
+    not_ok = sum(1 for s in statuses if s not in ("SOLVED", "ALMOST_SOLVED"))
+    n_checked = sum(checked.values())
+    metrics: dict[str, Any] = {
+        "kind": cfg.kind,
+        "uplink_steps": u_steps,
+        "downlink_steps": d_steps,
+        "model": cfg.model,
+        "estimator": cfg.estimator,
+        "collision": bool(min_sep < COLLISION_DISTANCE_M),
+        "min_separation_m": min_sep,
+        "safety_radius_m": mission_cfg.safety_radius_m,
+        "path_length_m": path,
+        "steps": steps_run,
+        "infeasible_steps": not_ok,
+        "solve_ms_median": float(np.median(solve)),
+        "solve_ms_p99": float(np.percentile(solve, 99)),
+        "over_time_limit_steps": int(np.count_nonzero(solve > 1e3 * LIVE_TIME_LIMIT_S)),
+        "containment_rate": sum(contained.values()) / n_checked if n_checked else 1.0,
+        "control_effort": effort,
+    }
+    if cfg.kind == "avoidance":
+        metrics["goal_reached"] = reached_step is not None
+        metrics["time_to_goal_s"] = (
+            reached_step * mission_cfg.dt_s if reached_step is not None else None
+        )
+    else:
+        speeds = np.linalg.norm(np.diff(own_pos, axis=0), axis=1) / mission_cfg.dt_s
+        metrics["mean_speed_m_s"] = float(speeds.mean())
+        metrics["mean_gap_m"] = float(sep.mean())
+        metrics["stops"] = sum(1 for s in statuses if s == "STOP")
+    if cfg.intruders is not None:
+        metrics["n_intruders"] = len(specs)
+        metrics["intruders"] = [
+            {
+                "sysid": sid,
+                "min_separation_m": float(seps[sid].min()),
+                "collision": bool(float(seps[sid].min()) < COLLISION_DISTANCE_M),
+                "containment_rate": contained[sid] / checked[sid] if checked[sid] else 1.0,
+                "constrained_steps": constrained[sid],
+            }
+            for sid in flights
+        ]
+    return LoopResult(
+        config=cfg,
+        metrics=metrics,
+        own_pos_ned_m=own_pos,
+        intruder_pos_ned_m=intr_paths[first],
+        goal_ned_m=core._goal.copy(),
+        snapshots=tuple(snapshots),
+        intruders_pos_ned_m=intr_paths,
+    )
+
+
+def _intruder_specs(cfg: LoopConfig) -> tuple[IntruderSpec, ...]:
+    """The intruders of a run: ``cfg.intruders``, or the single one of the thesis runs."""
+
+    if cfg.intruders is not None:
+        return cfg.intruders
+    if cfg.intruder is not None:
+        behaviour = cfg.intruder
+    elif cfg.kind == "avoidance":
+        behaviour = IntruderBehaviour()
+    else:
+        behaviour = IntruderBehaviour(
+            waypoints_ned_m=TRACKING_BEHAVIOUR_WAYPOINTS, cruise_m_s=TRACKING_CRUISE_M_S
+        )
+    return (
+        IntruderSpec(sysid=2, start_pos_ned_m=thesis.INTRUDER_START_NED_M, behaviour=behaviour),
+    )
+
+
+def _snapshot(k: int, out: StepOutput, n_h: int) -> dict[str, Any]:
+    """What the plots keep of one step: sets (first/last and the whole horizon per
+    intruder), half-spaces and the plan."""
+    sets = out.predicted_sets
+    by_sysid: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+    for p in sets:
+        by_sysid.setdefault(p.sysid, []).append((p.center_ned_m, p.shape_m2))
+    return {
+        "step": k,
+        "sets": [(p.center_ned_m, p.shape_m2) for p in sets[:1]]
+        + [(p.center_ned_m, p.shape_m2) for p in sets[-1:]],
+        "horizon_sets": by_sysid,
+        "halfspace": (out.halfspaces[0].normals[0], out.halfspaces[0].offsets[0])
+        if out.halfspaces
+        else None,
+        "halfspaces": [(h.normals[0], h.offsets[0]) for h in out.halfspaces],
+        "plan": np.array(out.result.plan_states[:, POS]),
+    }
+
+
+def run_multi(
+    n_intruders: int = 3, uplink_steps: int = 1, downlink_steps: int = 1, **kw: Any
+) -> LoopResult:
+    """Avoidance with ``n_intruders`` (1..3) intruders of :func:`multi_intruder_specs`."""
+    return run_loop(
+        LoopConfig(
+            kind="avoidance",
+            uplink_steps=uplink_steps,
+            downlink_steps=downlink_steps,
+            intruders=multi_intruder_specs(n_intruders),
+            **kw,
+        )
+    )
+
+
+def run_avoidance(uplink_steps: int, downlink_steps: int, **kw: Any) -> LoopResult:
+    """Thesis §3.3.1 with the Table 3.1 geometry (:mod:`gcs.thesis`)."""
+    return run_loop(
+        LoopConfig(kind="avoidance", uplink_steps=uplink_steps, downlink_steps=downlink_steps, **kw)
+    )
+
+
+def run_tracking(uplink_steps: int, downlink_steps: int, **kw: Any) -> LoopResult:
+    """Thesis §3.3.2: follow the intruder's measured past positions, stay behind its set."""
+    return run_loop(
+        LoopConfig(kind="tracking", uplink_steps=uplink_steps, downlink_steps=downlink_steps, **kw)
+    )
+
+
+THESIS_AVOIDANCE_DELAYS = (1, 2, 3, 4)
+THESIS_TRACKING_DELAYS = ((1, 1), (2, 2), (3, 1))
+
+
+def run_thesis(seed: int = 0) -> tuple[list[LoopResult], list[LoopResult]]:
+    """All thesis experiments: avoidance for delays 1-4 (both ways), tracking for three pairs."""
+    avoid = [run_avoidance(d, d, seed=seed) for d in THESIS_AVOIDANCE_DELAYS]
+    track = [run_tracking(u, d, seed=seed) for u, d in THESIS_TRACKING_DELAYS]
+    return avoid, track
+
+
+def summary_row(result: LoopResult) -> dict[str, Any]:
+    """One line of the thesis table for a run."""
+    m = result.metrics
+    row = {
+        "kind": m["kind"],
+        "tau_u": m["uplink_steps"],
+        "tau_d": m["downlink_steps"],
+        "collision": m["collision"],
+        "min_sep_m": m["min_separation_m"],
+    }
+    if m["kind"] == "avoidance":
+        row |= {
+            "goal": m["goal_reached"],
+            "path_m": m["path_length_m"],
+            "time_s": m["time_to_goal_s"],
+        }
+    else:
+        row |= {
+            "mean_speed_m_s": m["mean_speed_m_s"],
+            "mean_gap_m": m["mean_gap_m"],
+            "stops": m["stops"],
+        }
+    row |= {
+        "infeasible": m["infeasible_steps"],
+        "contain": m["containment_rate"],
+        "solve_p99_ms": m["solve_ms_p99"],
+    }
+    return row

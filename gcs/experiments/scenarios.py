@@ -1,0 +1,202 @@
+"""The thesis experiments, run offline: no sockets, no clocks, seeded randomness.
+
+* :func:`run_prediction` -- thesis Figs. 2.2 and 2.3: one intruder predicted
+  from its initial condition only (Eq. 2.2) and from delayed state
+  measurements (Alg. 1, Eq. 2.6).
+* :func:`run_avoidance` and :func:`run_tracking` -- thesis §3.3.1 and §3.3.2
+  (Algorithm 5 closed loops, in :mod:`gcs.experiments.loop`).
+
+The intruder flies the continuous-time bounded-acceleration path of
+:class:`vehicle_sim.intruder.IntruderGuidance` on a kinematic double
+integrator, sub-stepped within every control step so that its acceleration
+changes inside a step -- the case the sound disturbance set is built for.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gcs import thesis
+from gcs.core.models import POS, double_integrator3
+from gcs.core.prediction import (
+    DelayedStatePredictor,
+    InitialConditionPredictor,
+    sound_acceleration_disturbance,
+)
+from gcs.core.sets import Ellipsoid
+
+
+@dataclass(frozen=True, kw_only=True)
+class IntruderFlight:
+    """A sampled intruder flight on the control grid.
+
+    Attributes
+    ----------
+    t_s : ndarray, shape (k + 1,)
+        Grid times, s.
+    state : ndarray, shape (k + 1, 6)
+        ``[pos_ned_m, vel_ned_m_s]`` at the grid times.
+    """
+
+    t_s: np.ndarray
+    state: np.ndarray
+
+
+def fly_intruder(
+    *,
+    steps: int,
+    dt_s: float,
+    substeps: int = 20,
+    behaviour: object | None = None,
+    start_pos_ned_m: tuple[float, float, float] = thesis.INTRUDER_START_NED_M,
+    rng: np.random.Generator,
+) -> IntruderFlight:
+    """Fly the intruder guidance for ``steps`` control steps, ``substeps`` per step.
+
+    Parameters
+    ----------
+    steps : int
+        Number of control steps.
+    dt_s : float
+        Control step, s.
+    substeps : int
+        Integration sub-steps per control step (the acceleration changes at each).
+    behaviour : vehicle_sim.intruder.IntruderBehaviour, optional
+        The path; the thesis path by default.
+    rng : numpy.random.Generator
+        Randomness of random paths.
+    """
+    from vehicle_sim.intruder import IntruderBehaviour, IntruderGuidance, fly_kinematic
+
+    beh = behaviour if behaviour is not None else IntruderBehaviour()
+    if not isinstance(beh, IntruderBehaviour):
+        raise ValueError("behaviour must be a vehicle_sim.intruder.IntruderBehaviour")
+    start = np.asarray(start_pos_ned_m, dtype=float)
+    guidance = IntruderGuidance(beh, start, rng)
+    t, pos, vel, _ = fly_kinematic(guidance, start, steps * dt_s, dt_s / substeps)
+    idx = np.arange(steps + 1) * substeps
+    return IntruderFlight(t_s=t[idx], state=np.hstack([pos[idx], vel[idx]]))
+
+
+def accel_shape_m2_s4(max_acc_h_m_s2: float, max_acc_v_m_s2: float) -> np.ndarray:
+    """Shape ``Qa = diag(a_h^2, a_h^2, a_v^2)`` of the intruder's acceleration bound, (m/s^2)^2.
+
+    The contract of :mod:`vehicle_sim.intruder`:
+    ``(|a_ne|/a_h)^2 + (a_d/a_v)^2 <= 1``.
+    """
+    return np.diag([max_acc_h_m_s2**2, max_acc_h_m_s2**2, max_acc_v_m_s2**2])
+
+
+@dataclass(frozen=True, kw_only=True)
+class PredictionConfig:
+    """Settings of the Fig. 2.2 / 2.3 scenario (defaults: :mod:`gcs.thesis`)."""
+
+    delay_steps: int = 4
+    """Downlink delay tau, steps (Fig. 2.3 uses 4)."""
+    steps: int = 20
+    """Length of the run, steps."""
+    dt_s: float = thesis.DT_S
+    """Control step, s."""
+    max_acc_h_m_s2: float = thesis.INTRUDER_MAX_ACC_H_M_S2
+    """Intruder's horizontal acceleration bound, m/s^2."""
+    max_acc_v_m_s2: float = thesis.INTRUDER_MAX_ACC_V_M_S2
+    """Intruder's vertical acceleration bound, m/s^2."""
+    seed: int = 0
+    """Seed of the run's generator."""
+
+    def __post_init__(self) -> None:
+        if self.delay_steps < 0 or self.steps < 1:
+            raise ValueError("PredictionConfig: delay_steps must be >= 0 and steps >= 1")
+        if not (math.isfinite(self.dt_s) and self.dt_s > 0):
+            raise ValueError(f"PredictionConfig.dt_s must be > 0, got {self.dt_s!r}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PredictedPosition:
+    """One step of the prediction scenario: both estimators' position sets and their sizes."""
+
+    step: int
+    t_s: float
+    true_pos_ned_m: np.ndarray
+    initial_condition: Ellipsoid
+    delayed_state: Ellipsoid
+    ic_area_m2: float
+    ds_area_m2: float
+    ic_volume_m3: float
+    ds_volume_m3: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class PredictionResult:
+    """What :func:`run_prediction` computed; :mod:`gcs.experiments.report` draws and writes it."""
+
+    config: PredictionConfig
+    records: tuple[PredictedPosition, ...] = field(default_factory=tuple)
+
+    def table(self) -> list[dict[str, float | int]]:
+        """Per-step rows: ``step``, ``t_s``, areas (n-e projection, m^2) and volumes (m^3)."""
+        return [
+            {
+                "step": r.step,
+                "t_s": r.t_s,
+                "ic_area_m2": r.ic_area_m2,
+                "ds_area_m2": r.ds_area_m2,
+                "ic_volume_m3": r.ic_volume_m3,
+                "ds_volume_m3": r.ds_volume_m3,
+            }
+            for r in self.records
+        ]
+
+
+def run_prediction(config: PredictionConfig | None = None) -> PredictionResult:
+    r"""Thesis Figs. 2.2 and 2.3: initial-condition versus delayed-state prediction.
+
+    At step :math:`k` the initial-condition estimator knows only :math:`x_0`
+    (Eq. 2.2: :math:`\hat X_k = A^k x_0 \oplus \bigoplus_{i<k} A^i W`); the
+    delayed-state estimator knows :math:`x_{k-\tau}` (Alg. 1, Eq. 2.6:
+    :math:`\hat X_k = A^{\tau} x_{k-\tau} \oplus \bigoplus_{i<\tau} A^i W`, or
+    Eq. 2.3 from :math:`x_0` while :math:`k \le \tau`). W is the sound set of
+    :func:`gcs.core.prediction.sound_acceleration_disturbance`. The delayed-state
+    sets stop growing after :math:`\tau` steps; the initial-condition ones keep
+    growing.
+    """
+    cfg = config if config is not None else PredictionConfig()
+    rng = np.random.default_rng(cfg.seed)
+    flight = fly_intruder(steps=cfg.steps, dt_s=cfg.dt_s, rng=rng)
+    a, _ = double_integrator3(cfg.dt_s)
+    w = sound_acceleration_disturbance(
+        accel_shape_m2_s4(cfg.max_acc_h_m_s2, cfg.max_acc_v_m_s2), cfg.dt_s
+    )
+    ic = InitialConditionPredictor(a, None, w)
+    ds = DelayedStatePredictor(a, None, w)
+    x0 = flight.state[0]
+    ic_sets = ic.predict(Ellipsoid(center=x0, shape=np.zeros((6, 6))), cfg.steps)
+    pos_idx = list(range(POS.start, POS.stop))
+    records = []
+    for k in range(1, cfg.steps + 1):
+        meas_step = max(k - cfg.delay_steps, 0)
+        n = k - meas_step
+        ds_set = ds.predict(flight.state[meas_step], n)[-1] if n > 0 else None
+        ic_pos = ic_sets[k - 1].project(pos_idx)
+        ds_pos = (
+            ds_set.project(pos_idx)
+            if ds_set is not None
+            else Ellipsoid(center=flight.state[k, :3], shape=np.zeros((3, 3)))
+        )
+        records.append(
+            PredictedPosition(
+                step=k,
+                t_s=float(flight.t_s[k]),
+                true_pos_ned_m=flight.state[k, :3].copy(),
+                initial_condition=ic_pos,
+                delayed_state=ds_pos,
+                ic_area_m2=ic_pos.project([0, 1]).volume(),
+                ds_area_m2=ds_pos.project([0, 1]).volume(),
+                ic_volume_m3=ic_pos.volume(),
+                ds_volume_m3=ds_pos.volume(),
+            )
+        )
+    return PredictionResult(config=cfg, records=tuple(records))

@@ -1,0 +1,1 @@
+"""The live loop: the closed loop over real MAVLink links."""

@@ -1,0 +1,1239 @@
+r"""The live mission: ``MissionCore.step`` (:mod:`gcs.core.mission`) on the ``dt`` grid over
+real MAVLink.
+
+The runner does no math of its own. It moves datagrams (:mod:`gcs.link.transport`),
+decodes them (:mod:`gcs.link.codec`), keeps each vehicle's newest state and the
+measured delays (:mod:`gcs.link.tracker`) and, every ``dt_s``, hands the core
+the newest measurements placed on the step grid by their *age*:
+
+* GCS step :math:`k` runs at :math:`t_k = t_0 + k\,\Delta t` (our clock);
+* a measurement taken at vehicle time :math:`t_m` (mapped to our clock by the
+  tracker) is given the step :math:`m = k - \lceil (t_k - t_m)/\Delta t \rceil`
+  -- conservative: the set predictor then grows the set over at least the
+  true age. Its position is carried back from :math:`t_m` to :math:`t_0 +
+  m\,\Delta t` at the measured velocity (an error of at most
+  :math:`\tfrac12 a_{max} \Delta t^2`, well inside the extra step of growth);
+* planning delays (ARCHITECTURE.md "Delay compensation"): the uplink bound is
+  :math:`\tau_u = \lceil \max(\tau_u^{cfg}, \hat\tau_u)/\Delta t \rceil` with
+  :math:`\hat\tau_u` what the tracker measures from the echoed setpoints;
+* the commands in flight are the MPC inputs sent (:class:`gcs.core.compensation.CommandHistory`).
+  The vehicle follows the setpoints with its own controller, so that
+  compensation is exact only for the model the MPC uses; the double-integrator
+  model (input = acceleration, state = position and velocity) is the one that
+  matches a vehicle tracking position + velocity + acceleration setpoints, and
+  is the default here.
+
+Vehicle control follows what real autopilots need: GCS heartbeat
+1 Hz as sysid 255, streams requested with MAV_CMD_SET_MESSAGE_INTERVAL, a valid
+LOCAL_POSITION_NED before arming, take-off right after arming, PX4's OFFBOARD
+only with the setpoint stream running (ArduPilot: GUIDED), every command
+acknowledged with retries. The mission ends with a reason (goal reached,
+duration elapsed, stopped, vehicle lost, vehicle failsafe, mode changed,
+infeasible-hold, timeout) and the vehicle is left holding position (unless it
+is landing or returning on its own failsafe, which is never overridden).
+
+Link faults: loss, gaps and cuts
+-------------------------------------------
+The runner keeps stepping while the controlled vehicle is silent, for up to
+:attr:`RunnerConfig.stale_limit_s` without a heartbeat; past it the mission
+ends ``vehicle_lost``. Meanwhile every measurement is placed on the grid by its
+*true* age, so an intruder's sets grow with the silence (thesis Alg. 1 from
+the newest measurement) and the own state is never taken as fresh:
+
+* *link gap*: the newest own measurement is older than the downlink planning
+  bound by more than :attr:`RunnerConfig.link_gap_s`. The MPC plan would start
+  from a state that old through commands that may never have arrived, so it is
+  not flown: the runner streams a hold at the newest measured position
+  (velocity and acceleration 0, logged as ``command.source = "hold"``) and
+  counts the commands in flight as zero input. It neither counts such steps as
+  infeasible (nothing is planned to be flown) nor ends the mission for them.
+  The vehicle does the same by itself: without setpoints it holds after its
+  setpoint timeout (PX4 1 s, ArduPilot 3 s, the simulator's ``FS_SP_TIMEOUT``).
+* *resume*: the link is back when the own measurement is fresh again; the hold
+  goes on until a heartbeat received after the gap tells the vehicle's mode
+  (one from before may be out of date). If the vehicle is still in the mission
+  mode (ArduPilot GUIDED holds in GUIDED) the MPC takes over at that step. If it
+  reports a *hold* mode (PX4 AUTO.LOITER,
+  ArduCopter LOITER/BRAKE: the setpoint-timeout hold, or the first stage of the
+  GCS-heartbeat failsafe, which our heartbeat clears) the runner streams the
+  hold, sends its heartbeat (so the vehicle's GCS failsafe has heard it), switches
+  the vehicle back to OFFBOARD/GUIDED (acknowledged, in the background) and
+  resumes; at most :attr:`RunnerConfig.max_resumes` times. The same applies when
+  the vehicle's heartbeat failsafe alone (lossy uplink) made it hold. An operator
+  who wants the vehicle to stay put stops the mission or picks another mode
+  (which ends it ``mode_changed``), or sets ``max_resumes`` to 0.
+* *failsafe*: a vehicle found landing or returning (LAND, RTL, AUTO.LAND,
+  AUTO.RTL) or disarmed ends the mission ``vehicle_failsafe``; any other mode
+  (a pilot or another GCS took over) ends it ``mode_changed``. The runner does
+  not fight either: no mode command, no hold stream afterwards.
+
+Default stale limit, 10 s: a bit above the time after which a vehicle's GCS
+failsafe has acted by itself -- the simulator holds after ``FS_GCS_TIMEOUT``
+3 s and lands ``FS_GCS_LAND_S`` 5 s later (8 s), ArduCopter's
+``FS_GCS_TIMEOUT`` is 5 s (``ArduCopter/Parameters.cpp``), PX4's ``COM_DL_LOSS_T``
+10 s (``src/modules/commander/commander_params.yaml``). A shorter outage is
+ridden out and resumed (a 5 s cut leaves the simulator holding, not landing);
+after a longer one the vehicle has landed or returned, and there is nothing to
+resume. It is also long enough that heartbeat loss alone does not end a
+mission on a lossy link: at 30 % loss and a 1 Hz heartbeat, 10 lost in a row
+has probability :math:`0.3^{10} \approx 6\cdot10^{-6}` per beat (the tracker's
+own 3 s ``stale`` flag, :class:`gcs.link.tracker.TrackerConfig`, stays what the
+API shows).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from gcs import thesis
+from gcs.core.compensation import CommandHistory, SentCommand
+from gcs.core.mission import (
+    IntruderMeasurement,
+    MissionConfig,
+    MissionCore,
+    ModelName,
+    OwnMeasurement,
+    StepOutput,
+)
+from gcs.core.models import ATT, POS, RATES, VEL
+from gcs.link.adsb import AdsbConfig, AdsbTable, AdsbTrack, home_from_event
+from gcs.link.codec import MavlinkCodec
+from gcs.link.events import AdsbVehicle, encode_mode
+from gcs.link.tlog import TlogWriter
+from gcs.link.tracker import VehicleSnapshot, VehicleTracker
+from gcs.link.transport import Datagram, LinkSet
+from gcs.steplog import StepLogWriter
+
+logger = logging.getLogger(__name__)
+
+MissionStatus = Literal[
+    "goal_reached",
+    "completed",
+    "stopped",
+    "vehicle_lost",
+    "vehicle_failsafe",
+    "mode_changed",
+    "infeasible_hold",
+    "timeout",
+    "setup_failed",
+]
+_OK_STATUSES = ("SOLVED", "ALMOST_SOLVED")
+MAX_INTRUDERS = 10
+"""Most intruders (telemetry + ADS-B slots) one mission's MPC is sized for."""
+_SILENT_AFTER_S = 1.0
+"""An intruder whose newest measurement is older than this is reported silent, s."""
+_STREAMS_HZ: tuple[tuple[int, float], ...] = (
+    (mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50.0),
+    (mavlink2.MAVLINK_MSG_ID_ATTITUDE, 50.0),
+    (mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME, 2.0),
+    (mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, 50.0),
+)
+"""Streams requested from every vehicle, Hz. The setpoint echo runs at 50 Hz: the
+tracker's uplink estimate is late by up to one echo period (gcs.link.tracker (c))."""
+_HOLD_MODES = frozenset({"AUTO.LOITER", "AUTO.READY", "LOITER", "BRAKE"})
+"""Modes a vehicle holds position in by itself (setpoint timeout, first failsafe stage):
+the runner switches back to the mission mode from these (module docstring)."""
+_FAILSAFE_MODES = frozenset({"LAND", "RTL", "AUTO.LAND", "AUTO.RTL", "SMART_RTL"})
+"""Modes of a failsafe the runner does not override: the mission ends ``vehicle_failsafe``."""
+_MODE_SETTLE_S = 0.5
+"""A heartbeat received within this long of a mode change's ACK may predate the change
+(sent before it, delivered after with jitter): it does not count as the vehicle's mode, s."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunnerConfig:
+    """One live mission.
+
+    Attributes
+    ----------
+    kind : "avoidance" or "tracking"
+    listen : tuple of str
+        Link addresses (``udpin:127.0.0.1:14550``, ``tcp:HOST:PORT`` ...).
+    controlled_sysid, intruder_sysids
+        MAVLink system ids.
+    goal_ned_m : (3,) tuple
+        Avoidance goal, NED m (default Table 3.1's, :mod:`gcs.thesis`).
+    uplink_ms, downlink_ms : float
+        Configured upper bounds on the one-way delays, ms (raised to what is measured).
+    model : ModelName
+        MPC model (see the module docstring; default ``double_integrator3``).
+    altitude_m : float
+        Take-off altitude above home, m.
+    timeout_s : float
+        Whole mission (setup included) gives up after this long, s.
+    duration_s : float
+        Tracking missions end ("completed") after this long in the loop, s.
+    heartbeat_wait_s, intruder_wait_s : float
+        How long to wait for the controlled vehicle's heartbeat, and for the
+        intruders once the controlled vehicle is at the start, s.
+    ack_timeout_s : float
+        Wait for a COMMAND_ACK this long per try (3 tries), s, plus the delay bounds.
+    infeasible_hold_steps : int
+        This many consecutive unsolved steps end the mission (infeasible-hold);
+        the brake fallback flies meanwhile, so a short infeasibility during an
+        encounter does not end it.
+    log_dir : Path or None
+        Where ``steps.jsonl`` and ``mission.tlog`` go.
+    adsb_intruders : int
+        ADS-B traffic as intruders: this many MPC slots are reserved for
+        the ADSB_VEHICLE tracks the *controlled* vehicle relays (its receiver),
+        on top of ``intruder_sysids``; 0 (default) ignores ADS-B. Every track
+        with a valid velocity is an intruder; when there are more tracks than
+        slots the nearest ones (to the controlled vehicle) are taken. A track's
+        intruder key is :func:`gcs.link.adsb.intruder_key` of its ICAO address
+        (never a MAVLink sysid). Tracks are not de-duplicated against telemetry
+        intruders: an aircraft seen both ways takes an ADS-B slot and gets two
+        predictors (conservative); list its ICAO in ``adsb.ignore_icao`` (or size
+        the slots for every track) so that it does not crowd out another aircraft.
+    adsb : AdsbConfig
+        Acceptance of ADS-B traffic (maximum age, ignored ICAO addresses).
+    stale_limit_s : float
+        The controlled vehicle without a heartbeat for longer than this ends the
+        mission ``vehicle_lost``, s (>= 1, one MAVLink heartbeat period). Until
+        then the runner rides the outage out (module docstring, "Link faults";
+        why 10 s by default).
+    link_gap_s : float
+        An own measurement older than the downlink planning bound by more than
+        this is a link gap: the runner holds instead of flying the MPC plan, s.
+    max_resumes : int
+        How many times a mission switches a holding vehicle back to
+        OFFBOARD/GUIDED after a link loss; 0 never does (a hold then ends the
+        mission ``vehicle_failsafe``).
+    """
+
+    kind: Literal["avoidance", "tracking"] = "avoidance"
+    listen: tuple[str, ...] = ("udpin:0.0.0.0:14550",)
+    controlled_sysid: int = 1
+    intruder_sysids: tuple[int, ...] = (2,)
+    goal_ned_m: tuple[float, float, float] = thesis.GOAL_NED_M
+    uplink_ms: float = 100.0
+    downlink_ms: float = 100.0
+    model: ModelName = "double_integrator3"
+    altitude_m: float = thesis.ALTITUDE_M
+    altitude_tolerance_m: float = 0.5
+    timeout_s: float = 120.0
+    duration_s: float = 25.0
+    ack_timeout_s: float = 0.5
+    heartbeat_wait_s: float = 15.0
+    intruder_wait_s: float = 30.0
+    ack_retries: int = 3
+    infeasible_hold_steps: int = 30
+    log_dir: Path | None = None
+    dt_s: float = thesis.DT_S
+    """Control period, s."""
+    horizon_steps: int = thesis.HORIZON_STEPS
+    """MPC horizon N, steps."""
+    estimator: Literal["delayed_state", "delayed_output", "initial_condition"] = "delayed_state"
+    """How intruder sets are predicted (:class:`gcs.core.mission.MissionConfig`)."""
+    safety_radius_m: float = thesis.SAFETY_RADIUS_M
+    """Radius the intruder sets are grown by, m."""
+    adsb_intruders: int = 0
+    adsb: AdsbConfig = field(default_factory=AdsbConfig)
+    stale_limit_s: float = 10.0
+    link_gap_s: float = 0.5
+    max_resumes: int = 5
+    measured_delay_slack_ms: float = 20.0
+    """A *measured* delay raises the planning delay past a step boundary only when it
+    exceeds the boundary by more than this, ms: the echo-based uplink estimate is an
+    upper bound late by up to one echo period (20 ms at the 50 Hz requested), so
+    smaller excesses are the estimator's own bias, not link delay."""
+
+    def __post_init__(self) -> None:
+        if not self.listen:
+            raise ValueError("RunnerConfig: at least one listen address")
+        if self.controlled_sysid in self.intruder_sysids:
+            raise ValueError("RunnerConfig: the controlled vehicle cannot be an intruder")
+        if len(set(self.intruder_sysids)) != len(self.intruder_sysids):
+            raise ValueError(f"RunnerConfig: repeated intruder sysid in {self.intruder_sysids}")
+        if self.adsb_intruders < 0:
+            raise ValueError("RunnerConfig: adsb_intruders must be >= 0")
+        if len(self.intruder_sysids) + self.adsb_intruders > MAX_INTRUDERS:
+            raise ValueError(
+                f"RunnerConfig: at most {MAX_INTRUDERS} intruders (sysids + ADS-B slots)"
+            )
+        for name in ("uplink_ms", "downlink_ms", "measured_delay_slack_ms"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"RunnerConfig: {name} must be >= 0, got {v}")
+        if not (math.isfinite(self.stale_limit_s) and self.stale_limit_s >= 1.0):
+            raise ValueError(
+                f"RunnerConfig: stale_limit_s must be >= 1 s (a heartbeat period), "
+                f"got {self.stale_limit_s}"
+            )
+        if self.max_resumes < 0:
+            raise ValueError("RunnerConfig: max_resumes must be >= 0")
+        for name in (
+            "altitude_m",
+            "timeout_s",
+            "duration_s",
+            "ack_timeout_s",
+            "heartbeat_wait_s",
+            "intruder_wait_s",
+            "link_gap_s",
+        ):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"RunnerConfig: {name} must be > 0, got {v}")
+        if self.ack_retries < 1 or self.infeasible_hold_steps < 1:
+            raise ValueError("RunnerConfig: ack_retries and infeasible_hold_steps must be >= 1")
+
+
+@dataclass(frozen=True, kw_only=True)
+class MissionSummary:
+    """How a live mission ended (``--json`` prints :meth:`as_dict`)."""
+
+    status: MissionStatus
+    reason: str
+    goal_reached: bool
+    min_separation_m: float | None
+    """Smallest *measured* separation (telemetry aligned on the grid), m."""
+    steps: int
+    mission_time_s: float
+    """Time in the control loop, s."""
+    infeasible_steps: int
+    solve_ms_median: float | None
+    solve_ms_p99: float | None
+    uplink_steps_max: int
+    measured_delays_ms: dict[str, float | None] = field(default_factory=dict)
+    hold_steps: int = 0
+    """Steps that streamed a hold instead of the MPC plan (link gap, vehicle holding)."""
+    resumes: int = 0
+    """Attempts to switch the holding vehicle back to the mission mode (each acknowledged
+    with retries, :meth:`MissionRunner._command`)."""
+    longest_silence_s: float = 0.0
+    """Longest the controlled vehicle went without a heartbeat during the loop, s."""
+
+    def as_dict(self) -> dict[str, Any]:
+        """The summary as a JSON-ready dict."""
+        return {
+            "status": self.status,
+            "reason": self.reason,
+            "goal_reached": self.goal_reached,
+            "min_separation_m": self.min_separation_m,
+            "steps": self.steps,
+            "mission_time_s": self.mission_time_s,
+            "infeasible_steps": self.infeasible_steps,
+            "solve_ms_median": self.solve_ms_median,
+            "solve_ms_p99": self.solve_ms_p99,
+            "uplink_steps_max": self.uplink_steps_max,
+            "measured_delays_ms": dict(self.measured_delays_ms),
+            "hold_steps": self.hold_steps,
+            "resumes": self.resumes,
+            "longest_silence_s": self.longest_silence_s,
+        }
+
+
+class SetupError(RuntimeError):
+    """The vehicle could not be brought to the mission start (with the reason)."""
+
+
+def measurement_step(k: int, age_s: float, dt_s: float) -> int:
+    r"""Grid step of a measurement ``age_s`` old at step ``k``: :math:`k - \lceil a/\Delta t\rceil`.
+
+    Ages below zero (clock jitter) count as zero; 1 µs of slack keeps an age
+    of exactly one step at one step.
+    """
+    return k - max(0, math.ceil(age_s / dt_s - 1e-5))
+
+
+def delay_steps(
+    bound_ms: float, measured_s: float | None, dt_s: float, *, measured_slack_s: float = 0.0
+) -> int:
+    r"""Planning delay, steps: :math:`\lceil \max(\tau^{cfg}, \hat\tau - s)/\Delta t \rceil \ge 1`.
+
+    ``measured_slack_s`` (:math:`s`) is the known upward bias of the measurement
+    (see :attr:`RunnerConfig.measured_delay_slack_ms`); 0 keeps the raw estimate.
+    """
+    measured = 0.0 if measured_s is None else max(0.0, measured_s - measured_slack_s)
+    worst_s = max(bound_ms * 1e-3, measured)
+    return max(1, math.ceil(worst_s / dt_s - 1e-5))
+
+
+class MissionRunner:
+    """Fly one mission (see the module docstring). ``await runner.run()`` returns the summary.
+
+    Parameters
+    ----------
+    config : RunnerConfig
+    progress : callable(str), optional
+        Receives one human-readable line per second of flight (the CLI prints them).
+    clock : callable
+        Our clock, Unix s (shared with the links and the tracker).
+    signing_key : bytes, optional
+        32-byte MAVLink 2 signing key: sign every command, accept only telemetry
+        signed with it (:mod:`gcs.link.signing`; :meth:`run`'s links and codec).
+    """
+
+    def __init__(
+        self,
+        config: RunnerConfig,
+        *,
+        progress: Callable[[str], None] | None = None,
+        clock: Callable[[], float] = time.time,
+        signing_key: bytes | None = None,
+    ) -> None:
+        self.config = config
+        self._progress = progress or (lambda _line: None)
+        self._clock = clock
+        self._signing_key = signing_key
+        self.codec = MavlinkCodec(signing_key=signing_key, signing_clock=clock)
+        self.tracker = VehicleTracker()
+        self.mission_config = MissionConfig(
+            kind=config.kind,
+            model=config.model,
+            estimator=config.estimator,
+            dt_s=config.dt_s,
+            horizon_steps=config.horizon_steps,
+            safety_radius_m=config.safety_radius_m,
+            goal_ned_m=config.goal_ned_m,
+            uplink_steps=delay_steps(config.uplink_ms, None, config.dt_s),
+            downlink_steps=delay_steps(config.downlink_ms, None, config.dt_s),
+            n_intruders=max(1, len(config.intruder_sysids) + config.adsb_intruders),
+        )
+        self.adsb = AdsbTable(config.adsb)
+        """ADS-B traffic relayed by the controlled vehicle (fed when ``adsb_intruders`` > 0)."""
+        self._floors_ms = (config.uplink_ms, config.downlink_ms)
+        self.dt_s = self.mission_config.dt_s
+        self._tlog: TlogWriter | None = None
+        self._steplog: StepLogWriter | None = None
+        self.links: LinkSet | None = None
+        self._stop = asyncio.Event()
+        self._hold_sp: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._boot_t0 = clock()
+        self._autopilot: int | None = None
+        self._mode_set_rx_s = -math.inf
+        """When the last mission-mode change was acknowledged (our clock)."""
+        self._resume_task: asyncio.Task[None] | None = None
+        self._resume_refusals: list[str] = []
+
+    # ------------------------------------------------------------------ I/O plumbing
+    def stop(self) -> None:
+        """Ask the mission to end ("stopped") at the next step."""
+        self._stop.set()
+
+    @property
+    def delay_floors_ms(self) -> tuple[float, float]:
+        """The planning floors (uplink, downlink) in force, ms."""
+        return self._floors_ms
+
+    def set_delay_floors(
+        self, *, uplink_ms: float | None = None, downlink_ms: float | None = None
+    ) -> None:
+        """Change the configured delay bounds of a running mission (``PUT /link``).
+
+        They are floors: every step plans with ``max(floor, measured)``
+        (:func:`delay_steps`); the new values apply from the next step.
+        """
+        up, down = self._floors_ms
+        for name, v in (("uplink_ms", uplink_ms), ("downlink_ms", downlink_ms)):
+            if v is not None and not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"set_delay_floors: {name} must be >= 0, got {v}")
+        self._floors_ms = (
+            up if uplink_ms is None else float(uplink_ms),
+            down if downlink_ms is None else float(downlink_ms),
+        )
+
+    def _on_datagram(self, dg: Datagram) -> None:
+        dec = self.codec.decode_datagram(dg.data, rx_time_s=dg.rx_time_s, peer=dg.addr)
+        self.tracker.ingest_all(dec.events)
+        self.ingest_adsb(dec.events)
+
+    def ingest_adsb(self, events: Sequence[object]) -> None:
+        """Feed the ADSB_VEHICLE events the controlled vehicle relays into :attr:`adsb`.
+
+        Placed against the controlled vehicle's HOME_POSITION
+        (:meth:`gcs.link.tracker.VehicleTracker.home`) with its downlink delay
+        estimate (the report's age at reception, :func:`gcs.link.adsb.decode_track`);
+        before a home is known the report is counted (``no_home``) and dropped.
+        A service that owns the codec calls this with the decoded events.
+        """
+        if self.config.adsb_intruders <= 0:
+            return
+        ctrl = self.config.controlled_sysid
+        for ev in events:
+            if not isinstance(ev, AdsbVehicle) or ev.sysid != ctrl:
+                continue
+            home_ev = self.tracker.home(ctrl)
+            if home_ev is None:
+                self.adsb.counters["no_home"] += 1
+                continue
+            home, home_local = home_from_event(home_ev)
+            snap = self._snap(ctrl)
+            dl = snap.downlink_delay_s if snap is not None else None
+            dl_s = max(0.0, dl if dl is not None else 1e-3 * self._floors_ms[1])
+            self.adsb.ingest(ev, home, home_local_ned_m=home_local, downlink_delay_s=dl_s)
+
+    def _send(self, sysid: int, data: bytes) -> bool:
+        assert self.links is not None
+        return self.links.send(sysid, data)
+
+    def _snap(self, sysid: int) -> VehicleSnapshot | None:
+        try:
+            return self.tracker.snapshot(sysid, self._clock())
+        except KeyError:
+            return None
+
+    async def _heartbeat_loop(self) -> None:
+        assert self.links is not None
+        while True:
+            self.links.broadcast(self.codec.heartbeat())
+            data, ts1 = self.codec.timesync_request(self._clock())
+            self.tracker.timesync_sent(ts1)
+            self.links.broadcast(data)
+            await asyncio.sleep(1.0)
+
+    async def _hold_loop(self) -> None:
+        """Stream the hold setpoint at 10 Hz whenever one is set (PX4 OFFBOARD needs it)."""
+        while True:
+            if self._hold_sp is not None:
+                self._send_setpoint(*self._hold_sp)
+            await asyncio.sleep(self.dt_s)
+
+    def _send_setpoint(self, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray) -> None:
+        sysid = self.config.controlled_sysid
+        now = self._clock()
+        t_ms = int((now - self._boot_t0) * 1e3) & 0xFFFFFFFF
+        p, v, a = (tuple(float(x) for x in g) for g in (pos, vel, acc))
+        data = self.codec.set_position_target_local_ned(
+            sysid, time_boot_ms=t_ms, pos_ned_m=p, vel_ned_m_s=v, acc_ned_m_s2=a
+        )
+        self._send(sysid, data)
+        self.tracker.setpoint_sent(
+            sysid, send_time_s=now, pos_ned_m=p, vel_ned_m_s=v, acc_ned_m_s2=a
+        )
+
+    async def _command(self, sysid: int, command: int, make: Callable[[], bytes], what: str) -> int:
+        """Send a command until a COMMAND_ACK newer than the send arrives; its MAV_RESULT.
+
+        Raises :class:`SetupError` after ``ack_retries`` unanswered tries.
+        """
+        cfg = self.config
+        wait_s = cfg.ack_timeout_s + 2e-3 * (cfg.uplink_ms + cfg.downlink_ms)
+        for attempt in range(cfg.ack_retries):
+            sent_at = self._clock()
+            self._send(sysid, make())
+            deadline = sent_at + wait_s
+            while self._clock() < deadline:
+                ack = self.tracker.last_ack(sysid, command)
+                if ack is not None and ack.rx_time_s >= sent_at:
+                    if ack.result == mavlink2.MAV_RESULT_IN_PROGRESS:
+                        deadline = self._clock() + wait_s
+                    else:
+                        return int(ack.result)
+                await asyncio.sleep(0.01)
+            logger.info("%s: no COMMAND_ACK (try %d)", what, attempt + 1)
+        raise SetupError(f"{what}: no COMMAND_ACK from sysid {sysid} after {cfg.ack_retries} tries")
+
+    async def _accepted(
+        self, sysid: int, command: int, make: Callable[[], bytes], what: str
+    ) -> None:
+        result = await self._command(sysid, command, make, what)
+        if result != mavlink2.MAV_RESULT_ACCEPTED:
+            raise SetupError(f"{what}: refused by sysid {sysid} (MAV_RESULT {result})")
+
+    async def _wait_for(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
+        deadline = self._clock() + timeout_s
+        while not cond():
+            if self._clock() > deadline:
+                raise SetupError(f"timed out waiting for {what}")
+            if self._stop.is_set():
+                raise SetupError(f"stopped while waiting for {what}")
+            await asyncio.sleep(0.02)
+
+    async def _set_mode(self, sysid: int, autopilot: int, name: str) -> None:
+        base, custom = encode_mode(autopilot, name)
+        await self._accepted(
+            sysid,
+            mavlink2.MAV_CMD_DO_SET_MODE,
+            lambda: self.codec.do_set_mode(sysid, base, custom),
+            f"mode {name}",
+        )
+
+    # ------------------------------------------------------------------ setup
+    async def _bring_up(self, sysids: tuple[int, ...], wait_s: float, what: str) -> None:
+        """Wait for the heartbeats of ``sysids``, ask for their streams, wait for positions."""
+        assert self.links is not None
+        routes = self.links.routes
+
+        def heard() -> bool:
+            known = routes()
+            return all(
+                s in known and (snap := self._snap(s)) is not None and snap.autopilot is not None
+                for s in sysids
+            )
+
+        await self._wait_for(heard, wait_s, f"heartbeats of the {what} (sysids {sysids})")
+        for sysid in sysids:
+            for msgid, hz in _STREAMS_HZ:
+                try:
+                    await self._command(
+                        sysid,
+                        mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
+                        _bind(self.codec.set_message_interval, sysid, msgid, hz),
+                        f"message interval {msgid}",
+                    )
+                except SetupError as exc:  # some peers only stream what they stream
+                    logger.warning("%s", exc)
+        await self._wait_for(
+            lambda: all(self.tracker.latest_position(s) is not None for s in sysids),
+            10.0,
+            f"LOCAL_POSITION_NED of the {what}",
+        )
+
+    async def _setup(self) -> None:
+        """Controlled vehicle to altitude in OFFBOARD/GUIDED, then the intruders heard.
+
+        The intruders are only needed once the controlled vehicle is at the
+        start, so an intruder may join late (a real encounter, not a head start).
+        """
+        cfg = self.config
+        ctrl = cfg.controlled_sysid
+        await self._bring_up((ctrl,), cfg.heartbeat_wait_s, "controlled vehicle")
+        snap = self._snap(ctrl)
+        assert snap is not None and snap.autopilot is not None
+        autopilot = snap.autopilot
+        px4 = autopilot == mavlink2.MAV_AUTOPILOT_PX4
+        pos = snap.pos_ned_m
+        at_alt = pos is not None and -pos[2] >= cfg.altitude_m - cfg.altitude_tolerance_m
+        if not (snap.armed and at_alt):
+            guided = px4
+            if not px4:  # ArduCopter takes off in GUIDED; some firmwares want it armed first
+                try:
+                    await self._set_mode(ctrl, autopilot, "GUIDED")
+                    guided = True
+                except SetupError as exc:
+                    logger.info("%s; retrying after arming", exc)
+            # The vehicle's GCS failsafe counts our heartbeats: one must reach it before it
+            # arms (a just-restarted GCS may not have sent one yet; the vehicle would then
+            # fail safe to hold at lift-off). The uplink keeps the order of the two.
+            self._send(ctrl, self.codec.heartbeat())
+            await self._accepted(
+                ctrl,
+                mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
+                lambda: self.codec.arm(ctrl, True),
+                "arm",
+            )
+            if not guided:
+                await self._set_mode(ctrl, autopilot, "GUIDED")
+            await self._accepted(
+                ctrl,
+                mavlink2.MAV_CMD_NAV_TAKEOFF,
+                lambda: self.codec.takeoff(ctrl, cfg.altitude_m),
+                "takeoff",
+            )
+
+            def at_altitude() -> bool:
+                p = self.tracker.latest_position(ctrl)
+                floor_m = cfg.altitude_m - cfg.altitude_tolerance_m
+                return p is not None and -p.pos_ned_m[2] >= floor_m
+
+            await self._wait_for(at_altitude, 40.0, f"take-off to {cfg.altitude_m} m")
+        latest = self.tracker.latest_position(ctrl)
+        assert latest is not None
+        hold = np.array(latest.pos_ned_m, dtype=float)
+        hold[2] = -cfg.altitude_m
+        self._hold_sp = (hold, np.zeros(3), np.zeros(3))
+        await asyncio.sleep(0.5)  # PX4: the setpoint stream must run before OFFBOARD
+        await self._set_mode(ctrl, autopilot, "OFFBOARD" if px4 else "GUIDED")
+        self._mode_set_rx_s = self._clock()
+        self._autopilot = autopilot
+        self._progress(f"holding at {cfg.altitude_m:g} m; waiting for intruders")
+        await self._bring_up(cfg.intruder_sysids, cfg.intruder_wait_s, "intruders")
+
+    async def _leave_holding(self, status: MissionStatus) -> None:
+        """Stream a hold-position setpoint for a second; PX4 then goes to AUTO.LOITER.
+
+        Not after ``vehicle_failsafe``/``mode_changed`` (someone else flies it now) nor
+        ``vehicle_lost`` (unheard: it may be landing on its failsafe by now; a hold
+        command arriving late would override that).
+        """
+        if status in ("vehicle_failsafe", "mode_changed", "vehicle_lost"):
+            return
+        ctrl = self.config.controlled_sysid
+        latest = self.tracker.latest_position(ctrl)
+        if latest is None:
+            return
+        self._hold_sp = (np.array(latest.pos_ned_m, dtype=float), np.zeros(3), np.zeros(3))
+        await asyncio.sleep(1.0)
+        autopilot = self._autopilot
+        if autopilot is not None and autopilot == mavlink2.MAV_AUTOPILOT_PX4:
+            with contextlib.suppress(SetupError):
+                await self._set_mode(ctrl, autopilot, "AUTO.LOITER")
+        # ArduPilot GUIDED holds the last position target by itself
+
+    # ------------------------------------------------------------------ the loop
+    def _measure(
+        self, snap: VehicleSnapshot, k: int, t_origin: float, *, min_age_s: float = 0.0
+    ) -> tuple[np.ndarray, int, float, float] | None:
+        """(state pos+vel (6,), grid step, measurement time, age) of a snapshot, or None.
+
+        ``min_age_s`` is a floor on the age used for the grid step (the downlink
+        floor, for intruders): the set then grows over at least that long.
+        """
+        if snap.pos_ned_m is None or snap.vel_ned_m_s is None:
+            return None
+        if snap.state_time_s is not None:
+            t_meas = snap.state_time_s
+        else:  # no vehicle clock yet: receive time minus the downlink bound
+            assert snap.state_rx_time_s is not None
+            t_meas = snap.state_rx_time_s - self._floors_ms[1] * 1e-3
+        return self._grid_state(
+            np.array(snap.pos_ned_m, dtype=float),
+            np.array(snap.vel_ned_m_s, dtype=float),
+            t_meas,
+            k,
+            t_origin,
+            min_age_s,
+        )
+
+    def _grid_state(
+        self,
+        pos: np.ndarray,
+        vel: np.ndarray,
+        t_meas: float,
+        k: int,
+        t_origin: float,
+        min_age_s: float,
+    ) -> tuple[np.ndarray, int, float, float]:
+        """A position/velocity at ``t_meas`` placed on the grid (module docstring)."""
+        age = t_origin + k * self.dt_s - t_meas
+        m = measurement_step(k, max(age, min_age_s), self.dt_s)
+        pos = pos - vel * (t_meas - (t_origin + m * self.dt_s))
+        return np.concatenate([pos, vel]), m, t_meas, age
+
+    def _adsb_measurements(
+        self, k: int, t_origin: float, own_pos: np.ndarray, min_age_s: float
+    ) -> list[tuple[AdsbTrack, tuple[np.ndarray, int, float, float]]]:
+        """The nearest ``adsb_intruders`` ADS-B tracks with a velocity, on the grid."""
+        slots = self.config.adsb_intruders
+        if slots <= 0:
+            return []
+        now = t_origin + k * self.dt_s
+        out = []
+        for tr in self.adsb.tracks(now):
+            if tr.vel_ned_m_s is None:
+                continue
+            out.append(
+                (
+                    tr,
+                    self._grid_state(
+                        tr.pos_ned_m,
+                        tr.vel_ned_m_s,
+                        tr.t_meas_s,
+                        k,
+                        t_origin,
+                        min_age_s,
+                    ),
+                )
+            )
+        out.sort(key=lambda e: float(np.linalg.norm(e[0].pos_ned_m - own_pos)))
+        return out[:slots]
+
+    def _own_state(self, pv: np.ndarray, snap: VehicleSnapshot, nx: int) -> np.ndarray:
+        x = np.zeros(nx)
+        x[POS], x[VEL] = pv[:3], pv[3:]
+        if nx >= 12 and snap.rpy_rad is not None:
+            x[ATT] = snap.rpy_rad
+            x[RATES] = 0.0  # ATTITUDE rates are not in the snapshot
+        return x
+
+    def _mission_mode(self) -> str:
+        """OFFBOARD (PX4) or GUIDED (ArduPilot): the mode the MPC's setpoints are flown in."""
+        return "OFFBOARD" if self._autopilot == mavlink2.MAV_AUTOPILOT_PX4 else "GUIDED"
+
+    def _vehicle_state(
+        self, snap: VehicleSnapshot
+    ) -> Literal["engaged", "hold", "failsafe", "other"]:
+        """What the controlled vehicle's newest heartbeat says about the mission.
+
+        A heartbeat received within :data:`_MODE_SETTLE_S` of our last mode change
+        may predate it: the vehicle then counts as engaged.
+        """
+        hb = snap.last_heartbeat_rx_s
+        if hb is None or hb < self._mode_set_rx_s + _MODE_SETTLE_S:
+            return "engaged"
+        if not snap.armed or snap.mode_name in _FAILSAFE_MODES:
+            return "failsafe"
+        if snap.mode_name == self._mission_mode():
+            return "engaged"
+        if snap.mode_name in _HOLD_MODES:
+            return "hold"
+        return "other"
+
+    async def _resume(self) -> None:
+        """Switch the holding vehicle back to the mission mode (after a link loss)."""
+        ctrl, mode = self.config.controlled_sysid, self._mission_mode()
+        assert self._autopilot is not None
+        # as before arming: our heartbeat first, or a vehicle whose GCS failsafe has not
+        # heard us since the outage falls back to its failsafe hold right after the switch
+        self._send(ctrl, self.codec.heartbeat())
+        try:
+            await self._set_mode(ctrl, self._autopilot, mode)
+        except SetupError as exc:
+            if "refused" in str(exc):
+                self._resume_refusals.append(str(exc))
+            logger.warning("resume: %s", exc)
+            return
+        self._mode_set_rx_s = self._clock()
+        self._progress(f"link back: sysid {ctrl} switched back to {mode}, mission resumes")
+
+    async def _loop(self) -> MissionSummary:
+        cfg = self.config
+        core = MissionCore(self.mission_config)
+        dt = self.dt_s
+        ctrl = cfg.controlled_sysid
+        k0 = 50  # grid steps before the first one, so measurement steps stay >= 0
+        t_start = self._clock()
+        t_origin = t_start - k0 * dt
+        history = CommandHistory()
+        intr_hist: dict[int, dict[int, np.ndarray]] = {}
+        min_sep: float | None = None
+        solve_ms: list[float] = []
+        infeasible = consecutive_bad = 0
+        tau_u_max = 0
+        status: MissionStatus = "timeout"
+        reason = "mission timeout"
+        goal = False
+        k = k0
+        self._hold_sp = None
+        hold_steps = resumes = 0
+        longest_silence = 0.0
+        last_gap_t = -math.inf
+        deadline = t_start + cfg.timeout_s
+        while True:
+            now = self._clock()
+            target = t_origin + k * dt
+            if target > now:
+                await asyncio.sleep(target - now)
+            elif now - target > dt:  # overran: skip to the current step
+                k = int((now - t_origin) / dt)
+            now = t_origin + k * dt
+            if self._stop.is_set():
+                status, reason = "stopped", "stopped by the operator"
+                break
+            if self._clock() > deadline:
+                break
+            if cfg.kind == "tracking" and (k - k0) * dt >= cfg.duration_s:
+                status, reason = "completed", f"tracking for {cfg.duration_s:g} s"
+                break
+            snap = self.tracker.snapshot(ctrl, now)
+            last_hb = snap.last_heartbeat_rx_s
+            silence = math.inf if last_hb is None else max(0.0, now - last_hb)
+            if silence > cfg.stale_limit_s:
+                status, reason = (
+                    "vehicle_lost",
+                    (
+                        f"controlled sysid {ctrl}: no heartbeat for {silence:.1f} s "
+                        f"(stale limit {cfg.stale_limit_s:g} s)"
+                    ),
+                )
+                break
+            longest_silence = max(longest_silence, silence)
+            vstate = self._vehicle_state(snap)
+            resuming = self._resume_task is not None and not self._resume_task.done()
+            if vstate == "failsafe":
+                what = "disarmed" if not snap.armed else f"in {snap.mode_name}"
+                status, reason = (
+                    "vehicle_failsafe",
+                    (
+                        f"sysid {ctrl} {what} (its failsafe; longest silence "
+                        f"{longest_silence:.1f} s); not overridden"
+                    ),
+                )
+                break
+            if vstate == "other":
+                status, reason = (
+                    "mode_changed",
+                    (
+                        f"sysid {ctrl} switched to {snap.mode_name} (a pilot or another GCS took "
+                        "over); not overridden"
+                    ),
+                )
+                break
+            if (
+                vstate == "hold"
+                and not resuming
+                and (resumes >= cfg.max_resumes or len(self._resume_refusals) >= cfg.ack_retries)
+            ):
+                why = (
+                    self._resume_refusals[-1]
+                    if self._resume_refusals
+                    else f"{resumes} of {cfg.max_resumes} resumes used"
+                )
+                status, reason = (
+                    "vehicle_failsafe",
+                    (f"sysid {ctrl} holds in {snap.mode_name} after a link loss; {why}"),
+                )
+                break
+            own_m = self._measure(snap, k, t_origin)
+            if own_m is None:
+                status, reason = "vehicle_lost", "no position of the controlled vehicle"
+                break
+            own_pv, own_step, own_t, own_age = own_m
+            own = OwnMeasurement(state=self._own_state(own_pv, snap, core.nx), step=own_step)
+            intruders: list[IntruderMeasurement] = []
+            intr_log: list[dict[str, Any]] = []
+            cur_sep: float | None = None
+            up_floor_ms, down_floor_ms = self._floors_ms
+            tau_d = delay_steps(
+                down_floor_ms,
+                snap.downlink_delay_s,
+                dt,
+                measured_slack_s=1e-3 * cfg.measured_delay_slack_ms,
+            )
+            floor_age_s = 1e-3 * down_floor_ms
+            sources: list[tuple[int, tuple[np.ndarray, int, float, float], bool]] = []
+            for sid in cfg.intruder_sysids:
+                try:
+                    isnap = self.tracker.snapshot(sid, now)
+                except KeyError:
+                    continue
+                im = self._measure(isnap, k, t_origin, min_age_s=floor_age_s)
+                if im is not None:
+                    sources.append((sid, im, isnap.stale))
+            for track, am in self._adsb_measurements(k, t_origin, own_pv[:3], floor_age_s):
+                sources.append((track.key, am, False))
+            for sid, im, istale in sources:
+                ipv, istep, it, iage = im
+                hist = intr_hist.setdefault(sid, {})
+                hist[istep] = ipv[:3]
+                for old in [s for s in hist if s < istep - 400]:
+                    del hist[old]
+                intruders.append(
+                    IntruderMeasurement(
+                        sysid=sid,
+                        state=ipv,
+                        step=istep,
+                        history_pos_ned_m=_forward_filled(hist, istep),
+                    )
+                )
+                intr_log.append(_meas_record(sid, ipv, istep, it, iage, t_origin, dt, istale))
+                ipos = ipv[:3] + ipv[3:] * (own_step - istep) * dt
+                sep = float(np.linalg.norm(own_pv[:3] - ipos))
+                min_sep = sep if min_sep is None else min(min_sep, sep)
+                cur_sep = sep if cur_sep is None else min(cur_sep, sep)
+            tau_u = delay_steps(
+                up_floor_ms,
+                snap.uplink_delay_s,
+                dt,
+                measured_slack_s=1e-3 * cfg.measured_delay_slack_ms,
+            )
+            tau_u_max = max(tau_u_max, tau_u)
+            out = core.step(k, own, intruders, history, tau_u)
+            # link gap: the own state is too old to plan from as if fresh (module docstring)
+            gap = own_age > tau_d * dt + cfg.link_gap_s
+            if gap:
+                last_gap_t = now
+            # a heartbeat from before the gap ended says nothing of the mode after it (the
+            # setpoint timeout may have switched it): hold until the vehicle is heard again
+            mode_unknown = last_hb is not None and last_hb < last_gap_t
+            hold = gap or mode_unknown or vstate == "hold"
+            if (
+                vstate == "hold"
+                and not (gap or mode_unknown)
+                and not resuming
+                and resumes < cfg.max_resumes
+            ):
+                resumes += 1
+                self._resume_task = asyncio.create_task(self._resume())
+            st = out.status.name
+            solve_ms.append(1e3 * out.result.solve_time_s)
+            if hold:
+                # hold where last measured; the vehicle holds by itself without setpoints
+                assert snap.pos_ned_m is not None
+                sent = (np.array(snap.pos_ned_m), np.zeros(3), np.zeros(3), np.zeros_like(out.u))
+                hold_steps += 1
+            else:
+                sp = out.setpoint
+                sent = (sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, out.u)
+                if st in _OK_STATUSES:
+                    consecutive_bad = 0
+                else:
+                    infeasible += 1
+                    consecutive_bad += 1
+            history = history.append(SentCommand(send_step=k, u=sent[3])).prune(own_step, tau_u)
+            self._send_setpoint(sent[0], sent[1], sent[2])
+            if self._steplog is not None:
+                own_rec = _meas_record(ctrl, own_pv, own_step, own_t, own_age, t_origin, dt, False)
+                link_rec = {
+                    "silence_s": silence,
+                    "own_age_s": own_age,
+                    "gap": gap,
+                    "mode": snap.mode_name,
+                    "mode_unknown": mode_unknown,
+                    "vehicle": vstate,
+                    "resumes": resumes,
+                }
+                self._steplog.write(
+                    _step_record(
+                        out,
+                        now,
+                        t_origin,
+                        dt,
+                        own_rec,
+                        intr_log,
+                        snap,
+                        tau_u,
+                        tau_d,
+                        self._floors_ms,
+                        sent=sent,
+                        source="hold" if hold else "mpc",
+                        link=link_rec,
+                    )
+                )
+            if (k - k0) % 10 == 0:
+                self._progress(
+                    f"step {k - k0:4d}  sep {_fmt(cur_sep)} m  solve {solve_ms[-1]:.1f} ms  "
+                    f"tau_u {tau_u}  {st}"
+                    + (f"  HOLD (own age {own_age:.1f} s, {snap.mode_name})" if hold else "")
+                )
+            if out.goal_reached:
+                status, reason, goal = "goal_reached", "within the goal tolerance", True
+                break
+            if consecutive_bad >= cfg.infeasible_hold_steps:
+                status = "infeasible_hold"
+                reason = f"no safe plan for {consecutive_bad} steps ({st})"
+                silent = [
+                    f"intruder sysid {r['sysid']} silent for {r['age_s']:.1f} s"
+                    for r in intr_log
+                    if r["age_s"] > _SILENT_AFTER_S
+                ]
+                if silent:
+                    reason += "; " + ", ".join(silent) + " (its sets grew with that age)"
+                break
+            k += 1
+        if self._resume_task is not None and not self._resume_task.done():
+            self._resume_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._resume_task
+        steps = k - k0
+        solve = np.array(solve_ms) if solve_ms else None
+        last = self._snap(ctrl)
+        delays: dict[str, float | None] = {}
+        if last is not None:
+            delays = {
+                "downlink": _ms(last.downlink_delay_s),
+                "uplink": _ms(last.uplink_delay_s),
+                "rtt": _ms(last.rtt_s),
+            }
+        return MissionSummary(
+            status=status,
+            reason=reason,
+            goal_reached=goal,
+            min_separation_m=min_sep,
+            steps=steps,
+            mission_time_s=self._clock() - t_start,
+            infeasible_steps=infeasible,
+            solve_ms_median=None if solve is None else float(np.median(solve)),
+            solve_ms_p99=None if solve is None else float(np.percentile(solve, 99)),
+            uplink_steps_max=tau_u_max,
+            measured_delays_ms=delays,
+            hold_steps=hold_steps,
+            resumes=resumes,
+            longest_silence_s=longest_silence,
+        )
+
+    async def fly(
+        self,
+        *,
+        links: LinkSet,
+        codec: MavlinkCodec,
+        tracker: VehicleTracker,
+        steplog: StepLogWriter | None,
+    ) -> MissionSummary:
+        """Bring the vehicle to the start, fly the mission, leave it holding -- on links
+        someone else owns (a long-lived service: its heartbeat, its codec and tracker).
+
+        The caller keeps ``links``, ``codec`` and ``tracker`` and closes them; this
+        streams the hold setpoint while it runs. A setup that fails or times out ends
+        with status ``setup_failed`` and the reason.
+        """
+        self.links, self.codec, self.tracker, self._steplog = links, codec, tracker, steplog
+        hold = asyncio.create_task(self._hold_loop())
+        try:
+            t0 = self._clock()
+            try:
+                await asyncio.wait_for(self._setup(), self.config.timeout_s)
+            except (SetupError, TimeoutError) as exc:
+                reason = str(exc) or "setup timed out"
+                return MissionSummary(
+                    status="setup_failed",
+                    reason=reason,
+                    goal_reached=False,
+                    min_separation_m=None,
+                    steps=0,
+                    mission_time_s=0.0,
+                    infeasible_steps=0,
+                    solve_ms_median=None,
+                    solve_ms_p99=None,
+                    uplink_steps_max=0,
+                )
+            self._progress(f"at altitude, mission starts ({self._clock() - t0:.1f} s of setup)")
+            summary = await self._loop()
+            await self._leave_holding(summary.status)
+            return summary
+        finally:
+            hold.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await hold
+
+    async def run(self) -> MissionSummary:
+        """Open the links, bring the vehicle to the start, fly, leave it holding."""
+        cfg = self.config
+        steplog = None
+        if cfg.log_dir is not None:
+            self._tlog = TlogWriter(Path(cfg.log_dir) / "mission.tlog")
+            steplog = StepLogWriter(Path(cfg.log_dir) / "steps.jsonl")
+        links = LinkSet(
+            cfg.listen,
+            on_datagram=self._on_datagram,
+            clock=self._clock,
+            tlog=self._tlog,
+            signing_key=self._signing_key,
+        )
+        heartbeat: asyncio.Task[None] | None = None
+        try:
+            await links.start()
+            self.links = links
+            heartbeat = asyncio.create_task(self._heartbeat_loop())
+            return await self.fly(
+                links=links, codec=self.codec, tracker=self.tracker, steplog=steplog
+            )
+        finally:
+            if heartbeat is not None:
+                heartbeat.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await heartbeat
+            links.close()
+            if steplog is not None:
+                steplog.close()
+            if self._tlog is not None:
+                self._tlog.close()
+
+
+def _bind(fn: Callable[[int, int, float], bytes], a: int, b: int, c: float) -> Callable[[], bytes]:
+    return lambda: fn(a, b, c)
+
+
+def _forward_filled(hist: dict[int, np.ndarray], last_step: int) -> np.ndarray:
+    """Positions at every step from the oldest kept to ``last_step`` (gaps: the previous one)."""
+    first = min(hist)
+    out = np.empty((last_step - first + 1, 3))
+    prev = hist[first]
+    for i, s in enumerate(range(first, last_step + 1)):
+        prev = hist.get(s, prev)
+        out[i] = prev
+    return out
+
+
+def _meas_record(
+    sysid: int,
+    pv: np.ndarray,
+    step: int,
+    t_meas: float,
+    age: float,
+    t_origin: float,
+    dt: float,
+    stale: bool,
+) -> dict[str, Any]:
+    return {
+        "sysid": sysid,
+        "pos_ned_m": pv[:3],
+        "vel_ned_m_s": pv[3:],
+        "t_unix": t_meas,
+        "age_s": age,
+        "meas_step": step,
+        "meas_step_t_unix": t_origin + step * dt,
+        "stale": stale,
+    }
+
+
+def _step_record(
+    out: StepOutput,
+    t_unix: float,
+    t_origin: float,
+    dt: float,
+    own: dict[str, Any],
+    intruders: list[dict[str, Any]],
+    snap: VehicleSnapshot,
+    tau_u: int,
+    tau_d: int,
+    floors_ms: tuple[float, float],
+    *,
+    sent: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    source: Literal["mpc", "hold"],
+    link: dict[str, Any],
+) -> dict[str, Any]:
+    """One step-log line; ``command`` is what was sent (``source``: the plan or a hold)."""
+    return {
+        "t_unix": t_unix,
+        "step": out.step,
+        "own": own,
+        "intruders": intruders,
+        "predicted_sets": [
+            {
+                "sysid": p.sysid,
+                "t_unix": t_origin + p.target_step * dt,
+                "target_step": p.target_step,
+                "plan_index": p.plan_index,
+                "center_ned_m": p.center_ned_m,
+                "shape_m2": p.shape_m2,
+            }
+            for p in out.predicted_sets
+        ],
+        "own_predicted": {
+            "t_unix": t_origin + out.effect_step * dt,
+            "pos_ned_m": out.own_predicted[POS],
+            "vel_ned_m_s": out.own_predicted[VEL],
+        },
+        "halfspaces": [{"normals": h.normals, "offsets": h.offsets} for h in out.halfspaces],
+        "plan": {
+            "t_unix": [
+                t_origin + (out.effect_step + j) * dt
+                for j in range(out.result.plan_states.shape[0])
+            ],
+            "pos_ned_m": out.result.plan_states[:, POS],
+            "fallback": out.result.fallback,
+        },
+        "command": {
+            "pos_ned_m": sent[0],
+            "vel_ned_m_s": sent[1],
+            "acc_ned_m_s2": sent[2],
+            "u": sent[3],
+            "effect_step": out.effect_step,
+            "source": source,
+        },
+        "link": link,
+        "solver": {
+            "status": out.status.name,
+            "solve_time_ms": 1e3 * out.result.solve_time_s,
+        },
+        "delays": {
+            "uplink_steps": tau_u,
+            "downlink_steps": tau_d,
+            "uplink_floor_ms": floors_ms[0],
+            "downlink_floor_ms": floors_ms[1],
+            "downlink_ms": _ms(snap.downlink_delay_s),
+            "uplink_ms": _ms(snap.uplink_delay_s),
+            "rtt_ms": _ms(snap.rtt_s),
+        },
+    }
+
+
+def _ms(v: float | None) -> float | None:
+    return None if v is None else 1e3 * v
+
+
+def _fmt(v: float | None) -> str:
+    return "  -  " if v is None else f"{v:5.2f}"

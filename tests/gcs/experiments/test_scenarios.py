@@ -1,0 +1,174 @@
+"""The thesis experiments through the CLI, asserted on the numbers the commands write.
+
+Issue 2 acceptance 7 (Figs. 2.2/2.3 sizes) and issue 3 acceptance 5 (Table 3.1
+avoidance for delays 1-4, tracking for (1,1), (2,2), (3,1)).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from itertools import pairwise
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from gcs.experiments.loop import WALL_CLOCK_METRICS
+
+
+def _delaygcs(*args: str) -> str:
+    proc = subprocess.run(
+        [sys.executable, "-m", "gcs.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
+def test_prediction_scenario_sizes_from_written_files(tmp_path: Path) -> None:
+    tau = 4
+    out = _delaygcs(
+        "scenario", "prediction", "--delay-steps", str(tau), "--steps", "20", "--out", str(tmp_path)
+    )
+    assert "prediction.png" in out
+    assert (tmp_path / "prediction.png").stat().st_size > 10_000
+    rows = json.loads((tmp_path / "prediction_sizes.json").read_text())["rows"]
+    assert [r["step"] for r in rows] == list(range(1, 21))
+    ds_area = [r["ds_area_m2"] for r in rows]
+    ic_area = [r["ic_area_m2"] for r in rows]
+    ds_vol = [r["ds_volume_m3"] for r in rows]
+    # delayed-state sets: constant once tau steps have passed (Fig. 2.3) ...
+    after = ds_area[tau - 1 :]
+    assert max(after) == pytest.approx(min(after), rel=1e-9)
+    assert max(ds_vol[tau - 1 :]) == pytest.approx(min(ds_vol[tau - 1 :]), rel=1e-9)
+    # ... and growing before
+    assert all(b > a for a, b in pairwise(ds_area[:tau]))
+    # initial-condition sets keep growing (Fig. 2.2), and equal the delayed ones up to tau
+    assert all(b > a for a, b in pairwise(ic_area))
+    assert ic_area[:tau] == pytest.approx(ds_area[:tau], rel=1e-9)
+    assert ic_area[-1] > 100 * ds_area[-1]
+    csv_lines = (tmp_path / "prediction_sizes.csv").read_text().splitlines()
+    assert csv_lines[0].startswith("step,t_s,ic_area_m2")
+    assert len(csv_lines) == 21
+
+
+@pytest.mark.slow
+def test_avoidance_thesis_delays_reach_goal_safely_and_longer_with_delay(tmp_path: Path) -> None:
+    results = []
+    for d in (1, 2, 3, 4):
+        out = _delaygcs(
+            "scenario",
+            "avoidance",
+            "--uplink-steps",
+            str(d),
+            "--downlink-steps",
+            str(d),
+            "--json",
+            "--out",
+            str(tmp_path),
+        )
+        m = json.loads(out)
+        for key in (
+            "goal_reached",
+            "collision",
+            "min_separation_m",
+            "safety_radius_m",
+            "path_length_m",
+            "steps",
+            "infeasible_steps",
+            "solve_ms_median",
+            "solve_ms_p99",
+        ):
+            assert key in m, key
+        assert m["goal_reached"] is True
+        assert m["collision"] is False
+        assert m["min_separation_m"] >= m["safety_radius_m"]
+        assert m["containment_rate"] == 1.0
+        results.append(m)
+    paths = [m["path_length_m"] for m in results]
+    assert all(b >= a for a, b in pairwise(paths)), paths
+    assert (tmp_path / "avoidance_u4_d4.png").exists()
+
+
+@pytest.mark.slow
+def test_tracking_never_collides_and_slows_with_delay() -> None:
+    speeds = {}
+    for u, d in ((1, 1), (2, 2), (3, 1)):
+        m = json.loads(
+            _delaygcs(
+                "scenario",
+                "tracking",
+                "--uplink-steps",
+                str(u),
+                "--downlink-steps",
+                str(d),
+                "--json",
+            )
+        )
+        for key in ("mean_speed_m_s", "mean_gap_m", "stops", "min_separation_m", "collision"):
+            assert key in m, key
+        assert m["collision"] is False
+        assert m["min_separation_m"] >= m["safety_radius_m"]
+        assert m["containment_rate"] == 1.0
+        speeds[(u, d)] = m["mean_speed_m_s"]
+    assert speeds[(2, 2)] <= speeds[(1, 1)]
+
+
+def _twice(*args: str) -> tuple[str, str]:
+    """Run ``delaygcs ARGS`` in two processes at once (different hash seeds, both cores
+    busy, so the clock and the load differ between them); both outputs."""
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-m", "gcs.cli", *args, *extra],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**os.environ, "PYTHONHASHSEED": seed},
+        )
+        for seed, extra in (("1", ("--out", "run1")), ("2", ("--out", "run2")))
+    ]
+    outs = []
+    for proc in procs:
+        out, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err
+        outs.append(out)
+    return outs[0], outs[1]
+
+
+def _without_wall_clock(metrics: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in metrics.items() if k not in WALL_CLOCK_METRICS}
+
+
+def test_avoidance_scenario_is_the_same_run_after_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # no solver time limit offline: every metric but the measured solve times is identical
+    monkeypatch.chdir(tmp_path)
+    first, second = (json.loads(out) for out in _twice("scenario", "avoidance", "--json"))
+    assert set(first) == set(second) and set(WALL_CLOCK_METRICS) <= set(first)
+    for m in (first, second):
+        m.pop("figure")
+    assert _without_wall_clock(first) == _without_wall_clock(second)
+    assert (tmp_path / "run1" / "avoidance_u1_d1.png").exists()
+
+
+@pytest.mark.slow
+def test_thesis_report_is_the_same_run_after_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    first, second = (json.loads(out) for out in _twice("scenario", "thesis", "--json"))
+    for a, b in zip(first["rows"], second["rows"], strict=True):
+        a.pop("solve_p99_ms")
+        b.pop("solve_p99_ms")
+        assert a == b
+    # the report differs only in its section of solver times
+    reports = [(tmp_path / f"run{i}" / "thesis_report.md").read_text() for i in (1, 2)]
+    head = [r.split("## Solver time on this machine")[0] for r in reports]
+    assert head[0] == head[1] and "## Tracking" in head[0]

@@ -1,0 +1,297 @@
+"""Issue 5 acceptance 2-6 end to end: real ``delaygcs sim``/``proxy``/``run`` processes, UDP on
+127.0.0.1.
+
+* tracking with (tau_u, tau_d) = (1, 1) and (2, 2) steps, zero jitter: no collision,
+  100 % containment, lower mean speed with the larger delay (truth log); the same runs
+  check the measured delays (acceptance 5: downlink within 10 ms of the injected
+  value, TIMESYNC round trip within 10 ms of up + down);
+* avoidance on the ArduPilot encoding behind ``delaygcs proxy`` (the simulator adds
+  no latency of its own, the proxy 100/200 ms): acceptance 3 and 4 in one flight
+  (acceptance 1 in test_runner.py flies the PX4 encoding);
+* the .tlog read by pymavlink's ``mavlogdump.py`` holds both directions (acceptance 6).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from gcs import thesis
+from gcs.experiments.evaluate import COLLISION_DISTANCE_M
+from gcs.live.runner import RunnerConfig, delay_steps
+from gcs.steplog import read_jsonl
+from tests.conftest import LOCALHOST, REPO_ROOT, SimProcess
+from tests.gcs.live.test_runner import _Proc
+from tests.gcs.live.test_runner import delaygcs as delaygcs
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+MAVLOGDUMP = Path(sys.executable).parent / "mavlogdump.py"
+_DUMP_LINE = re.compile(r"^\S+ \S+: (\w+) \{.*\} srcSystem=(\d+)", re.MULTILINE)
+
+
+def evaluate(steps: Path, truths: list[Path], downlink_ms: float) -> dict[str, Any]:
+    """``delaygcs evaluate --json`` on a step log and truth logs."""
+    truth_args = [a for t in truths for a in ("--truth", str(t))]
+    ev = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs.cli",
+            "evaluate",
+            "--log",
+            str(steps),
+            *truth_args,
+            "--downlink-ms",
+            str(downlink_ms),
+            "--json",
+        ],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert ev.returncode == 0, ev.stdout + ev.stderr
+    result: dict[str, Any] = json.loads(ev.stdout.strip().splitlines()[-1])
+    return result
+
+
+def summary_of(run: _Proc, timeout_s: float) -> dict[str, Any]:
+    """Wait for ``delaygcs run --json`` and return its summary."""
+    run.proc.wait(timeout=timeout_s)
+    run.stop()
+    out: dict[str, Any] = json.loads(run.lines[-1])
+    return out
+
+
+def following_from_intruder_start(truths: list[Path], window_s: float) -> dict[str, float]:
+    """How the follower (sysid 1) tracked the intruder (sysid 2) over ``window_s`` s.
+
+    From the instant the intruder starts its path (horizontal speed above 0.2
+    m/s), from the truth log:
+
+    * ``t_start``: that instant, Unix s;
+    * ``own_speed_m_s``: the follower's mean horizontal speed;
+    * ``gap_m``: the mean follower-intruder distance over the second half;
+    * ``speed_from_common_start_m_s``: the thesis' measure (§3.3.2: the follower
+      starts at the intruder's initial state, fixed horizon): the ground the
+      follower has covered along the intruder's path from that common start,
+      i.e. the intruder's path length minus the final gap, over the window.
+    """
+    rec = [r for truth in truths for r in read_jsonl(truth)]
+    t = {s: np.array([r["t_unix"] for r in rec if r["sysid"] == s]) for s in (1, 2)}
+    p = {s: np.array([r["pos_ned_m"] for r in rec if r["sysid"] == s]) for s in (1, 2)}
+    v = {s: np.array([r["vel_ned_m_s"] for r in rec if r["sysid"] == s]) for s in (1, 2)}
+    t_start = float(t[2][np.argmax(np.linalg.norm(v[2][:, :2], axis=1) > 0.2)])
+    t_end = t_start + window_s
+    own = (t[1] >= t_start) & (t[1] <= t_end)
+    assert own.sum() > 100
+    intr_pos = np.column_stack([np.interp(t[1][own], t[2], p[2][:, i]) for i in range(3)])
+    gaps = np.linalg.norm(p[1][own] - intr_pos, axis=1)
+    flown = (t[2] >= t_start) & (t[2] <= t_end)
+    path_m = float(np.sum(np.linalg.norm(np.diff(p[2][flown], axis=0), axis=1)))
+    return {
+        "t_start": t_start,
+        "own_speed_m_s": float(np.mean(np.linalg.norm(v[1][own, :2], axis=1))),
+        "gap_m": float(np.mean(gaps[len(gaps) // 2 :])),
+        "speed_from_common_start_m_s": (path_m - float(gaps[-1])) / window_s,
+    }
+
+
+def assert_safe(metrics: dict[str, Any]) -> None:
+    assert metrics["steps_evaluated"] > 100
+    assert metrics["containment_rate"] == 1.0
+    assert metrics["collision"] is False
+    assert metrics["min_separation_m"] >= thesis.SAFETY_RADIUS_M
+
+
+def test_tracking_two_delays_safe_slower_with_more_delay_and_delays_measured(
+    tmp_path: Path,
+    udp_port: Callable[[], int],
+    start_sim: Callable[..., SimProcess],
+    delaygcs: Callable[..., _Proc],
+) -> None:
+    follow: dict[int, dict[str, float]] = {}
+    for steps in (1, 2):
+        ms = 100 * steps
+        gcs_port = udp_port()
+        truth = tmp_path / f"truth_{steps}.jsonl"
+        log_dir = tmp_path / f"log_{steps}"
+        run = delaygcs(
+            "run",
+            "tracking",
+            "--listen",
+            f"udpin:{LOCALHOST}:{gcs_port}",
+            "--controlled",
+            "1",
+            "--intruder",
+            "2",
+            "--uplink-ms",
+            str(ms),
+            "--downlink-ms",
+            str(ms),
+            "--duration-s",
+            "19",
+            "--timeout-s",
+            "60",
+            "--log-dir",
+            str(log_dir),
+            "--json",
+        )
+        # one process; the intruder hovers until sim time 16 s, so the follower (airborne
+        # after ~8-10 s) first settles at its equilibrium gap behind it in both runs
+        sim = start_sim(
+            "--vehicles",
+            "controlled,intruder",
+            "--sysid",
+            "1",
+            "--port",
+            "0",
+            "--gcs",
+            f"{LOCALHOST}:{gcs_port}",
+            "--truth",
+            str(truth),
+            "--uplink-ms",
+            str(ms),
+            "--downlink-ms",
+            str(ms),
+            "--param",
+            "SIM_INTR_PATH=1",
+            "--param",
+            "SIM_INTR_DELAY_S=16",
+        )
+        summary = summary_of(run, 75)
+        sim.stop()
+        assert summary["status"] == "completed", summary
+        measured = summary["measured_delays_ms"]
+        # acceptance 5 (zero jitter): one-way downlink and round trip
+        assert abs(measured["downlink"] - ms) <= 10.0, measured
+        assert abs(measured["rtt"] - 2 * ms) <= 10.0, measured
+        steps_log = log_dir / "steps.jsonl"
+        metrics = evaluate(steps_log, [truth], ms)
+        assert_safe(metrics)
+        assert abs(metrics["downlink_delay_error_ms"]) <= 10.0
+        lines = list(read_jsonl(steps_log))
+        # planning uplink: the configured bound, raised only where the echo measures more
+        # (less the runner's known upward bias), in whole steps
+        slack_s = 1e-3 * RunnerConfig().measured_delay_slack_ms
+        for ln in lines:
+            d = ln["delays"]
+            measured_s = None if d["uplink_ms"] is None else 1e-3 * d["uplink_ms"]
+            want = delay_steps(
+                d["uplink_floor_ms"], measured_s, thesis.DT_S, measured_slack_s=slack_s
+            )
+            assert d["uplink_floor_ms"] == ms and d["uplink_steps"] == want >= steps, d
+        follow[steps] = f = following_from_intruder_start([truth], 10.0)
+        assert lines[0]["t_unix"] + 4.0 < f["t_start"] < lines[-1]["t_unix"] - 10.0
+    # The larger delay's larger sets hold the follower further back; in steady following
+    # both match the intruder's 2 m/s, so over a fixed horizon from a common start (the
+    # thesis' set-up, §3.3.2) the follower with the larger delay has the lower mean speed.
+    assert follow[2]["gap_m"] > follow[1]["gap_m"], follow
+    assert follow[2]["speed_from_common_start_m_s"] < follow[1]["speed_from_common_start_m_s"], (
+        follow
+    )
+
+
+def test_ardupilot_avoidance_through_the_proxy_is_safe_and_logged(
+    tmp_path: Path,
+    udp_port: Callable[[], int],
+    start_sim: Callable[..., SimProcess],
+    start_proxy: Callable[..., SimProcess],
+    delaygcs: Callable[..., _Proc],
+) -> None:
+    gcs_port, proxy_port = udp_port(), udp_port()
+    truth_c, truth_i = tmp_path / "truth_c.jsonl", tmp_path / "truth_i.jsonl"
+    log_dir = tmp_path / "log"
+    run = delaygcs(
+        "run",
+        "avoidance",
+        "--listen",
+        f"udpin:{LOCALHOST}:{gcs_port}",
+        "--controlled",
+        "1",
+        "--intruder",
+        "2",
+        "--uplink-ms",
+        "100",
+        "--downlink-ms",
+        "200",
+        "--log-dir",
+        str(log_dir),
+        "--timeout-s",
+        "85",
+        "--json",
+    )
+    start_proxy(
+        "--listen",
+        f"{LOCALHOST}:{proxy_port}",
+        "--gcs",
+        f"{LOCALHOST}:{gcs_port}",
+        "--uplink-ms",
+        "100",
+        "--downlink-ms",
+        "200",
+    )
+    # the controlled ArduPilot-style vehicle has no latency of its own: only the proxy's
+    start_sim(
+        "--autopilot",
+        "ardupilot",
+        "--sysid",
+        "1",
+        "--port",
+        "0",
+        "--gcs",
+        f"{LOCALHOST}:{proxy_port}",
+        "--truth",
+        str(truth_c),
+    )
+    start_sim(
+        "--role",
+        "intruder",
+        "--sysid",
+        "2",
+        "--port",
+        "0",
+        "--gcs",
+        f"{LOCALHOST}:{gcs_port}",
+        "--truth",
+        str(truth_i),
+        "--uplink-ms",
+        "100",
+        "--downlink-ms",
+        "200",
+        "--param",
+        "SIM_INTR_DELAY_S=9",
+    )
+    summary = summary_of(run, 95)
+    assert summary["status"] == "goal_reached", summary
+    metrics = evaluate(log_dir / "steps.jsonl", [truth_c, truth_i], 200)
+    assert_safe(metrics)
+    assert metrics["min_separation_m"] >= COLLISION_DISTANCE_M
+    # acceptance 6: pymavlink's mavlogdump reads the tlog; both directions are in it
+    dump = subprocess.run(
+        [sys.executable, str(MAVLOGDUMP), "--show-source", str(log_dir / "mission.tlog")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert dump.returncode == 0, dump.stderr[-2000:]
+    senders = {(int(m.group(2)), m.group(1)) for m in _DUMP_LINE.finditer(dump.stdout)}
+    assert {
+        (255, "SET_POSITION_TARGET_LOCAL_NED"),
+        (255, "HEARTBEAT"),
+        (255, "COMMAND_LONG"),
+        (1, "LOCAL_POSITION_NED"),
+        (1, "COMMAND_ACK"),
+        (2, "LOCAL_POSITION_NED"),
+    } <= senders

@@ -1,0 +1,233 @@
+"""Issue 5 acceptance 7: the intruder goes silent mid-mission (its simulator is killed);
+issue 8: the runner's stale limit and how it reads the vehicle's mode after a link loss.
+
+Its newest measurement then ages: the predicted sets grow with that age until no
+safe plan exists, and the mission ends in ``infeasible_hold`` with the reason,
+leaving the controlled vehicle holding. Real ``delaygcs sim``/``run`` processes on
+127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from gcs import thesis
+from gcs.link.events import encode_mode
+from gcs.live.runner import MissionRunner, RunnerConfig
+from gcs.steplog import read_jsonl
+from tests.conftest import LOCALHOST, SimProcess
+from tests.gcs.live.test_runner import _Proc
+from tests.gcs.live.test_runner import delaygcs as delaygcs  # the fixture
+from tests.gcs.live.test_runner_e2e import evaluate
+
+
+def _wait_steps(path: Path, n: int, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if path.exists() and sum(1 for _ in path.open()) >= n:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"{path}: fewer than {n} steps after {timeout_s} s")
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_silent_intruder_sets_grow_with_age_and_mission_holds(
+    tmp_path: Path,
+    udp_port: Callable[[], int],
+    start_sim: Callable[..., SimProcess],
+    delaygcs: Callable[..., _Proc],
+) -> None:
+    gcs_port = udp_port()
+    delays = ["--uplink-ms", "100", "--downlink-ms", "100"]
+    truth_c, truth_i = tmp_path / "truth_c.jsonl", tmp_path / "truth_i.jsonl"
+    log_dir = tmp_path / "log"
+    run = delaygcs(
+        "run",
+        "avoidance",
+        "--listen",
+        f"udpin:{LOCALHOST}:{gcs_port}",
+        "--controlled",
+        "1",
+        "--intruder",
+        "2",
+        "--uplink-ms",
+        "100",
+        "--downlink-ms",
+        "100",
+        "--log-dir",
+        str(log_dir),
+        "--timeout-s",
+        "60",
+        "--infeasible-hold-s",
+        "2",
+        "--json",
+    )
+    ctrl = start_sim(
+        "--sysid",
+        "1",
+        "--port",
+        "0",
+        "--gcs",
+        f"{LOCALHOST}:{gcs_port}",
+        "--truth",
+        str(truth_c),
+        *delays,
+    )
+    intruder = start_sim(
+        "--role",
+        "intruder",
+        "--sysid",
+        "2",
+        "--port",
+        "0",
+        "--gcs",
+        f"{LOCALHOST}:{gcs_port}",
+        "--truth",
+        str(truth_i),
+        *delays,
+    )
+    steps_log = log_dir / "steps.jsonl"
+    _wait_steps(steps_log, 30, 45)
+    intruder.proc.kill()  # silent at once: no goodbye, no more telemetry
+    intruder.proc.wait(10)
+    t_kill = time.time()
+    run.proc.wait(timeout=40)
+    run.stop()
+    summary = json.loads(run.lines[-1])
+    assert summary["status"] == "infeasible_hold", summary
+    assert "intruder sysid 2 silent" in summary["reason"], summary
+    assert summary["goal_reached"] is False
+
+    lines = list(read_jsonl(steps_log))
+    after = [ln for ln in lines if ln["t_unix"] > t_kill + 0.5 and ln["intruders"]]
+    assert len(after) >= 10
+    ages = np.array([ln["intruders"][0]["age_s"] for ln in after])
+    first = [ln["predicted_sets"][0] for ln in after]
+    size = np.array([np.trace(np.array(ps["shape_m2"])) for ps in first])
+    # the newest measurement only ages: it was taken before the kill (50 ms for the mapping
+    # of the vehicle's clock to ours)
+    assert np.all(np.diff(ages) > 0)
+    assert np.all(ages >= np.array([ln["t_unix"] for ln in after]) - t_kill - 0.05)
+    # the first set is predicted to the effect step, which also follows the measured uplink
+    # delay: between steps with the same uplink delay the set only grows
+    tau_u = np.array([ln["delays"]["uplink_steps"] for ln in after])
+    same = np.diff(tau_u) == 0
+    assert same.any() and np.all(np.diff(size)[same] > 0)
+    # and it is sound: it holds every position the intruder reaches at constant acceleration
+    # on the bound's axes, c + v t +- a t^2 / 2, so shape_ii >= (a_i t^2 / 2)^2 with t from
+    # the measurement's grid step to the set's target step
+    acc = np.array([thesis.INTRUDER_MAX_ACC_H_M_S2] * 2 + [thesis.INTRUDER_MAX_ACC_V_M_S2])
+    for ln, ps in zip(after, first, strict=True):
+        t = ps["t_unix"] - ln["intruders"][0]["meas_step_t_unix"]
+        floor = (0.5 * acc * t**2) ** 2
+        assert np.all(np.diag(np.array(ps["shape_m2"])) >= floor * (1 - 1e-9)), (t, ps)
+    assert {ln["solver"]["status"] for ln in after[-5:]} - {"SOLVED", "ALMOST_SOLVED"}
+
+    # safe while the intruder flew, and the controlled vehicle is left holding
+    metrics = evaluate(steps_log, [truth_c, truth_i], 100)
+    assert metrics["containment_rate"] == 1.0
+    assert metrics["collision"] is False
+    assert metrics["min_separation_m"] >= thesis.SAFETY_RADIUS_M
+    time.sleep(1.5)
+    ctrl.stop()
+    own = [r for r in read_jsonl(truth_c) if r["sysid"] == 1]
+    assert own[-1]["pos_ned_m"][2] < -thesis.ALTITUDE_M + 1.0  # still in the air
+    assert float(np.linalg.norm(own[-1]["vel_ned_m_s"])) < 0.5
+
+
+# --- the stale limit and the vehicle's mode after a link loss (issue 8), sans sockets ---
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("stale_limit_s", 0.5),
+        ("stale_limit_s", float("nan")),
+        ("stale_limit_s", float("inf")),
+        ("stale_limit_s", -3.0),
+        ("link_gap_s", 0.0),
+        ("link_gap_s", float("nan")),
+        ("max_resumes", -1),
+    ],
+)
+def test_runner_config_rejects_bad_link_fault_settings(field: str, value: float) -> None:
+    with pytest.raises(ValueError, match=field):
+        RunnerConfig(**{field: value})  # type: ignore[arg-type]
+
+
+def test_runner_config_stale_limit_default_is_above_the_vehicle_failsafe() -> None:
+    cfg = RunnerConfig()
+    # the simulator lands FS_GCS_TIMEOUT + FS_GCS_LAND_S = 3 + 5 s after losing the GCS
+    assert cfg.stale_limit_s > 3.0 + 5.0 and cfg.max_resumes >= 1
+    assert RunnerConfig(stale_limit_s=1.0).stale_limit_s == 1.0
+
+
+def _heartbeat_bytes(autopilot: int, mode: str, *, armed: bool = True, seq: int = 0) -> bytes:
+    base, custom = encode_mode(autopilot, mode)
+    if armed:
+        base |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    mav.seq = seq
+    msg = mavlink2.MAVLink_heartbeat_message(
+        mavlink2.MAV_TYPE_QUADROTOR, autopilot, base, custom, mavlink2.MAV_STATE_ACTIVE, 3
+    )
+    return bytes(msg.pack(mav))
+
+
+@pytest.mark.parametrize(
+    ("autopilot", "mode", "armed", "expected"),
+    [
+        (mavlink2.MAV_AUTOPILOT_PX4, "OFFBOARD", True, "engaged"),
+        (mavlink2.MAV_AUTOPILOT_PX4, "AUTO.LOITER", True, "hold"),  # setpoint timeout
+        (mavlink2.MAV_AUTOPILOT_PX4, "AUTO.LAND", True, "failsafe"),
+        (mavlink2.MAV_AUTOPILOT_PX4, "AUTO.RTL", True, "failsafe"),
+        (mavlink2.MAV_AUTOPILOT_PX4, "OFFBOARD", False, "failsafe"),  # disarmed
+        (mavlink2.MAV_AUTOPILOT_PX4, "POSCTL", True, "other"),  # a pilot took over
+        (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "GUIDED", True, "engaged"),
+        (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "LOITER", True, "hold"),
+        (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "BRAKE", True, "hold"),
+        (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "RTL", True, "failsafe"),
+        (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "LAND", True, "failsafe"),
+        (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "STABILIZE", True, "other"),
+    ],
+)
+def test_vehicle_state_from_the_heartbeat_mode(
+    autopilot: int, mode: str, armed: bool, expected: str
+) -> None:
+    runner = MissionRunner(RunnerConfig(), clock=lambda: 1000.0)
+    runner._autopilot = autopilot  # what setup found
+    runner._mode_set_rx_s = 990.0  # the mission mode was set 10 s ago
+    dec = runner.codec.decode_datagram(
+        _heartbeat_bytes(autopilot, mode, armed=armed), rx_time_s=999.5, peer=("127.0.0.1", 14555)
+    )
+    runner.tracker.ingest_all(dec.events)
+    assert runner._vehicle_state(runner.tracker.snapshot(1, 1000.0)) == expected
+
+
+def test_a_heartbeat_that_may_predate_the_mode_change_does_not_count() -> None:
+    runner = MissionRunner(RunnerConfig(), clock=lambda: 1000.0)
+    runner._autopilot = mavlink2.MAV_AUTOPILOT_PX4
+    runner._mode_set_rx_s = 999.8  # OFFBOARD acknowledged 0.2 s before this heartbeat came
+    dec = runner.codec.decode_datagram(
+        _heartbeat_bytes(mavlink2.MAV_AUTOPILOT_PX4, "AUTO.LOITER"),
+        rx_time_s=1000.0,
+        peer=("127.0.0.1", 14555),
+    )
+    runner.tracker.ingest_all(dec.events)
+    assert runner._vehicle_state(runner.tracker.snapshot(1, 1000.0)) == "engaged"
+    # one received 0.5 s after the ACK does
+    dec = runner.codec.decode_datagram(
+        _heartbeat_bytes(mavlink2.MAV_AUTOPILOT_PX4, "AUTO.LOITER", seq=1),
+        rx_time_s=1000.4,
+        peer=("127.0.0.1", 14555),
+    )
+    runner.tracker.ingest_all(dec.events)
+    assert runner._vehicle_state(runner.tracker.snapshot(1, 1000.5)) == "hold"
