@@ -559,9 +559,9 @@ def test_fallback_plan_checks_the_set_shapes() -> None:
     ],
 )
 def test_leximin_ranking(rows: list[list[float]], expected: int) -> None:
-    from gcs.core.mpc import _leximin
+    from gcs.core.mpc.fallback import leximin
 
-    assert _leximin(np.array(rows), 0.01) == expected
+    assert leximin(np.array(rows), 0.01) == expected
 
 
 @pytest.mark.parametrize("model", ["double_integrator3", "quadrotor12"])
@@ -590,9 +590,10 @@ def test_state_box_violated_at_x0_is_widened_to_the_braking_envelope(model: str)
     x_in[3] = 2.9
     ref = ctrl.state_reference(np.array([30.0, 0.0, 0.0]))
     again = ctrl.solve(x_in, ref)
-    rows = ctrl._xbox_rows  # b = bound + (x_0 terms of the condensed states)
-    bounds = ctrl._b[rows] - (ctrl._b_x0 @ x_in)[rows]
-    np.testing.assert_allclose(bounds, ctrl._box_plain)
+    form = ctrl.form
+    rows = form.box_rows  # b = bound + (x_0 terms of the condensed states)
+    bounds = ctrl.qp_data(x_in, ref).b[rows] - (form.b_x0 @ x_in)[rows]
+    np.testing.assert_allclose(bounds, form.box_bounds)
     # ... in the solver too: the same as a controller that never widened them
     fresh = AvoidanceMPC(cfg).solve(x_in, ref)
     np.testing.assert_allclose(again.plan_states, fresh.plan_states, atol=1e-6)
