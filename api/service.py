@@ -44,7 +44,8 @@ import gcs
 from api import schemas
 from api.settings import Settings
 from api.store import MissionRecord, MissionStore
-from gcs.link.codec import MavlinkCodec, split_frames, verified_sysids
+from gcs.link.codec import MavlinkCodec
+from gcs.link.framing import split_frames, verified_sysids
 from gcs.link.tlog import TlogWriter
 from gcs.link.tracker import VehicleTracker
 from gcs.link.transport import Addr, Datagram, LinkSet, open_link

@@ -66,7 +66,7 @@ from gcs.geo import EARTH_RADIUS_M as EARTH_RADIUS_M
 from gcs.geo import Home as Home
 from gcs.geo import global_to_ned as global_to_ned
 from gcs.geo import ned_to_global as ned_to_global
-from gcs.link.codec import split_frames
+from gcs.link.framing import split_frames
 from gcs.link.signing import (
     KEY_LEN,
     SignatureVerifier,

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.link.codec import split_frames
+from gcs.link.framing import split_frames
 from gcs.link.signing import KEY_LEN, SignatureVerifier, key_id
 from vehicle_sim.latency import AsyncDelayLine, DelayConfig, DelayLine
 

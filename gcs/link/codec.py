@@ -9,7 +9,7 @@ reason -- nothing raises and nothing absurd gets through.
 
 How a datagram is decoded
 -------------------------
-1. :func:`split_frames` cuts the bytes at MAVLink frame boundaries, exactly
+1. :func:`gcs.link.framing.split_frames` cuts the bytes at MAVLink frame boundaries, exactly
    as pymavlink's parser does (v1 magic 0xFE: ``len + 8`` bytes; v2 magic 0xFD:
    ``len + 12`` bytes, ``+ 13`` if signed); bytes before a magic byte are
    ``bad_prefix``, a frame cut off by the end of the datagram is ``truncated``.
@@ -52,8 +52,6 @@ frame (:func:`gcs.link.signing.advance_outgoing`).
 from __future__ import annotations
 
 import logging
-import math
-import struct
 import time
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
@@ -63,138 +61,29 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs.link.events import (
-    AdsbVehicle,
-    Attitude,
-    BatteryStatus,
-    CommandAck,
-    ExtendedSysState,
-    GlobalPositionInt,
-    Heartbeat,
-    HomePosition,
-    LocalPositionNed,
-    OtherMessage,
-    ParamValue,
-    PositionTargetLocalNed,
-    Rejection,
-    StatusText,
-    SysStatus,
-    SystemTime,
-    TelemetryEvent,
-    Timesync,
-    Vec3,
+from gcs.link.builders import BUILDERS, FAST_TYPES, Builder, build_other
+from gcs.link.commands import CommandEncoder
+from gcs.link.events import Rejection, TelemetryEvent
+from gcs.link.framing import (
+    GCS_COMPID,
+    GCS_SYSID,
+    MAGIC_V1,
+    MAGIC_V2,
+    FrameSplitter,
+    Peer,
+    crc16,
+    crc_ok,
+    frame_header,
+    peer_key,
+    split_frames,
 )
 from gcs.link.signing import IFLAG_SIGNED as _IFLAG_SIGNED
-from gcs.link.signing import (
-    KEY_LEN,
-    SignatureVerifier,
-    advance_outgoing,
-    configure_outgoing,
-    is_signed,
-    key_id,
-    signing_timestamp,
-)
 from gcs.link.signing import SIGNATURE_LEN as _SIGNATURE_LEN
+from gcs.link.signing import SignatureVerifier, is_signed, key_id
 
 logger = logging.getLogger(__name__)
 
-#: The GCS identity: ArduPilot's GCS failsafe only counts heartbeats from SYSID_MYGCS = 255.
-GCS_SYSID = 255
-#: MAV_COMP_ID_MISSIONPLANNER, what MAVProxy and QGroundControl use.
-GCS_COMPID = 190
 
-_MAGIC_V1 = 0xFE
-_MAGIC_V2 = 0xFD
-
-Peer = str | tuple[str, int] | tuple[Any, ...]
-Header = tuple[int, int, int, float]  # sysid, compid, seq, rx_time_s
-
-
-def peer_key(peer: Peer) -> str:
-    """Normalise a source address (``(host, port)`` or a string) to ``"host:port"``."""
-    if isinstance(peer, str):
-        return peer
-    return f"{peer[0]}:{peer[1]}"
-
-
-# --------------------------------------------------------------------------- framing
-def frame_length(buf: bytes | bytearray | memoryview, start: int) -> int | None:
-    """Length in bytes of the frame whose magic byte is at ``buf[start]``.
-
-    None when the header is not yet complete enough to tell (pymavlink's
-    framing rule: ``len + 8`` for v1, ``len + 12 (+13 signed)`` for v2).
-    """
-    n = len(buf)
-    if buf[start] == _MAGIC_V2:
-        if start + 3 > n:
-            return None
-        extra = _SIGNATURE_LEN if buf[start + 2] & _IFLAG_SIGNED else 0
-        return int(buf[start + 1]) + 12 + extra
-    if start + 2 > n:
-        return None
-    return int(buf[start + 1]) + 8
-
-
-def split_frames(buf: bytes | bytearray) -> tuple[list[tuple[int, int, bool]], int]:
-    """Cut ``buf`` into MAVLink frames and garbage runs.
-
-    Returns
-    -------
-    spans : list of (start, end, is_frame)
-        Consecutive byte ranges covering ``buf[:rest]``; ``is_frame`` is False
-        for bytes that precede a magic byte (0xFE or 0xFD).
-    rest : int
-        Start of an incomplete frame at the end (``len(buf)`` if none).
-    """
-    spans: list[tuple[int, int, bool]] = []
-    n = len(buf)
-    i = 0
-    while i < n:
-        b = buf[i]
-        if b != _MAGIC_V2 and b != _MAGIC_V1:
-            j2 = buf.find(b"\xfd", i)
-            j1 = buf.find(b"\xfe", i)
-            j = min(j for j in (j1, j2, n) if j >= 0)
-            spans.append((i, j, False))
-            i = j
-            continue
-        length = frame_length(buf, i)
-        if length is None or i + length > n:
-            return spans, i
-        spans.append((i, i + length, True))
-        i += length
-    return spans, n
-
-
-class FrameSplitter:
-    """Stateful :func:`split_frames` for a byte stream (TCP): keeps a partial frame.
-
-    ``feed(data)`` returns the complete chunks, each ``(bytes, is_frame)``; a
-    frame cut by a read boundary is completed by the next ``feed``.
-    """
-
-    def __init__(self, *, max_pending: int = 1 << 16) -> None:
-        self._buf = bytearray()
-        self._max_pending = max_pending
-
-    @property
-    def pending(self) -> int:
-        """Bytes held back waiting for the rest of a frame."""
-        return len(self._buf)
-
-    def feed(self, data: bytes | bytearray) -> list[tuple[bytes, bool]]:
-        """Append ``data``; return the complete frames and garbage runs in order."""
-        self._buf.extend(data)
-        spans, rest = split_frames(self._buf)
-        out = [(bytes(self._buf[a:b]), is_frame) for a, b, is_frame in spans]
-        del self._buf[:rest]
-        if len(self._buf) > self._max_pending:  # cannot happen for valid framing; be safe
-            out.append((bytes(self._buf), False))
-            self._buf.clear()
-        return out
-
-
-# --------------------------------------------------------------------------- results
 @dataclass(frozen=True, kw_only=True, slots=True)
 class Decoded:
     """What one datagram (or stream chunk) decoded to.
@@ -283,284 +172,6 @@ class _PeerState:
         self.sysids: set[int] = set()
 
 
-# --------------------------------------------------------------------------- builders
-# Each builder takes the field values in pymavlink's declaration order (cls.fieldnames)
-# and the header, and returns an event; units are converted here (names say the unit).
-Builder = Callable[[Sequence[Any], Header], TelemetryEvent]
-_U16_MAX = 0xFFFF
-_I16_MAX = 0x7FFF
-
-
-def _b_heartbeat(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return Heartbeat(
-        sysid=h[0],
-        compid=h[1],
-        seq=h[2],
-        rx_time_s=h[3],
-        mav_type=v[0],
-        autopilot=v[1],
-        base_mode=v[2],
-        custom_mode=v[3],
-        system_status=v[4],
-        mavlink_version=v[5],
-    )
-
-
-def _b_local_position_ned(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return LocalPositionNed(
-        sysid=h[0],
-        compid=h[1],
-        seq=h[2],
-        rx_time_s=h[3],
-        time_boot_ms=v[0],
-        pos_ned_m=(v[1], v[2], v[3]),
-        vel_ned_m_s=(v[4], v[5], v[6]),
-    )
-
-
-def _b_attitude(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return Attitude(
-        sysid=h[0],
-        compid=h[1],
-        seq=h[2],
-        rx_time_s=h[3],
-        time_boot_ms=v[0],
-        rpy_rad=(v[1], v[2], v[3]),
-        rates_frd_rad_s=(v[4], v[5], v[6]),
-    )
-
-
-def _b_global_position_int(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    # MAVLink GLOBAL_POSITION_INT: lat/lon degE7, alt mm, v cm/s, hdg cdeg (UINT16_MAX unknown)
-    return GlobalPositionInt(
-        sysid=h[0],
-        compid=h[1],
-        seq=h[2],
-        rx_time_s=h[3],
-        time_boot_ms=v[0],
-        lat_deg=v[1] * 1e-7,
-        lon_deg=v[2] * 1e-7,
-        alt_amsl_m=v[3] * 1e-3,
-        relative_alt_m=v[4] * 1e-3,
-        vel_ned_m_s=(v[5] * 1e-2, v[6] * 1e-2, v[7] * 1e-2),
-        hdg_deg=None if v[8] == _U16_MAX else v[8] * 1e-2,
-    )
-
-
-def _b_home_position(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return HomePosition(
-        sysid=h[0],
-        compid=h[1],
-        seq=h[2],
-        rx_time_s=h[3],
-        lat_deg=v[0] * 1e-7,
-        lon_deg=v[1] * 1e-7,
-        alt_amsl_m=v[2] * 1e-3,
-        pos_ned_m=(v[3], v[4], v[5]),
-        q=tuple(v[6]),
-        time_usec=v[10],
-    )
-
-
-def _b_sys_status(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return SysStatus(
-        sysid=h[0],
-        compid=h[1],
-        seq=h[2],
-        rx_time_s=h[3],
-        sensors_present=v[0],
-        sensors_enabled=v[1],
-        sensors_health=v[2],
-        load_pct=v[3] * 0.1,
-        voltage_battery_v=None if v[4] == _U16_MAX else v[4] * 1e-3,
-        current_battery_a=None if v[5] == -1 else v[5] * 1e-2,
-        battery_remaining_pct=None if v[6] == -1 else v[6],
-        drop_rate_comm_pct=v[7] * 1e-2,
-        errors_comm=v[8],
-    )
-
-
-def _b_extended_sys_state(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return ExtendedSysState(
-        sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3], vtol_state=v[0], landed_state=v[1]
-    )
-
-
-def _masked_group(values: Sequence[float], mask: int, bits: int) -> Vec3 | None:
-    if mask & bits == bits:
-        return None
-    b0 = bits & -bits  # lowest bit of the group
-    return (
-        0.0 if mask & b0 else float(values[0]),
-        0.0 if mask & (b0 << 1) else float(values[1]),
-        0.0 if mask & (b0 << 2) else float(values[2]),
-    )
-
-
-def _b_position_target_local_ned(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    mask = v[2]
-    return PositionTargetLocalNed(
-        sysid=h[0],
-        compid=h[1],
-        seq=h[2],
-        rx_time_s=h[3],
-        time_boot_ms=v[0],
-        coordinate_frame=v[1],
-        type_mask=mask,
-        pos_ned_m=_masked_group(v[3:6], mask, 0x007),
-        vel_ned_m_s=_masked_group(v[6:9], mask, 0x038),
-        acc_ned_m_s2=_masked_group(v[9:12], mask, 0x1C0),
-        yaw_rad=None if mask & 0x400 else v[12],
-        yaw_rate_rad_s=None if mask & 0x800 else v[13],
-    )
-
-
-def _b_system_time(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return SystemTime(
-        sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3], time_unix_usec=v[0], time_boot_ms=v[1]
-    )
-
-
-def _b_timesync(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return Timesync(sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3], tc1=v[0], ts1=v[1])
-
-
-def _b_command_ack(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return CommandAck(
-        sysid=h[0],
-        compid=h[1],
-        seq=h[2],
-        rx_time_s=h[3],
-        command=v[0],
-        result=v[1],
-        progress=v[2],
-        result_param2=v[3],
-        target_system=v[4],
-        target_component=v[5],
-    )
-
-
-def _text(x: Any) -> str:
-    if isinstance(x, bytes | bytearray):
-        return bytes(x).split(b"\x00", 1)[0].decode("ascii", errors="replace")
-    return str(x)
-
-
-def _b_param_value(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return ParamValue(
-        sysid=h[0],
-        compid=h[1],
-        seq=h[2],
-        rx_time_s=h[3],
-        param_id=_text(v[0]),
-        param_value=float(v[1]),
-        param_type=v[2],
-        param_count=v[3],
-        param_index=v[4],
-    )
-
-
-def _b_adsb_vehicle(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    # ADSB_VEHICLE: degE7, altitude mm, heading cdeg, velocities cm/s
-    return AdsbVehicle(
-        sysid=h[0],
-        compid=h[1],
-        seq=h[2],
-        rx_time_s=h[3],
-        icao_address=v[0],
-        lat_deg=v[1] * 1e-7,
-        lon_deg=v[2] * 1e-7,
-        altitude_type=v[3],
-        altitude_m=v[4] * 1e-3,
-        heading_deg=v[5] * 1e-2,
-        hor_velocity_m_s=v[6] * 1e-2,
-        ver_velocity_m_s=v[7] * 1e-2,
-        callsign=_text(v[8]),
-        emitter_type=v[9],
-        tslc_s=v[10],
-        flags=v[11],
-        squawk=v[12],
-    )
-
-
-def _b_battery_status(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    # BATTERY_STATUS: temperature cdegC (INT16_MAX unknown), voltages mV (UINT16_MAX unused),
-    # current cA (-1 unknown), consumed mAh / hJ (-1 unknown)
-    return BatteryStatus(
-        sysid=h[0],
-        compid=h[1],
-        seq=h[2],
-        rx_time_s=h[3],
-        battery_id=v[0],
-        battery_function=v[1],
-        battery_type=v[2],
-        temperature_c=None if v[3] == _I16_MAX else v[3] * 1e-2,
-        cell_voltages_v=tuple(c * 1e-3 for c in v[4] if c != _U16_MAX),
-        current_battery_a=None if v[5] == -1 else v[5] * 1e-2,
-        current_consumed_mah=None if v[6] == -1 else v[6],
-        energy_consumed_hj=None if v[7] == -1 else v[7],
-        battery_remaining_pct=None if v[8] == -1 else v[8],
-    )
-
-
-def _b_statustext(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return StatusText(
-        sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3], severity=v[0], text=_text(v[1])
-    )
-
-
-_BUILDERS: dict[int, Builder] = {
-    mavlink2.MAVLINK_MSG_ID_HEARTBEAT: _b_heartbeat,
-    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: _b_local_position_ned,
-    mavlink2.MAVLINK_MSG_ID_ATTITUDE: _b_attitude,
-    mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: _b_global_position_int,
-    mavlink2.MAVLINK_MSG_ID_HOME_POSITION: _b_home_position,
-    mavlink2.MAVLINK_MSG_ID_SYS_STATUS: _b_sys_status,
-    mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: _b_extended_sys_state,
-    mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: _b_position_target_local_ned,
-    mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME: _b_system_time,
-    mavlink2.MAVLINK_MSG_ID_TIMESYNC: _b_timesync,
-    mavlink2.MAVLINK_MSG_ID_COMMAND_ACK: _b_command_ack,
-    mavlink2.MAVLINK_MSG_ID_PARAM_VALUE: _b_param_value,
-    mavlink2.MAVLINK_MSG_ID_ADSB_VEHICLE: _b_adsb_vehicle,
-    mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS: _b_battery_status,
-    mavlink2.MAVLINK_MSG_ID_STATUSTEXT: _b_statustext,
-}
-
-
-@dataclass(frozen=True, slots=True)
-class _FastType:
-    crc_extra: int
-    unpacker: struct.Struct
-    wire_index: tuple[int, ...]  # declaration-order field i is unpacked value wire_index[i]
-    builder: Builder
-
-
-def _fast_type(msgid: int) -> _FastType:
-    cls = mavlink2.mavlink_map[msgid]
-    if sum(cls.lengths) != len(cls.lengths):
-        raise ValueError(f"{cls.msgname} has array fields; not for the fast path")
-    return _FastType(
-        crc_extra=cls.crc_extra,
-        unpacker=cls.unpacker,
-        wire_index=tuple(cls.orders),
-        builder=_BUILDERS[msgid],
-    )
-
-
-_FAST: dict[int, _FastType] = {
-    mid: _fast_type(mid)
-    for mid in (
-        mavlink2.MAVLINK_MSG_ID_HEARTBEAT,
-        mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-        mavlink2.MAVLINK_MSG_ID_ATTITUDE,
-        mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-        mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
-        mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME,
-        mavlink2.MAVLINK_MSG_ID_TIMESYNC,
-    )
-}
-
 _REASONS_FROM_PYMAVLINK: tuple[tuple[str, str], ...] = (
     ("crc", "bad_crc"),
     ("signature", "bad_signature"),
@@ -577,74 +188,7 @@ def _reason_of(pymavlink_reason: str) -> str:
     return "decode_error"
 
 
-_mcrf4xx: Callable[..., int] | None = getattr(mavlink2, "mcrf4xx", None)
-
-
-def _crc16(data: bytes | bytearray | memoryview, crc_extra: int) -> int:
-    # CRC-16/MCRF4XX over header[1:] + payload, then the message's CRC_EXTRA byte
-    # (MAVLink serialization spec); pymavlink's fastcrc binding when it has one.
-    if _mcrf4xx is not None:
-        return _mcrf4xx(_EXTRA_BYTES[crc_extra], _mcrf4xx(data))
-    crc = mavlink2.x25crc(bytes(data))
-    crc.accumulate(_EXTRA_BYTES[crc_extra])
-    return int(crc.crc)
-
-
-_EXTRA_BYTES: tuple[bytes, ...] = tuple(bytes((i,)) for i in range(256))
-
-
-def _frame_header(frame: bytes | bytearray) -> tuple[int, int, int, int]:
-    """(sysid, compid, seq, msgid) of a complete frame (header fields unverified)."""
-    if frame[0] == _MAGIC_V2:
-        return frame[5], frame[6], frame[4], frame[7] | (frame[8] << 8) | (frame[9] << 16)
-    return frame[3], frame[4], frame[2], frame[5]
-
-
-def _crc_ok(frame: bytes | bytearray, crc_extra: int) -> bool:
-    """Whether a complete frame's CRC (with the message's CRC_EXTRA) checks out."""
-    sig = _SIGNATURE_LEN if frame[0] == _MAGIC_V2 and frame[2] & _IFLAG_SIGNED else 0
-    end = len(frame) - 2 - sig
-    return end >= 1 and _crc16(memoryview(frame)[1:end], crc_extra) == (
-        frame[end] | (frame[end + 1] << 8)
-    )
-
-
-def verified_sysids(
-    data: bytes | bytearray,
-    *,
-    own_sysid: int = GCS_SYSID,
-    verifier: SignatureVerifier | None = None,
-    now_unix_s: float = 0.0,
-) -> set[int]:
-    """System ids of the frames in ``data`` whose CRC checks out (known messages only).
-
-    For routing replies (a transport learns sysid -> address from these), so
-    that a corrupted or garbage datagram cannot redirect a vehicle's traffic.
-    0 and ``own_sysid`` are never returned. With a ``verifier`` (signing on) a
-    frame counts only if its signature checks out too (``now_unix_s``: receive
-    time, for the replay rules), so an unsigned, foreign-key or replayed frame
-    cannot steal a vehicle's route; the verifier must be this caller's own
-    (it keeps replay state per stream). Without one, signatures are not checked.
-    """
-    out: set[int] = set()
-    spans, _ = split_frames(data)
-    for a, b, is_frame in spans:
-        if not is_frame:
-            continue
-        frame = data[a:b]
-        sysid, _, _, msgid = _frame_header(frame)
-        cls = mavlink2.mavlink_map.get(msgid)
-        if cls is None or sysid == 0 or sysid == own_sysid:
-            continue
-        if not _crc_ok(frame, cls.crc_extra):
-            continue
-        if verifier is None or verifier.check(frame, now_unix_s) == "ok":
-            out.add(sysid)
-    return out
-
-
-# --------------------------------------------------------------------------- codec
-class MavlinkCodec:
+class MavlinkCodec(CommandEncoder):
     """Bytes <-> events for one GCS identity, with per-peer parsers and counters.
 
     Parameters
@@ -681,27 +225,25 @@ class MavlinkCodec:
         signing_link_id: int = 0,
         signing_clock: Callable[[], float] = time.time,
     ) -> None:
-        if not 1 <= own_sysid <= 255 or not 0 <= own_compid <= 255:
-            raise ValueError(f"bad own identity {own_sysid}/{own_compid}")
         if max_peers < 1:
             raise ValueError("max_peers must be >= 1")
-        self.own_sysid = own_sysid
-        self.own_compid = own_compid
+        super().__init__(
+            own_sysid=own_sysid,
+            own_compid=own_compid,
+            signing_key=signing_key,
+            signing_link_id=signing_link_id,
+            signing_clock=signing_clock,
+        )
         self.fast_path = fast_path
         self._max_peers = max_peers
         self._peers: dict[str, _PeerState] = {}
         self._keys: dict[Any, str] = {}  # (host, port) -> "host:port", cached
         self._rejected_by_sysid: dict[int, Counter[str]] = {}
-        self._tx = mavlink2.MAVLink(None, srcSystem=own_sysid, srcComponent=own_compid)
-        self._signing_clock = signing_clock
         self._verifier: SignatureVerifier | None = None
         self._key_id: str | None = None
         self._verified_by_sysid: Counter[int] = Counter()
         self._last_signed: dict[int, bool] = {}
         if signing_key is not None:
-            configure_outgoing(
-                self._tx, signing_key, link_id=signing_link_id, now_unix_s=signing_clock()
-            )
             self._verifier = SignatureVerifier(signing_key)
             self._key_id = key_id(signing_key)
 
@@ -797,14 +339,14 @@ class MavlinkCodec:
     ) -> int:
         """Decode one complete frame; append an event or a rejection; return bytes accepted."""
         n = len(frame)
-        sysid, compid, seq, msgid = _frame_header(frame)
+        sysid, compid, seq, msgid = frame_header(frame)
         values: Sequence[Any]
         builder: Builder
         crc_checked = False
         if self._verifier is not None:
             cls = mavlink2.mavlink_map.get(msgid)
             if cls is not None:
-                if not _crc_ok(frame, cls.crc_extra):
+                if not crc_ok(frame, cls.crc_extra):
                     self._reject(state, rejections, key, "bad_crc", n, None, msgid)
                     return 0
                 crc_checked = True
@@ -817,14 +359,14 @@ class MavlinkCodec:
                 self._reject(state, rejections, key, reason, n, owner, msgid)
                 return 0
             verified.append(frame)
-        fast = _FAST.get(msgid) if self.fast_path else None
+        fast = FAST_TYPES.get(msgid) if self.fast_path else None
         # unsigned frames; signed ones only once verified (pymavlink does not check them)
-        flags = 0 if frame[0] == _MAGIC_V1 else frame[2]
+        flags = 0 if frame[0] == MAGIC_V1 else frame[2]
         if fast is not None and (flags == 0 or (crc_checked and flags == _IFLAG_SIGNED)) and n >= 8:
-            hlen = 10 if frame[0] == _MAGIC_V2 else 6
+            hlen = 10 if frame[0] == MAGIC_V2 else 6
             end = n - 2 - (_SIGNATURE_LEN if flags else 0)
             crc_rx = frame[end] | (frame[end + 1] << 8)
-            if not crc_checked and _crc16(memoryview(frame)[1:end], fast.crc_extra) != crc_rx:
+            if not crc_checked and crc16(memoryview(frame)[1:end], fast.crc_extra) != crc_rx:
                 self._reject(state, rejections, key, "bad_crc", n, None, msgid)
                 return 0
             payload = frame[hlen:end]
@@ -856,7 +398,7 @@ class MavlinkCodec:
             if mtype.startswith("UNKNOWN_"):
                 self._reject(state, rejections, key, "unknown_msgid", n, None, msgid)
                 return 0
-            known = _BUILDERS.get(msgid)
+            known = BUILDERS.get(msgid)
             if known is not None:
                 builder = known
                 values = [getattr(msg, f) for f in msg.fieldnames]
@@ -864,7 +406,7 @@ class MavlinkCodec:
                 fields = msg.to_dict()
                 fields.pop("mavpackettype", None)
                 values = (msgid, mtype, MappingProxyType(fields))
-                builder = _b_other
+                builder = build_other
         if sysid == 0:
             self._reject(state, rejections, key, "sysid_zero", n, sysid, msgid)
             return 0
@@ -970,309 +512,3 @@ class MavlinkCodec:
             last_accepted_signed=self._last_signed.get(sysid),
             rejected=MappingProxyType({r: by_reason.get(r, 0) for r in SIGNING_REJECT_REASONS}),
         )
-
-    # ----------------------------------------------------------------- encoding
-    def pack(
-        self, msg: Any, *, force_mavlink1: bool = False, now_unix_s: float | None = None
-    ) -> bytes:
-        """Serialise a pymavlink message with our identity and the next sequence number.
-
-        With a signing key the frame is signed, its timestamp first moved up to
-        ``now_unix_s`` (Unix s; default: the codec's ``signing_clock``).
-        """
-        if self._verifier is not None:
-            if force_mavlink1:
-                raise ValueError("a signing codec cannot send MAVLink 1 (it has no signature)")
-            advance_outgoing(self._tx, self._signing_clock() if now_unix_s is None else now_unix_s)
-        buf = bytes(msg.pack(self._tx, force_mavlink1=force_mavlink1))
-        self._tx.seq = (self._tx.seq + 1) % 256
-        return buf
-
-    def setup_signing(
-        self,
-        target_sysid: int,
-        key: bytes,
-        *,
-        now_unix_s: float,
-        target_compid: int = 1,
-    ) -> bytes:
-        """SETUP_SIGNING (256) giving ``target_sysid`` the 32-byte ``key``, as MAVProxy does.
-
-        MAVProxy's ``signing setup`` (``mavproxy_signing.py``) sends the key and
-        ``initial_timestamp`` = its own signing timestamp now (10 µs units since
-        2015-01-01), then signs with the key itself. The frame is signed only if
-        this codec already is (a vehicle without a key accepts it either way).
-        The key crosses the link in clear: set it up on a link you trust.
-        """
-        if not isinstance(key, bytes | bytearray) or len(key) != KEY_LEN:
-            raise ValueError(f"a signing key is {KEY_LEN} bytes")
-        return self.pack(
-            self._tx.setup_signing_encode(
-                target_sysid, target_compid, bytes(key), signing_timestamp(now_unix_s)
-            ),
-            now_unix_s=now_unix_s,
-        )
-
-    def heartbeat(self) -> bytes:
-        """The GCS HEARTBEAT: type MAV_TYPE_GCS, autopilot MAV_AUTOPILOT_INVALID, state ACTIVE.
-
-        Send at 1 Hz: ArduPilot's and PX4's GCS-loss failsafes watch it.
-        """
-        return self.pack(
-            self._tx.heartbeat_encode(
-                mavlink2.MAV_TYPE_GCS,
-                mavlink2.MAV_AUTOPILOT_INVALID,
-                0,
-                0,
-                mavlink2.MAV_STATE_ACTIVE,
-            )
-        )
-
-    def command_long(
-        self,
-        target_sysid: int,
-        command: int,
-        params: Sequence[float] = (),
-        *,
-        target_compid: int = 1,
-        confirmation: int = 0,
-    ) -> bytes:
-        """COMMAND_LONG with up to 7 params (missing ones are 0; NaN means "default" to PX4)."""
-        p = [float(x) for x in params]
-        if len(p) > 7:
-            raise ValueError(f"COMMAND_LONG has 7 params, got {len(p)}")
-        p += [0.0] * (7 - len(p))
-        return self.pack(
-            self._tx.command_long_encode(target_sysid, target_compid, command, confirmation, *p)
-        )
-
-    def command_int(
-        self,
-        target_sysid: int,
-        command: int,
-        *,
-        frame: int = mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-        params: Sequence[float] = (),
-        x: int = 0,
-        y: int = 0,
-        z: float = 0.0,
-        target_compid: int = 1,
-    ) -> bytes:
-        """COMMAND_INT: params 1-4, ``x``/``y`` as integers (degE7 for global frames), ``z``."""
-        p = [float(v) for v in params]
-        if len(p) > 4:
-            raise ValueError(f"COMMAND_INT has 4 float params, got {len(p)}")
-        p += [0.0] * (4 - len(p))
-        return self.pack(
-            self._tx.command_int_encode(
-                target_sysid, target_compid, frame, command, 0, 0, *p, int(x), int(y), float(z)
-            )
-        )
-
-    def arm(self, target_sysid: int, armed: bool, *, force: bool = False) -> bytes:
-        """MAV_CMD_COMPONENT_ARM_DISARM (param2 = 21196 forces it, as in ArduPilot/PX4)."""
-        return self.command_long(
-            target_sysid,
-            mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
-            (1.0 if armed else 0.0, 21196.0 if force else 0.0),
-        )
-
-    def takeoff(self, target_sysid: int, altitude_m: float) -> bytes:
-        """MAV_CMD_NAV_TAKEOFF to ``altitude_m`` above home (param7)."""
-        if not math.isfinite(altitude_m) or altitude_m <= 0:
-            raise ValueError(f"takeoff altitude must be > 0 m, got {altitude_m}")
-        nan = math.nan
-        return self.command_long(
-            target_sysid, mavlink2.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, nan, nan, nan, altitude_m)
-        )
-
-    def land(self, target_sysid: int) -> bytes:
-        """MAV_CMD_NAV_LAND at the current position."""
-        nan = math.nan
-        return self.command_long(target_sysid, mavlink2.MAV_CMD_NAV_LAND, (0, 0, 0, nan, nan, nan))
-
-    def set_mode(self, target_sysid: int, base_mode: int, custom_mode: int) -> bytes:
-        """The SET_MODE message (see :func:`gcs.link.events.encode_mode` for the numbers)."""
-        return self.pack(self._tx.set_mode_encode(target_sysid, base_mode, custom_mode))
-
-    def do_set_mode(self, target_sysid: int, base_mode: int, custom_mode: int) -> bytes:
-        """MAV_CMD_DO_SET_MODE as COMMAND_LONG (acknowledged, unlike SET_MODE).
-
-        PX4 takes the main mode in param2 and the sub mode in param3, so its
-        custom_mode ``(main << 16) | (sub << 24)`` is split here; ArduPilot
-        takes its mode number in param2.
-        """
-        main = (custom_mode >> 16) & 0xFF
-        sub = (custom_mode >> 24) & 0xFF
-        if main or sub:  # PX4 encoding
-            params: tuple[float, ...] = (float(base_mode), float(main), float(sub))
-        else:
-            params = (float(base_mode), float(custom_mode))
-        return self.command_long(target_sysid, mavlink2.MAV_CMD_DO_SET_MODE, params)
-
-    def set_position_target_local_ned(
-        self,
-        target_sysid: int,
-        *,
-        time_boot_ms: int,
-        pos_ned_m: Sequence[float] | None = None,
-        vel_ned_m_s: Sequence[float] | None = None,
-        acc_ned_m_s2: Sequence[float] | None = None,
-        yaw_rad: float | None = None,
-        yaw_rate_rad_s: float | None = None,
-        target_compid: int = 1,
-    ) -> bytes:
-        """SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED, with the matching type_mask.
-
-        The mask sets the *ignore* bit of every group not given (1|2|4
-        position, 8|16|32 velocity, 64|128|256 acceleration, 1024 yaw, 2048
-        yaw rate; force 512 never): position only gives 0x0DF8, velocity only
-        0x0DC7, position + velocity 0x0DC0 -- ArduCopter's masks. See
-        :func:`setpoint_type_mask`.
-        """
-        mask = setpoint_type_mask(
-            pos=pos_ned_m is not None,
-            vel=vel_ned_m_s is not None,
-            acc=acc_ned_m_s2 is not None,
-            yaw=yaw_rad is not None,
-            yaw_rate=yaw_rate_rad_s is not None,
-        )
-        p = _vec3_or_zero("pos_ned_m", pos_ned_m)
-        v = _vec3_or_zero("vel_ned_m_s", vel_ned_m_s)
-        a = _vec3_or_zero("acc_ned_m_s2", acc_ned_m_s2)
-        yaw = _finite_or_zero("yaw_rad", yaw_rad)
-        yaw_rate = _finite_or_zero("yaw_rate_rad_s", yaw_rate_rad_s)
-        if not 0 <= time_boot_ms <= 0xFFFFFFFF:
-            raise ValueError(f"time_boot_ms must fit uint32, got {time_boot_ms}")
-        return self.pack(
-            self._tx.set_position_target_local_ned_encode(
-                int(time_boot_ms),
-                target_sysid,
-                target_compid,
-                mavlink2.MAV_FRAME_LOCAL_NED,
-                mask,
-                *p,
-                *v,
-                *a,
-                yaw,
-                yaw_rate,
-            )
-        )
-
-    def timesync_request(self, now_s: float) -> tuple[bytes, int]:
-        """TIMESYNC request: ``tc1 = 0``, ``ts1 = now`` in ns; returns (bytes, ts1_ns).
-
-        The reply echoes ts1, so round trip = reply receive time - ts1 (give
-        ``ts1_ns`` to :meth:`gcs.link.tracker.VehicleTracker.timesync_sent`).
-        """
-        ts1_ns = round(now_s * 1e9)
-        return self.pack(self._tx.timesync_encode(0, ts1_ns)), ts1_ns
-
-    def timesync_reply(self, request: Timesync, now_s: float) -> bytes:
-        """Answer a peer's TIMESYNC request: ``tc1 = our time (ns)``, ``ts1`` echoed."""
-        return self.pack(self._tx.timesync_encode(round(now_s * 1e9), request.ts1))
-
-    def param_set(
-        self,
-        target_sysid: int,
-        name: str,
-        value: float,
-        *,
-        param_type: int = mavlink2.MAV_PARAM_TYPE_REAL32,
-        target_compid: int = 1,
-    ) -> bytes:
-        """PARAM_SET of one parameter (name <= 16 ASCII characters)."""
-        return self.pack(
-            self._tx.param_set_encode(
-                target_sysid, target_compid, _param_id(name), float(value), param_type
-            )
-        )
-
-    def param_request_read(
-        self, target_sysid: int, name: str = "", *, index: int = -1, target_compid: int = 1
-    ) -> bytes:
-        """PARAM_REQUEST_READ by name (index -1) or by index."""
-        return self.pack(
-            self._tx.param_request_read_encode(target_sysid, target_compid, _param_id(name), index)
-        )
-
-    def param_request_list(self, target_sysid: int, *, target_compid: int = 1) -> bytes:
-        """PARAM_REQUEST_LIST: the vehicle answers with every PARAM_VALUE."""
-        return self.pack(self._tx.param_request_list_encode(target_sysid, target_compid))
-
-    def request_message(self, target_sysid: int, msgid: int, *, target_compid: int = 1) -> bytes:
-        """MAV_CMD_REQUEST_MESSAGE (512): ask for one instance of message ``msgid``."""
-        return self.command_long(
-            target_sysid,
-            mavlink2.MAV_CMD_REQUEST_MESSAGE,
-            (float(msgid),),
-            target_compid=target_compid,
-        )
-
-    def set_message_interval(
-        self, target_sysid: int, msgid: int, rate_hz: float, *, target_compid: int = 1
-    ) -> bytes:
-        """MAV_CMD_SET_MESSAGE_INTERVAL (511): stream ``msgid`` at ``rate_hz``.
-
-        ``rate_hz > 0`` sends interval ``1e6 / rate_hz`` µs; 0 disables the
-        stream (interval -1).
-        """
-        if not math.isfinite(rate_hz) or rate_hz < 0:
-            raise ValueError(f"rate_hz must be >= 0, got {rate_hz}")
-        interval_us = -1.0 if rate_hz == 0 else 1e6 / rate_hz
-        return self.command_long(
-            target_sysid,
-            mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
-            (float(msgid), interval_us),
-            target_compid=target_compid,
-        )
-
-
-def _b_other(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return OtherMessage(
-        sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3], msgid=v[0], msg_type=v[1], fields=v[2]
-    )
-
-
-def setpoint_type_mask(
-    *, pos: bool, vel: bool, acc: bool, yaw: bool = False, yaw_rate: bool = False
-) -> int:
-    """SET_POSITION_TARGET_* ``type_mask``: ignore bits of the groups *not* used."""
-    if not (pos or vel or acc):
-        raise ValueError("a setpoint needs at least one of position, velocity, acceleration")
-    mask = 0
-    if not pos:
-        mask |= 0x007
-    if not vel:
-        mask |= 0x038
-    if not acc:
-        mask |= 0x1C0
-    if not yaw:
-        mask |= 0x400
-    if not yaw_rate:
-        mask |= 0x800
-    return mask
-
-
-def _vec3_or_zero(name: str, value: Sequence[float] | None) -> tuple[float, float, float]:
-    if value is None:
-        return (0.0, 0.0, 0.0)
-    vals = tuple(float(x) for x in value)
-    if len(vals) != 3 or not all(math.isfinite(x) for x in vals):
-        raise ValueError(f"{name} must be 3 finite numbers, got {value!r}")
-    return (vals[0], vals[1], vals[2])
-
-
-def _finite_or_zero(name: str, value: float | None) -> float:
-    if value is None:
-        return 0.0
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value}")
-    return float(value)
-
-
-def _param_id(name: str) -> bytes:
-    raw = name.encode("ascii")
-    if len(raw) > 16:
-        raise ValueError(f"parameter name {name!r} is longer than 16 characters")
-    return raw

@@ -52,8 +52,9 @@ from typing import Any, Final, Literal
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs.link.codec import MavlinkCodec, split_frames
+from gcs.link.codec import MavlinkCodec
 from gcs.link.events import Heartbeat
+from gcs.link.framing import split_frames
 from gcs.link.signing import KEY_LEN, SignatureVerifier, Verdict, is_signed, key_id
 
 RETRY_INTERVAL_S: Final = 1.0

@@ -18,7 +18,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import BinaryIO
 
-from gcs.link.codec import split_frames
+from gcs.link.framing import split_frames
 
 _TIMESTAMP = struct.Struct(">Q")
 

@@ -5,9 +5,9 @@ queue) as a :class:`Datagram` with its source address and receive time, and
 sends bytes to a vehicle by system id. Several vehicles share one socket
 (the GCS listens on 0.0.0.0:14550 by default): the sysid -> address map is
 learned from received frames whose CRC checks out
-(:func:`gcs.link.codec.verified_sysids`), so each vehicle is answered at its
+(:func:`gcs.link.framing.verified_sysids`), so each vehicle is answered at its
 own source address and a garbage datagram cannot steal a route. A TCP link
-splits its byte stream into frames (:class:`gcs.link.codec.FrameSplitter`)
+splits its byte stream into frames (:class:`gcs.link.framing.FrameSplitter`)
 and delivers each frame as one :class:`Datagram`, so the rest of the GCS
 treats both the same. :class:`LinkSet` runs several links at once (one GCS
 on several ``--listen`` addresses). With a ``signing_key`` a route is learned
@@ -28,7 +28,7 @@ from types import TracebackType
 from typing import Any
 
 from gcs.link.address import DEFAULT_LISTEN, LinkAddress, parse_address
-from gcs.link.codec import GCS_SYSID, FrameSplitter, verified_sysids
+from gcs.link.framing import GCS_SYSID, FrameSplitter, verified_sysids
 from gcs.link.signing import SignatureVerifier
 from gcs.link.tlog import TlogWriter
 

@@ -21,7 +21,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from bench.fuzz_long import FrameSource, fuzz_gcs, mutate
 from gcs.link import events as ev
-from gcs.link.codec import GCS_SYSID, Decoded, MavlinkCodec
+from gcs.link.codec import Decoded, MavlinkCodec
+from gcs.link.framing import GCS_SYSID
 from gcs.link.tracker import TrackerConfig, VehicleTracker
 
 PEER = ("127.0.0.1", 14_551)

@@ -21,7 +21,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.link import signing
-from gcs.link.codec import split_frames
+from gcs.link.framing import split_frames
 
 M = mavlink2
 LOCALHOST = "127.0.0.1"

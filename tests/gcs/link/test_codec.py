@@ -1,4 +1,5 @@
-"""Tests of gcs/link/codec.py: round trips, rejections with reasons, the fuzz invariant."""
+"""Tests of gcs/link/codec.py, framing.py, builders.py and commands.py: round trips,
+rejections with reasons, the fuzz invariant."""
 
 from __future__ import annotations
 
@@ -13,14 +14,9 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.link import events as ev
-from gcs.link.codec import (
-    Decoded,
-    FrameSplitter,
-    MavlinkCodec,
-    setpoint_type_mask,
-    split_frames,
-    verified_sysids,
-)
+from gcs.link.codec import Decoded, MavlinkCodec
+from gcs.link.commands import setpoint_type_mask
+from gcs.link.framing import FrameSplitter, split_frames, verified_sysids
 from gcs.link.tracker import VehicleTracker
 
 PEER = ("127.0.0.1", 14555)

@@ -14,7 +14,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.link import signing
-from gcs.link.codec import GCS_SYSID, SIGNING_REJECT_REASONS, Decoded, MavlinkCodec, verified_sysids
+from gcs.link.codec import SIGNING_REJECT_REASONS, Decoded, MavlinkCodec
+from gcs.link.framing import GCS_SYSID, verified_sysids
 from gcs.link.signing import SignatureVerifier
 from gcs.link.tracker import TrackerConfig, VehicleTracker
 from tests.gcs.link.test_codec import ROUND_TRIPS
