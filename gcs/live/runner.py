@@ -104,7 +104,6 @@ from gcs.core.mission import (
     MissionCore,
     ModelName,
     OwnMeasurement,
-    StepOutput,
 )
 from gcs.core.models import ATT, POS, RATES, VEL
 from gcs.link.adsb import AdsbConfig, AdsbTable, AdsbTrack, home_from_event
@@ -113,6 +112,14 @@ from gcs.link.events import AdsbVehicle, encode_mode
 from gcs.link.tlog import TlogWriter
 from gcs.link.tracker import VehicleSnapshot, VehicleTracker
 from gcs.link.transport import Datagram, LinkSet
+from gcs.live.records import (
+    CommandSent,
+    LinkState,
+    MeasurementRecord,
+    PlanningDelays,
+    StepRecord,
+)
+from gcs.live.supervisor import End, Supervisor, SupervisorConfig, Watch
 from gcs.steplog import StepLogWriter
 
 logger = logging.getLogger(__name__)
@@ -128,7 +135,6 @@ MissionStatus = Literal[
     "timeout",
     "setup_failed",
 ]
-_OK_STATUSES = ("SOLVED", "ALMOST_SOLVED")
 MAX_INTRUDERS = 10
 """Most intruders (telemetry + ADS-B slots) one mission's MPC is sized for."""
 _SILENT_AFTER_S = 1.0
@@ -141,14 +147,6 @@ _STREAMS_HZ: tuple[tuple[int, float], ...] = (
 )
 """Streams requested from every vehicle, Hz. The setpoint echo runs at 50 Hz: the
 tracker's uplink estimate is late by up to one echo period (gcs.link.tracker (c))."""
-_HOLD_MODES = frozenset({"AUTO.LOITER", "AUTO.READY", "LOITER", "BRAKE"})
-"""Modes a vehicle holds position in by itself (setpoint timeout, first failsafe stage):
-the runner switches back to the mission mode from these (module docstring)."""
-_FAILSAFE_MODES = frozenset({"LAND", "RTL", "AUTO.LAND", "AUTO.RTL", "SMART_RTL"})
-"""Modes of a failsafe the runner does not override: the mission ends ``vehicle_failsafe``."""
-_MODE_SETTLE_S = 0.5
-"""A heartbeat received within this long of a mode change's ACK may predate the change
-(sent before it, delivered after with jitter): it does not count as the vehicle's mode, s."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -415,7 +413,7 @@ class MissionRunner:
         self._mode_set_rx_s = -math.inf
         """When the last mission-mode change was acknowledged (our clock)."""
         self._resume_task: asyncio.Task[None] | None = None
-        self._resume_refusals: list[str] = []
+        self._supervisor: Supervisor | None = None
 
     # ------------------------------------------------------------------ I/O plumbing
     def stop(self) -> None:
@@ -752,24 +750,23 @@ class MissionRunner:
         """OFFBOARD (PX4) or GUIDED (ArduPilot): the mode the MPC's setpoints are flown in."""
         return "OFFBOARD" if self._autopilot == mavlink2.MAV_AUTOPILOT_PX4 else "GUIDED"
 
-    def _vehicle_state(
-        self, snap: VehicleSnapshot
-    ) -> Literal["engaged", "hold", "failsafe", "other"]:
-        """What the controlled vehicle's newest heartbeat says about the mission.
-
-        A heartbeat received within :data:`_MODE_SETTLE_S` of our last mode change
-        may predate it: the vehicle then counts as engaged.
-        """
-        hb = snap.last_heartbeat_rx_s
-        if hb is None or hb < self._mode_set_rx_s + _MODE_SETTLE_S:
-            return "engaged"
-        if not snap.armed or snap.mode_name in _FAILSAFE_MODES:
-            return "failsafe"
-        if snap.mode_name == self._mission_mode():
-            return "engaged"
-        if snap.mode_name in _HOLD_MODES:
-            return "hold"
-        return "other"
+    def supervisor(self) -> Supervisor:
+        """The supervisor of the mission flying now (made when the loop starts)."""
+        if self._supervisor is None:
+            cfg = self.config
+            self._supervisor = Supervisor(
+                SupervisorConfig(
+                    controlled_sysid=cfg.controlled_sysid,
+                    stale_limit_s=cfg.stale_limit_s,
+                    link_gap_s=cfg.link_gap_s,
+                    max_resumes=cfg.max_resumes,
+                    max_refusals=cfg.ack_retries,
+                    infeasible_hold_steps=cfg.infeasible_hold_steps,
+                ),
+                mission_mode=self._mission_mode(),
+            )
+            self._supervisor.mode_set(self._mode_set_rx_s)
+        return self._supervisor
 
     async def _resume(self) -> None:
         """Switch the holding vehicle back to the mission mode (after a link loss)."""
@@ -782,244 +779,228 @@ class MissionRunner:
             await self._set_mode(ctrl, self._autopilot, mode)
         except SetupError as exc:
             if "refused" in str(exc):
-                self._resume_refusals.append(str(exc))
+                self.supervisor().resume_refused(str(exc))
             logger.warning("resume: %s", exc)
             return
         self._mode_set_rx_s = self._clock()
+        self.supervisor().mode_set(self._mode_set_rx_s)
         self._progress(f"link back: sysid {ctrl} switched back to {mode}, mission resumes")
+
+    def _resuming(self) -> bool:
+        return self._resume_task is not None and not self._resume_task.done()
+
+    async def _next_step(self, k: int, t_origin: float) -> tuple[int, float]:
+        """Wait for grid step ``k`` (skip to the current one after an overrun); (k, t_k)."""
+        dt = self.dt_s
+        now = self._clock()
+        target = t_origin + k * dt
+        if target > now:
+            await asyncio.sleep(target - now)
+        elif now - target > dt:
+            k = int((now - t_origin) / dt)
+        return k, t_origin + k * dt
+
+    def _limit(self, steps: int, deadline: float) -> End | None:
+        """The operator's stop, the mission timeout or a tracking mission's duration."""
+        cfg = self.config
+        if self._stop.is_set():
+            return End(status="stopped", reason="stopped by the operator")
+        if self._clock() > deadline:
+            return End(status="timeout", reason="mission timeout")
+        if cfg.kind == "tracking" and steps * self.dt_s >= cfg.duration_s:
+            return End(status="completed", reason=f"tracking for {cfg.duration_s:g} s")
+        return None
+
+    def _intruder_measurements(
+        self, loop: _LoopState, k: int, now: float, own: MeasurementRecord
+    ) -> tuple[list[IntruderMeasurement], list[MeasurementRecord]]:
+        """Every intruder's newest measurement on the grid (telemetry and ADS-B)."""
+        floor_age_s = 1e-3 * self._floors_ms[1]
+        sources: list[tuple[int, tuple[np.ndarray, int, float, float], bool]] = []
+        for sid in self.config.intruder_sysids:
+            try:
+                isnap = self.tracker.snapshot(sid, now)
+            except KeyError:
+                continue
+            im = self._measure(isnap, k, loop.t_origin, min_age_s=floor_age_s)
+            if im is not None:
+                sources.append((sid, im, isnap.stale))
+        for track, am in self._adsb_measurements(k, loop.t_origin, own.pos_ned_m, floor_age_s):
+            sources.append((track.key, am, False))
+        measurements: list[IntruderMeasurement] = []
+        records: list[MeasurementRecord] = []
+        for sid, (ipv, istep, it, iage), istale in sources:
+            hist = loop.intruder_history.setdefault(sid, {})
+            hist[istep] = ipv[:3]
+            for old in [s for s in hist if s < istep - 400]:
+                del hist[old]
+            measurements.append(
+                IntruderMeasurement(
+                    sysid=sid,
+                    state=ipv,
+                    step=istep,
+                    history_pos_ned_m=_forward_filled(hist, istep),
+                )
+            )
+            records.append(loop.record(sid, ipv, istep, it, iage, istale))
+        return measurements, records
+
+    def _step(
+        self,
+        core: MissionCore,
+        loop: _LoopState,
+        k: int,
+        now: float,
+        snap: VehicleSnapshot,
+        watch: Watch,
+    ) -> StepRecord | End:
+        """One control step: measure, plan, decide, send; the step's record."""
+        cfg, dt, sup = self.config, self.dt_s, self.supervisor()
+        ctrl = cfg.controlled_sysid
+        own_m = self._measure(snap, k, loop.t_origin)
+        if own_m is None:
+            return End(status="vehicle_lost", reason="no position of the controlled vehicle")
+        own_pv, own_step, own_t, own_age = own_m
+        own_rec = loop.record(ctrl, own_pv, own_step, own_t, own_age, False)
+        own = OwnMeasurement(state=self._own_state(own_pv, snap, core.nx), step=own_step)
+        intruders, intr_recs = self._intruder_measurements(loop, k, now, own_rec)
+        # each intruder carried at its measured velocity to the own measurement's step
+        lead_s = [(own_step - r.meas_step) * dt for r in intr_recs]
+        seps = [
+            float(np.linalg.norm(own_pv[:3] - (r.pos_ned_m + r.vel_ned_m_s * lead)))
+            for r, lead in zip(intr_recs, lead_s, strict=True)
+        ]
+        separation = min(seps) if seps else None
+        up_floor_ms, down_floor_ms = self._floors_ms
+        slack_s = 1e-3 * cfg.measured_delay_slack_ms
+        tau_d = delay_steps(down_floor_ms, snap.downlink_delay_s, dt, measured_slack_s=slack_s)
+        tau_u = delay_steps(up_floor_ms, snap.uplink_delay_s, dt, measured_slack_s=slack_s)
+        out = core.step(k, own, intruders, loop.history, tau_u)
+        decision = sup.decide(
+            now,
+            snap,
+            watch,
+            own_age_s=own_age,
+            downlink_bound_s=tau_d * dt,
+            plan_ok=out.status.ok,
+            resuming=self._resuming(),
+        )
+        if decision.resume:
+            self._resume_task = asyncio.create_task(self._resume())
+        if decision.hold:
+            # hold where last measured; the vehicle holds by itself without setpoints
+            assert snap.pos_ned_m is not None
+            zero = np.zeros(3)
+            command = CommandSent(
+                pos_ned_m=np.array(snap.pos_ned_m),
+                vel_ned_m_s=zero,
+                acc_ned_m_s2=zero,
+                u=np.zeros_like(out.u),
+                source="hold",
+            )
+        else:
+            sp = out.setpoint
+            command = CommandSent(
+                pos_ned_m=sp.pos_ned_m,
+                vel_ned_m_s=sp.vel_ned_m_s,
+                acc_ned_m_s2=sp.acc_ned_m_s2,
+                u=out.u,
+                source="mpc",
+            )
+        loop.history = loop.history.append(SentCommand(send_step=k, u=command.u)).prune(
+            own_step, tau_u
+        )
+        self._send_setpoint(command.pos_ned_m, command.vel_ned_m_s, command.acc_ned_m_s2)
+        loop.tau_u_max = max(loop.tau_u_max, tau_u)
+        return StepRecord(
+            t_unix=now,
+            t_origin=loop.t_origin,
+            dt_s=dt,
+            output=out,
+            own=own_rec,
+            intruders=tuple(intr_recs),
+            command=command,
+            link=LinkState(
+                silence_s=watch.silence_s,
+                own_age_s=own_age,
+                gap=decision.gap,
+                mode=snap.mode_name,
+                mode_unknown=decision.mode_unknown,
+                vehicle=watch.vehicle,
+                resumes=sup.resumes,
+            ),
+            delays=PlanningDelays(
+                uplink_steps=tau_u,
+                downlink_steps=tau_d,
+                uplink_floor_ms=up_floor_ms,
+                downlink_floor_ms=down_floor_ms,
+                downlink_ms=_ms(snap.downlink_delay_s),
+                uplink_ms=_ms(snap.uplink_delay_s),
+                rtt_ms=_ms(snap.rtt_s),
+            ),
+            separation_m=separation,
+        )
 
     async def _loop(self) -> MissionSummary:
         cfg = self.config
         core = MissionCore(self.mission_config)
         dt = self.dt_s
-        ctrl = cfg.controlled_sysid
+        self._supervisor = None
+        sup = self.supervisor()
         k0 = 50  # grid steps before the first one, so measurement steps stay >= 0
         t_start = self._clock()
-        t_origin = t_start - k0 * dt
-        history = CommandHistory()
-        intr_hist: dict[int, dict[int, np.ndarray]] = {}
-        min_sep: float | None = None
-        solve_ms: list[float] = []
-        infeasible = consecutive_bad = 0
-        tau_u_max = 0
-        status: MissionStatus = "timeout"
-        reason = "mission timeout"
+        loop = _LoopState(t_origin=t_start - k0 * dt, dt_s=dt)
+        end = End(status="timeout", reason="mission timeout")
         goal = False
         k = k0
         self._hold_sp = None
-        hold_steps = resumes = 0
-        longest_silence = 0.0
-        last_gap_t = -math.inf
         deadline = t_start + cfg.timeout_s
         while True:
-            now = self._clock()
-            target = t_origin + k * dt
-            if target > now:
-                await asyncio.sleep(target - now)
-            elif now - target > dt:  # overran: skip to the current step
-                k = int((now - t_origin) / dt)
-            now = t_origin + k * dt
-            if self._stop.is_set():
-                status, reason = "stopped", "stopped by the operator"
+            k, now = await self._next_step(k, loop.t_origin)
+            limit = self._limit(k - k0, deadline)
+            if limit is not None:
+                end = limit
                 break
-            if self._clock() > deadline:
+            snap = self.tracker.snapshot(cfg.controlled_sysid, now)
+            watch = sup.watch(now, snap, resuming=self._resuming())
+            if isinstance(watch, End):
+                end = watch
                 break
-            if cfg.kind == "tracking" and (k - k0) * dt >= cfg.duration_s:
-                status, reason = "completed", f"tracking for {cfg.duration_s:g} s"
+            rec = self._step(core, loop, k, now, snap, watch)
+            if isinstance(rec, End):
+                end = rec
                 break
-            snap = self.tracker.snapshot(ctrl, now)
-            last_hb = snap.last_heartbeat_rx_s
-            silence = math.inf if last_hb is None else max(0.0, now - last_hb)
-            if silence > cfg.stale_limit_s:
-                status, reason = (
-                    "vehicle_lost",
-                    (
-                        f"controlled sysid {ctrl}: no heartbeat for {silence:.1f} s "
-                        f"(stale limit {cfg.stale_limit_s:g} s)"
-                    ),
-                )
-                break
-            longest_silence = max(longest_silence, silence)
-            vstate = self._vehicle_state(snap)
-            resuming = self._resume_task is not None and not self._resume_task.done()
-            if vstate == "failsafe":
-                what = "disarmed" if not snap.armed else f"in {snap.mode_name}"
-                status, reason = (
-                    "vehicle_failsafe",
-                    (
-                        f"sysid {ctrl} {what} (its failsafe; longest silence "
-                        f"{longest_silence:.1f} s); not overridden"
-                    ),
-                )
-                break
-            if vstate == "other":
-                status, reason = (
-                    "mode_changed",
-                    (
-                        f"sysid {ctrl} switched to {snap.mode_name} (a pilot or another GCS took "
-                        "over); not overridden"
-                    ),
-                )
-                break
-            if (
-                vstate == "hold"
-                and not resuming
-                and (resumes >= cfg.max_resumes or len(self._resume_refusals) >= cfg.ack_retries)
-            ):
-                why = (
-                    self._resume_refusals[-1]
-                    if self._resume_refusals
-                    else f"{resumes} of {cfg.max_resumes} resumes used"
-                )
-                status, reason = (
-                    "vehicle_failsafe",
-                    (f"sysid {ctrl} holds in {snap.mode_name} after a link loss; {why}"),
-                )
-                break
-            own_m = self._measure(snap, k, t_origin)
-            if own_m is None:
-                status, reason = "vehicle_lost", "no position of the controlled vehicle"
-                break
-            own_pv, own_step, own_t, own_age = own_m
-            own = OwnMeasurement(state=self._own_state(own_pv, snap, core.nx), step=own_step)
-            intruders: list[IntruderMeasurement] = []
-            intr_log: list[dict[str, Any]] = []
-            cur_sep: float | None = None
-            up_floor_ms, down_floor_ms = self._floors_ms
-            tau_d = delay_steps(
-                down_floor_ms,
-                snap.downlink_delay_s,
-                dt,
-                measured_slack_s=1e-3 * cfg.measured_delay_slack_ms,
-            )
-            floor_age_s = 1e-3 * down_floor_ms
-            sources: list[tuple[int, tuple[np.ndarray, int, float, float], bool]] = []
-            for sid in cfg.intruder_sysids:
-                try:
-                    isnap = self.tracker.snapshot(sid, now)
-                except KeyError:
-                    continue
-                im = self._measure(isnap, k, t_origin, min_age_s=floor_age_s)
-                if im is not None:
-                    sources.append((sid, im, isnap.stale))
-            for track, am in self._adsb_measurements(k, t_origin, own_pv[:3], floor_age_s):
-                sources.append((track.key, am, False))
-            for sid, im, istale in sources:
-                ipv, istep, it, iage = im
-                hist = intr_hist.setdefault(sid, {})
-                hist[istep] = ipv[:3]
-                for old in [s for s in hist if s < istep - 400]:
-                    del hist[old]
-                intruders.append(
-                    IntruderMeasurement(
-                        sysid=sid,
-                        state=ipv,
-                        step=istep,
-                        history_pos_ned_m=_forward_filled(hist, istep),
-                    )
-                )
-                intr_log.append(_meas_record(sid, ipv, istep, it, iage, t_origin, dt, istale))
-                ipos = ipv[:3] + ipv[3:] * (own_step - istep) * dt
-                sep = float(np.linalg.norm(own_pv[:3] - ipos))
-                min_sep = sep if min_sep is None else min(min_sep, sep)
-                cur_sep = sep if cur_sep is None else min(cur_sep, sep)
-            tau_u = delay_steps(
-                up_floor_ms,
-                snap.uplink_delay_s,
-                dt,
-                measured_slack_s=1e-3 * cfg.measured_delay_slack_ms,
-            )
-            tau_u_max = max(tau_u_max, tau_u)
-            out = core.step(k, own, intruders, history, tau_u)
-            # link gap: the own state is too old to plan from as if fresh (module docstring)
-            gap = own_age > tau_d * dt + cfg.link_gap_s
-            if gap:
-                last_gap_t = now
-            # a heartbeat from before the gap ended says nothing of the mode after it (the
-            # setpoint timeout may have switched it): hold until the vehicle is heard again
-            mode_unknown = last_hb is not None and last_hb < last_gap_t
-            hold = gap or mode_unknown or vstate == "hold"
-            if (
-                vstate == "hold"
-                and not (gap or mode_unknown)
-                and not resuming
-                and resumes < cfg.max_resumes
-            ):
-                resumes += 1
-                self._resume_task = asyncio.create_task(self._resume())
-            st = out.status.name
-            solve_ms.append(1e3 * out.result.solve_time_s)
-            if hold:
-                # hold where last measured; the vehicle holds by itself without setpoints
-                assert snap.pos_ned_m is not None
-                sent = (np.array(snap.pos_ned_m), np.zeros(3), np.zeros(3), np.zeros_like(out.u))
-                hold_steps += 1
-            else:
-                sp = out.setpoint
-                sent = (sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, out.u)
-                if st in _OK_STATUSES:
-                    consecutive_bad = 0
-                else:
-                    infeasible += 1
-                    consecutive_bad += 1
-            history = history.append(SentCommand(send_step=k, u=sent[3])).prune(own_step, tau_u)
-            self._send_setpoint(sent[0], sent[1], sent[2])
+            loop.add(rec)
             if self._steplog is not None:
-                own_rec = _meas_record(ctrl, own_pv, own_step, own_t, own_age, t_origin, dt, False)
-                link_rec = {
-                    "silence_s": silence,
-                    "own_age_s": own_age,
-                    "gap": gap,
-                    "mode": snap.mode_name,
-                    "mode_unknown": mode_unknown,
-                    "vehicle": vstate,
-                    "resumes": resumes,
-                }
-                self._steplog.write(
-                    _step_record(
-                        out,
-                        now,
-                        t_origin,
-                        dt,
-                        own_rec,
-                        intr_log,
-                        snap,
-                        tau_u,
-                        tau_d,
-                        self._floors_ms,
-                        sent=sent,
-                        source="hold" if hold else "mpc",
-                        link=link_rec,
-                    )
-                )
+                self._steplog.write(rec.as_json())
             if (k - k0) % 10 == 0:
-                self._progress(
-                    f"step {k - k0:4d}  sep {_fmt(cur_sep)} m  solve {solve_ms[-1]:.1f} ms  "
-                    f"tau_u {tau_u}  {st}"
-                    + (f"  HOLD (own age {own_age:.1f} s, {snap.mode_name})" if hold else "")
-                )
-            if out.goal_reached:
-                status, reason, goal = "goal_reached", "within the goal tolerance", True
+                self._progress(_progress_line(k - k0, rec))
+            if rec.output.goal_reached:
+                end, goal = End(status="goal_reached", reason="within the goal tolerance"), True
                 break
-            if consecutive_bad >= cfg.infeasible_hold_steps:
-                status = "infeasible_hold"
-                reason = f"no safe plan for {consecutive_bad} steps ({st})"
-                silent = [
-                    f"intruder sysid {r['sysid']} silent for {r['age_s']:.1f} s"
-                    for r in intr_log
-                    if r["age_s"] > _SILENT_AFTER_S
-                ]
-                if silent:
-                    reason += "; " + ", ".join(silent) + " (its sets grew with that age)"
+            silent = [
+                f"intruder sysid {r.sysid} silent for {r.age_s:.1f} s"
+                for r in rec.intruders
+                if r.age_s > _SILENT_AFTER_S
+            ]
+            infeasible = sup.infeasible_end(rec.output.status.name, silent)
+            if infeasible is not None:
+                end = infeasible
                 break
             k += 1
-        if self._resume_task is not None and not self._resume_task.done():
+        if self._resuming():
+            assert self._resume_task is not None
             self._resume_task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await self._resume_task
-        steps = k - k0
-        solve = np.array(solve_ms) if solve_ms else None
-        last = self._snap(ctrl)
+        return self._summary(end, goal, k - k0, loop, self._clock() - t_start)
+
+    def _summary(
+        self, end: End, goal: bool, steps: int, loop: _LoopState, elapsed_s: float
+    ) -> MissionSummary:
+        sup = self.supervisor()
+        solve = np.array(loop.solve_ms) if loop.solve_ms else None
+        last = self._snap(self.config.controlled_sysid)
         delays: dict[str, float | None] = {}
         if last is not None:
             delays = {
@@ -1028,20 +1009,20 @@ class MissionRunner:
                 "rtt": _ms(last.rtt_s),
             }
         return MissionSummary(
-            status=status,
-            reason=reason,
+            status=end.status,  # type: ignore[arg-type]
+            reason=end.reason,
             goal_reached=goal,
-            min_separation_m=min_sep,
+            min_separation_m=loop.min_separation_m,
             steps=steps,
-            mission_time_s=self._clock() - t_start,
-            infeasible_steps=infeasible,
+            mission_time_s=elapsed_s,
+            infeasible_steps=sup.infeasible_steps,
             solve_ms_median=None if solve is None else float(np.median(solve)),
             solve_ms_p99=None if solve is None else float(np.percentile(solve, 99)),
-            uplink_steps_max=tau_u_max,
+            uplink_steps_max=loop.tau_u_max,
             measured_delays_ms=delays,
-            hold_steps=hold_steps,
-            resumes=resumes,
-            longest_silence_s=longest_silence,
+            hold_steps=sup.hold_steps,
+            resumes=sup.resumes,
+            longest_silence_s=sup.longest_silence_s,
         )
 
     async def fly(
@@ -1137,98 +1118,51 @@ def _forward_filled(hist: dict[int, np.ndarray], last_step: int) -> np.ndarray:
     return out
 
 
-def _meas_record(
-    sysid: int,
-    pv: np.ndarray,
-    step: int,
-    t_meas: float,
-    age: float,
-    t_origin: float,
-    dt: float,
-    stale: bool,
-) -> dict[str, Any]:
-    return {
-        "sysid": sysid,
-        "pos_ned_m": pv[:3],
-        "vel_ned_m_s": pv[3:],
-        "t_unix": t_meas,
-        "age_s": age,
-        "meas_step": step,
-        "meas_step_t_unix": t_origin + step * dt,
-        "stale": stale,
-    }
+@dataclass
+class _LoopState:
+    """What the loop carries from step to step."""
+
+    t_origin: float
+    dt_s: float
+    history: CommandHistory = field(default_factory=CommandHistory)
+    intruder_history: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)
+    min_separation_m: float | None = None
+    solve_ms: list[float] = field(default_factory=list)
+    tau_u_max: int = 0
+
+    def record(
+        self, sysid: int, pv: np.ndarray, step: int, t_meas: float, age: float, stale: bool
+    ) -> MeasurementRecord:
+        """A measurement placed on this loop's grid."""
+        return MeasurementRecord(
+            sysid=sysid,
+            pos_ned_m=pv[:3],
+            vel_ned_m_s=pv[3:],
+            t_unix=t_meas,
+            age_s=age,
+            meas_step=step,
+            meas_step_t_unix=self.t_origin + step * self.dt_s,
+            stale=stale,
+        )
+
+    def add(self, rec: StepRecord) -> None:
+        """Count a logged step in the mission's figures."""
+        self.solve_ms.append(rec.solve_time_ms)
+        if rec.separation_m is not None:
+            sep = rec.separation_m
+            self.min_separation_m = (
+                sep if self.min_separation_m is None else min(self.min_separation_m, sep)
+            )
 
 
-def _step_record(
-    out: StepOutput,
-    t_unix: float,
-    t_origin: float,
-    dt: float,
-    own: dict[str, Any],
-    intruders: list[dict[str, Any]],
-    snap: VehicleSnapshot,
-    tau_u: int,
-    tau_d: int,
-    floors_ms: tuple[float, float],
-    *,
-    sent: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    source: Literal["mpc", "hold"],
-    link: dict[str, Any],
-) -> dict[str, Any]:
-    """One step-log line; ``command`` is what was sent (``source``: the plan or a hold)."""
-    return {
-        "t_unix": t_unix,
-        "step": out.step,
-        "own": own,
-        "intruders": intruders,
-        "predicted_sets": [
-            {
-                "sysid": p.sysid,
-                "t_unix": t_origin + p.target_step * dt,
-                "target_step": p.target_step,
-                "plan_index": p.plan_index,
-                "center_ned_m": p.center_ned_m,
-                "shape_m2": p.shape_m2,
-            }
-            for p in out.predicted_sets
-        ],
-        "own_predicted": {
-            "t_unix": t_origin + out.effect_step * dt,
-            "pos_ned_m": out.own_predicted[POS],
-            "vel_ned_m_s": out.own_predicted[VEL],
-        },
-        "halfspaces": [{"normals": h.normals, "offsets": h.offsets} for h in out.halfspaces],
-        "plan": {
-            "t_unix": [
-                t_origin + (out.effect_step + j) * dt
-                for j in range(out.result.plan_states.shape[0])
-            ],
-            "pos_ned_m": out.result.plan_states[:, POS],
-            "fallback": out.result.fallback,
-        },
-        "command": {
-            "pos_ned_m": sent[0],
-            "vel_ned_m_s": sent[1],
-            "acc_ned_m_s2": sent[2],
-            "u": sent[3],
-            "effect_step": out.effect_step,
-            "source": source,
-        },
-        "link": link,
-        "solver": {
-            "status": out.status.name,
-            "solve_time_ms": 1e3 * out.result.solve_time_s,
-        },
-        "delays": {
-            "uplink_steps": tau_u,
-            "downlink_steps": tau_d,
-            "uplink_floor_ms": floors_ms[0],
-            "downlink_floor_ms": floors_ms[1],
-            "downlink_ms": _ms(snap.downlink_delay_s),
-            "uplink_ms": _ms(snap.uplink_delay_s),
-            "rtt_ms": _ms(snap.rtt_s),
-        },
-    }
+def _progress_line(step: int, rec: StepRecord) -> str:
+    line = (
+        f"step {step:4d}  sep {_fmt(rec.separation_m)} m  solve {rec.solve_time_ms:.1f} ms  "
+        f"tau_u {rec.delays.uplink_steps}  {rec.output.status.name}"
+    )
+    if rec.command.source == "hold":
+        line += f"  HOLD (own age {rec.link.own_age_s:.1f} s, {rec.link.mode})"
+    return line
 
 
 def _ms(v: float | None) -> float | None:

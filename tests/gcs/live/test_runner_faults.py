@@ -16,11 +16,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs import thesis
-from gcs.link.events import encode_mode
-from gcs.live.runner import MissionRunner, RunnerConfig
+from gcs.live.runner import RunnerConfig
 from gcs.steplog import read_jsonl
 from tests.conftest import LOCALHOST, SimProcess
 from tests.gcs.live.test_runner import _Proc
@@ -168,66 +166,3 @@ def test_runner_config_stale_limit_default_is_above_the_vehicle_failsafe() -> No
     # the simulator lands FS_GCS_TIMEOUT + FS_GCS_LAND_S = 3 + 5 s after losing the GCS
     assert cfg.stale_limit_s > 3.0 + 5.0 and cfg.max_resumes >= 1
     assert RunnerConfig(stale_limit_s=1.0).stale_limit_s == 1.0
-
-
-def _heartbeat_bytes(autopilot: int, mode: str, *, armed: bool = True, seq: int = 0) -> bytes:
-    base, custom = encode_mode(autopilot, mode)
-    if armed:
-        base |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
-    mav.seq = seq
-    msg = mavlink2.MAVLink_heartbeat_message(
-        mavlink2.MAV_TYPE_QUADROTOR, autopilot, base, custom, mavlink2.MAV_STATE_ACTIVE, 3
-    )
-    return bytes(msg.pack(mav))
-
-
-@pytest.mark.parametrize(
-    ("autopilot", "mode", "armed", "expected"),
-    [
-        (mavlink2.MAV_AUTOPILOT_PX4, "OFFBOARD", True, "engaged"),
-        (mavlink2.MAV_AUTOPILOT_PX4, "AUTO.LOITER", True, "hold"),  # setpoint timeout
-        (mavlink2.MAV_AUTOPILOT_PX4, "AUTO.LAND", True, "failsafe"),
-        (mavlink2.MAV_AUTOPILOT_PX4, "AUTO.RTL", True, "failsafe"),
-        (mavlink2.MAV_AUTOPILOT_PX4, "OFFBOARD", False, "failsafe"),  # disarmed
-        (mavlink2.MAV_AUTOPILOT_PX4, "POSCTL", True, "other"),  # a pilot took over
-        (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "GUIDED", True, "engaged"),
-        (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "LOITER", True, "hold"),
-        (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "BRAKE", True, "hold"),
-        (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "RTL", True, "failsafe"),
-        (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "LAND", True, "failsafe"),
-        (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, "STABILIZE", True, "other"),
-    ],
-)
-def test_vehicle_state_from_the_heartbeat_mode(
-    autopilot: int, mode: str, armed: bool, expected: str
-) -> None:
-    runner = MissionRunner(RunnerConfig(), clock=lambda: 1000.0)
-    runner._autopilot = autopilot  # what setup found
-    runner._mode_set_rx_s = 990.0  # the mission mode was set 10 s ago
-    dec = runner.codec.decode_datagram(
-        _heartbeat_bytes(autopilot, mode, armed=armed), rx_time_s=999.5, peer=("127.0.0.1", 14555)
-    )
-    runner.tracker.ingest_all(dec.events)
-    assert runner._vehicle_state(runner.tracker.snapshot(1, 1000.0)) == expected
-
-
-def test_a_heartbeat_that_may_predate_the_mode_change_does_not_count() -> None:
-    runner = MissionRunner(RunnerConfig(), clock=lambda: 1000.0)
-    runner._autopilot = mavlink2.MAV_AUTOPILOT_PX4
-    runner._mode_set_rx_s = 999.8  # OFFBOARD acknowledged 0.2 s before this heartbeat came
-    dec = runner.codec.decode_datagram(
-        _heartbeat_bytes(mavlink2.MAV_AUTOPILOT_PX4, "AUTO.LOITER"),
-        rx_time_s=1000.0,
-        peer=("127.0.0.1", 14555),
-    )
-    runner.tracker.ingest_all(dec.events)
-    assert runner._vehicle_state(runner.tracker.snapshot(1, 1000.0)) == "engaged"
-    # one received 0.5 s after the ACK does
-    dec = runner.codec.decode_datagram(
-        _heartbeat_bytes(mavlink2.MAV_AUTOPILOT_PX4, "AUTO.LOITER", seq=1),
-        rx_time_s=1000.4,
-        peer=("127.0.0.1", 14555),
-    )
-    runner.tracker.ingest_all(dec.events)
-    assert runner._vehicle_state(runner.tracker.snapshot(1, 1000.5)) == "hold"

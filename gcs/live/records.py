@@ -1,0 +1,228 @@
+"""Typed step records of a live mission, and their JSON (the step log's line format).
+
+The runner builds one :class:`StepRecord` per control step; the step log
+(:mod:`gcs.steplog`), the service (``/predictions``, the event stream, the
+mission metrics) and the viewer read it. :meth:`StepRecord.as_json` is the
+line written to ``steps.jsonl``: its keys are an interface (``delaygcs
+evaluate``, the viewer, users' scripts) and stay as they are.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from gcs.core.mission import StepOutput
+from gcs.core.models import POS, VEL
+
+CommandSource = Literal["mpc", "hold"]
+"""Where a sent setpoint came from: the MPC's plan, or a hold at the measured position."""
+
+VehicleState = Literal["engaged", "hold", "failsafe", "other"]
+"""What the controlled vehicle's newest heartbeat says about the mission
+(:meth:`gcs.live.supervisor.Supervisor.vehicle_state`)."""
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class MeasurementRecord:
+    """One vehicle's measurement as the step used it, placed on the step grid.
+
+    Attributes
+    ----------
+    sysid : int
+        MAVLink sysid, or the ADS-B intruder key.
+    pos_ned_m, vel_ned_m_s : ndarray, shape (3,)
+        Carried back to the grid instant of ``meas_step`` at the measured velocity.
+    t_unix : float
+        When the vehicle measured it (our clock), s.
+    age_s : float
+        Its age at the step, s.
+    meas_step, meas_step_t_unix
+        Its grid step and that step's instant.
+    stale : bool
+        The vehicle's heartbeat is stale (the tracker's flag).
+    """
+
+    sysid: int
+    pos_ned_m: np.ndarray
+    vel_ned_m_s: np.ndarray
+    t_unix: float
+    age_s: float
+    meas_step: int
+    meas_step_t_unix: float
+    stale: bool
+
+    def as_json(self) -> dict[str, Any]:
+        """The step log's measurement object."""
+        return {
+            "sysid": self.sysid,
+            "pos_ned_m": self.pos_ned_m,
+            "vel_ned_m_s": self.vel_ned_m_s,
+            "t_unix": self.t_unix,
+            "age_s": self.age_s,
+            "meas_step": self.meas_step,
+            "meas_step_t_unix": self.meas_step_t_unix,
+            "stale": self.stale,
+        }
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class CommandSent:
+    """The setpoint sent at a step, and the input counted as in flight for it."""
+
+    pos_ned_m: np.ndarray
+    vel_ned_m_s: np.ndarray
+    acc_ned_m_s2: np.ndarray
+    u: np.ndarray
+    source: CommandSource
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class LinkState:
+    """What the supervisor saw of the link and the vehicle at a step."""
+
+    silence_s: float
+    """Time since the controlled vehicle's newest heartbeat, s."""
+    own_age_s: float
+    """Age of the newest own measurement, s."""
+    gap: bool
+    """A link gap: the own state too old to plan from (the step held)."""
+    mode: str | None
+    """The vehicle's mode name (newest heartbeat)."""
+    mode_unknown: bool
+    """No heartbeat since the last gap: its mode is not known yet (the step held)."""
+    vehicle: VehicleState
+    resumes: int
+    """Switches back to the mission mode so far."""
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class PlanningDelays:
+    """The delays a step planned with, and what the link measured."""
+
+    uplink_steps: int
+    downlink_steps: int
+    uplink_floor_ms: float
+    downlink_floor_ms: float
+    downlink_ms: float | None
+    uplink_ms: float | None
+    rtt_ms: float | None
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class StepRecord:
+    """One control step of a live mission: what was measured, planned, sent and seen.
+
+    Attributes
+    ----------
+    t_unix : float
+        The step's instant (our clock), s.
+    t_origin : float
+        Instant of grid step 0, s; step k is at ``t_origin + k dt_s``.
+    dt_s : float
+    output : StepOutput
+        What :meth:`gcs.core.mission.MissionCore.step` returned.
+    own : MeasurementRecord
+    intruders : tuple of MeasurementRecord
+    command : CommandSent
+    link : LinkState
+    delays : PlanningDelays
+    separation_m : float or None
+        Smallest measured distance to an intruder at this step, each intruder carried
+        at its measured velocity to the own measurement's grid step, m.
+    """
+
+    t_unix: float
+    t_origin: float
+    dt_s: float
+    output: StepOutput
+    own: MeasurementRecord
+    intruders: tuple[MeasurementRecord, ...]
+    command: CommandSent
+    link: LinkState
+    delays: PlanningDelays
+    separation_m: float | None
+
+    @property
+    def step(self) -> int:
+        """The grid step k."""
+        return self.output.step
+
+    @property
+    def solver_ok(self) -> bool:
+        """The MPC's plan is the optimiser's (``MPCStatus.ok``)."""
+        return self.output.status.ok
+
+    @property
+    def solve_time_ms(self) -> float:
+        """The MPC's solve time, ms."""
+        return 1e3 * self.output.result.solve_time_s
+
+    def _t(self, step: int) -> float:
+        return self.t_origin + step * self.dt_s
+
+    def as_json(self) -> dict[str, Any]:
+        """The step log line (arrays as numpy; :func:`gcs.steplog.jsonable` converts)."""
+        out = self.output
+        plan = out.result.plan_states
+        cmd = self.command
+        return {
+            "t_unix": self.t_unix,
+            "step": out.step,
+            "own": self.own.as_json(),
+            "intruders": [m.as_json() for m in self.intruders],
+            "predicted_sets": [
+                {
+                    "sysid": p.sysid,
+                    "t_unix": self._t(p.target_step),
+                    "target_step": p.target_step,
+                    "plan_index": p.plan_index,
+                    "center_ned_m": p.center_ned_m,
+                    "shape_m2": p.shape_m2,
+                }
+                for p in out.predicted_sets
+            ],
+            "own_predicted": {
+                "t_unix": self._t(out.effect_step),
+                "pos_ned_m": out.own_predicted[POS],
+                "vel_ned_m_s": out.own_predicted[VEL],
+            },
+            "halfspaces": [{"normals": h.normals, "offsets": h.offsets} for h in out.halfspaces],
+            "plan": {
+                "t_unix": [self._t(out.effect_step + j) for j in range(plan.shape[0])],
+                "pos_ned_m": plan[:, POS],
+                "fallback": out.result.fallback,
+            },
+            "command": {
+                "pos_ned_m": cmd.pos_ned_m,
+                "vel_ned_m_s": cmd.vel_ned_m_s,
+                "acc_ned_m_s2": cmd.acc_ned_m_s2,
+                "u": cmd.u,
+                "effect_step": out.effect_step,
+                "source": cmd.source,
+            },
+            "link": {
+                "silence_s": self.link.silence_s,
+                "own_age_s": self.link.own_age_s,
+                "gap": self.link.gap,
+                "mode": self.link.mode,
+                "mode_unknown": self.link.mode_unknown,
+                "vehicle": self.link.vehicle,
+                "resumes": self.link.resumes,
+            },
+            "solver": {
+                "status": out.status.name,
+                "solve_time_ms": self.solve_time_ms,
+            },
+            "delays": {
+                "uplink_steps": self.delays.uplink_steps,
+                "downlink_steps": self.delays.downlink_steps,
+                "uplink_floor_ms": self.delays.uplink_floor_ms,
+                "downlink_floor_ms": self.delays.downlink_floor_ms,
+                "downlink_ms": self.delays.downlink_ms,
+                "uplink_ms": self.delays.uplink_ms,
+                "rtt_ms": self.delays.rtt_ms,
+            },
+        }
