@@ -30,7 +30,6 @@ import contextlib
 import dataclasses
 import logging
 import math
-import os
 import threading
 import time
 from collections.abc import AsyncIterator, Callable, Coroutine, Mapping
@@ -44,12 +43,14 @@ import gcs
 from api import schemas
 from api.settings import Settings
 from api.store import MissionRecord, MissionStore
-from gcs.link.codec import MavlinkCodec
+from gcs.link.codec import Decoded, MavlinkCodec
 from gcs.link.framing import split_frames, verified_sysids
 from gcs.link.tlog import TlogWriter
 from gcs.link.tracker import VehicleTracker
-from gcs.link.transport import Addr, Datagram, LinkSet, open_link
-from gcs.live.runner import MissionRunner, MissionSummary, RunnerConfig
+from gcs.link.transport import Addr, Datagram, LinkSet
+from gcs.live.config import MissionSummary, RunnerConfig
+from gcs.live.ground_link import GroundLink
+from gcs.live.runner import MissionRunner
 from gcs.steplog import StepLogWriter, jsonable
 
 logger = logging.getLogger(__name__)
@@ -94,28 +95,6 @@ class ServiceError(Exception):
         self.message = message
         self.loc = loc
         """Where in the request the problem is (422 only, FastAPI's ``loc``)."""
-
-
-class _SharedTlog(TlogWriter):
-    """The tlog the links hold for their whole life: it copies to each active mission's tlog.
-
-    It has no file of its own (the links' tlog is fixed when they are made,
-    missions come and go).
-    """
-
-    def __init__(self) -> None:  # deliberately no file: see the class docstring
-        self.path = Path(os.devnull)
-        self._file = None
-        self.records = 0
-        self.skipped_bytes = 0
-        self.targets: list[TlogWriter] = []
-
-    def write(self, data: bytes | bytearray, t_unix_s: float) -> int:
-        n = 0
-        for target in list(self.targets):
-            n = target.write(data, t_unix_s)
-        self.records += n
-        return n
 
 
 _GROUND_PEER_TIMEOUT_S = 10.0
@@ -253,20 +232,13 @@ class GcsService:
         self.started_unix = clock()
         self.signing_key = settings.signing_secret()
         """MAVLink 2 signing key (None: off); codec, links and forwarding use it."""
-        self.codec = MavlinkCodec(signing_key=self.signing_key, signing_clock=clock)
-        self.tracker = VehicleTracker()
-        self._tlog = _SharedTlog()
+        self.ground = GroundLink((settings.listen,), clock=clock, signing_key=self.signing_key)
+        """The links, codec, tracker and heartbeat every mission flies on."""
+        self.ground.subscribe(self._on_traffic)
         self._ground_peers: dict[tuple[str, Addr], float] = {}
         """(link, address) of other ground stations -> when last heard (for routing)."""
         self.forward_dropped = 0
         """Frames not forwarded because their signature did not check out (signing on)."""
-        self.links = LinkSet(
-            (settings.listen,),
-            on_datagram=self._on_datagram,
-            clock=clock,
-            tlog=self._tlog,
-            signing_key=self.signing_key,
-        )
         self.roles: dict[int, schemas.Role] = {}
         self.link_config: dict[str, float] = dict.fromkeys(LINK_FIELDS, 0.0)
         self.link_per_sysid: dict[int, dict[str, float]] = {}
@@ -274,7 +246,6 @@ class GcsService:
         self.active: dict[str, _ActiveMission] = {}
         self.last_snapshot: dict[str, dict[str, Any]] = {}
         """Newest step record of missions that ended in this process (for the viewer)."""
-        self._tasks: list[asyncio.Task[None]] = []
 
     # ------------------------------------------------------------ lifecycle
     async def on_link(self, coro: Coroutine[Any, Any, _T]) -> _T:
@@ -302,9 +273,23 @@ class GcsService:
             self._stop_link()
             raise
 
+    @property
+    def links(self) -> LinkSet:
+        """The ground link's links."""
+        return self.ground.links
+
+    @property
+    def codec(self) -> MavlinkCodec:
+        """The ground link's codec."""
+        return self.ground.codec
+
+    @property
+    def tracker(self) -> VehicleTracker:
+        """The ground link's vehicle tracker."""
+        return self.ground.tracker
+
     async def _start(self) -> None:
-        await self.links.start()
-        self._tasks.append(asyncio.create_task(self._heartbeat_loop()))
+        await self.ground.start()
 
     def _stop_link(self) -> None:
         if self._link is not None:
@@ -330,12 +315,7 @@ class GcsService:
             for t in late:
                 with contextlib.suppress(BaseException):
                     await t
-        for t in self._tasks:
-            t.cancel()
-        for t in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError):
-                await t
-        self.links.close()
+        await self.ground.close()
 
     def listen_addresses(self) -> list[str]:
         """Every link, as ``kind:host:port`` (the bound port for port 0)."""
@@ -350,11 +330,7 @@ class GcsService:
             out.append(str(a))
         return out
 
-    def _on_datagram(self, dg: Datagram) -> None:
-        dec = self.codec.decode_datagram(dg.data, rx_time_s=dg.rx_time_s, peer=dg.addr)
-        self.tracker.ingest_all(dec.events)
-        for run in self.active.values():  # ADS-B traffic, for missions that take it
-            run.runner.ingest_adsb(dec.events)
+    def _on_traffic(self, dg: Datagram, dec: Decoded) -> None:
         if self.settings.forward_mavlink:
             self._forward(dg, dec.verified_frames)
 
@@ -398,15 +374,6 @@ class GcsService:
             self._ground_peers[(dg.link, dg.addr)] = dg.rx_time_s
             for addr in vehicles:
                 send_to(addr, data)
-
-    async def _heartbeat_loop(self) -> None:
-        """GCS heartbeat and TIMESYNC at 1 Hz (vehicles fail safe without our heartbeat)."""
-        while True:
-            self.links.broadcast(self.codec.heartbeat())
-            data, ts1 = self.codec.timesync_request(self.clock())
-            self.tracker.timesync_sent(ts1)
-            self.links.broadcast(data)
-            await asyncio.sleep(1.0)
 
     # ------------------------------------------------------------ vehicles
     def vehicles(self) -> list[schemas.VehiclePublic]:
@@ -460,13 +427,7 @@ class GcsService:
 
     async def _connect(self, address: str) -> str:
         try:
-            link = open_link(
-                address,
-                on_datagram=self._on_datagram,
-                clock=self.clock,
-                tlog=self._tlog,
-                signing_key=self.signing_key,
-            )
+            link = self.ground.open(address)
         except ValueError as exc:
             raise ServiceError(422, str(exc), loc=("body", "address")) from exc
         allowed = self.settings.connect_hosts
@@ -484,9 +445,7 @@ class GcsService:
             await asyncio.wait_for(link.start(), 5.0)
         except (OSError, TimeoutError) as exc:
             raise ServiceError(409, f"cannot open {link.address}: {exc or 'timeout'}") from exc
-        # LinkSet has no add(): its links tuple is the one place the sends look at
-        self.links.links = (*self.links.links, link)
-        link.broadcast(self.codec.heartbeat())
+        self.ground.add(link)
         return str(link.address)
 
     # ------------------------------------------------------------ link settings
@@ -675,6 +634,7 @@ class GcsService:
                 stale_limit_s=req.stale_limit_s,
             ),
             clock=self.clock,
+            ground=self.ground,
         )
         rec = MissionRecord(
             id=mission_id,
@@ -742,13 +702,11 @@ class GcsService:
         runner = run.runner
         steplog = _LiveStepLog(run.log_dir / "steps.jsonl", lambda r: self._on_record(run, r))
         tlog = TlogWriter(run.log_dir / "mission.tlog")
-        self._tlog.targets.append(tlog)
+        self.ground.tlog.attach(tlog)
         status, reason = "failed", "internal error"
         summary: MissionSummary | None = None
         try:
-            summary = await runner.fly(
-                links=self.links, codec=self.codec, tracker=self.tracker, steplog=steplog
-            )
+            summary = await runner.fly(steplog=steplog)
             if summary.status == "setup_failed":
                 status = "stopped" if run.stop_requested else "failed"
                 reason = f"setup: {summary.reason}"
@@ -766,7 +724,7 @@ class GcsService:
             status, reason = "failed", f"{type(exc).__name__}: {exc}"
         finally:
             steplog.close()
-            self._tlog.targets.remove(tlog)
+            self.ground.tlog.detach(tlog)
             tlog.close()
             if run.shutdown:
                 status, reason = "aborted", "the service shut down (vehicle left holding)"

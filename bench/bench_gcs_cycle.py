@@ -7,7 +7,7 @@ datagram and the setpoint datagram leaving through ``sendto``:
 1. decode (:class:`gcs.link.codec.MavlinkCodec`) and ingest
    (:class:`gcs.link.tracker.VehicleTracker`) of that datagram;
 2. the tracker snapshots of both vehicles, their measurement steps from their
-   ages (:func:`gcs.live.runner.measurement_step`);
+   ages (:func:`gcs.live.grid.measurement_step`);
 3. :meth:`gcs.core.mission.MissionCore.step` (prediction, half-spaces, Clarabel MPC),
    the command history update;
 4. the SET_POSITION_TARGET_LOCAL_NED encode and ``sendto``.
@@ -41,7 +41,7 @@ from gcs.core.compensation import CommandHistory, SentCommand
 from gcs.core.mission import IntruderMeasurement, MissionConfig, MissionCore, OwnMeasurement
 from gcs.link.codec import MavlinkCodec
 from gcs.link.tracker import VehicleTracker
-from gcs.live.runner import measurement_step
+from gcs.live.grid import measurement_step
 from vehicle_sim.intruder import IntruderBehaviour, IntruderGuidance, fly_kinematic
 
 T0 = 1_765_700_000.0

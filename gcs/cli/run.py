@@ -142,7 +142,8 @@ def run(args: argparse.Namespace) -> int:
     from gcs import console, thesis
     from gcs.link.adsb import AdsbConfig
     from gcs.link.signing import key_from_environment, key_id
-    from gcs.live.runner import MissionRunner, MissionSummary, RunnerConfig
+    from gcs.live.config import MissionSummary, RunnerConfig
+    from gcs.live.runner import MissionRunner
 
     try:
         signing_key = key_from_environment(args.signing_key_file)

@@ -16,7 +16,7 @@ import os
 import struct
 from pathlib import Path
 from types import TracebackType
-from typing import BinaryIO
+from typing import BinaryIO, Protocol
 
 from gcs.link.framing import split_frames
 
@@ -89,3 +89,40 @@ class TlogWriter:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+class TlogSink(Protocol):
+    """Where a link logs its traffic: :class:`TlogWriter` or :class:`TlogFanout`."""
+
+    def write(self, data: bytes | bytearray, t_unix_s: float) -> int:
+        """Log the frames of one datagram at ``t_unix_s``; return the records written."""
+        ...
+
+
+class TlogFanout:
+    """A tlog sink that copies every datagram to the writers attached at that moment.
+
+    Links get their sink when they are made and keep it for life; missions come and go
+    (:class:`gcs.live.ground_link.GroundLink`), each attaching its own ``mission.tlog``
+    for as long as it flies.
+    """
+
+    def __init__(self) -> None:
+        self._targets: list[TlogWriter] = []
+        self.records = 0
+
+    def attach(self, writer: TlogWriter) -> None:
+        """Copy traffic to ``writer`` from now on."""
+        self._targets.append(writer)
+
+    def detach(self, writer: TlogWriter) -> None:
+        """Stop copying to ``writer`` (it stays open)."""
+        self._targets.remove(writer)
+
+    def write(self, data: bytes | bytearray, t_unix_s: float) -> int:
+        """Log to every attached writer; the records each of them wrote."""
+        n = 0
+        for target in list(self._targets):
+            n = target.write(data, t_unix_s)
+        self.records += n
+        return n

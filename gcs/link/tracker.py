@@ -120,7 +120,7 @@ class TrackerConfig:
     stale_after_s : float
         A vehicle without an autopilot heartbeat for longer than this is stale (s):
         what ``GET /vehicles`` shows. A mission has its own, longer limit before it
-        gives the controlled vehicle up (:attr:`gcs.live.runner.RunnerConfig.stale_limit_s`).
+        gives the controlled vehicle up (:attr:`gcs.live.config.RunnerConfig.stale_limit_s`).
     window : int
         Samples kept for each robust (median) delay / offset estimate.
     rate_window_s : float

@@ -30,7 +30,7 @@ from typing import Any
 from gcs.link.address import DEFAULT_LISTEN, LinkAddress, parse_address
 from gcs.link.framing import GCS_SYSID, FrameSplitter, verified_sysids
 from gcs.link.signing import SignatureVerifier
-from gcs.link.tlog import TlogWriter
+from gcs.link.tlog import TlogSink
 
 logger = logging.getLogger(__name__)
 
@@ -84,7 +84,7 @@ class _Link:
         *,
         on_datagram: DatagramHandler | None,
         clock: Callable[[], float],
-        tlog: TlogWriter | None,
+        tlog: TlogSink | None,
         own_sysid: int,
         queue_size: int,
         signing_key: bytes | None = None,
@@ -195,7 +195,7 @@ class UdpLink(_Link, asyncio.DatagramProtocol):
         *,
         on_datagram: DatagramHandler | None = None,
         clock: Callable[[], float] = time.time,
-        tlog: TlogWriter | None = None,
+        tlog: TlogSink | None = None,
         own_sysid: int = GCS_SYSID,
         queue_size: int = 65536,
         signing_key: bytes | None = None,
@@ -299,7 +299,7 @@ class TcpLink(_Link):
         *,
         on_datagram: DatagramHandler | None = None,
         clock: Callable[[], float] = time.time,
-        tlog: TlogWriter | None = None,
+        tlog: TlogSink | None = None,
         own_sysid: int = GCS_SYSID,
         queue_size: int = 65536,
         signing_key: bytes | None = None,
@@ -420,7 +420,7 @@ def open_link(
     *,
     on_datagram: DatagramHandler | None = None,
     clock: Callable[[], float] = time.time,
-    tlog: TlogWriter | None = None,
+    tlog: TlogSink | None = None,
     own_sysid: int = GCS_SYSID,
     queue_size: int = 65536,
     signing_key: bytes | None = None,
@@ -457,7 +457,7 @@ class LinkSet:
         *,
         on_datagram: DatagramHandler | None = None,
         clock: Callable[[], float] = time.time,
-        tlog: TlogWriter | None = None,
+        tlog: TlogSink | None = None,
         own_sysid: int = GCS_SYSID,
         queue_size: int = 65536,
         signing_key: bytes | None = None,

@@ -91,27 +91,27 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs import thesis
 from gcs.core.compensation import CommandHistory, SentCommand
 from gcs.core.mission import (
     IntruderMeasurement,
     MissionConfig,
     MissionCore,
-    ModelName,
     OwnMeasurement,
 )
 from gcs.core.models import ATT, POS, RATES, VEL
-from gcs.link.adsb import AdsbConfig, AdsbTable, AdsbTrack, home_from_event
+from gcs.link.adsb import AdsbTable, AdsbTrack, home_from_event
 from gcs.link.codec import MavlinkCodec
 from gcs.link.events import AdsbVehicle, encode_mode
 from gcs.link.tlog import TlogWriter
 from gcs.link.tracker import VehicleSnapshot, VehicleTracker
-from gcs.link.transport import Datagram, LinkSet
+from gcs.link.transport import LinkSet
+from gcs.live.config import MissionStatus, MissionSummary, RunnerConfig
+from gcs.live.grid import delay_steps, forward_filled, measurement_step
+from gcs.live.ground_link import GroundLink
 from gcs.live.records import (
     CommandSent,
     LinkState,
@@ -124,19 +124,6 @@ from gcs.steplog import StepLogWriter
 
 logger = logging.getLogger(__name__)
 
-MissionStatus = Literal[
-    "goal_reached",
-    "completed",
-    "stopped",
-    "vehicle_lost",
-    "vehicle_failsafe",
-    "mode_changed",
-    "infeasible_hold",
-    "timeout",
-    "setup_failed",
-]
-MAX_INTRUDERS = 10
-"""Most intruders (telemetry + ADS-B slots) one mission's MPC is sized for."""
 _SILENT_AFTER_S = 1.0
 """An intruder whose newest measurement is older than this is reported silent, s."""
 _STREAMS_HZ: tuple[tuple[int, float], ...] = (
@@ -149,213 +136,8 @@ _STREAMS_HZ: tuple[tuple[int, float], ...] = (
 tracker's uplink estimate is late by up to one echo period (gcs.link.tracker (c))."""
 
 
-@dataclass(frozen=True, kw_only=True)
-class RunnerConfig:
-    """One live mission.
-
-    Attributes
-    ----------
-    kind : "avoidance" or "tracking"
-    listen : tuple of str
-        Link addresses (``udpin:127.0.0.1:14550``, ``tcp:HOST:PORT`` ...).
-    controlled_sysid, intruder_sysids
-        MAVLink system ids.
-    goal_ned_m : (3,) tuple
-        Avoidance goal, NED m (default Table 3.1's, :mod:`gcs.thesis`).
-    uplink_ms, downlink_ms : float
-        Configured upper bounds on the one-way delays, ms (raised to what is measured).
-    model : ModelName
-        MPC model (see the module docstring; default ``double_integrator3``).
-    altitude_m : float
-        Take-off altitude above home, m.
-    timeout_s : float
-        Whole mission (setup included) gives up after this long, s.
-    duration_s : float
-        Tracking missions end ("completed") after this long in the loop, s.
-    heartbeat_wait_s, intruder_wait_s : float
-        How long to wait for the controlled vehicle's heartbeat, and for the
-        intruders once the controlled vehicle is at the start, s.
-    ack_timeout_s : float
-        Wait for a COMMAND_ACK this long per try (3 tries), s, plus the delay bounds.
-    infeasible_hold_steps : int
-        This many consecutive unsolved steps end the mission (infeasible-hold);
-        the brake fallback flies meanwhile, so a short infeasibility during an
-        encounter does not end it.
-    log_dir : Path or None
-        Where ``steps.jsonl`` and ``mission.tlog`` go.
-    adsb_intruders : int
-        ADS-B traffic as intruders: this many MPC slots are reserved for
-        the ADSB_VEHICLE tracks the *controlled* vehicle relays (its receiver),
-        on top of ``intruder_sysids``; 0 (default) ignores ADS-B. Every track
-        with a valid velocity is an intruder; when there are more tracks than
-        slots the nearest ones (to the controlled vehicle) are taken. A track's
-        intruder key is :func:`gcs.link.adsb.intruder_key` of its ICAO address
-        (never a MAVLink sysid). Tracks are not de-duplicated against telemetry
-        intruders: an aircraft seen both ways takes an ADS-B slot and gets two
-        predictors (conservative); list its ICAO in ``adsb.ignore_icao`` (or size
-        the slots for every track) so that it does not crowd out another aircraft.
-    adsb : AdsbConfig
-        Acceptance of ADS-B traffic (maximum age, ignored ICAO addresses).
-    stale_limit_s : float
-        The controlled vehicle without a heartbeat for longer than this ends the
-        mission ``vehicle_lost``, s (>= 1, one MAVLink heartbeat period). Until
-        then the runner rides the outage out (module docstring, "Link faults";
-        why 10 s by default).
-    link_gap_s : float
-        An own measurement older than the downlink planning bound by more than
-        this is a link gap: the runner holds instead of flying the MPC plan, s.
-    max_resumes : int
-        How many times a mission switches a holding vehicle back to
-        OFFBOARD/GUIDED after a link loss; 0 never does (a hold then ends the
-        mission ``vehicle_failsafe``).
-    """
-
-    kind: Literal["avoidance", "tracking"] = "avoidance"
-    listen: tuple[str, ...] = ("udpin:0.0.0.0:14550",)
-    controlled_sysid: int = 1
-    intruder_sysids: tuple[int, ...] = (2,)
-    goal_ned_m: tuple[float, float, float] = thesis.GOAL_NED_M
-    uplink_ms: float = 100.0
-    downlink_ms: float = 100.0
-    model: ModelName = "double_integrator3"
-    altitude_m: float = thesis.ALTITUDE_M
-    altitude_tolerance_m: float = 0.5
-    timeout_s: float = 120.0
-    duration_s: float = 25.0
-    ack_timeout_s: float = 0.5
-    heartbeat_wait_s: float = 15.0
-    intruder_wait_s: float = 30.0
-    ack_retries: int = 3
-    infeasible_hold_steps: int = 30
-    log_dir: Path | None = None
-    dt_s: float = thesis.DT_S
-    """Control period, s."""
-    horizon_steps: int = thesis.HORIZON_STEPS
-    """MPC horizon N, steps."""
-    estimator: Literal["delayed_state", "delayed_output", "initial_condition"] = "delayed_state"
-    """How intruder sets are predicted (:class:`gcs.core.mission.MissionConfig`)."""
-    safety_radius_m: float = thesis.SAFETY_RADIUS_M
-    """Radius the intruder sets are grown by, m."""
-    adsb_intruders: int = 0
-    adsb: AdsbConfig = field(default_factory=AdsbConfig)
-    stale_limit_s: float = 10.0
-    link_gap_s: float = 0.5
-    max_resumes: int = 5
-    measured_delay_slack_ms: float = 20.0
-    """A *measured* delay raises the planning delay past a step boundary only when it
-    exceeds the boundary by more than this, ms: the echo-based uplink estimate is an
-    upper bound late by up to one echo period (20 ms at the 50 Hz requested), so
-    smaller excesses are the estimator's own bias, not link delay."""
-
-    def __post_init__(self) -> None:
-        if not self.listen:
-            raise ValueError("RunnerConfig: at least one listen address")
-        if self.controlled_sysid in self.intruder_sysids:
-            raise ValueError("RunnerConfig: the controlled vehicle cannot be an intruder")
-        if len(set(self.intruder_sysids)) != len(self.intruder_sysids):
-            raise ValueError(f"RunnerConfig: repeated intruder sysid in {self.intruder_sysids}")
-        if self.adsb_intruders < 0:
-            raise ValueError("RunnerConfig: adsb_intruders must be >= 0")
-        if len(self.intruder_sysids) + self.adsb_intruders > MAX_INTRUDERS:
-            raise ValueError(
-                f"RunnerConfig: at most {MAX_INTRUDERS} intruders (sysids + ADS-B slots)"
-            )
-        for name in ("uplink_ms", "downlink_ms", "measured_delay_slack_ms"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"RunnerConfig: {name} must be >= 0, got {v}")
-        if not (math.isfinite(self.stale_limit_s) and self.stale_limit_s >= 1.0):
-            raise ValueError(
-                f"RunnerConfig: stale_limit_s must be >= 1 s (a heartbeat period), "
-                f"got {self.stale_limit_s}"
-            )
-        if self.max_resumes < 0:
-            raise ValueError("RunnerConfig: max_resumes must be >= 0")
-        for name in (
-            "altitude_m",
-            "timeout_s",
-            "duration_s",
-            "ack_timeout_s",
-            "heartbeat_wait_s",
-            "intruder_wait_s",
-            "link_gap_s",
-        ):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"RunnerConfig: {name} must be > 0, got {v}")
-        if self.ack_retries < 1 or self.infeasible_hold_steps < 1:
-            raise ValueError("RunnerConfig: ack_retries and infeasible_hold_steps must be >= 1")
-
-
-@dataclass(frozen=True, kw_only=True)
-class MissionSummary:
-    """How a live mission ended (``--json`` prints :meth:`as_dict`)."""
-
-    status: MissionStatus
-    reason: str
-    goal_reached: bool
-    min_separation_m: float | None
-    """Smallest *measured* separation (telemetry aligned on the grid), m."""
-    steps: int
-    mission_time_s: float
-    """Time in the control loop, s."""
-    infeasible_steps: int
-    solve_ms_median: float | None
-    solve_ms_p99: float | None
-    uplink_steps_max: int
-    measured_delays_ms: dict[str, float | None] = field(default_factory=dict)
-    hold_steps: int = 0
-    """Steps that streamed a hold instead of the MPC plan (link gap, vehicle holding)."""
-    resumes: int = 0
-    """Attempts to switch the holding vehicle back to the mission mode (each acknowledged
-    with retries, :meth:`MissionRunner._command`)."""
-    longest_silence_s: float = 0.0
-    """Longest the controlled vehicle went without a heartbeat during the loop, s."""
-
-    def as_dict(self) -> dict[str, Any]:
-        """The summary as a JSON-ready dict."""
-        return {
-            "status": self.status,
-            "reason": self.reason,
-            "goal_reached": self.goal_reached,
-            "min_separation_m": self.min_separation_m,
-            "steps": self.steps,
-            "mission_time_s": self.mission_time_s,
-            "infeasible_steps": self.infeasible_steps,
-            "solve_ms_median": self.solve_ms_median,
-            "solve_ms_p99": self.solve_ms_p99,
-            "uplink_steps_max": self.uplink_steps_max,
-            "measured_delays_ms": dict(self.measured_delays_ms),
-            "hold_steps": self.hold_steps,
-            "resumes": self.resumes,
-            "longest_silence_s": self.longest_silence_s,
-        }
-
-
 class SetupError(RuntimeError):
     """The vehicle could not be brought to the mission start (with the reason)."""
-
-
-def measurement_step(k: int, age_s: float, dt_s: float) -> int:
-    r"""Grid step of a measurement ``age_s`` old at step ``k``: :math:`k - \lceil a/\Delta t\rceil`.
-
-    Ages below zero (clock jitter) count as zero; 1 µs of slack keeps an age
-    of exactly one step at one step.
-    """
-    return k - max(0, math.ceil(age_s / dt_s - 1e-5))
-
-
-def delay_steps(
-    bound_ms: float, measured_s: float | None, dt_s: float, *, measured_slack_s: float = 0.0
-) -> int:
-    r"""Planning delay, steps: :math:`\lceil \max(\tau^{cfg}, \hat\tau - s)/\Delta t \rceil \ge 1`.
-
-    ``measured_slack_s`` (:math:`s`) is the known upward bias of the measurement
-    (see :attr:`RunnerConfig.measured_delay_slack_ms`); 0 keeps the raw estimate.
-    """
-    measured = 0.0 if measured_s is None else max(0.0, measured_s - measured_slack_s)
-    worst_s = max(bound_ms * 1e-3, measured)
-    return max(1, math.ceil(worst_s / dt_s - 1e-5))
 
 
 class MissionRunner:
@@ -380,13 +162,19 @@ class MissionRunner:
         progress: Callable[[str], None] | None = None,
         clock: Callable[[], float] = time.time,
         signing_key: bytes | None = None,
+        ground: GroundLink | None = None,
     ) -> None:
         self.config = config
         self._progress = progress or (lambda _line: None)
         self._clock = clock
-        self._signing_key = signing_key
-        self.codec = MavlinkCodec(signing_key=signing_key, signing_clock=clock)
-        self.tracker = VehicleTracker()
+        self._owns_ground = ground is None
+        self.ground = (
+            ground
+            if ground is not None
+            else GroundLink(config.listen, clock=clock, signing_key=signing_key)
+        )
+        """The links, codec and tracker this mission flies on: its own for :meth:`run`,
+        a service's when it is given one."""
         self.mission_config = MissionConfig(
             kind=config.kind,
             model=config.model,
@@ -403,9 +191,7 @@ class MissionRunner:
         """ADS-B traffic relayed by the controlled vehicle (fed when ``adsb_intruders`` > 0)."""
         self._floors_ms = (config.uplink_ms, config.downlink_ms)
         self.dt_s = self.mission_config.dt_s
-        self._tlog: TlogWriter | None = None
         self._steplog: StepLogWriter | None = None
-        self.links: LinkSet | None = None
         self._stop = asyncio.Event()
         self._hold_sp: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._boot_t0 = clock()
@@ -442,10 +228,20 @@ class MissionRunner:
             down if downlink_ms is None else float(downlink_ms),
         )
 
-    def _on_datagram(self, dg: Datagram) -> None:
-        dec = self.codec.decode_datagram(dg.data, rx_time_s=dg.rx_time_s, peer=dg.addr)
-        self.tracker.ingest_all(dec.events)
-        self.ingest_adsb(dec.events)
+    @property
+    def codec(self) -> MavlinkCodec:
+        """The ground link's codec."""
+        return self.ground.codec
+
+    @property
+    def tracker(self) -> VehicleTracker:
+        """The ground link's vehicle tracker."""
+        return self.ground.tracker
+
+    @property
+    def links(self) -> LinkSet:
+        """The ground link's links."""
+        return self.ground.links
 
     def ingest_adsb(self, events: Sequence[object]) -> None:
         """Feed the ADSB_VEHICLE events the controlled vehicle relays into :attr:`adsb`.
@@ -454,7 +250,7 @@ class MissionRunner:
         (:meth:`gcs.link.tracker.VehicleTracker.home`) with its downlink delay
         estimate (the report's age at reception, :func:`gcs.link.adsb.decode_track`);
         before a home is known the report is counted (``no_home``) and dropped.
-        A service that owns the codec calls this with the decoded events.
+        While the mission flies it is subscribed to the ground link's traffic.
         """
         if self.config.adsb_intruders <= 0:
             return
@@ -473,23 +269,13 @@ class MissionRunner:
             self.adsb.ingest(ev, home, home_local_ned_m=home_local, downlink_delay_s=dl_s)
 
     def _send(self, sysid: int, data: bytes) -> bool:
-        assert self.links is not None
-        return self.links.send(sysid, data)
+        return self.ground.send(sysid, data)
 
     def _snap(self, sysid: int) -> VehicleSnapshot | None:
         try:
             return self.tracker.snapshot(sysid, self._clock())
         except KeyError:
             return None
-
-    async def _heartbeat_loop(self) -> None:
-        assert self.links is not None
-        while True:
-            self.links.broadcast(self.codec.heartbeat())
-            data, ts1 = self.codec.timesync_request(self._clock())
-            self.tracker.timesync_sent(ts1)
-            self.links.broadcast(data)
-            await asyncio.sleep(1.0)
 
     async def _hold_loop(self) -> None:
         """Stream the hold setpoint at 10 Hz whenever one is set (PX4 OFFBOARD needs it)."""
@@ -561,7 +347,6 @@ class MissionRunner:
     # ------------------------------------------------------------------ setup
     async def _bring_up(self, sysids: tuple[int, ...], wait_s: float, what: str) -> None:
         """Wait for the heartbeats of ``sysids``, ask for their streams, wait for positions."""
-        assert self.links is not None
         routes = self.links.routes
 
         def heard() -> bool:
@@ -839,7 +624,7 @@ class MissionRunner:
                     sysid=sid,
                     state=ipv,
                     step=istep,
-                    history_pos_ned_m=_forward_filled(hist, istep),
+                    history_pos_ned_m=forward_filled(hist, istep),
                 )
             )
             records.append(loop.record(sid, ipv, istep, it, iage, istale))
@@ -1025,22 +810,15 @@ class MissionRunner:
             longest_silence_s=sup.longest_silence_s,
         )
 
-    async def fly(
-        self,
-        *,
-        links: LinkSet,
-        codec: MavlinkCodec,
-        tracker: VehicleTracker,
-        steplog: StepLogWriter | None,
-    ) -> MissionSummary:
-        """Bring the vehicle to the start, fly the mission, leave it holding -- on links
-        someone else owns (a long-lived service: its heartbeat, its codec and tracker).
+    async def fly(self, *, steplog: StepLogWriter | None = None) -> MissionSummary:
+        """Bring the vehicle to the start, fly the mission, leave it holding, on the ground
+        link's links (open, with its heartbeat running: :meth:`run`, or a service's).
 
-        The caller keeps ``links``, ``codec`` and ``tracker`` and closes them; this
-        streams the hold setpoint while it runs. A setup that fails or times out ends
+        This streams the hold setpoint while it runs. A setup that fails or times out ends
         with status ``setup_failed`` and the reason.
         """
-        self.links, self.codec, self.tracker, self._steplog = links, codec, tracker, steplog
+        self._steplog = steplog
+        unsubscribe = self.ground.subscribe(lambda _dg, dec: self.ingest_adsb(dec.events))
         hold = asyncio.create_task(self._hold_loop())
         try:
             t0 = self._clock()
@@ -1065,57 +843,38 @@ class MissionRunner:
             await self._leave_holding(summary.status)
             return summary
         finally:
+            unsubscribe()
             hold.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await hold
 
     async def run(self) -> MissionSummary:
-        """Open the links, bring the vehicle to the start, fly, leave it holding."""
+        """Open the links, bring the vehicle to the start, fly, leave it holding.
+
+        With ``log_dir``, the step log and the mission's .tlog go there.
+        """
         cfg = self.config
-        steplog = None
+        steplog = tlog = None
         if cfg.log_dir is not None:
-            self._tlog = TlogWriter(Path(cfg.log_dir) / "mission.tlog")
+            tlog = TlogWriter(Path(cfg.log_dir) / "mission.tlog")
             steplog = StepLogWriter(Path(cfg.log_dir) / "steps.jsonl")
-        links = LinkSet(
-            cfg.listen,
-            on_datagram=self._on_datagram,
-            clock=self._clock,
-            tlog=self._tlog,
-            signing_key=self._signing_key,
-        )
-        heartbeat: asyncio.Task[None] | None = None
+            self.ground.tlog.attach(tlog)
         try:
-            await links.start()
-            self.links = links
-            heartbeat = asyncio.create_task(self._heartbeat_loop())
-            return await self.fly(
-                links=links, codec=self.codec, tracker=self.tracker, steplog=steplog
-            )
+            if self._owns_ground:
+                await self.ground.start()
+            return await self.fly(steplog=steplog)
         finally:
-            if heartbeat is not None:
-                heartbeat.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await heartbeat
-            links.close()
+            if self._owns_ground:
+                await self.ground.close()
+            if tlog is not None:
+                self.ground.tlog.detach(tlog)
+                tlog.close()
             if steplog is not None:
                 steplog.close()
-            if self._tlog is not None:
-                self._tlog.close()
 
 
 def _bind(fn: Callable[[int, int, float], bytes], a: int, b: int, c: float) -> Callable[[], bytes]:
     return lambda: fn(a, b, c)
-
-
-def _forward_filled(hist: dict[int, np.ndarray], last_step: int) -> np.ndarray:
-    """Positions at every step from the oldest kept to ``last_step`` (gaps: the previous one)."""
-    first = min(hist)
-    out = np.empty((last_step - first + 1, 3))
-    prev = hist[first]
-    for i, s in enumerate(range(first, last_step + 1)):
-        prev = hist.get(s, prev)
-        out[i] = prev
-    return out
 
 
 @dataclass

@@ -19,7 +19,8 @@ from api import schemas
 from api.service import GcsService, _ActiveMission
 from api.settings import Settings
 from api.store import MissionStore
-from gcs.live.runner import MissionRunner, RunnerConfig
+from gcs.live.config import RunnerConfig
+from gcs.live.runner import MissionRunner
 
 
 def _service(tmp_path: Path) -> GcsService:

@@ -16,7 +16,8 @@ from api import schemas
 from api.service import GcsService, _ActiveMission, _publish
 from api.settings import Settings
 from api.store import MissionRecord, MissionStore
-from gcs.live.runner import MissionRunner, RunnerConfig
+from gcs.live.config import RunnerConfig
+from gcs.live.runner import MissionRunner
 
 
 def _mission(store: MissionStore, tmp_path: Path) -> _ActiveMission:

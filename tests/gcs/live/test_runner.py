@@ -23,7 +23,7 @@ from pymavlink import mavutil
 
 from gcs import thesis
 from gcs.experiments.evaluate import COLLISION_DISTANCE_M
-from gcs.live.runner import delay_steps, measurement_step
+from gcs.live.grid import delay_steps, measurement_step
 from gcs.steplog import read_jsonl
 from tests.conftest import LOCALHOST, REPO_ROOT, SimProcess
 

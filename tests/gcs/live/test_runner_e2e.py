@@ -26,7 +26,8 @@ import pytest
 
 from gcs import thesis
 from gcs.experiments.evaluate import COLLISION_DISTANCE_M
-from gcs.live.runner import RunnerConfig, delay_steps
+from gcs.live.config import RunnerConfig
+from gcs.live.grid import delay_steps
 from gcs.steplog import read_jsonl
 from tests.conftest import LOCALHOST, REPO_ROOT, SimProcess
 from tests.gcs.live.test_runner import _Proc

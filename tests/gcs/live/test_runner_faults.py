@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from gcs import thesis
-from gcs.live.runner import RunnerConfig
+from gcs.live.config import RunnerConfig
 from gcs.steplog import read_jsonl
 from tests.conftest import LOCALHOST, SimProcess
 from tests.gcs.live.test_runner import _Proc

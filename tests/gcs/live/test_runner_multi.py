@@ -35,7 +35,8 @@ from gcs.experiments.evaluate import COLLISION_DISTANCE_M, TruthTable, evaluate
 from gcs.geo import Home, ned_to_global
 from gcs.link.adsb import icao_of_key, intruder_key
 from gcs.link.transport import Datagram
-from gcs.live.runner import MissionRunner, RunnerConfig
+from gcs.live.config import RunnerConfig
+from gcs.live.runner import MissionRunner
 from gcs.steplog import read_jsonl
 from tests.conftest import LOCALHOST, SimProcess
 from tests.gcs.live.test_runner import _Proc
@@ -167,7 +168,8 @@ def test_adsb_datagrams_become_keyed_intruders_on_the_grid() -> None:
         | mavlink2.ADSB_FLAGS_VERTICAL_VELOCITY_VALID,
         0,
     )
-    runner._on_datagram(_datagram(mav, adsb, t0))  # no home yet: counted, dropped
+    # the runner takes the ground link's traffic while it flies; here it is fed directly
+    runner.ingest_adsb(runner.ground.feed(_datagram(mav, adsb, t0)).events)  # no home: dropped
     assert runner.adsb.counters["no_home"] == 1
     hp = mavlink2.MAVLink_home_position_message(
         round(home.lat_deg * 1e7),
@@ -181,8 +183,8 @@ def test_adsb_datagrams_become_keyed_intruders_on_the_grid() -> None:
         0.0,
         0.0,
     )
-    runner._on_datagram(_datagram(mav, hp, t0))
-    runner._on_datagram(_datagram(mav, adsb, t0))
+    runner.ingest_adsb(runner.ground.feed(_datagram(mav, hp, t0)).events)
+    runner.ingest_adsb(runner.ground.feed(_datagram(mav, adsb, t0)).events)
     assert runner.adsb.counters["accepted"] == 1
     dt = runner.dt_s
     k, t_origin = 100, t0 + 0.25 - 100 * dt  # step k is 0.25 s after reception

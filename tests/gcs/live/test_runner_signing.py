@@ -26,7 +26,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 from gcs.link import signing
 from gcs.link.signing import SignatureVerifier
 from gcs.link.transport import Datagram, LinkSet
-from gcs.live.runner import MissionRunner, RunnerConfig
+from gcs.live.config import RunnerConfig
+from gcs.live.runner import MissionRunner
 from tests.conftest import SimProcess, free_udp_port
 from tests.gcs.live.test_runner import _Proc
 from tests.gcs.live.test_runner import delaygcs as delaygcs

@@ -1,0 +1,213 @@
+"""What a live mission is and how it ended: :class:`RunnerConfig`, :class:`MissionSummary`.
+
+The behaviour these settings steer is described in :mod:`gcs.live.runner` (the loop,
+link faults, the default stale limit) and :mod:`gcs.live.supervisor`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from gcs import thesis
+from gcs.core.mission import ModelName
+from gcs.link.adsb import AdsbConfig
+
+MissionStatus = Literal[
+    "goal_reached",
+    "completed",
+    "stopped",
+    "vehicle_lost",
+    "vehicle_failsafe",
+    "mode_changed",
+    "infeasible_hold",
+    "timeout",
+    "setup_failed",
+]
+MAX_INTRUDERS = 10
+"""Most intruders (telemetry + ADS-B slots) one mission's MPC is sized for."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunnerConfig:
+    """One live mission.
+
+    Attributes
+    ----------
+    kind : "avoidance" or "tracking"
+    listen : tuple of str
+        Link addresses (``udpin:127.0.0.1:14550``, ``tcp:HOST:PORT`` ...).
+    controlled_sysid, intruder_sysids
+        MAVLink system ids.
+    goal_ned_m : (3,) tuple
+        Avoidance goal, NED m (default Table 3.1's, :mod:`gcs.thesis`).
+    uplink_ms, downlink_ms : float
+        Configured upper bounds on the one-way delays, ms (raised to what is measured).
+    model : ModelName
+        MPC model (:mod:`gcs.live.runner`; default ``double_integrator3``).
+    altitude_m : float
+        Take-off altitude above home, m.
+    timeout_s : float
+        Whole mission (setup included) gives up after this long, s.
+    duration_s : float
+        Tracking missions end ("completed") after this long in the loop, s.
+    heartbeat_wait_s, intruder_wait_s : float
+        How long to wait for the controlled vehicle's heartbeat, and for the
+        intruders once the controlled vehicle is at the start, s.
+    ack_timeout_s : float
+        Wait for a COMMAND_ACK this long per try (3 tries), s, plus the delay bounds.
+    infeasible_hold_steps : int
+        This many consecutive unsolved steps end the mission (infeasible-hold);
+        the brake fallback flies meanwhile, so a short infeasibility during an
+        encounter does not end it.
+    log_dir : Path or None
+        Where ``steps.jsonl`` and ``mission.tlog`` go.
+    adsb_intruders : int
+        ADS-B traffic as intruders: this many MPC slots are reserved for
+        the ADSB_VEHICLE tracks the *controlled* vehicle relays (its receiver),
+        on top of ``intruder_sysids``; 0 (default) ignores ADS-B. Every track
+        with a valid velocity is an intruder; when there are more tracks than
+        slots the nearest ones (to the controlled vehicle) are taken. A track's
+        intruder key is :func:`gcs.link.adsb.intruder_key` of its ICAO address
+        (never a MAVLink sysid). Tracks are not de-duplicated against telemetry
+        intruders: an aircraft seen both ways takes an ADS-B slot and gets two
+        predictors (conservative); list its ICAO in ``adsb.ignore_icao`` (or size
+        the slots for every track) so that it does not crowd out another aircraft.
+    adsb : AdsbConfig
+        Acceptance of ADS-B traffic (maximum age, ignored ICAO addresses).
+    stale_limit_s : float
+        The controlled vehicle without a heartbeat for longer than this ends the
+        mission ``vehicle_lost``, s (>= 1, one MAVLink heartbeat period). Until
+        then the runner rides the outage out (:mod:`gcs.live.runner`, "Link faults";
+        why 10 s by default).
+    link_gap_s : float
+        An own measurement older than the downlink planning bound by more than
+        this is a link gap: the runner holds instead of flying the MPC plan, s.
+    max_resumes : int
+        How many times a mission switches a holding vehicle back to
+        OFFBOARD/GUIDED after a link loss; 0 never does (a hold then ends the
+        mission ``vehicle_failsafe``).
+    """
+
+    kind: Literal["avoidance", "tracking"] = "avoidance"
+    listen: tuple[str, ...] = ("udpin:0.0.0.0:14550",)
+    controlled_sysid: int = 1
+    intruder_sysids: tuple[int, ...] = (2,)
+    goal_ned_m: tuple[float, float, float] = thesis.GOAL_NED_M
+    uplink_ms: float = 100.0
+    downlink_ms: float = 100.0
+    model: ModelName = "double_integrator3"
+    altitude_m: float = thesis.ALTITUDE_M
+    altitude_tolerance_m: float = 0.5
+    timeout_s: float = 120.0
+    duration_s: float = 25.0
+    ack_timeout_s: float = 0.5
+    heartbeat_wait_s: float = 15.0
+    intruder_wait_s: float = 30.0
+    ack_retries: int = 3
+    infeasible_hold_steps: int = 30
+    log_dir: Path | None = None
+    dt_s: float = thesis.DT_S
+    """Control period, s."""
+    horizon_steps: int = thesis.HORIZON_STEPS
+    """MPC horizon N, steps."""
+    estimator: Literal["delayed_state", "delayed_output", "initial_condition"] = "delayed_state"
+    """How intruder sets are predicted (:class:`gcs.core.mission.MissionConfig`)."""
+    safety_radius_m: float = thesis.SAFETY_RADIUS_M
+    """Radius the intruder sets are grown by, m."""
+    adsb_intruders: int = 0
+    adsb: AdsbConfig = field(default_factory=AdsbConfig)
+    stale_limit_s: float = 10.0
+    link_gap_s: float = 0.5
+    max_resumes: int = 5
+    measured_delay_slack_ms: float = 20.0
+    """A *measured* delay raises the planning delay past a step boundary only when it
+    exceeds the boundary by more than this, ms: the echo-based uplink estimate is an
+    upper bound late by up to one echo period (20 ms at the 50 Hz requested), so
+    smaller excesses are the estimator's own bias, not link delay."""
+
+    def __post_init__(self) -> None:
+        if not self.listen:
+            raise ValueError("RunnerConfig: at least one listen address")
+        if self.controlled_sysid in self.intruder_sysids:
+            raise ValueError("RunnerConfig: the controlled vehicle cannot be an intruder")
+        if len(set(self.intruder_sysids)) != len(self.intruder_sysids):
+            raise ValueError(f"RunnerConfig: repeated intruder sysid in {self.intruder_sysids}")
+        if self.adsb_intruders < 0:
+            raise ValueError("RunnerConfig: adsb_intruders must be >= 0")
+        if len(self.intruder_sysids) + self.adsb_intruders > MAX_INTRUDERS:
+            raise ValueError(
+                f"RunnerConfig: at most {MAX_INTRUDERS} intruders (sysids + ADS-B slots)"
+            )
+        for name in ("uplink_ms", "downlink_ms", "measured_delay_slack_ms"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"RunnerConfig: {name} must be >= 0, got {v}")
+        if not (math.isfinite(self.stale_limit_s) and self.stale_limit_s >= 1.0):
+            raise ValueError(
+                f"RunnerConfig: stale_limit_s must be >= 1 s (a heartbeat period), "
+                f"got {self.stale_limit_s}"
+            )
+        if self.max_resumes < 0:
+            raise ValueError("RunnerConfig: max_resumes must be >= 0")
+        for name in (
+            "altitude_m",
+            "timeout_s",
+            "duration_s",
+            "ack_timeout_s",
+            "heartbeat_wait_s",
+            "intruder_wait_s",
+            "link_gap_s",
+        ):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"RunnerConfig: {name} must be > 0, got {v}")
+        if self.ack_retries < 1 or self.infeasible_hold_steps < 1:
+            raise ValueError("RunnerConfig: ack_retries and infeasible_hold_steps must be >= 1")
+
+
+@dataclass(frozen=True, kw_only=True)
+class MissionSummary:
+    """How a live mission ended (``--json`` prints :meth:`as_dict`)."""
+
+    status: MissionStatus
+    reason: str
+    goal_reached: bool
+    min_separation_m: float | None
+    """Smallest *measured* separation (telemetry aligned on the grid), m."""
+    steps: int
+    mission_time_s: float
+    """Time in the control loop, s."""
+    infeasible_steps: int
+    solve_ms_median: float | None
+    solve_ms_p99: float | None
+    uplink_steps_max: int
+    measured_delays_ms: dict[str, float | None] = field(default_factory=dict)
+    hold_steps: int = 0
+    """Steps that streamed a hold instead of the MPC plan (link gap, vehicle holding)."""
+    resumes: int = 0
+    """Attempts to switch the holding vehicle back to the mission mode (each acknowledged
+    with retries, :meth:`MissionRunner._command`)."""
+    longest_silence_s: float = 0.0
+    """Longest the controlled vehicle went without a heartbeat during the loop, s."""
+
+    def as_dict(self) -> dict[str, Any]:
+        """The summary as a JSON-ready dict."""
+        return {
+            "status": self.status,
+            "reason": self.reason,
+            "goal_reached": self.goal_reached,
+            "min_separation_m": self.min_separation_m,
+            "steps": self.steps,
+            "mission_time_s": self.mission_time_s,
+            "infeasible_steps": self.infeasible_steps,
+            "solve_ms_median": self.solve_ms_median,
+            "solve_ms_p99": self.solve_ms_p99,
+            "uplink_steps_max": self.uplink_steps_max,
+            "measured_delays_ms": dict(self.measured_delays_ms),
+            "hold_steps": self.hold_steps,
+            "resumes": self.resumes,
+            "longest_silence_s": self.longest_silence_s,
+        }

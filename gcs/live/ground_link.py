@@ -1,0 +1,137 @@
+"""The GCS's side of its MAVLink links, owned once per process and shared by its missions.
+
+:class:`GroundLink` holds the links (:class:`gcs.link.transport.LinkSet`), one codec
+and one vehicle tracker fed by every datagram, and the GCS heartbeat with a TIMESYNC
+request at 1 Hz (vehicles fail safe without our heartbeat). ``delaygcs run`` makes one
+for its mission (:meth:`gcs.live.runner.MissionRunner.run`); ``delaygcs serve`` makes
+one for the process and flies every mission on it (``api.service``). Whoever else
+needs the decoded traffic -- a mission's ADS-B table, the service's forwarding --
+subscribes to it; a mission's ``mission.tlog`` is attached to the links' tlog for as
+long as the mission flies.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from collections.abc import Callable, Sequence
+
+from gcs.link.codec import Decoded, MavlinkCodec
+from gcs.link.tlog import TlogFanout
+from gcs.link.tracker import VehicleTracker
+from gcs.link.transport import Datagram, Link, LinkSet, open_link
+
+logger = logging.getLogger(__name__)
+
+HEARTBEAT_PERIOD_S = 1.0
+"""GCS HEARTBEAT (and TIMESYNC request) period, s: what autopilots' GCS failsafes expect."""
+
+Subscriber = Callable[[Datagram, Decoded], None]
+"""Called with every datagram received and what the codec decoded of it."""
+
+
+class GroundLink:
+    """Links, codec, tracker and GCS heartbeat of one GCS process (module docstring).
+
+    Parameters
+    ----------
+    listen : sequence of str
+        Link addresses (``udpin:0.0.0.0:14550``, ``tcp:HOST:PORT`` ...).
+    clock : callable
+        Our clock, Unix s (links, tracker and signing share it).
+    signing_key : bytes, optional
+        32-byte MAVLink 2 signing key: the codec signs what it packs and accepts only
+        telemetry signed with it, the links learn routes only from verified frames.
+    """
+
+    def __init__(
+        self,
+        listen: Sequence[str],
+        *,
+        clock: Callable[[], float] = time.time,
+        signing_key: bytes | None = None,
+    ) -> None:
+        self.clock = clock
+        self.signing_key = signing_key
+        self.codec = MavlinkCodec(signing_key=signing_key, signing_clock=clock)
+        self.tracker = VehicleTracker()
+        self.tlog = TlogFanout()
+        """Where every link logs its traffic; missions attach their ``mission.tlog``."""
+        self.links = LinkSet(
+            tuple(listen),
+            on_datagram=self._receive,
+            clock=clock,
+            tlog=self.tlog,
+            signing_key=signing_key,
+        )
+        self._subscribers: list[Subscriber] = []
+        self._heartbeat: asyncio.Task[None] | None = None
+
+    def _receive(self, dg: Datagram) -> None:
+        self.feed(dg)
+
+    def feed(self, dg: Datagram) -> Decoded:
+        """Decode one received datagram, update the tracker, hand both to the subscribers."""
+        dec = self.codec.decode_datagram(dg.data, rx_time_s=dg.rx_time_s, peer=dg.addr)
+        self.tracker.ingest_all(dec.events)
+        for fn in list(self._subscribers):
+            try:
+                fn(dg, dec)
+            except Exception:  # one consumer's bug must not stop the telemetry
+                logger.exception("datagram subscriber failed")
+        return dec
+
+    def subscribe(self, fn: Subscriber) -> Callable[[], None]:
+        """Call ``fn`` for every datagram from now on; returns the unsubscribe function."""
+        self._subscribers.append(fn)
+
+        def unsubscribe() -> None:
+            with contextlib.suppress(ValueError):
+                self._subscribers.remove(fn)
+
+        return unsubscribe
+
+    async def start(self) -> None:
+        """Open the links and start the GCS heartbeat."""
+        await self.links.start()
+        self._heartbeat = asyncio.create_task(self._heartbeat_loop())
+
+    async def close(self) -> None:
+        """Stop the heartbeat and close every link."""
+        if self._heartbeat is not None:
+            self._heartbeat.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._heartbeat
+            self._heartbeat = None
+        self.links.close()
+
+    async def _heartbeat_loop(self) -> None:
+        while True:
+            self.links.broadcast(self.codec.heartbeat())
+            data, ts1 = self.codec.timesync_request(self.clock())
+            self.tracker.timesync_sent(ts1)
+            self.links.broadcast(data)
+            await asyncio.sleep(HEARTBEAT_PERIOD_S)
+
+    def open(self, address: str) -> Link:
+        """A new link to ``address`` on this ground link's codec, clock, tlog and key (not
+        started, not yet in :attr:`links`: :meth:`add` it once it is open)."""
+        return open_link(
+            address,
+            on_datagram=self._receive,
+            clock=self.clock,
+            tlog=self.tlog,
+            signing_key=self.signing_key,
+        )
+
+    def add(self, link: Link) -> None:
+        """Use an open link for sending too, and greet its peer with our heartbeat."""
+        # LinkSet has no add(): its links tuple is the one place the sends look at
+        self.links.links = (*self.links.links, link)
+        link.broadcast(self.codec.heartbeat())
+
+    def send(self, sysid: int, data: bytes) -> bool:
+        """Send to ``sysid`` where it was heard."""
+        return self.links.send(sysid, data)
