@@ -506,7 +506,7 @@ class GcsService:
         A mission started with explicit ``uplink_ms``/``downlink_ms`` keeps them
         as a lower limit. Applied before the PARAM_SETs go out: an increase is
         planned for before the simulator injects it (conservative); the
-        measured delays raise the floors every step (:func:`gcs.live.runner.delay_steps`).
+        measured delays raise the floors every step (:func:`gcs.live.grid.delay_steps`).
         """
         for run in self.active.values():
             req = run.request

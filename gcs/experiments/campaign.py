@@ -162,7 +162,7 @@ class CampaignConfig:
     behaviours: tuple[BehaviourKind, ...] = BEHAVIOURS
     """Intruder behaviours, drawn uniformly."""
     model: ModelName = "double_integrator3"
-    """The MPC model: the live runner's default (:class:`gcs.live.runner.RunnerConfig`), the
+    """The MPC model: the live runner's default (:class:`gcs.live.config.RunnerConfig`), the
     one that matches a vehicle tracking position/velocity/acceleration setpoints."""
     physics_rate_hz: float = PHYSICS_RATE_HZ
     """Rate of the simulated 6-DOF plant and its autopilot, Hz."""

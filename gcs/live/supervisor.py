@@ -40,7 +40,7 @@ FAILSAFE_MODES = frozenset({"LAND", "RTL", "AUTO.LAND", "AUTO.RTL", "SMART_RTL"}
 
 @dataclass(frozen=True, kw_only=True, slots=True)
 class SupervisorConfig:
-    """The supervisor's limits (from :class:`gcs.live.runner.RunnerConfig`)."""
+    """The supervisor's limits (from :class:`gcs.live.config.RunnerConfig`)."""
 
     controlled_sysid: int
     stale_limit_s: float
