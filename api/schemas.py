@@ -12,15 +12,13 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from gcs import thesis
+from gcs.core.mission import Estimator, MissionKind, ModelName
 from gcs.link.address import parse_address
 
-MissionKind = Literal["avoidance", "tracking"]
 MissionState = Literal[
     "pending", "running", "completed", "stopped", "infeasible", "failed", "aborted"
 ]
 ACTIVE_STATES: tuple[str, ...] = ("pending", "running")
-Estimator = Literal["delayed_state", "delayed_output", "initial_condition"]
-ModelName = Literal["double_integrator3", "quadrotor12"]
 Role = Literal["controlled", "intruder"]
 Sysid = Field(ge=1, le=254)
 

@@ -50,8 +50,9 @@ from gcs.link.tracker import VehicleTracker
 from gcs.link.transport import Addr, Datagram, LinkSet
 from gcs.live.config import MissionSummary, RunnerConfig
 from gcs.live.ground_link import GroundLink
+from gcs.live.records import StepRecord
 from gcs.live.runner import MissionRunner
-from gcs.steplog import StepLogWriter, jsonable
+from gcs.steplog import StepLogWriter
 
 logger = logging.getLogger(__name__)
 _T = TypeVar("_T")
@@ -71,7 +72,6 @@ SIM_PARAMS: Mapping[str, str] = {
     "loss_down_pct": "SIM_LOSS_DN",
 }
 """``/link`` field -> the simulator's parameter (:mod:`vehicle_sim.params`)."""
-_OK_SOLVER = ("SOLVED", "ALMOST_SOLVED")
 _END_STATUS: Mapping[str, str] = {
     "goal_reached": "completed",
     "completed": "completed",
@@ -99,22 +99,6 @@ class ServiceError(Exception):
 
 _GROUND_PEER_TIMEOUT_S = 10.0
 """A ground station not heard for this long gets no more forwarded telemetry, s."""
-
-
-class _LiveStepLog(StepLogWriter):
-    """The runner's step log that also hands each record to the service."""
-
-    def __init__(self, path: Path, on_record: Callable[[dict[str, Any]], None]) -> None:
-        super().__init__(path)
-        self._on_record = on_record
-
-    def write(self, record: Mapping[str, Any]) -> None:
-        rec = jsonable(record)
-        super().write(rec)
-        try:
-            self._on_record(rec)
-        except Exception:  # the flight must not die of a display bug
-            logger.exception("step record consumer failed")
 
 
 @dataclasses.dataclass
@@ -677,36 +661,36 @@ class GcsService:
             await asyncio.wait({run.task}, timeout=wait_s)
         return self.get(mission_id)
 
-    def _on_record(self, run: _ActiveMission, rec: dict[str, Any]) -> None:
+    def _on_record(self, run: _ActiveMission, record: StepRecord, line: dict[str, Any]) -> None:
         """One control step of ``run`` was logged: metrics, live snapshot, subscribers."""
         if run.first_step is None:
-            run.first_step = int(rec["step"])
-            self.store.update(run.id, status="running", reason=None, started_unix=rec["t_unix"])
-        run.steps = int(rec["step"]) - run.first_step + 1
-        run.latest = rec
-        solver = rec.get("solver", {})
-        if solver.get("solve_time_ms") is not None:
-            run.solve_ms.append(float(solver["solve_time_ms"]))
-        if solver.get("status") not in _OK_SOLVER:
+            run.first_step = record.step
+            self.store.update(run.id, status="running", reason=None, started_unix=record.t_unix)
+        run.steps = record.step - run.first_step + 1
+        run.latest = line
+        run.solve_ms.append(record.solve_time_ms)
+        if not record.solver_ok:
             run.infeasible += 1
-        sep = _separation(rec, run.request.dt_s)
+        sep = record.separation_m
         if sep is not None:
             run.min_sep_m = sep if run.min_sep_m is None else min(run.min_sep_m, sep)
         if run.steps % 10 == 0:
             self.store.update(run.id, metrics=run.metrics())
-        _publish(run, rec)
+        _publish(run, line)
 
     async def _fly(self, run: _ActiveMission) -> None:
         """Fly ``run`` on the service's links (``MissionRunner.run`` of gcs.live.runner minus
         the sockets)."""
         runner = run.runner
-        steplog = _LiveStepLog(run.log_dir / "steps.jsonl", lambda r: self._on_record(run, r))
+        steplog = StepLogWriter(run.log_dir / "steps.jsonl")
         tlog = TlogWriter(run.log_dir / "mission.tlog")
         self.ground.tlog.attach(tlog)
         status, reason = "failed", "internal error"
         summary: MissionSummary | None = None
         try:
-            summary = await runner.fly(steplog=steplog)
+            summary = await runner.fly(
+                steplog=steplog, on_record=lambda rec, line: self._on_record(run, rec, line)
+            )
             if summary.status == "setup_failed":
                 status = "stopped" if run.stop_requested else "failed"
                 reason = f"setup: {summary.reason}"
@@ -933,21 +917,6 @@ def _measurement(m: Mapping[str, Any]) -> schemas.Measurement:
         t_unix=m["t_unix"],
         age_s=m["age_s"],
     )
-
-
-def _separation(rec: Mapping[str, Any], dt_s: float) -> float | None:
-    """Measured own-intruder distance, intruder carried to the own measurement's step (m)."""
-    own = rec.get("own")
-    best: float | None = None
-    if not own:
-        return None
-    p_own = np.asarray(own["pos_ned_m"], dtype=float)
-    for intr in rec.get("intruders") or []:
-        lead = (own["meas_step"] - intr["meas_step"]) * dt_s
-        p = np.asarray(intr["pos_ned_m"], dtype=float) + np.asarray(intr["vel_ned_m_s"]) * lead
-        d = float(np.linalg.norm(p_own - p))
-        best = d if best is None else min(best, d)
-    return best
 
 
 def _enum_name(enum: str, value: int | None) -> str | None:

@@ -15,6 +15,7 @@ from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from gcs.link import signing
+from gcs.link.address import DEFAULT_LISTEN
 
 
 class Settings(BaseSettings):
@@ -23,7 +24,7 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="DELAYGCS_", frozen=True, extra="ignore")
 
     listen: str = Field(
-        default="udpin:0.0.0.0:14550",
+        default=DEFAULT_LISTEN,
         description="MAVLink link the GCS listens on (pymavlink-style address)",
     )
     host: str = Field(default="127.0.0.1", description="HTTP bind address")

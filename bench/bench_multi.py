@@ -39,7 +39,7 @@ from gcs.console import emit_table
 from gcs.core.compensation import CommandHistory, SentCommand
 from gcs.core.mission import IntruderMeasurement, MissionConfig, MissionCore, OwnMeasurement
 from gcs.core.models import POS
-from gcs.core.mpc import AvoidanceMPC
+from gcs.core.mpc import AvoidanceMPC, MPCStatus
 from gcs.core.safety import HalfSpaces, halfspaces
 from gcs.experiments.scenarios import fly_intruder
 
@@ -134,7 +134,7 @@ def run_multi_loop(max_steps: int = 400) -> dict[str, Any]:
     each_wall: list[float] = []
     each_cpu: list[float] = []
     instances: list[tuple[np.ndarray, list[HalfSpaces]]] = []
-    statuses: list[str] = []
+    statuses: list[MPCStatus] = []
     min_sep = np.inf
     k = 0
     for k in range(max_steps):
@@ -163,7 +163,7 @@ def run_multi_loop(max_steps: int = 400) -> dict[str, Any]:
         step_cpu.append(time.thread_time() - c0)
         step_wall.append(time.perf_counter() - t0)
         instances.append((out.own_predicted, list(out.halfspaces)))
-        statuses.append(out.result.status.name)
+        statuses.append(out.result.status)
         history = history.append(SentCommand(send_step=k, u=out.u)).prune(ms, tau)
         sent[k] = out.u
         u_now = sent.get(k - tau, np.zeros(core.mpc.nu))
@@ -181,7 +181,7 @@ def run_multi_loop(max_steps: int = 400) -> dict[str, Any]:
         mpc.solve(x0, x_ref, hs)
         solve_cpu.append(time.thread_time() - c0)
         solve_wall.append(time.perf_counter() - t0)
-    not_ok = sum(1 for s in statuses if s not in ("SOLVED", "ALMOST_SOLVED"))
+    not_ok = sum(1 for s in statuses if not s.ok)
     return {
         "steps": k + 1,
         "goal_reached": k + 1 < max_steps,

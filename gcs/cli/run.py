@@ -140,6 +140,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from gcs import console, thesis
+    from gcs.link.address import DEFAULT_LISTEN
     from gcs.link.adsb import AdsbConfig
     from gcs.link.signing import key_from_environment, key_id
     from gcs.live.config import MissionSummary, RunnerConfig
@@ -154,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         config = RunnerConfig(
             kind=args.mission,
-            listen=tuple(args.listen or ("udpin:0.0.0.0:14550",)),
+            listen=tuple(args.listen or (DEFAULT_LISTEN,)),
             controlled_sysid=args.controlled,
             intruder_sysids=tuple(
                 s

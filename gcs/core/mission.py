@@ -42,7 +42,15 @@ import numpy as np
 from gcs import thesis
 from gcs.core.compensation import CommandHistory, SentCommand, predict_own_state
 from gcs.core.models import POS, VEL, double_integrator3
-from gcs.core.mpc import AvoidanceMPC, MPCConfig, MPCResult, MPCStatus, Setpoint, TrackingMPC
+from gcs.core.mpc import (
+    AvoidanceMPC,
+    ModelName,
+    MPCConfig,
+    MPCResult,
+    MPCStatus,
+    Setpoint,
+    TrackingMPC,
+)
 from gcs.core.prediction import (
     DelayedOutputPredictor,
     DelayedStatePredictor,
@@ -62,7 +70,6 @@ from gcs.core.sets import Ellipsoid
 
 MissionKind = Literal["avoidance", "tracking"]
 Estimator = Literal["delayed_state", "delayed_output", "initial_condition"]
-ModelName = Literal["quadrotor12", "double_integrator3"]
 
 
 @dataclass(frozen=True, kw_only=True)

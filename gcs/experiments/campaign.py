@@ -99,7 +99,7 @@ from gcs.core.mission import (
     OwnMeasurement,
 )
 from gcs.core.models import ATT, POS, VEL
-from gcs.core.mpc import LIVE_TIME_LIMIT_S
+from gcs.core.mpc import LIVE_TIME_LIMIT_S, MPCStatus
 from gcs.experiments.loop import COLLISION_DISTANCE_M, offline_mission_config
 
 if TYPE_CHECKING:
@@ -515,14 +515,13 @@ def run_mission(spec: MissionSpec, *, keep_trajectories: bool = True) -> Mission
     min_sep = float(sep.min())
     start = np.asarray(spec.own_start_ned_m)
     miss = _route_miss_m(start, goal, intr_pos)
-    ok_status = ("SOLVED", "ALMOST_SOLVED")
     return MissionOutcome(
         spec=spec,
         collision=bool(min_sep < COLLISION_DISTANCE_M),
         min_separation_m=min_sep,
         contained=contained,
         checked=checked,
-        stops=sum(v for s, v in statuses.items() if s not in ok_status),
+        stops=sum(v for s, v in statuses.items() if not MPCStatus[s].ok),
         statuses=statuses,
         solve_ms=tuple(solve_ms),
         goal_reached=reached,

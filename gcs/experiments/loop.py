@@ -19,21 +19,24 @@ and half-space row per intruder per horizon step in the same MPC
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
 from gcs import thesis
 from gcs.core.compensation import CommandHistory, SentCommand
 from gcs.core.mission import (
+    Estimator,
     IntruderMeasurement,
     MissionConfig,
     MissionCore,
+    MissionKind,
+    ModelName,
     OwnMeasurement,
     StepOutput,
 )
 from gcs.core.models import POS
-from gcs.core.mpc import LIVE_TIME_LIMIT_S
+from gcs.core.mpc import LIVE_TIME_LIMIT_S, MPCStatus
 from gcs.core.sets import Ellipsoid
 from gcs.experiments.scenarios import IntruderFlight, fly_intruder
 from vehicle_sim.intruder import IntruderBehaviour
@@ -73,11 +76,11 @@ def offline_mission_config(config: MissionConfig) -> MissionConfig:
 class LoopConfig:
     """One offline closed-loop run."""
 
-    kind: Literal["avoidance", "tracking"] = "avoidance"
+    kind: MissionKind = "avoidance"
     uplink_steps: int = 1
     downlink_steps: int = 1
-    model: Literal["quadrotor12", "double_integrator3"] = "quadrotor12"
-    estimator: Literal["delayed_state", "delayed_output", "initial_condition"] = "delayed_state"
+    model: ModelName = "quadrotor12"
+    estimator: Estimator = "delayed_state"
     seed: int = 0
     max_steps: int = 700
     """Avoidance: give up after this many steps (70 s at 0.1 s)."""
@@ -183,7 +186,7 @@ def run_loop(config: LoopConfig) -> LoopResult:
     sent: dict[int, np.ndarray] = {}
     history = CommandHistory()
     solve_ms: list[float] = []
-    statuses: list[str] = []
+    statuses: list[MPCStatus] = []
     contained = {s.sysid: 0 for s in specs}
     checked = {s.sysid: 0 for s in specs}
     constrained = {s.sysid: 0 for s in specs}
@@ -204,7 +207,7 @@ def run_loop(config: LoopConfig) -> LoopResult:
         history = history.append(SentCommand(send_step=k, u=out.u)).prune(ms, u_steps)
         sent[k] = out.u
         solve_ms.append(1e3 * out.result.solve_time_s)
-        statuses.append(out.result.status.name)
+        statuses.append(out.result.status)
         for ps in out.predicted_sets:
             truth = flights[ps.sysid].state[ps.target_step, :3]
             checked[ps.sysid] += 1
@@ -234,7 +237,7 @@ def run_loop(config: LoopConfig) -> LoopResult:
     min_sep = float(min(float(v.min()) for v in seps.values()))
     path = float(np.linalg.norm(np.diff(own_pos, axis=0), axis=1).sum())
     solve = np.array(solve_ms)
-    not_ok = sum(1 for s in statuses if s not in ("SOLVED", "ALMOST_SOLVED"))
+    not_ok = sum(1 for s in statuses if not s.ok)
     n_checked = sum(checked.values())
     metrics: dict[str, Any] = {
         "kind": cfg.kind,
@@ -263,7 +266,7 @@ def run_loop(config: LoopConfig) -> LoopResult:
         speeds = np.linalg.norm(np.diff(own_pos, axis=0), axis=1) / mission_cfg.dt_s
         metrics["mean_speed_m_s"] = float(speeds.mean())
         metrics["mean_gap_m"] = float(sep.mean())
-        metrics["stops"] = sum(1 for s in statuses if s == "STOP")
+        metrics["stops"] = sum(1 for s in statuses if s is MPCStatus.STOP)
     if cfg.intruders is not None:
         metrics["n_intruders"] = len(specs)
         metrics["intruders"] = [

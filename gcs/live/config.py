@@ -12,7 +12,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 from gcs import thesis
-from gcs.core.mission import ModelName
+from gcs.core.mission import Estimator, MissionKind, ModelName
+from gcs.link.address import DEFAULT_LISTEN
 from gcs.link.adsb import AdsbConfig
 
 MissionStatus = Literal[
@@ -91,8 +92,8 @@ class RunnerConfig:
         mission ``vehicle_failsafe``).
     """
 
-    kind: Literal["avoidance", "tracking"] = "avoidance"
-    listen: tuple[str, ...] = ("udpin:0.0.0.0:14550",)
+    kind: MissionKind = "avoidance"
+    listen: tuple[str, ...] = (DEFAULT_LISTEN,)
     controlled_sysid: int = 1
     intruder_sysids: tuple[int, ...] = (2,)
     goal_ned_m: tuple[float, float, float] = thesis.GOAL_NED_M
@@ -113,7 +114,7 @@ class RunnerConfig:
     """Control period, s."""
     horizon_steps: int = thesis.HORIZON_STEPS
     """MPC horizon N, steps."""
-    estimator: Literal["delayed_state", "delayed_output", "initial_condition"] = "delayed_state"
+    estimator: Estimator = "delayed_state"
     """How intruder sets are predicted (:class:`gcs.core.mission.MissionConfig`)."""
     safety_radius_m: float = thesis.SAFETY_RADIUS_M
     """Radius the intruder sets are grown by, m."""

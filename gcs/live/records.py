@@ -9,6 +9,7 @@ evaluate``, the viewer, users' scripts) and stay as they are.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -66,6 +67,22 @@ class MeasurementRecord:
             "meas_step_t_unix": self.meas_step_t_unix,
             "stale": self.stale,
         }
+
+
+def measured_separation(
+    own: MeasurementRecord, intruders: Sequence[MeasurementRecord], dt_s: float
+) -> float | None:
+    """Smallest measured distance to an intruder, m (None without intruders).
+
+    Each intruder is carried at its measured velocity to the own measurement's grid
+    step, so both positions are of the same instant.
+    """
+    best: float | None = None
+    for r in intruders:
+        lead_s = (own.meas_step - r.meas_step) * dt_s
+        d = float(np.linalg.norm(own.pos_ned_m - (r.pos_ned_m + r.vel_ned_m_s * lead_s)))
+        best = d if best is None else min(best, d)
+    return best
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)

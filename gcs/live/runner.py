@@ -91,6 +91,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
@@ -118,11 +119,15 @@ from gcs.live.records import (
     MeasurementRecord,
     PlanningDelays,
     StepRecord,
+    measured_separation,
 )
 from gcs.live.supervisor import End, Supervisor, SupervisorConfig, Watch
-from gcs.steplog import StepLogWriter
+from gcs.steplog import StepLogWriter, jsonable
 
 logger = logging.getLogger(__name__)
+
+RecordHandler = Callable[[StepRecord, dict[str, Any]], None]
+"""Called with each step's record and its step-log line (JSON-ready)."""
 
 _SILENT_AFTER_S = 1.0
 """An intruder whose newest measurement is older than this is reported silent, s."""
@@ -192,6 +197,7 @@ class MissionRunner:
         self._floors_ms = (config.uplink_ms, config.downlink_ms)
         self.dt_s = self.mission_config.dt_s
         self._steplog: StepLogWriter | None = None
+        self._on_record: RecordHandler | None = None
         self._stop = asyncio.Event()
         self._hold_sp: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._boot_t0 = clock()
@@ -649,13 +655,7 @@ class MissionRunner:
         own_rec = loop.record(ctrl, own_pv, own_step, own_t, own_age, False)
         own = OwnMeasurement(state=self._own_state(own_pv, snap, core.nx), step=own_step)
         intruders, intr_recs = self._intruder_measurements(loop, k, now, own_rec)
-        # each intruder carried at its measured velocity to the own measurement's step
-        lead_s = [(own_step - r.meas_step) * dt for r in intr_recs]
-        seps = [
-            float(np.linalg.norm(own_pv[:3] - (r.pos_ned_m + r.vel_ned_m_s * lead)))
-            for r, lead in zip(intr_recs, lead_s, strict=True)
-        ]
-        separation = min(seps) if seps else None
+        separation = measured_separation(own_rec, intr_recs, dt)
         up_floor_ms, down_floor_ms = self._floors_ms
         slack_s = 1e-3 * cfg.measured_delay_slack_ms
         tau_d = delay_steps(down_floor_ms, snap.downlink_delay_s, dt, measured_slack_s=slack_s)
@@ -756,8 +756,7 @@ class MissionRunner:
                 end = rec
                 break
             loop.add(rec)
-            if self._steplog is not None:
-                self._steplog.write(rec.as_json())
+            self._publish(rec)
             if (k - k0) % 10 == 0:
                 self._progress(_progress_line(k - k0, rec))
             if rec.output.goal_reached:
@@ -779,6 +778,19 @@ class MissionRunner:
             with contextlib.suppress(asyncio.CancelledError):
                 await self._resume_task
         return self._summary(end, goal, k - k0, loop, self._clock() - t_start)
+
+    def _publish(self, rec: StepRecord) -> None:
+        """The step's record to the step log and the record handler (one JSON encoding)."""
+        if self._steplog is None and self._on_record is None:
+            return
+        line = jsonable(rec.as_json())
+        if self._steplog is not None:
+            self._steplog.write(line)
+        if self._on_record is not None:
+            try:
+                self._on_record(rec, line)
+            except Exception:  # the flight must not die of a display bug
+                logger.exception("step record handler failed")
 
     def _summary(
         self, end: End, goal: bool, steps: int, loop: _LoopState, elapsed_s: float
@@ -810,14 +822,21 @@ class MissionRunner:
             longest_silence_s=sup.longest_silence_s,
         )
 
-    async def fly(self, *, steplog: StepLogWriter | None = None) -> MissionSummary:
+    async def fly(
+        self,
+        *,
+        steplog: StepLogWriter | None = None,
+        on_record: RecordHandler | None = None,
+    ) -> MissionSummary:
         """Bring the vehicle to the start, fly the mission, leave it holding, on the ground
         link's links (open, with its heartbeat running: :meth:`run`, or a service's).
 
+        Every step's record goes to ``steplog`` and ``on_record`` (with its JSON line).
         This streams the hold setpoint while it runs. A setup that fails or times out ends
         with status ``setup_failed`` and the reason.
         """
         self._steplog = steplog
+        self._on_record = on_record
         unsubscribe = self.ground.subscribe(lambda _dg, dec: self.ingest_adsb(dec.events))
         hold = asyncio.create_task(self._hold_loop())
         try:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from api.service import _separation, snapshot_public
+from api.service import snapshot_public
 
 
 def _record(rng: np.random.Generator, n: int, with_plan: bool) -> dict:
@@ -68,11 +68,3 @@ def test_snapshot_maps_each_horizon_step_to_its_halfspace_and_plan(n: int, with_
         assert h.plan_pos_ned_m == (rec["plan"]["pos_ned_m"][j + 1] if with_plan else None)
     assert snap.own.age_s == 0.2 and snap.intruders[0].sysid == 2
     assert snap.goal_ned_m == [1.0, 2.0, -10.0] and snap.uplink_steps == 1
-
-
-def test_separation_carries_the_intruder_to_the_own_measurement_step() -> None:
-    rec = _record(np.random.default_rng(0), 3, False)
-    # intruder measured one step before us, moving 5 m/s east: 0.5 m more east
-    assert _separation(rec, 0.1) == pytest.approx(float(np.hypot(3.0, 4.5)))
-    rec["intruders"] = []
-    assert _separation(rec, 0.1) is None
