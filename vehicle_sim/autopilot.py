@@ -59,6 +59,7 @@ import numpy as np
 from gcs.thesis import ALTITUDE_M
 from gcs.validation import as_finite_array
 from vehicle_sim.airframe import Airframe
+from vehicle_sim.control_math import govern_collective, quat_from_columns
 from vehicle_sim.intruder import IntruderBehaviour, IntruderGuidance
 from vehicle_sim.physics import (
     BodyState,
@@ -207,7 +208,6 @@ _FLYING_MODES = (
     FlightMode.AUTO,
 )
 _BRAKE_STOPPED_M_S = 0.2
-_GOVERNOR_RHO = 0.97
 
 
 class Autopilot:
@@ -737,18 +737,26 @@ class Autopilot:
         if self._mode is FlightMode.STANDBY:
             idle = self._af.idle_thrust_fraction * self._tmax_motor
             return (idle, idle, idle, idle)
-        af = self._af
-        p = af.params
-        dt = self._dt
         body = self._body
-        pn, pe, pd = body.pos_ned_m.tolist()
-        vn, ve, vd = body.vel_ned_m_s.tolist()
-        qw, qx, qy, qz = body.quat_wxyz.tolist()
-        wx, wy, wz = body.rates_frd_rad_s.tolist()
-        m = p.mass_kg
-        g = p.gravity_m_s2
+        pos = body.pos_ned_m.tolist()
+        vel = body.vel_ned_m_s.tolist()
+        quat = body.quat_wxyz.tolist()
+        rates = body.rates_frd_rad_s.tolist()
+        an, ae, ad = self._acceleration_setpoint(pos, vel)
+        fn, fe, fd = self._thrust_vector(an, ae, ad, vel)
+        total, q_des = self._attitude_setpoint(fn, fe, fd, vel, quat, rates)
+        tx, ty, tz = self._rate_torques(q_des, quat, rates)
+        return self._mix(total, tx, ty, tz)
 
-        # 1-2. position -> velocity -> acceleration
+    def _acceleration_setpoint(
+        self, pos: list[float], vel: list[float]
+    ) -> tuple[float, float, float]:
+        """Steps 1-2: position -> velocity -> acceleration (or the intruder's guidance),
+        clipped to the intruder's contract margin."""
+        af = self._af
+        dt = self._dt
+        pn, pe, pd = pos
+        vn, ve, vd = vel
         if self._mode is FlightMode.AUTO and self._guidance is not None:
             an, ae, ad = self._guidance.acceleration_floats(self._time_s, pn, pe, pd, vn, ve, vd)
             self._auto_acc = (an, ae, ad)
@@ -789,9 +797,16 @@ class Autopilot:
             if r2 > beh.margin**2:
                 f = beh.margin / math.sqrt(r2)
                 an, ae, ad = an * f, ae * f, ad * f
+        return an, ae, ad
 
-        # 3. thrust vector F = m (a - g e_d) + c v, tilt cone and collective limits
-        c = p.drag_coeff_kg_s
+    def _thrust_vector(
+        self, an: float, ae: float, ad: float, vel: list[float]
+    ) -> tuple[float, float, float]:
+        """Step 3: F = m (a - g e_d) + c v, in the tilt cone and the collective range
+        (the saturation flags freeze the integrators of step 2)."""
+        p = self._af.params
+        m, g, c = p.mass_kg, p.gravity_m_s2, p.drag_coeff_kg_s
+        vn, ve, vd = vel
         fn = m * an + c * vn
         fe = m * ae + c * ve
         f_up = -(m * (ad - g) + c * vd)
@@ -809,11 +824,23 @@ class Autopilot:
             f = fh_max / fh
             fn, fe = fn * f, fe * f
             self._sat_h = True
-        fd = -f_up
+        return fn, fe, -f_up
+
+    def _attitude_setpoint(
+        self,
+        fn: float,
+        fe: float,
+        fd: float,
+        vel: list[float],
+        quat: list[float],
+        rates: list[float],
+    ) -> tuple[float, tuple[float, float, float, float]]:
+        """Step 4: the attitude setpoint from b3 and yaw (Lee et al. 2010), and the
+        collective on the current body axis (governed for an intruder)."""
+        af, dt = self._af, self._dt
+        qw, qx, qy, qz = quat
         fnorm = math.sqrt(fn * fn + fe * fe + fd * fd)
         b3n, b3e, b3d = -fn / fnorm, -fe / fnorm, -fd / fnorm
-
-        # 4. attitude setpoint from b3 and yaw (Lee et al. 2010)
         if self._sp_yaw_rate is not None:
             rate = min(max(self._sp_yaw_rate, -af.max_yaw_rate_rad_s), af.max_yaw_rate_rad_s)
             self._sp_yaw = math.remainder(self._sp_yaw + rate * dt, math.tau)
@@ -825,27 +852,39 @@ class Autopilot:
         b1n = b2e * b3d - b2d * b3e
         b1e = b2d * b3n - b2n * b3d
         b1d = b2n * b3e - b2e * b3n
-        dw, dx, dy, dz = _quat_from_columns(b1n, b1e, b1d, b2n, b2e, b2d, b3n, b3e, b3d)
-
+        q_des = quat_from_columns(b1n, b1e, b1d, b2n, b2e, b2d, b3n, b3e, b3d)
         # collective on the current body z axis: T = -F . b3(q)
         r13 = 2.0 * (qx * qz + qw * qy)
         r23 = 2.0 * (qy * qz - qw * qx)
         r33 = 1.0 - 2.0 * (qx * qx + qy * qy)
         total = -(fn * r13 + fe * r23 + fd * r33)
         total = min(max(total, self._tmin_total), self._tmax_total)
-        if beh is not None and not body.on_ground:
+        beh = self._behaviour
+        if beh is not None and not self._body.on_ground:
             total = govern_collective(
                 total,
                 self._thrust_total_n,
-                (vn, ve, vd),
+                (vel[0], vel[1], vel[2]),
                 (qw, qx, qy, qz),
-                (wx, wy),
+                (rates[0], rates[1]),
                 af,
                 beh.max_acc_h_m_s2,
                 beh.max_acc_v_m_s2,
             )
+        return total, q_des
 
-        # 5. attitude error q* (x) q_d -> rate setpoint
+    def _rate_torques(
+        self,
+        q_des: tuple[float, float, float, float],
+        quat: list[float],
+        rates: list[float],
+    ) -> tuple[float, float, float]:
+        """Steps 5-6: attitude error q* (x) q_d -> rate setpoint -> torques with the
+        gyroscopic feed-forward."""
+        af, p = self._af, self._af.params
+        dw, dx, dy, dz = q_des
+        qw, qx, qy, qz = quat
+        wx, wy, wz = rates
         ew = qw * dw + qx * dx + qy * dy + qz * dz
         ex = qw * dx - qx * dw - qy * dz + qz * dy
         ey = qw * dy + qx * dz - qy * dw - qz * dx
@@ -858,16 +897,12 @@ class Autopilot:
         wsy = min(max(2.0 * af.att_p_1_s * ey, -rmax), rmax)
         yaw_ff = self._sp_yaw_rate if self._sp_yaw_rate is not None else 0.0
         wsz = min(max(2.0 * af.yaw_p_1_s * ez + yaw_ff, -ymax), ymax)
-
-        # 6. rates -> torques with gyroscopic feed-forward
         ix, iy, iz = p.ixx_kg_m2, p.iyy_kg_m2, p.izz_kg_m2
         hx, hy, hz = ix * wx, iy * wy, iz * wz
         tx = ix * af.rate_p_1_s * (wsx - wx) + (wy * hz - wz * hy)
         ty = iy * af.rate_p_1_s * (wsy - wy) + (wz * hx - wx * hz)
         tz = iz * af.yaw_rate_p_1_s * (wsz - wz) + (wx * hy - wy * hx)
-
-        # 7. mixing (inverse X allocation) with desaturation
-        return self._mix(total, tx, ty, tz)
+        return tx, ty, tz
 
     def _mix(
         self, total: float, tx: float, ty: float, tz: float
@@ -894,127 +929,3 @@ class Autopilot:
         hi = tmax - max(e0, e1, e2, e3)
         cbase = min(max(0.25 * total, lo), hi)
         return (cbase + e0, cbase + e1, cbase + e2, cbase + e3)
-
-
-def govern_collective(
-    total_des_n: float,
-    thrust_now_n: float,
-    vel_ned_m_s: tuple[float, float, float],
-    quat_wxyz: tuple[float, float, float, float],
-    rates_xy_frd_rad_s: tuple[float, float],
-    airframe: Airframe,
-    max_acc_h_m_s2: float,
-    max_acc_v_m_s2: float,
-    rho: float = _GOVERNOR_RHO,
-) -> float:
-    r"""Collective thrust command keeping the next tick's true acceleration in the contract.
-
-    Over one tick the plant (:mod:`vehicle_sim.physics`, steps 1 and 4) gives
-    the kinematic acceleration :math:`a(T) = a_0 + T w` in the collective
-    :math:`T^+` at the end of the tick, with :math:`c_e = (1 - e^{-k_d\Delta t})/\Delta t`,
-    :math:`c_f = c_e / k_d`, :math:`a_0 = -c_e v + c_f g e_d`, :math:`w = c_f u / m`,
-    :math:`u = -b_3` the thrust axis predicted to first order in the body
-    rates, :math:`b_3^+ \approx b_3 + \Delta t\,R(\omega \times e_3)`. The
-    admissible :math:`T^+` solve the quadratic
-    :math:`\alpha T^2 + 2\beta T + \gamma \le 0` with
-    :math:`\alpha = w^T S w`, :math:`\beta = a_0^T S w`,
-    :math:`\gamma = a_0^T S a_0 - \rho^2`, :math:`S = \mathrm{diag}(a_h^{-2}, a_h^{-2}, a_v^{-2})`.
-    The desired collective's :math:`T^+` (through the motor lag
-    :math:`T^+ = T + (T_{cmd} - T)\lambda`) is clipped to that interval (to its
-    minimiser :math:`-\beta/\alpha` when it is empty) and the lag inverted.
-
-    Parameters
-    ----------
-    total_des_n : float
-        Collective the attitude/thrust loop wants, N.
-    thrust_now_n : float
-        Sum of the motors' current thrust, N.
-    vel_ned_m_s : (float, float, float)
-        Velocity, NED, m/s.
-    quat_wxyz : (float, float, float, float)
-        Attitude, unit quaternion.
-    rates_xy_frd_rad_s : (float, float)
-        Roll and pitch rates, rad/s.
-    airframe : Airframe
-    max_acc_h_m_s2, max_acc_v_m_s2 : float
-        The contract's bounds, m/s^2.
-    rho : float
-        Fraction of the contract to stay in (default 0.97).
-
-    Returns
-    -------
-    float
-        Collective command, N, in ``[0, 4 max_thrust_per_motor_n]``.
-    """
-    p = airframe.params
-    dt = airframe.dt_s
-    vn, ve, vd = vel_ned_m_s
-    qw, qx, qy, qz = quat_wxyz
-    wx, wy = rates_xy_frd_rad_s
-    # thrust axis u = -b3 after this tick: b3+ = b3 + dt R (w x e3), w x e3 = (wy, -wx, 0)
-    r11 = 1.0 - 2.0 * (qy * qy + qz * qz)
-    r21 = 2.0 * (qx * qy + qw * qz)
-    r31 = 2.0 * (qx * qz - qw * qy)
-    r12 = 2.0 * (qx * qy - qw * qz)
-    r22 = 1.0 - 2.0 * (qx * qx + qz * qz)
-    r32 = 2.0 * (qy * qz + qw * qx)
-    r13 = 2.0 * (qx * qz + qw * qy)
-    r23 = 2.0 * (qy * qz - qw * qx)
-    r33 = 1.0 - 2.0 * (qx * qx + qy * qy)
-    un = -(r13 + dt * (wy * r11 - wx * r12))
-    ue = -(r23 + dt * (wy * r21 - wx * r22))
-    ud = -(r33 + dt * (wy * r31 - wx * r32))
-    kd = p.drag_coeff_kg_s / p.mass_kg
-    if kd > 0:
-        ce = -math.expm1(-kd * dt) / dt
-        cf = ce / kd
-    else:
-        ce, cf = 0.0, 1.0
-    k = cf / p.mass_kg
-    a0n, a0e, a0d = -ce * vn, -ce * ve, -ce * vd + cf * p.gravity_m_s2
-    w_n, w_e, w_d = k * un, k * ue, k * ud
-    sh = 1.0 / max_acc_h_m_s2**2
-    sv = 1.0 / max_acc_v_m_s2**2
-    alpha = sh * (w_n * w_n + w_e * w_e) + sv * w_d * w_d
-    beta = sh * (a0n * w_n + a0e * w_e) + sv * a0d * w_d
-    gamma = sh * (a0n * a0n + a0e * a0e) + sv * a0d * a0d - rho * rho
-    tau_m = p.motor_time_constant_s
-    lam = -math.expm1(-dt / tau_m) if tau_m > 0 else 1.0
-    t_next = thrust_now_n + (total_des_n - thrust_now_n) * lam
-    disc = beta * beta - alpha * gamma
-    if disc >= 0.0:
-        root = math.sqrt(disc)
-        lo, hi = (-beta - root) / alpha, (-beta + root) / alpha
-        if lo <= t_next <= hi:
-            return total_des_n
-        t_next = min(max(t_next, lo), hi)
-    else:
-        t_next = -beta / alpha
-    cmd = thrust_now_n + (t_next - thrust_now_n) / lam
-    return min(max(cmd, 0.0), 4.0 * p.max_thrust_per_motor_n)
-
-
-def _quat_from_columns(
-    r11: float,
-    r21: float,
-    r31: float,
-    r12: float,
-    r22: float,
-    r32: float,
-    r13: float,
-    r23: float,
-    r33: float,
-) -> tuple[float, float, float, float]:
-    """Unit quaternion (w, x, y, z) of a rotation matrix given by columns (Shepperd 1978)."""
-    tr = r11 + r22 + r33
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        return 0.25 * s, (r32 - r23) / s, (r13 - r31) / s, (r21 - r12) / s
-    if r11 > r22 and r11 > r33:
-        s = 2.0 * math.sqrt(1.0 + r11 - r22 - r33)
-        return (r32 - r23) / s, 0.25 * s, (r12 + r21) / s, (r13 + r31) / s
-    if r22 > r33:
-        s = 2.0 * math.sqrt(1.0 + r22 - r11 - r33)
-        return (r13 - r31) / s, (r12 + r21) / s, 0.25 * s, (r23 + r32) / s
-    s = 2.0 * math.sqrt(1.0 + r33 - r11 - r22)
-    return (r21 - r12) / s, (r13 + r31) / s, (r23 + r32) / s, 0.25 * s

@@ -60,12 +60,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-# the geodetic conversion lives in gcs.geo (shared with the GCS's ADS-B decoding);
-# re-exported here for the simulator's callers
-from gcs.geo import EARTH_RADIUS_M as EARTH_RADIUS_M
-from gcs.geo import Home as Home
-from gcs.geo import global_to_ned as global_to_ned
-from gcs.geo import ned_to_global as ned_to_global
+from gcs.geo import Home, global_to_ned, ned_to_global
 from gcs.link.framing import split_frames
 from gcs.link.signing import (
     KEY_LEN,
@@ -86,28 +81,21 @@ from vehicle_sim.modes import (
     AutopilotKind,
     decode_do_set_mode,
     decode_mode,
-    encode_mode,
-    mav_autopilot,
 )
 from vehicle_sim.params import ParamStore
+from vehicle_sim.telemetry import (
+    FORCE_SET,
+    IGNORE_ACC,
+    IGNORE_POS,
+    IGNORE_VEL,
+    IGNORE_YAW,
+    IGNORE_YAW_RATE,
+    TelemetryMessages,
+)
 
 log = logging.getLogger(__name__)
 
 M = mavlink2
-
-
-def quat_to_euler(quat_wxyz: np.ndarray) -> tuple[float, float, float]:
-    """Roll, pitch, yaw (rad) of a unit quaternion, ZYX (aerospace) convention.
-
-    roll = atan2(2(w x + y z), 1 - 2(x^2 + y^2)), pitch = asin(2(w y - z x)),
-    yaw = atan2(2(w z + x y), 1 - 2(y^2 + z^2)) (Diebel 2006, "Representing
-    attitude", Eq. 290 for the 3-2-1 sequence).
-    """
-    w, x, y, z = (float(v) for v in quat_wxyz)
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
 
 
 DEFAULT_RATES_HZ: Mapping[int, float] = {
@@ -124,32 +112,6 @@ DEFAULT_RATES_HZ: Mapping[int, float] = {
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
 }
 """Default stream rates, Hz of simulation time (PX4 SITL's GCS link is similar)."""
-
-#: SYS_STATUS sensor bits reported present, enabled and healthy.
-SENSOR_BITS = (
-    M.MAV_SYS_STATUS_SENSOR_3D_GYRO
-    | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-    | M.MAV_SYS_STATUS_SENSOR_3D_MAG
-    | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-    | M.MAV_SYS_STATUS_SENSOR_GPS
-    | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-    | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-    | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
-    | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-    | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-    | M.MAV_SYS_STATUS_AHRS
-    | M.MAV_SYS_STATUS_SENSOR_BATTERY
-    | M.MAV_SYS_STATUS_PREARM_CHECK
-)
-
-CAPABILITIES = (
-    M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-)
-"""AUTOPILOT_VERSION.capabilities."""
 
 UNSIGNED_ALLOWED_MSG_IDS: frozenset[int] = frozenset(
     {
@@ -171,13 +133,6 @@ SIGN_REJECT_COUNTERS = (
 FORCE_ARM_MAGIC = 21196
 """MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming/disarming (MAVLink spec)."""
 
-# SET_POSITION_TARGET_LOCAL_NED type_mask ignore bits (POSITION_TARGET_TYPEMASK).
-_IGNORE_POS = 0b111
-_IGNORE_VEL = 0b111 << 3
-_IGNORE_ACC = 0b111 << 6
-_FORCE_SET = 1 << 9
-_IGNORE_YAW = 1 << 10
-_IGNORE_YAW_RATE = 1 << 11
 
 _INT32_MAX = 2**31 - 1
 
@@ -244,7 +199,7 @@ class _Cmd:
     src_comp: int
 
 
-class VehicleEndpoint:
+class VehicleEndpoint(TelemetryMessages):
     """MAVLink side of one simulated vehicle (see module notes).
 
     Parameters
@@ -693,12 +648,12 @@ class VehicleEndpoint:
             self.counters["bad_setpoint"] += 1
             return []
         mask = int(msg.type_mask)
-        pos = None if mask & _IGNORE_POS == _IGNORE_POS else np.array([msg.x, msg.y, msg.z])
-        vel = None if mask & _IGNORE_VEL == _IGNORE_VEL else np.array([msg.vx, msg.vy, msg.vz])
-        acc = None if mask & _IGNORE_ACC == _IGNORE_ACC else np.array([msg.afx, msg.afy, msg.afz])
-        yaw = None if mask & _IGNORE_YAW else float(msg.yaw)
-        yaw_rate = None if mask & _IGNORE_YAW_RATE else float(msg.yaw_rate)
-        if mask & _FORCE_SET:  # a force setpoint is not something we fly
+        pos = None if mask & IGNORE_POS == IGNORE_POS else np.array([msg.x, msg.y, msg.z])
+        vel = None if mask & IGNORE_VEL == IGNORE_VEL else np.array([msg.vx, msg.vy, msg.vz])
+        acc = None if mask & IGNORE_ACC == IGNORE_ACC else np.array([msg.afx, msg.afy, msg.afz])
+        yaw = None if mask & IGNORE_YAW else float(msg.yaw)
+        yaw_rate = None if mask & IGNORE_YAW_RATE else float(msg.yaw_rate)
+        if mask & FORCE_SET:  # a force setpoint is not something we fly
             acc = None
         vectors = [v for v in (pos, vel, acc) if v is not None]
         scalars = [v for v in (yaw, yaw_rate) if v is not None]
@@ -800,214 +755,6 @@ class VehicleEndpoint:
         self._interval_s[msg_id] = interval
         self._next_due_s[msg_id] = self.autopilot.time_s
 
-    def _builders(self) -> dict[int, Callable[[float], Any]]:
-        return {
-            M.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
-            M.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
-            M.MAVLINK_MSG_ID_SYSTEM_TIME: self._system_time,
-            M.MAVLINK_MSG_ID_ATTITUDE: self._attitude,
-            M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: self._attitude_quaternion,
-            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._local_position,
-            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position,
-            M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: self._position_target,
-            M.MAVLINK_MSG_ID_BATTERY_STATUS: self._battery_status,
-            M.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
-            M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
-        }
-
-    def _build(self, msg_id: int, now_unix_s: float) -> Any | None:
-        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            return self._autopilot_version()
-        builder = self._builder_map.get(msg_id)
-        return None if builder is None else builder(now_unix_s)
-
-    # --------------------------------------------------------------- messages
-
-    def _time_boot_ms(self) -> int:
-        return int(self.autopilot.time_s * 1000.0) & 0xFFFFFFFF
-
-    def _time_ns(self) -> int:
-        return max(1, int(self.autopilot.time_s * 1e9))
-
-    def _reported_pos_ned_m(self) -> np.ndarray:
-        """True position plus noise uniform in the ball of radius SIM_POS_NOISE (m)."""
-        pos = np.asarray(self.autopilot.body.pos_ned_m, dtype=float)
-        r = self.params.get("SIM_POS_NOISE")
-        if r <= 0:
-            return pos
-        d = self._rng.normal(size=3)
-        d /= max(float(np.linalg.norm(d)), 1e-12)
-        # radius r u^(1/3) makes the sample uniform in the ball's volume
-        return pos + d * r * float(self._rng.random()) ** (1.0 / 3.0)
-
-    def encoded_mode(self) -> tuple[int, int]:
-        """(base_mode, custom_mode) the HEARTBEAT reports now."""
-        enc = encode_mode(self.config.kind, self.autopilot.mode, armed=self.autopilot.armed)
-        return enc.base_mode, enc.custom_mode
-
-    def _heartbeat(self, now_unix_s: float) -> Any:
-        base, custom = self.encoded_mode()
-        ap = self.autopilot
-        if not ap.armed:
-            status = M.MAV_STATE_STANDBY
-        elif ap.failsafe is not None:
-            status = M.MAV_STATE_CRITICAL
-        else:
-            status = M.MAV_STATE_ACTIVE
-        return M.MAVLink_heartbeat_message(
-            M.MAV_TYPE_QUADROTOR, mav_autopilot(self.config.kind), base, custom, status, 3
-        )
-
-    def _sys_status(self, now_unix_s: float) -> Any:
-        pct = float(self.autopilot.battery_remaining_pct)
-        # GEOFENCE healthy though absent, as ArduPilot reports "no breach"
-        return M.MAVLink_sys_status_message(
-            SENSOR_BITS,
-            SENSOR_BITS,
-            SENSOR_BITS | M.MAV_SYS_STATUS_GEOFENCE,
-            100,
-            _battery_mv(pct),
-            -1,
-            round(pct),
-            0,
-            min(self.bad_datagram_count, 0xFFFF),
-            0,
-            0,
-            0,
-            0,
-        )
-
-    def _system_time(self, now_unix_s: float) -> Any:
-        return M.MAVLink_system_time_message(int(now_unix_s * 1e6), self._time_boot_ms())
-
-    def _attitude(self, now_unix_s: float) -> Any:
-        body = self.autopilot.body
-        roll, pitch, yaw = quat_to_euler(body.quat_wxyz)
-        p, q, r = (float(v) for v in body.rates_frd_rad_s)
-        return M.MAVLink_attitude_message(self._time_boot_ms(), roll, pitch, yaw, p, q, r)
-
-    def _attitude_quaternion(self, now_unix_s: float) -> Any:
-        body = self.autopilot.body
-        w, x, y, z = (float(v) for v in body.quat_wxyz)
-        p, q, r = (float(v) for v in body.rates_frd_rad_s)
-        return M.MAVLink_attitude_quaternion_message(
-            self._time_boot_ms(), w, x, y, z, p, q, r, [0.0, 0.0, 0.0, 0.0]
-        )
-
-    def _local_position(self, now_unix_s: float) -> Any:
-        n, e, d = (float(v) for v in self._reported_pos_ned_m())
-        vn, ve, vd = (float(v) for v in self.autopilot.body.vel_ned_m_s)
-        return M.MAVLink_local_position_ned_message(self._time_boot_ms(), n, e, d, vn, ve, vd)
-
-    def _global_position(self, now_unix_s: float) -> Any:
-        pos = self._reported_pos_ned_m()
-        lat, lon, alt = ned_to_global(pos, self.config.home)
-        vel = np.asarray(self.autopilot.body.vel_ned_m_s, dtype=float)
-        vx, vy, vz = (int(np.clip(round(v * 100), -32767, 32767)) for v in vel)
-        hdg = round(math.degrees(float(self.autopilot.yaw_rad)) * 100) % 36000
-        return M.MAVLink_global_position_int_message(
-            self._time_boot_ms(),
-            round(lat * 1e7),
-            round(lon * 1e7),
-            round(alt * 1000),
-            round(-float(pos[2]) * 1000),
-            vx,
-            vy,
-            vz,
-            hdg,
-        )
-
-    def _position_target(self, now_unix_s: float) -> Any:
-        tgt = self.autopilot.current_target
-        mask = 0
-        vals: list[float] = []
-        for vec, bits in (
-            (tgt.pos_ned_m, _IGNORE_POS),
-            (tgt.vel_ned_m_s, _IGNORE_VEL),
-            (tgt.acc_ned_m_s2, _IGNORE_ACC),
-        ):
-            if vec is None:
-                mask |= bits
-                vals += [0.0, 0.0, 0.0]
-            else:
-                vals += [float(v) for v in vec]
-        yaw, yaw_rate = 0.0, 0.0
-        if tgt.yaw_rad is None:
-            mask |= _IGNORE_YAW
-        else:
-            yaw = float(tgt.yaw_rad)
-        if tgt.yaw_rate_rad_s is None:
-            mask |= _IGNORE_YAW_RATE
-        else:
-            yaw_rate = float(tgt.yaw_rate_rad_s)
-        return M.MAVLink_position_target_local_ned_message(
-            self._time_boot_ms(), M.MAV_FRAME_LOCAL_NED, mask, *vals, yaw, yaw_rate
-        )
-
-    def _battery_status(self, now_unix_s: float) -> Any:
-        pct = float(self.autopilot.battery_remaining_pct)
-        cells = [65535] * 10
-        cells[0] = _battery_mv(pct)
-        return M.MAVLink_battery_status_message(
-            0,
-            M.MAV_BATTERY_FUNCTION_ALL,
-            M.MAV_BATTERY_TYPE_LIPO,
-            32767,
-            cells,
-            -1,
-            -1,
-            -1,
-            round(pct),
-            0,
-            M.MAV_BATTERY_CHARGE_STATE_OK,
-            [0, 0, 0, 0],
-            0,
-            0,
-        )
-
-    def _home_position(self, now_unix_s: float) -> Any:
-        h = self.config.home
-        return M.MAVLink_home_position_message(
-            round(h.lat_deg * 1e7),
-            round(h.lon_deg * 1e7),
-            round(h.alt_m * 1000),
-            0.0,
-            0.0,
-            0.0,
-            [1.0, 0.0, 0.0, 0.0],
-            0.0,
-            0.0,
-            0.0,
-            int(self.autopilot.time_s * 1e6),
-        )
-
-    def _extended_sys_state(self, now_unix_s: float) -> Any:
-        return M.MAVLink_extended_sys_state_message(
-            M.MAV_VTOL_STATE_UNDEFINED, int(self.autopilot.landed_state)
-        )
-
-    def _autopilot_version(self) -> Any:
-        if self.config.kind == "px4":
-            sw = (1 << 24) | (14 << 16) | (0 << 8) | 255  # 1.14.0 official (PX4 encoding)
-        else:
-            sw = (4 << 24) | (5 << 16) | (0 << 8) | 255  # ArduCopter 4.5.0 official
-        return M.MAVLink_autopilot_version_message(
-            CAPABILITIES,
-            sw,
-            0,
-            0,
-            0,
-            [0] * 8,
-            [0] * 8,
-            [0] * 8,
-            0,
-            0,
-            0x5349_4D00 + self.config.sysid,
-            [0] * 18,
-        )
-
-    # ---------------------------------------------------------------- packing
-
     def _ack(self, command: int, result: int, target_sys: int, target_comp: int) -> bytes:
         return self._pack(
             M.MAVLink_command_ack_message(command, result, 0, 0, target_sys, target_comp)
@@ -1048,8 +795,3 @@ def _finite(v: float) -> bool:
 def _param_id(raw: Any) -> str:
     s = raw.decode("ascii", "replace") if isinstance(raw, bytes | bytearray) else str(raw)
     return s.split("\x00", 1)[0]
-
-
-def _battery_mv(pct: float) -> int:
-    """Pack voltage, mV, linear in charge: 4S LiPo from 14.0 V (0 %) to 16.8 V (100 %)."""
-    return round((14.0 + 2.8 * max(0.0, min(100.0, pct)) / 100.0) * 1000)

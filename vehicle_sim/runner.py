@@ -41,11 +41,12 @@ from typing import Any, Literal
 import numpy as np
 
 from gcs import thesis
+from gcs.geo import Home
 from gcs.link.signing import KEY_LEN
 from vehicle_sim.adsb import Traffic
 from vehicle_sim.airframe import Airframe
 from vehicle_sim.autopilot import Autopilot, AutopilotConfig, FlightMode
-from vehicle_sim.endpoint import EndpointConfig, Home, VehicleEndpoint
+from vehicle_sim.endpoint import EndpointConfig, VehicleEndpoint
 from vehicle_sim.intruder import IntruderBehaviour
 from vehicle_sim.latency import AsyncDelayLine, DelayLine
 from vehicle_sim.modes import AutopilotKind, setpoint_timeout_s

@@ -225,7 +225,7 @@ def signing_key(args: argparse.Namespace) -> bytes | None:
 
 def build_config(args: argparse.Namespace) -> Any:
     """The :class:`~vehicle_sim.runner.SimConfig` the arguments describe."""
-    from vehicle_sim.endpoint import Home
+    from gcs.geo import Home
     from vehicle_sim.runner import SimConfig, scenario_vehicles
 
     if args.vehicles:

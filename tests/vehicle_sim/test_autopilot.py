@@ -18,8 +18,8 @@ from vehicle_sim.autopilot import (
     FlightMode,
     LandedState,
     PositionTarget,
-    govern_collective,
 )
+from vehicle_sim.control_math import govern_collective
 from vehicle_sim.intruder import IntruderBehaviour, acceleration_bound_ratio
 from vehicle_sim.physics import BodyState, euler_zyx_to_quat, step_body
 

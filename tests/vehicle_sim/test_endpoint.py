@@ -13,21 +13,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
+from gcs.geo import Home, global_to_ned, ned_to_global
 from gcs.link import signing
 from gcs.link.signing import SignatureVerifier
 from vehicle_sim.airframe import Airframe
 from vehicle_sim.autopilot import Autopilot, AutopilotConfig, FlightMode
-from vehicle_sim.endpoint import (
-    CAPABILITIES,
-    EndpointConfig,
-    Home,
-    VehicleEndpoint,
-    global_to_ned,
-    ned_to_global,
-    quat_to_euler,
-)
+from vehicle_sim.endpoint import EndpointConfig, VehicleEndpoint
 from vehicle_sim.intruder import IntruderBehaviour
 from vehicle_sim.params import ParamStore
+from vehicle_sim.telemetry import CAPABILITIES, quat_to_euler
 
 M = mavlink2
 SYSID = 1
