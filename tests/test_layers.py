@@ -1,4 +1,5 @@
-"""The packages are layers (ARCHITECTURE.md): no module imports a layer above its own.
+"""The packages are layers (ARCHITECTURE.md): no module imports a layer above its own; and
+no module or function grows past a size a reader can hold.
 
 base < core < link < live, vehicle_sim < experiments, api < bench < cli. Every import
 counts, function-local ones included; layers side by side (live and vehicle_sim,
@@ -119,3 +120,23 @@ def test_the_rule_on_examples(importer: str, source: str, ok: bool) -> None:
              "vehicle_sim.autopilot", "gcs.experiments.evaluate", "gcs.cli.main"}  # fmt: skip
     verdicts = [allowed(importer, t) for _, t in imported_modules(source, known)]
     assert all(verdicts) is ok, verdicts
+
+
+MAX_MODULE_LINES = 1000
+MAX_FUNCTION_LINES = 120
+
+
+def test_no_module_over_1000_lines_and_no_function_over_120() -> None:
+    # sizes a reader can hold: long modules and functions are where several jobs hide
+    too_long = []
+    for mod, path in _all_modules().items():
+        source = path.read_text()
+        if (n := source.count("\n")) > MAX_MODULE_LINES:
+            too_long.append(f"{mod}: {n} lines")
+        for node in ast.walk(ast.parse(source)):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                assert node.end_lineno is not None
+                length = node.end_lineno - node.lineno + 1
+                if length > MAX_FUNCTION_LINES:
+                    too_long.append(f"{mod}.{node.name}: {length} lines")
+    assert not too_long, "\n".join(too_long)

@@ -37,6 +37,7 @@ import numpy as np
 import numpy.typing as npt
 import scipy.optimize
 
+from gcs.core.set_membership import min_trace_weight
 from gcs.validation import as_finite_array
 
 __all__ = ["Ellipsoid", "EmptyIntersectionError"]
@@ -606,6 +607,56 @@ class Ellipsoid:
         ValueError
             On wrong shapes, NaN, or V not symmetric positive definite.
         """
+        hm, z, v, l_v = self._measurement_data(output_matrix, measurement, noise_shape)
+        n = self.dim
+        q_mat = self._shape
+        e = z - hm @ self._center
+        hq = hm @ q_mat  # (m, n)
+        # Generalised eigenbasis: L^-1 H Q H^T L^-T = W diag(mu) W^T.
+        # One solve with the (well-conditioned, triangular) Cholesky factor of V for
+        # all right-hand sides; numpy's small-matrix solve has far less call overhead.
+        li = np.linalg.solve(l_v, np.column_stack([hq, e]))
+        li_hq, li_e = li[:, :n], li[:, n]  # L^-1 H Q (m, n), L^-1 e (m,)
+        p_w = np.linalg.solve(l_v, (li_hq @ hm.T).T)
+        p_w = 0.5 * (p_w + p_w.T)  # = L^-1 H Q H^T L^-T, symmetrised
+        mu, w = np.linalg.eigh(p_w)
+        mu = np.maximum(mu, 0.0)
+        e_hat = w.T @ li_e
+        f_col = np.sum((w.T @ li_hq) ** 2, axis=1)  # |column i of Q H^T L^-T W|^2
+        e2 = e_hat * e_hat
+
+        self._check_nonempty(e2, mu)
+        mu_max = float(mu[-1])
+        tr_q = float(np.trace(q_mat))
+        if mu_max <= 0.0 or tr_q <= 0.0:
+            return self  # H Q H^T = 0: the measurement says nothing about the spread of E
+
+        best_q, best_val = min_trace_weight(e2, mu, f_col, tr_q, _RANK_RTOL)
+        if not best_val < tr_q:
+            return self
+        s_mat = v + best_q * (hq @ hm.T)
+        l_s = np.linalg.cholesky(0.5 * (s_mat + s_mat.T))  # S = V + q H Q H^T is PD
+        sol = _cho_solve(l_s, np.column_stack([hq, e]))
+        gain = best_q * sol[:, :n].T  # K = q Q H^T S^-1, (n, m)
+        s_inv_e = sol[:, n]
+        b_q = max(1.0 + best_q - best_q * float(e @ s_inv_e), 0.0)
+        # Q - K H Q in Joseph square-root form, (I - K H) Q (I - K H)^T + K (V/q) K^T =
+        # M M^T with M = [(I - K H) L, K L_V / sqrt(q)], Q = L L^T: PSD by construction
+        # even when the update cancels most of an ill-conditioned Q.
+        # M and K e lie in range(Q) in exact arithmetic; expressing them in the
+        # eigenbasis U_r of range(Q) keeps the rounding of this (possibly strongly
+        # shrinking) update from adding spurious directions to a degenerate E.
+        lam, vec, r = self._eigen()
+        u_r = vec[:, :r]
+        root = u_r * np.sqrt(lam[:r])
+        fac = u_r.T @ np.hstack([root - gain @ (hm @ root), gain @ l_v / math.sqrt(best_q)])
+        center = self._center + u_r @ (u_r.T @ (gain @ e))
+        return Ellipsoid._trusted(center, b_q * (u_r @ (fac @ fac.T) @ u_r.T))
+
+    def _measurement_data(
+        self, output_matrix: npt.ArrayLike, measurement: npt.ArrayLike, noise_shape: npt.ArrayLike
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(H, z, V, L_V) of :meth:`measurement_update`, checked; ``V = L_V L_V^T``."""
         n = self.dim
         hm = as_finite_array(output_matrix, "output_matrix", ndim=2)
         if hm.shape[1] != n or hm.shape[0] == 0:
@@ -628,78 +679,7 @@ class Ellipsoid:
         if v_scale == 0.0 or float(np.min(np.diag(l_v))) <= 0.0:
             raise ValueError("noise_shape must be positive definite")
 
-        q_mat = self._shape
-        e = z - hm @ self._center
-        hq = hm @ q_mat  # (m, n)
-        # Generalised eigenbasis: L^-1 H Q H^T L^-T = W diag(mu) W^T.
-        # One solve with the (well-conditioned, triangular) Cholesky factor of V for
-        # all right-hand sides; numpy's small-matrix solve has far less call overhead.
-        li = np.linalg.solve(l_v, np.column_stack([hq, e]))
-        li_hq, li_e = li[:, :n], li[:, n]  # L^-1 H Q (m, n), L^-1 e (m,)
-        p_w = np.linalg.solve(l_v, (li_hq @ hm.T).T)
-        p_w = 0.5 * (p_w + p_w.T)  # = L^-1 H Q H^T L^-T, symmetrised
-        mu, w = np.linalg.eigh(p_w)
-        mu = np.maximum(mu, 0.0)
-        e_hat = w.T @ li_e
-        f_col = np.sum((w.T @ li_hq) ** 2, axis=1)  # |column i of Q H^T L^-T W|^2
-        e2 = e_hat * e_hat
-
-        def beta(q: np.ndarray) -> np.ndarray:
-            return 1.0 + q * (1.0 - np.sum(e2 / (1.0 + np.multiply.outer(q, mu)), axis=-1))
-
-        self._check_nonempty(e2, mu)
-        mu_max = float(mu[-1])
-        tr_q = float(np.trace(q_mat))
-        if mu_max <= 0.0 or tr_q <= 0.0:
-            return self  # H Q H^T = 0: the measurement says nothing about the spread of E
-
-        def trace_of(q: np.ndarray) -> np.ndarray:
-            gain = np.sum(f_col / (1.0 + np.multiply.outer(q, mu)), axis=-1)
-            return np.asarray(beta(q) * (tr_q - q * gain))
-
-        mu_pos = mu[mu > _RANK_RTOL * mu_max]
-        lo = math.log(1e-6 / mu_max)
-        hi = math.log(1e6 / float(mu_pos[0]))
-        grid = np.exp(np.linspace(lo, hi, 41))
-        values = trace_of(grid)
-        i_best = int(np.argmin(values))
-        best_q, best_val = float(grid[i_best]), float(values[i_best])
-        lo_i, hi_i = max(i_best - 1, 0), min(i_best + 1, grid.size - 1)
-
-        def trace_at_log(lq: float) -> float:
-            q = math.exp(lq)
-            den = 1.0 + q * mu
-            b_q = 1.0 + q * (1.0 - float(np.sum(e2 / den)))
-            return b_q * (tr_q - q * float(np.sum(f_col / den)))
-
-        res = scipy.optimize.minimize_scalar(
-            trace_at_log,
-            bounds=(math.log(grid[lo_i]), math.log(grid[hi_i])),
-            method="bounded",
-            options={"xatol": 1e-6},
-        )
-        if res.success and float(res.fun) < best_val:
-            best_q, best_val = math.exp(float(res.x)), float(res.fun)
-        if not best_val < tr_q:
-            return self
-        s_mat = v + best_q * (hq @ hm.T)
-        l_s = np.linalg.cholesky(0.5 * (s_mat + s_mat.T))  # S = V + q H Q H^T is PD
-        sol = _cho_solve(l_s, np.column_stack([hq, e]))
-        gain = best_q * sol[:, :n].T  # K = q Q H^T S^-1, (n, m)
-        s_inv_e = sol[:, n]
-        b_q = max(1.0 + best_q - best_q * float(e @ s_inv_e), 0.0)
-        # Q - K H Q in Joseph square-root form, (I - K H) Q (I - K H)^T + K (V/q) K^T =
-        # M M^T with M = [(I - K H) L, K L_V / sqrt(q)], Q = L L^T: PSD by construction
-        # even when the update cancels most of an ill-conditioned Q.
-        # M and K e lie in range(Q) in exact arithmetic; expressing them in the
-        # eigenbasis U_r of range(Q) keeps the rounding of this (possibly strongly
-        # shrinking) update from adding spurious directions to a degenerate E.
-        lam, vec, r = self._eigen()
-        u_r = vec[:, :r]
-        root = u_r * np.sqrt(lam[:r])
-        fac = u_r.T @ np.hstack([root - gain @ (hm @ root), gain @ l_v / math.sqrt(best_q)])
-        center = self._center + u_r @ (u_r.T @ (gain @ e))
-        return Ellipsoid._trusted(center, b_q * (u_r @ (fac @ fac.T) @ u_r.T))
+        return hm, z, v, l_v
 
     @staticmethod
     def _check_nonempty(e2: np.ndarray, mu: np.ndarray) -> None:

@@ -82,6 +82,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -99,8 +100,9 @@ from gcs.core.mission import (
     OwnMeasurement,
 )
 from gcs.core.models import ATT, POS, VEL
-from gcs.core.mpc import LIVE_TIME_LIMIT_S, MPCStatus
+from gcs.core.mpc import LIVE_TIME_LIMIT_S
 from gcs.experiments.loop import COLLISION_DISTANCE_M, offline_mission_config
+from gcs.experiments.tally import StepTally
 
 if TYPE_CHECKING:
     from vehicle_sim.physics import BodyState
@@ -360,19 +362,6 @@ def _newest_available(arrive: np.ndarray, lost: np.ndarray, n_gcs: int) -> np.nd
     return np.maximum.accumulate(newest)
 
 
-def _contained(
-    centers: np.ndarray, shapes: np.ndarray, truth: np.ndarray, tol: float = 1e-9
-) -> np.ndarray:
-    r"""Whether ``truth[i]`` lies in ``E(centers[i], shapes[i])``: ``d^T Q^{-1} d <= 1``.
-
-    Shapes are positive definite here (the position block of the sound one-step
-    disturbance, ARCHITECTURE.md "Reachable sets", is full rank); solved, not inverted.
-    """
-    d = truth - centers
-    sol = np.linalg.solve(shapes, d[..., None])[..., 0]
-    return np.asarray(np.einsum("ij,ij->i", d, sol) <= 1.0 + tol)
-
-
 def _route_miss_m(start: np.ndarray, goal: np.ndarray, pts: np.ndarray) -> float:
     """Smallest distance of the points (n, 3) to the segment start-goal, m."""
     seg = goal - start
@@ -407,43 +396,30 @@ def run_mission(spec: MissionSpec, *, keep_trajectories: bool = True) -> Mission
     """
     from vehicle_sim.airframe import Airframe
     from vehicle_sim.autopilot import Autopilot, AutopilotConfig, FlightMode, PositionTarget
-    from vehicle_sim.intruder import IntruderGuidance, fly_kinematic
 
     rng = np.random.default_rng(spec.seed)
     tau_u_max = spec.uplink_steps + (1 if spec.jitter_p > 0 else 0)
     tau_d_max = spec.downlink_steps + (1 if spec.jitter_p > 0 else 0)
-    mcfg = MissionConfig(
-        kind="avoidance",
-        model=spec.model,
-        uplink_steps=tau_u_max,
-        downlink_steps=tau_d_max,
-        goal_ned_m=spec.goal_ned_m,
-        horizon_steps=spec.horizon_steps,
-    )
     # offline there is no control deadline: a wall-clock limit would make the outcome
     # depend on the machine's load; the solve-time distribution shows what it would cut
-    mcfg = offline_mission_config(mcfg)
+    mcfg = offline_mission_config(
+        MissionConfig(
+            kind="avoidance",
+            model=spec.model,
+            uplink_steps=tau_u_max,
+            downlink_steps=tau_d_max,
+            goal_ned_m=spec.goal_ned_m,
+            horizon_steps=spec.horizon_steps,
+        )
+    )
     core = MissionCore(mcfg)
     n = spec.steps
-    n_h = mcfg.horizon_steps
-    dt = mcfg.dt_s
     airframe = Airframe(physics_rate_hz=spec.physics_rate_hz)
-    ticks, sample_ticks, intr_every = _sampling(dt, airframe.dt_s)
-    head = round(INTRUDER_HEAD_START_S / dt)
-    # the intruder: its guidance on the kinematic double integrator, 5 ms substeps
-    # (gcs.experiments.scenarios.fly_intruder, here with every substep kept for the separation)
-    start_i = np.asarray(spec.intruder_start_ned_m, dtype=float)
-    guidance = IntruderGuidance(_behaviour(spec), start_i, rng)
-    steps_i = head + n + tau_u_max + n_h + 2
-    _, ipos, ivel, _ = fly_kinematic(guidance, start_i, steps_i * dt, dt / _INTRUDER_SUBSTEPS)
-    grid = np.arange(steps_i + 1) * _INTRUDER_SUBSTEPS
-    intr = np.hstack([ipos[grid], ivel[grid]])[head:]
-    intr_fine = ipos[head * _INTRUDER_SUBSTEPS :: intr_every]
-    # downlink: arrival step of each step's measurement; own and intruder lost independently
-    arrive = _arrival_steps(n, spec.downlink_steps, spec.jitter_p, rng)
-    own_newest = _newest_available(arrive, rng.random(n) < spec.loss_p, n)
-    intr_newest = _newest_available(arrive, rng.random(n) < spec.loss_p, n)
-    up_arrive = _arrival_steps(n, spec.uplink_steps, spec.jitter_p, rng)
+    ticks, sample_ticks, intr_every = _sampling(mcfg.dt_s, airframe.dt_s)
+    # the draws in this order: intruder path, downlink arrivals and losses, uplink arrivals
+    intr, intr_fine = _intruder_truth(spec, mcfg, rng, n + tau_u_max + mcfg.horizon_steps + 2)
+    intr_fine = intr_fine[::intr_every]
+    own_newest, intr_newest, up_arrive = _link_draws(spec, rng)
     # the controlled drone: the simulator's autopilot in GUIDED, hovering at the start
     pilot = Autopilot(
         AutopilotConfig(role="controlled", start_in_air=True),
@@ -459,9 +435,7 @@ def run_mission(spec: MissionSpec, *, keep_trajectories: bool = True) -> Mission
     setpoints: list[PositionTarget | None] = [None] * n
     applied_send = -1  # send step of the setpoint being flown (-1: none yet, hold)
     history = CommandHistory()
-    solve_ms: list[float] = []
-    statuses: dict[str, int] = {}
-    contained = checked = 0
+    tally = StepTally.of((2,))
     goal = np.asarray(spec.goal_ned_m)
     reached = False
     k = 0
@@ -477,18 +451,7 @@ def run_mission(spec: MissionSpec, *, keep_trajectories: bool = True) -> Mission
             setpoints[k] = PositionTarget(
                 pos_ned_m=sp.pos_ned_m, vel_ned_m_s=sp.vel_ned_m_s, acc_ned_m_s2=sp.acc_ned_m_s2
             )
-            solve_ms.append(1e3 * out.result.solve_time_s)
-            name = out.result.status.name
-            statuses[name] = statuses.get(name, 0) + 1
-            ps = out.predicted_sets
-            targets = np.array([p.target_step for p in ps])
-            inside = _contained(
-                np.array([p.center_ned_m for p in ps]),
-                np.array([p.shape_m2 for p in ps]),
-                intr[targets, :3],
-            )
-            contained += int(inside.sum())
-            checked += len(ps)
+            tally.count(out, lambda _sid, steps: intr[steps, :3])
         else:
             up_arrive[k] = n + 10**6  # nothing sent this step
         # the vehicle flies the newest-sent setpoint that has arrived, from its arrival
@@ -508,22 +471,68 @@ def run_mission(spec: MissionSpec, *, keep_trajectories: bool = True) -> Mission
             reached = True
             break
     steps_run = k + 1
-    own_pos = x_own[: steps_run + 1, POS]
-    intr_pos = intr[: steps_run + 1, :3]
     fine = np.array(own_fine)
     sep = np.linalg.norm(fine - intr_fine[: fine.shape[0]], axis=1)
-    min_sep = float(sep.min())
-    start = np.asarray(spec.own_start_ned_m)
-    miss = _route_miss_m(start, goal, intr_pos)
+    own_pos = x_own[: steps_run + 1, POS]
+    intr_pos = intr[: steps_run + 1, :3]
+    return _outcome(
+        spec, tally, float(sep.min()), reached, steps_run, own_pos, intr_pos, keep_trajectories
+    )
+
+
+def _intruder_truth(
+    spec: MissionSpec, mcfg: MissionConfig, rng: np.random.Generator, steps: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The intruder's true state at the control steps from the mission's step 0 (steps, 6)
+    and its position at every 5 ms substep (the guidance on the kinematic double
+    integrator, :func:`vehicle_sim.intruder.fly_kinematic`); it has been flying
+    :data:`INTRUDER_HEAD_START_S` at step 0."""
+    from vehicle_sim.intruder import IntruderGuidance, fly_kinematic
+
+    dt = mcfg.dt_s
+    head = round(INTRUDER_HEAD_START_S / dt)
+    start_i = np.asarray(spec.intruder_start_ned_m, dtype=float)
+    guidance = IntruderGuidance(_behaviour(spec), start_i, rng)
+    steps_i = head + steps
+    _, ipos, ivel, _ = fly_kinematic(guidance, start_i, steps_i * dt, dt / _INTRUDER_SUBSTEPS)
+    grid = np.arange(steps_i + 1) * _INTRUDER_SUBSTEPS
+    intr = np.hstack([ipos[grid], ivel[grid]])[head:]
+    return intr, ipos[head * _INTRUDER_SUBSTEPS :]
+
+
+def _link_draws(
+    spec: MissionSpec, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The newest own and intruder measurement available at each step (downlink delays,
+    jitter, independent losses) and the uplink arrival step of each step's command."""
+    n = spec.steps
+    arrive = _arrival_steps(n, spec.downlink_steps, spec.jitter_p, rng)
+    own_newest = _newest_available(arrive, rng.random(n) < spec.loss_p, n)
+    intr_newest = _newest_available(arrive, rng.random(n) < spec.loss_p, n)
+    up_arrive = _arrival_steps(n, spec.uplink_steps, spec.jitter_p, rng)
+    return own_newest, intr_newest, up_arrive
+
+
+def _outcome(
+    spec: MissionSpec,
+    tally: StepTally,
+    min_sep: float,
+    reached: bool,
+    steps_run: int,
+    own_pos: np.ndarray,
+    intr_pos: np.ndarray,
+    keep_trajectories: bool,
+) -> MissionOutcome:
+    miss = _route_miss_m(np.asarray(spec.own_start_ned_m), np.asarray(spec.goal_ned_m), intr_pos)
     return MissionOutcome(
         spec=spec,
         collision=bool(min_sep < COLLISION_DISTANCE_M),
         min_separation_m=min_sep,
-        contained=contained,
-        checked=checked,
-        stops=sum(v for s, v in statuses.items() if not MPCStatus[s].ok),
-        statuses=statuses,
-        solve_ms=tuple(solve_ms),
+        contained=tally.contained[2],
+        checked=tally.checked[2],
+        stops=tally.not_ok,
+        statuses=dict(Counter(s.name for s in tally.statuses)),
+        solve_ms=tuple(tally.solve_ms),
         goal_reached=reached,
         encounter=miss <= ENCOUNTER_DISTANCE_M,
         route_miss_m=miss,

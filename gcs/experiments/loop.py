@@ -36,9 +36,9 @@ from gcs.core.mission import (
     StepOutput,
 )
 from gcs.core.models import POS
-from gcs.core.mpc import LIVE_TIME_LIMIT_S, MPCStatus
-from gcs.core.sets import Ellipsoid
+from gcs.core.mpc import MPCStatus
 from gcs.experiments.scenarios import IntruderFlight, fly_intruder
+from gcs.experiments.tally import StepTally
 from vehicle_sim.intruder import IntruderBehaviour
 from vehicle_sim.scenarios import (
     TRACKING_BEHAVIOUR_WAYPOINTS,
@@ -51,11 +51,6 @@ from vehicle_sim.scenarios import (
 COLLISION_DISTANCE_M = 0.45
 """Centre-to-centre distance below which two of our airframes touch, m
 (two 0.225 m arms, :class:`gcs.core.models.QuadrotorParams`)."""
-
-ACTIVE_MARGIN_M = 1e-3
-"""A half-space counts as active (the intruder constrained the plan) when some planned
-position is within this distance of it, m; the solver leaves active rows within about
-1e-6 m (:attr:`gcs.core.mpc.MPCConfig.tol_feas`)."""
 
 WALL_CLOCK_METRICS: tuple[str, ...] = ("solve_ms_median", "solve_ms_p99", "over_time_limit_steps")
 """Metrics of :func:`run_loop` that are measured on the machine's clock, not results of the
@@ -141,7 +136,7 @@ def run_loop(config: LoopConfig) -> LoopResult:
         several intruders also ``n_intruders`` and ``intruders`` (per sysid:
         ``min_separation_m``, ``containment_rate``, ``collision`` and
         ``constrained_steps``, the steps at which that intruder's half-space was
-        active in the plan, :data:`ACTIVE_MARGIN_M`).
+        active in the plan, :data:`gcs.experiments.tally.ACTIVE_MARGIN_M`).
     """
     cfg = config
     u_steps, d_steps = cfg.uplink_steps, cfg.downlink_steps
@@ -158,38 +153,14 @@ def run_loop(config: LoopConfig) -> LoopResult:
     )
     core = MissionCore(mission_cfg)
     n_h = mission_cfg.horizon_steps
-    rng = np.random.default_rng(cfg.seed)
     total = cfg.max_steps if cfg.kind == "avoidance" else cfg.tracking_steps
-    if cfg.kind == "avoidance" or cfg.intruder is not None:
-        own_start = np.array(thesis.CONTROLLED_START_NED_M)
-    else:
-        intr_start = np.array(thesis.INTRUDER_START_NED_M)
-        first_leg = np.array(TRACKING_BEHAVIOUR_WAYPOINTS[0]) - intr_start
-        own_start = intr_start - TRACKING_START_GAP_M * first_leg / np.linalg.norm(first_leg)
-    head = round(cfg.intruder_head_start_s / mission_cfg.dt_s)
-    flights: dict[int, IntruderFlight] = {}
-    for spec in specs:
-        flown = fly_intruder(
-            steps=head + total + u_steps + n_h + 2,
-            dt_s=mission_cfg.dt_s,
-            behaviour=spec.behaviour,
-            start_pos_ned_m=spec.start_pos_ned_m,
-            rng=rng,
-        )
-        # the mission's step 0 is the intruder's step ``head``: it has been flying that long
-        flights[spec.sysid] = IntruderFlight(
-            t_s=flown.t_s[head:] - flown.t_s[head], state=flown.state[head:]
-        )
+    flights = _fly_intruders(cfg, specs, mission_cfg, total + u_steps + n_h + 2)
     nx, nu = core.nx, core.mpc.nu
     x_own = np.zeros((total + 1, nx))
-    x_own[0] = _initial_state(nx, own_start)
+    x_own[0] = _initial_state(nx, _own_start(cfg))
     sent: dict[int, np.ndarray] = {}
     history = CommandHistory()
-    solve_ms: list[float] = []
-    statuses: list[MPCStatus] = []
-    contained = {s.sysid: 0 for s in specs}
-    checked = {s.sysid: 0 for s in specs}
-    constrained = {s.sysid: 0 for s in specs}
+    tally = StepTally.of(s.sysid for s in specs)
     snapshots: list[dict[str, Any]] = []
     reached_step: int | None = None
     effort = 0.0
@@ -206,18 +177,7 @@ def run_loop(config: LoopConfig) -> LoopResult:
         out = core.step(k, own, meas, history, u_steps)
         history = history.append(SentCommand(send_step=k, u=out.u)).prune(ms, u_steps)
         sent[k] = out.u
-        solve_ms.append(1e3 * out.result.solve_time_s)
-        statuses.append(out.result.status)
-        for ps in out.predicted_sets:
-            truth = flights[ps.sysid].state[ps.target_step, :3]
-            checked[ps.sysid] += 1
-            inside = Ellipsoid(center=ps.center_ned_m, shape=ps.shape_m2).contains(truth)
-            contained[ps.sysid] += bool(inside)
-        if out.result.status.ok:
-            # half-space row j bounds the plan's position j + 1 (plan index 0 is x0)
-            plan_pos = out.result.plan_states[1:, POS]
-            for spec, hs in zip(specs, out.halfspaces, strict=True):
-                constrained[spec.sysid] += bool(hs.margins(plan_pos).min() <= ACTIVE_MARGIN_M)
+        tally.count(out, lambda sid, steps: flights[sid].state[steps, :3])
         if k % cfg.snapshot_every == 0:
             snapshots.append(_snapshot(k, out, n_h))
         u_now = sent.get(k - u_steps, np.zeros(nu))
@@ -231,31 +191,76 @@ def run_loop(config: LoopConfig) -> LoopResult:
     steps_run = k + 1
     own_pos = x_own[: steps_run + 1, POS]
     intr_paths = {sid: f.state[: steps_run + 1, :3] for sid, f in flights.items()}
+    metrics = _metrics(cfg, mission_cfg, tally, own_pos, intr_paths, reached_step)
+    metrics["control_effort"] = effort
+    return LoopResult(
+        config=cfg,
+        metrics=metrics,
+        own_pos_ned_m=own_pos,
+        intruder_pos_ned_m=intr_paths[specs[0].sysid],
+        goal_ned_m=core._goal.copy(),
+        snapshots=tuple(snapshots),
+        intruders_pos_ned_m=intr_paths,
+    )
+
+
+def _own_start(cfg: LoopConfig) -> np.ndarray:
+    """Where the controlled drone starts (tracking: behind the intruder's first leg)."""
+    if cfg.kind == "avoidance" or cfg.intruder is not None:
+        return np.array(thesis.CONTROLLED_START_NED_M)
+    intr_start = np.array(thesis.INTRUDER_START_NED_M)
+    first_leg = np.array(TRACKING_BEHAVIOUR_WAYPOINTS[0]) - intr_start
+    return intr_start - TRACKING_START_GAP_M * first_leg / np.linalg.norm(first_leg)
+
+
+def _fly_intruders(
+    cfg: LoopConfig, specs: tuple[IntruderSpec, ...], mission_cfg: MissionConfig, steps: int
+) -> dict[int, IntruderFlight]:
+    """Every intruder's continuous-time flight, from the mission's step 0 on ``steps`` steps
+    (it has been flying ``intruder_head_start_s`` by then)."""
+    rng = np.random.default_rng(cfg.seed)
+    head = round(cfg.intruder_head_start_s / mission_cfg.dt_s)
+    flights: dict[int, IntruderFlight] = {}
+    for spec in specs:
+        flown = fly_intruder(
+            steps=head + steps,
+            dt_s=mission_cfg.dt_s,
+            behaviour=spec.behaviour,
+            start_pos_ned_m=spec.start_pos_ned_m,
+            rng=rng,
+        )
+        # the mission's step 0 is the intruder's step ``head``: it has been flying that long
+        flights[spec.sysid] = IntruderFlight(
+            t_s=flown.t_s[head:] - flown.t_s[head], state=flown.state[head:]
+        )
+    return flights
+
+
+def _metrics(
+    cfg: LoopConfig,
+    mission_cfg: MissionConfig,
+    tally: StepTally,
+    own_pos: np.ndarray,
+    intr_paths: dict[int, np.ndarray],
+    reached_step: int | None,
+) -> dict[str, Any]:
+    """The run's metrics (:func:`run_loop`), but the control effort."""
     seps = {sid: np.linalg.norm(own_pos - p, axis=1) for sid, p in intr_paths.items()}
-    first = specs[0].sysid
-    sep = seps[first]
     min_sep = float(min(float(v.min()) for v in seps.values()))
-    path = float(np.linalg.norm(np.diff(own_pos, axis=0), axis=1).sum())
-    solve = np.array(solve_ms)
-    not_ok = sum(1 for s in statuses if not s.ok)
-    n_checked = sum(checked.values())
     metrics: dict[str, Any] = {
         "kind": cfg.kind,
-        "uplink_steps": u_steps,
-        "downlink_steps": d_steps,
+        "uplink_steps": cfg.uplink_steps,
+        "downlink_steps": cfg.downlink_steps,
         "model": cfg.model,
         "estimator": cfg.estimator,
         "collision": bool(min_sep < COLLISION_DISTANCE_M),
         "min_separation_m": min_sep,
         "safety_radius_m": mission_cfg.safety_radius_m,
-        "path_length_m": path,
-        "steps": steps_run,
-        "infeasible_steps": not_ok,
-        "solve_ms_median": float(np.median(solve)),
-        "solve_ms_p99": float(np.percentile(solve, 99)),
-        "over_time_limit_steps": int(np.count_nonzero(solve > 1e3 * LIVE_TIME_LIMIT_S)),
-        "containment_rate": sum(contained.values()) / n_checked if n_checked else 1.0,
-        "control_effort": effort,
+        "path_length_m": float(np.linalg.norm(np.diff(own_pos, axis=0), axis=1).sum()),
+        "steps": own_pos.shape[0] - 1,
+        "infeasible_steps": tally.not_ok,
+        **tally.solve_figures(),
+        "containment_rate": tally.containment_rate(),
     }
     if cfg.kind == "avoidance":
         metrics["goal_reached"] = reached_step is not None
@@ -265,29 +270,21 @@ def run_loop(config: LoopConfig) -> LoopResult:
     else:
         speeds = np.linalg.norm(np.diff(own_pos, axis=0), axis=1) / mission_cfg.dt_s
         metrics["mean_speed_m_s"] = float(speeds.mean())
-        metrics["mean_gap_m"] = float(sep.mean())
-        metrics["stops"] = sum(1 for s in statuses if s is MPCStatus.STOP)
+        metrics["mean_gap_m"] = float(seps[tally.sysids[0]].mean())
+        metrics["stops"] = sum(1 for s in tally.statuses if s is MPCStatus.STOP)
     if cfg.intruders is not None:
-        metrics["n_intruders"] = len(specs)
+        metrics["n_intruders"] = len(intr_paths)
         metrics["intruders"] = [
             {
                 "sysid": sid,
                 "min_separation_m": float(seps[sid].min()),
                 "collision": bool(float(seps[sid].min()) < COLLISION_DISTANCE_M),
-                "containment_rate": contained[sid] / checked[sid] if checked[sid] else 1.0,
-                "constrained_steps": constrained[sid],
+                "containment_rate": tally.containment_rate(sid),
+                "constrained_steps": tally.constrained[sid],
             }
-            for sid in flights
+            for sid in intr_paths
         ]
-    return LoopResult(
-        config=cfg,
-        metrics=metrics,
-        own_pos_ned_m=own_pos,
-        intruder_pos_ned_m=intr_paths[first],
-        goal_ned_m=core._goal.copy(),
-        snapshots=tuple(snapshots),
-        intruders_pos_ned_m=intr_paths,
-    )
+    return metrics
 
 
 def _intruder_specs(cfg: LoopConfig) -> tuple[IntruderSpec, ...]:

@@ -24,7 +24,6 @@ from gcs.experiments.campaign import (
     BEHAVIOURS,
     ENCOUNTER_DISTANCE_M,
     CampaignConfig,
-    _contained,
     _newest_available,
     _sampling,
     draw_mission,
@@ -32,6 +31,7 @@ from gcs.experiments.campaign import (
     run_mission,
     summarise,
 )
+from gcs.experiments.tally import contained
 
 
 @pytest.mark.parametrize("index", range(0, 400, 7))
@@ -112,7 +112,7 @@ def test_containment_check_matches_ellipsoid_contains() -> None:
     m = rng.normal(size=(n, 3, 3))
     shapes = m @ np.swapaxes(m, 1, 2) + 0.1 * np.eye(3)
     points = centers + rng.normal(scale=1.5, size=(n, 3))
-    got = _contained(centers, shapes, points)
+    got = contained(centers, shapes, points)
     want = [
         Ellipsoid(center=c, shape=q).contains(p)
         for c, q, p in zip(centers, shapes, points, strict=True)
