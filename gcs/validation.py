@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import math
+import numbers
+from collections.abc import Iterable
+
 import numpy as np
 
 
@@ -23,3 +27,24 @@ def as_finite_array(value: object, name: str, *, ndim: int | None = None) -> np.
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} contains NaN or infinity")
     return arr
+
+
+def require_positive(obj: object, names: Iterable[str], *, allow_zero: bool = False) -> None:
+    """Check that the named attributes of ``obj`` are finite real numbers > 0 (>= 0).
+
+    Raises
+    ------
+    ValueError
+        Naming ``Type.attribute`` and the value, for the first one that is not (booleans
+        are not numbers here).
+    """
+    owner = type(obj).__name__
+    bound = ">= 0" if allow_zero else "> 0"
+    for name in names:
+        value = getattr(obj, name)
+        ok = False
+        if isinstance(value, numbers.Real) and not isinstance(value, bool):
+            v = float(value)
+            ok = math.isfinite(v) and (v >= 0 if allow_zero else v > 0)
+        if not ok:
+            raise ValueError(f"{owner}.{name} must be finite and {bound}, got {value!r}")

@@ -57,7 +57,7 @@ from typing import Literal
 import numpy as np
 
 from gcs.thesis import ALTITUDE_M
-from gcs.validation import as_finite_array
+from gcs.validation import as_finite_array, require_positive
 from vehicle_sim.airframe import Airframe
 from vehicle_sim.control_math import govern_collective, quat_from_columns
 from vehicle_sim.intruder import IntruderBehaviour, IntruderGuidance
@@ -182,14 +182,10 @@ class AutopilotConfig:
             raise ValueError(
                 f"AutopilotConfig.role must be 'controlled' or 'intruder', got {self.role!r}"
             )
-        for name in (
-            "setpoint_timeout_s",
-            "gcs_heartbeat_timeout_s",
-            "takeoff_alt_m",
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"AutopilotConfig.{name} must be finite and > 0, got {value!r}")
+        require_positive(
+            self,
+            ("setpoint_timeout_s", "gcs_heartbeat_timeout_s", "takeoff_alt_m"),
+        )
         if not (math.isfinite(self.failsafe_land_after_s) and self.failsafe_land_after_s >= 0):
             raise ValueError("AutopilotConfig.failsafe_land_after_s must be finite and >= 0")
         if self.intruder is not None and not isinstance(self.intruder, IntruderBehaviour):

@@ -60,7 +60,7 @@ from gcs.thesis import (
     INTRUDER_START_NED_M,
     INTRUDER_WAYPOINTS_NED_M,
 )
-from gcs.validation import as_finite_array
+from gcs.validation import as_finite_array, require_positive
 
 IntruderKind = Literal["waypoints", "line", "circle", "random"]
 
@@ -108,22 +108,26 @@ class IntruderBehaviour:
     def __post_init__(self) -> None:
         if self.kind not in _KINDS:
             raise ValueError(f"IntruderBehaviour.kind must be one of {_KINDS}, got {self.kind!r}")
-        for name in (
-            "cruise_m_s",
-            "max_acc_h_m_s2",
-            "max_acc_v_m_s2",
-            "radius_m",
-            "max_jerk_m_s3",
-            "acceptance_radius_m",
-            "random_radius_m",
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"IntruderBehaviour.{name} must be finite and > 0, got {value!r}")
-        for name in ("random_alt_band_m", "min_alt_m"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"IntruderBehaviour.{name} must be finite and >= 0, got {value!r}")
+        require_positive(
+            self,
+            (
+                "cruise_m_s",
+                "max_acc_h_m_s2",
+                "max_acc_v_m_s2",
+                "radius_m",
+                "max_jerk_m_s3",
+                "acceptance_radius_m",
+                "random_radius_m",
+            ),
+        )
+        require_positive(
+            self,
+            (
+                "random_alt_band_m",
+                "min_alt_m",
+            ),
+            allow_zero=True,
+        )
         if not (0.0 < self.margin < 1.0):
             raise ValueError(f"IntruderBehaviour.margin must be in (0, 1), got {self.margin!r}")
         wps = tuple(tuple(float(c) for c in wp) for wp in self.waypoints_ned_m)

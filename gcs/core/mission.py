@@ -67,6 +67,7 @@ from gcs.core.safety import (
     split_halfspaces,
 )
 from gcs.core.sets import Ellipsoid
+from gcs.validation import require_positive
 
 MissionKind = Literal["avoidance", "tracking"]
 Estimator = Literal["delayed_state", "delayed_output", "initial_condition"]
@@ -126,18 +127,18 @@ class MissionConfig:
             raise ValueError(f"MissionConfig.kind must be avoidance or tracking, got {self.kind!r}")
         if self.estimator not in ("delayed_state", "delayed_output", "initial_condition"):
             raise ValueError(f"MissionConfig.estimator is unknown: {self.estimator!r}")
-        for name in (
-            "dt_s",
-            "safety_radius_m",
-            "goal_tolerance_m",
-            "intruder_max_acc_h_m_s2",
-            "intruder_max_acc_v_m_s2",
-            "position_noise_m",
-            "altitude_weight",
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"MissionConfig.{name} must be finite and > 0, got {value!r}")
+        require_positive(
+            self,
+            (
+                "dt_s",
+                "safety_radius_m",
+                "goal_tolerance_m",
+                "intruder_max_acc_h_m_s2",
+                "intruder_max_acc_v_m_s2",
+                "position_noise_m",
+                "altitude_weight",
+            ),
+        )
         for name in ("horizon_steps", "n_intruders"):
             if getattr(self, name) < 1:
                 raise ValueError(f"MissionConfig.{name} must be >= 1")

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from gcs.validation import as_finite_array
+from gcs.validation import as_finite_array, require_positive
 
 #: Slices into the 12-state (and, for the first two, the 6-state) vector.
 POS = slice(0, 3)
@@ -79,22 +79,23 @@ class QuadrotorParams:
     """First-order lag of motor thrust, s (our choice, a typical small ESC/motor)."""
 
     def __post_init__(self) -> None:
-        for name in (
-            "mass_kg",
-            "ixx_kg_m2",
-            "iyy_kg_m2",
-            "izz_kg_m2",
-            "arm_length_m",
-            "gravity_m_s2",
-            "max_thrust_per_motor_n",
-        ):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"QuadrotorParams.{name} must be finite and > 0, got {value!r}")
-        for name in ("drag_coeff_kg_s", "motor_time_constant_s", "yaw_torque_per_thrust_m"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"QuadrotorParams.{name} must be finite and >= 0, got {value!r}")
+        require_positive(
+            self,
+            (
+                "mass_kg",
+                "ixx_kg_m2",
+                "iyy_kg_m2",
+                "izz_kg_m2",
+                "arm_length_m",
+                "gravity_m_s2",
+                "max_thrust_per_motor_n",
+            ),
+        )
+        require_positive(
+            self,
+            ("drag_coeff_kg_s", "motor_time_constant_s", "yaw_torque_per_thrust_m"),
+            allow_zero=True,
+        )
         if 4 * self.max_thrust_per_motor_n <= self.mass_kg * self.gravity_m_s2:
             raise ValueError("QuadrotorParams: four motors at full thrust cannot lift the mass")
 

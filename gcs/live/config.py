@@ -15,6 +15,7 @@ from gcs import thesis
 from gcs.core.mission import Estimator, MissionKind, ModelName
 from gcs.link.address import DEFAULT_LISTEN
 from gcs.link.adsb import AdsbConfig
+from gcs.validation import require_positive
 
 MissionStatus = Literal[
     "goal_reached",
@@ -142,10 +143,9 @@ class RunnerConfig:
             raise ValueError(
                 f"RunnerConfig: at most {MAX_INTRUDERS} intruders (sysids + ADS-B slots)"
             )
-        for name in ("uplink_ms", "downlink_ms", "measured_delay_slack_ms"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"RunnerConfig: {name} must be >= 0, got {v}")
+        require_positive(
+            self, ("uplink_ms", "downlink_ms", "measured_delay_slack_ms"), allow_zero=True
+        )
         if not (math.isfinite(self.stale_limit_s) and self.stale_limit_s >= 1.0):
             raise ValueError(
                 f"RunnerConfig: stale_limit_s must be >= 1 s (a heartbeat period), "
@@ -153,18 +153,18 @@ class RunnerConfig:
             )
         if self.max_resumes < 0:
             raise ValueError("RunnerConfig: max_resumes must be >= 0")
-        for name in (
-            "altitude_m",
-            "timeout_s",
-            "duration_s",
-            "ack_timeout_s",
-            "heartbeat_wait_s",
-            "intruder_wait_s",
-            "link_gap_s",
-        ):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"RunnerConfig: {name} must be > 0, got {v}")
+        require_positive(
+            self,
+            (
+                "altitude_m",
+                "timeout_s",
+                "duration_s",
+                "ack_timeout_s",
+                "heartbeat_wait_s",
+                "intruder_wait_s",
+                "link_gap_s",
+            ),
+        )
         if self.ack_retries < 1 or self.infeasible_hold_steps < 1:
             raise ValueError("RunnerConfig: ack_retries and infeasible_hold_steps must be >= 1")
 

@@ -18,6 +18,7 @@ from gcs.core.models import (
     quadrotor12,
     quadrotor12_continuous,
 )
+from gcs.validation import require_positive
 
 ModelName = Literal["quadrotor12", "double_integrator3"]
 
@@ -141,23 +142,23 @@ class MPCConfig:
                 "MPCConfig.condense_block_steps must be None or an int >= 1, "
                 f"got {self.condense_block_steps!r}"
             )
-        for name in (
-            "dt_s",
-            "max_speed_m_s",
-            "max_tilt_rad",
-            "max_rate_rad_s",
-            "max_acc_m_s2",
-            "reach_margin",
-            "cost_scale",
-            "tol_gap_abs",
-            "tol_gap_rel",
-            "tol_feas",
-            "tol_infeas",
-            "accept_violation",
-        ):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"MPCConfig.{name} must be finite and > 0, got {value!r}")
+        require_positive(
+            self,
+            (
+                "dt_s",
+                "max_speed_m_s",
+                "max_tilt_rad",
+                "max_rate_rad_s",
+                "max_acc_m_s2",
+                "reach_margin",
+                "cost_scale",
+                "tol_gap_abs",
+                "tol_gap_rel",
+                "tol_feas",
+                "tol_infeas",
+                "accept_violation",
+            ),
+        )
         limit = self.time_limit_s
         if limit is not None and not (math.isfinite(limit) and limit > 0):
             raise ValueError(
