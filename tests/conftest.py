@@ -1,4 +1,4 @@
-"""Shared fixtures: free UDP ports on 127.0.0.1, ``delaygcs sim`` subprocesses, a MAVLink peer.
+"""Shared fixtures: free UDP ports on 127.0.0.1, ``delaygcs`` subprocesses, a MAVLink peer.
 
 Everything here uses real sockets bound to 127.0.0.1 only.
 """
@@ -242,3 +242,64 @@ def start_proxy() -> Iterator[Callable[..., SimProcess]]:
     for sp in procs:
         with contextlib.suppress(Exception):
             sp.stop()
+
+
+class DelaygcsProcess:
+    """A delaygcs subprocess whose stdout lines are collected by a thread."""
+
+    def __init__(self, args: list[str]) -> None:
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "gcs.cli", *args],
+            cwd=REPO_ROOT,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        self.lines: list[str] = []
+        self._seen = threading.Condition()
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            with self._seen:
+                self.lines.append(line.rstrip("\n"))
+                self._seen.notify_all()
+        with self._seen:
+            self._seen.notify_all()
+
+    def wait_line(self, text: str, timeout_s: float) -> bool:
+        with self._seen:
+            return self._seen.wait_for(
+                lambda: any(text in ln for ln in self.lines) or self.proc.poll() is not None,
+                timeout_s,
+            ) and any(text in ln for ln in self.lines)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._thread.join(5)
+
+
+@pytest.fixture
+def delaygcs() -> Iterator[Callable[..., DelaygcsProcess]]:
+    """Factory of delaygcs subprocesses, terminated (then killed) at teardown."""
+    procs: list[DelaygcsProcess] = []
+
+    def start(*args: str) -> DelaygcsProcess:
+        p = DelaygcsProcess(list(args))
+        procs.append(p)
+        return p
+
+    yield start
+    for p in procs:
+        with contextlib.suppress(Exception):
+            p.stop()

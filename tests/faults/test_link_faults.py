@@ -21,10 +21,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs import thesis
 from gcs.steplog import read_jsonl
-from tests.conftest import MavPeer, SimProcess
-from tests.gcs.live.test_runner import _Proc
-from tests.gcs.live.test_runner import delaygcs as delaygcs  # the fixture
-from tests.gcs.live.test_runner_e2e import evaluate
+from tests.conftest import DelaygcsProcess, MavPeer, SimProcess
+from tests.helpers.runs import evaluate, run_args, sim_args
 from vehicle_sim.latency import DelayConfig, DelayLine
 from vehicle_sim.params import ParamStore
 from vehicle_sim.proxy import LatencyProxy, ProxyConfig
@@ -277,52 +275,26 @@ def _fly(
     tmp_path: Path,
     udp_port: Callable[[], int],
     start_sim: Callable[..., SimProcess],
-    delaygcs: Callable[..., _Proc],
-    *sim_args: str,
-) -> tuple[_Proc, SimProcess, Path, Path]:
+    delaygcs: Callable[..., DelaygcsProcess],
+    *more_sim_args: str,
+) -> tuple[DelaygcsProcess, SimProcess, Path, Path]:
     gcs_port = udp_port()
     truth, log_dir = tmp_path / "truth.jsonl", tmp_path / "log"
     run = delaygcs(
-        "run",
-        "avoidance",
-        "--listen",
-        f"udpin:{LOCALHOST}:{gcs_port}",
-        "--controlled",
-        "1",
-        "--intruder",
-        "2",
-        "--uplink-ms",
-        "100",
-        "--downlink-ms",
-        "100",
-        "--log-dir",
-        str(log_dir),
-        "--timeout-s",
-        "55",
-        "--infeasible-hold-s",
-        "3",
-        "--json",
+        *run_args(
+            "avoidance",
+            gcs_port,
+            log_dir=log_dir,
+            timeout_s=55,
+            extra=("--infeasible-hold-s", "3", "--json"),
+        ),
     )
     sim = start_sim(
-        "--vehicles",
-        "controlled,intruder",
-        "--sysid",
-        "1",
-        "--port",
-        "0",
-        "--gcs",
-        f"{LOCALHOST}:{gcs_port}",
-        "--truth",
-        str(truth),
-        "--uplink-ms",
-        "100",
-        "--downlink-ms",
-        "100",
-        "--jitter-ms",
-        "20",
-        "--param",
-        "SIM_INTR_DELAY_S=8",
-        *sim_args,
+        *sim_args(
+            gcs_port,
+            truth=truth,
+            extra=("--jitter-ms", "20", "--param", "SIM_INTR_DELAY_S=8", *more_sim_args),
+        ),
     )
     return run, sim, log_dir / "steps.jsonl", truth
 
@@ -350,7 +322,7 @@ def test_mission_with_30_pct_loss_both_ways_jitter_reorder_and_dups_is_safe(
     tmp_path: Path,
     udp_port: Callable[[], int],
     start_sim: Callable[..., SimProcess],
-    delaygcs: Callable[..., _Proc],
+    delaygcs: Callable[..., DelaygcsProcess],
 ) -> None:
     # 1 Hz heartbeats both ways and the GCS failsafe of ArduCopter's default (FS_GCS_TIMEOUT
     # 5 s, read off the SITL binary; PX4's COM_DL_LOSS_T is 10 s): at 30 % loss it takes 4
@@ -424,7 +396,7 @@ def test_mission_with_a_5_s_cut_of_both_links_holds_then_resumes_to_the_goal(
     tmp_path: Path,
     udp_port: Callable[[], int],
     start_sim: Callable[..., SimProcess],
-    delaygcs: Callable[..., _Proc],
+    delaygcs: Callable[..., DelaygcsProcess],
 ) -> None:
     # the simulator's defaults: setpoint timeout 1 s -> HOLD, GCS heartbeat lost 3 s -> HOLD,
     # LAND only 5 s later: a 5 s cut leaves it holding, the GCS (stale limit 10 s) resumes
@@ -490,7 +462,7 @@ def test_cut_longer_than_the_vehicle_failsafe_ends_the_mission_without_overridin
     tmp_path: Path,
     udp_port: Callable[[], int],
     start_sim: Callable[..., SimProcess],
-    delaygcs: Callable[..., _Proc],
+    delaygcs: Callable[..., DelaygcsProcess],
 ) -> None:
     # GCS failsafe at 1.5 s, LAND 1 s later: the vehicle is landing when the 5 s cut ends
     run, sim, steps, truth = _fly(

@@ -18,7 +18,7 @@ from gcs.link.codec import SIGNING_REJECT_REASONS, Decoded, MavlinkCodec
 from gcs.link.framing import GCS_SYSID, verified_sysids
 from gcs.link.signing import SignatureVerifier
 from gcs.link.tracker import TrackerConfig, VehicleTracker
-from tests.gcs.link.test_codec import ROUND_TRIPS
+from tests.helpers.link import ROUND_TRIPS
 
 PEER = ("127.0.0.1", 14_556)
 NOW = 1_765_000_000.0  # Unix s, 2025

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 from typing import Any
 
 import numpy as np
@@ -12,88 +11,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from gcs.link import events as ev
 from gcs.link.codec import MavlinkCodec
 from gcs.link.tracker import TrackerConfig, VehicleTracker
-
-PX4, APM, INVALID = 12, 3, 8
-QUAD, GCS_TYPE, CAMERA = 2, 6, 30
-T0 = 1_700_000_000.0  # a Unix time: our fake clock starts here
-
-
-class Feed:
-    """Builds events for one vehicle with a running sequence number."""
-
-    def __init__(self, tracker: VehicleTracker, sysid: int = 1, compid: int = 1) -> None:
-        self.tracker, self.sysid, self.compid = tracker, sysid, compid
-        self._seq = itertools.count()
-
-    def _hdr(self, rx: float, seq: int | None, compid: int | None) -> dict[str, Any]:
-        return {
-            "sysid": self.sysid,
-            "compid": self.compid if compid is None else compid,
-            "seq": (next(self._seq) if seq is None else seq) % 256,
-            "rx_time_s": rx,
-        }
-
-    def heartbeat(
-        self,
-        rx: float,
-        *,
-        autopilot: int = PX4,
-        base: int = 1,
-        custom: int = 0,
-        mav_type: int = QUAD,
-        seq: int | None = None,
-        compid: int | None = None,
-    ) -> None:
-        self.tracker.ingest(
-            ev.Heartbeat(
-                **self._hdr(rx, seq, compid),
-                mav_type=mav_type,
-                autopilot=autopilot,
-                base_mode=base,
-                custom_mode=custom,
-                system_status=4,
-                mavlink_version=3,
-            )
-        )
-
-    def position(
-        self,
-        rx: float,
-        boot_ms: int,
-        pos: tuple[float, float, float] = (1.0, 2.0, -3.0),
-        *,
-        seq: int | None = None,
-    ) -> None:
-        self.tracker.ingest(
-            ev.LocalPositionNed(
-                **self._hdr(rx, seq, None),
-                time_boot_ms=boot_ms,
-                pos_ned_m=pos,
-                vel_ned_m_s=(0.1, 0.2, 0.3),
-            )
-        )
-
-    def system_time(self, rx: float, unix_usec: int, boot_ms: int) -> None:
-        hdr = self._hdr(rx, None, None)
-        self.tracker.ingest(ev.SystemTime(**hdr, time_unix_usec=unix_usec, time_boot_ms=boot_ms))
-
-    def timesync(self, rx: float, tc1: int, ts1: int) -> None:
-        self.tracker.ingest(ev.Timesync(**self._hdr(rx, None, None), tc1=tc1, ts1=ts1))
-
-    def target(self, rx: float, boot_ms: int, pos: tuple[float, float, float]) -> None:
-        self.tracker.ingest(
-            ev.PositionTargetLocalNed(
-                **self._hdr(rx, None, None),
-                time_boot_ms=boot_ms,
-                coordinate_frame=1,
-                type_mask=0x0DF8,
-                pos_ned_m=pos,
-                vel_ned_m_s=None,
-                acc_ned_m_s2=None,
-                yaw_rad=None,
-                yaw_rate_rad_s=None,
-            )
-        )
+from tests.helpers.link import APM, CAMERA, GCS_TYPE, INVALID, PX4, T0, Feed
 
 
 @pytest.fixture

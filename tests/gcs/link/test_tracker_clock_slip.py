@@ -10,7 +10,7 @@ from __future__ import annotations
 import pytest
 
 from gcs.link.tracker import VehicleTracker
-from tests.gcs.link.test_tracker import T0, Feed
+from tests.helpers.link import T0, Feed
 
 
 @pytest.mark.parametrize("slip_s", [0.05, 0.45, 0.9])

@@ -9,13 +9,10 @@ not after a take-off's head start. Delays: uplink 100 ms, downlink 200 ms,
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 import subprocess
 import sys
-import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -25,7 +22,8 @@ from gcs import thesis
 from gcs.experiments.evaluate import COLLISION_DISTANCE_M
 from gcs.live.grid import delay_steps, measurement_step
 from gcs.steplog import read_jsonl
-from tests.conftest import LOCALHOST, REPO_ROOT, SimProcess
+from tests.conftest import REPO_ROOT, DelaygcsProcess, SimProcess
+from tests.helpers.runs import run_args, sim_args
 
 
 @pytest.mark.parametrize(
@@ -71,117 +69,29 @@ def test_delay_steps_discounts_the_measurement_bias(
     assert delay_steps(bound_ms, measured_s, 0.1, measured_slack_s=slack_s) == expected
 
 
-class _Proc:
-    """A delaygcs subprocess whose stdout lines are collected by a thread."""
-
-    def __init__(self, args: list[str]) -> None:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "gcs.cli", *args],
-            cwd=REPO_ROOT,
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-        self.lines: list[str] = []
-        self._seen = threading.Condition()
-        self._thread = threading.Thread(target=self._read, daemon=True)
-        self._thread.start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            with self._seen:
-                self.lines.append(line.rstrip("\n"))
-                self._seen.notify_all()
-        with self._seen:
-            self._seen.notify_all()
-
-    def wait_line(self, text: str, timeout_s: float) -> bool:
-        with self._seen:
-            return self._seen.wait_for(
-                lambda: any(text in ln for ln in self.lines) or self.proc.poll() is not None,
-                timeout_s,
-            ) and any(text in ln for ln in self.lines)
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self._thread.join(5)
-
-
-@pytest.fixture
-def delaygcs() -> Iterator[Callable[..., _Proc]]:
-    """Factory of delaygcs subprocesses, terminated (then killed) at teardown."""
-    procs: list[_Proc] = []
-
-    def start(*args: str) -> _Proc:
-        p = _Proc(list(args))
-        procs.append(p)
-        return p
-
-    yield start
-    for p in procs:
-        with contextlib.suppress(Exception):
-            p.stop()
-
-
 @pytest.mark.integration
 @pytest.mark.slow
 def test_avoidance_end_to_end_reaches_goal_safely_with_full_containment(
     tmp_path: Path,
     udp_port: Callable[[], int],
     start_sim: Callable[..., SimProcess],
-    delaygcs: Callable[..., _Proc],
+    delaygcs: Callable[..., DelaygcsProcess],
 ) -> None:
     gcs_port = udp_port()
     truth = tmp_path / "truth.jsonl"
     log_dir = tmp_path / "log"
     run = delaygcs(
-        "run",
-        "avoidance",
-        "--listen",
-        f"udpin:{LOCALHOST}:{gcs_port}",
-        "--controlled",
-        "1",
-        "--intruder",
-        "2",
-        "--uplink-ms",
-        "100",
-        "--downlink-ms",
-        "200",
-        "--log-dir",
-        str(log_dir),
-        "--timeout-s",
-        "85",
+        *run_args("avoidance", gcs_port, downlink_ms=200, log_dir=log_dir, timeout_s=85),
     )
     # one simulator process: the intruder hovers at its start for the ~8 s the controlled
     # vehicle needs to arm and climb, then flies its Table 3.1 path
     start_sim(
-        "--vehicles",
-        "controlled,intruder",
-        "--sysid",
-        "1",
-        "--port",
-        "0",
-        "--gcs",
-        f"{LOCALHOST}:{gcs_port}",
-        "--truth",
-        str(truth),
-        "--uplink-ms",
-        "100",
-        "--downlink-ms",
-        "200",
-        "--jitter-ms",
-        "20",
-        "--param",
-        "SIM_INTR_DELAY_S=8",
+        *sim_args(
+            gcs_port,
+            truth=truth,
+            downlink_ms=200,
+            extra=("--jitter-ms", "20", "--param", "SIM_INTR_DELAY_S=8"),
+        ),
     )
     run.proc.wait(timeout=85)
     run.stop()  # joins the reader
@@ -242,16 +152,10 @@ def test_avoidance_end_to_end_reaches_goal_safely_with_full_containment(
 
 @pytest.mark.integration
 def test_run_json_without_vehicles_reports_setup_failed(
-    udp_port: Callable[[], int], delaygcs: Callable[..., _Proc]
+    udp_port: Callable[[], int], delaygcs: Callable[..., DelaygcsProcess]
 ) -> None:
     run = delaygcs(
-        "run",
-        "avoidance",
-        "--listen",
-        f"udpin:{LOCALHOST}:{udp_port()}",
-        "--timeout-s",
-        "1.5",
-        "--json",
+        *run_args("avoidance", udp_port(), timeout_s=1.5, extra=("--json",)),
     )
     run.proc.wait(timeout=30)
     run.stop()

@@ -29,9 +29,8 @@ from gcs.experiments.evaluate import COLLISION_DISTANCE_M
 from gcs.live.config import RunnerConfig
 from gcs.live.grid import delay_steps
 from gcs.steplog import read_jsonl
-from tests.conftest import LOCALHOST, REPO_ROOT, SimProcess
-from tests.gcs.live.test_runner import _Proc
-from tests.gcs.live.test_runner import delaygcs as delaygcs
+from tests.conftest import LOCALHOST, DelaygcsProcess, SimProcess
+from tests.helpers.runs import evaluate, run_args, sim_args
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -39,34 +38,7 @@ MAVLOGDUMP = Path(sys.executable).parent / "mavlogdump.py"
 _DUMP_LINE = re.compile(r"^\S+ \S+: (\w+) \{.*\} srcSystem=(\d+)", re.MULTILINE)
 
 
-def evaluate(steps: Path, truths: list[Path], downlink_ms: float) -> dict[str, Any]:
-    """``delaygcs evaluate --json`` on a step log and truth logs."""
-    truth_args = [a for t in truths for a in ("--truth", str(t))]
-    ev = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "gcs.cli",
-            "evaluate",
-            "--log",
-            str(steps),
-            *truth_args,
-            "--downlink-ms",
-            str(downlink_ms),
-            "--json",
-        ],
-        cwd=REPO_ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-    )
-    assert ev.returncode == 0, ev.stdout + ev.stderr
-    result: dict[str, Any] = json.loads(ev.stdout.strip().splitlines()[-1])
-    return result
-
-
-def summary_of(run: _Proc, timeout_s: float) -> dict[str, Any]:
+def summary_of(run: DelaygcsProcess, timeout_s: float) -> dict[str, Any]:
     """Wait for ``delaygcs run --json`` and return its summary."""
     run.proc.wait(timeout=timeout_s)
     run.stop()
@@ -119,7 +91,7 @@ def test_tracking_two_delays_safe_slower_with_more_delay_and_delays_measured(
     tmp_path: Path,
     udp_port: Callable[[], int],
     start_sim: Callable[..., SimProcess],
-    delaygcs: Callable[..., _Proc],
+    delaygcs: Callable[..., DelaygcsProcess],
 ) -> None:
     follow: dict[int, dict[str, float]] = {}
     for steps in (1, 2):
@@ -128,47 +100,26 @@ def test_tracking_two_delays_safe_slower_with_more_delay_and_delays_measured(
         truth = tmp_path / f"truth_{steps}.jsonl"
         log_dir = tmp_path / f"log_{steps}"
         run = delaygcs(
-            "run",
-            "tracking",
-            "--listen",
-            f"udpin:{LOCALHOST}:{gcs_port}",
-            "--controlled",
-            "1",
-            "--intruder",
-            "2",
-            "--uplink-ms",
-            str(ms),
-            "--downlink-ms",
-            str(ms),
-            "--duration-s",
-            "19",
-            "--timeout-s",
-            "60",
-            "--log-dir",
-            str(log_dir),
-            "--json",
+            *run_args(
+                "tracking",
+                gcs_port,
+                uplink_ms=ms,
+                downlink_ms=ms,
+                timeout_s=60,
+                log_dir=log_dir,
+                extra=("--duration-s", "19", "--json"),
+            ),
         )
         # one process; the intruder hovers until sim time 16 s, so the follower (airborne
         # after ~8-10 s) first settles at its equilibrium gap behind it in both runs
         sim = start_sim(
-            "--vehicles",
-            "controlled,intruder",
-            "--sysid",
-            "1",
-            "--port",
-            "0",
-            "--gcs",
-            f"{LOCALHOST}:{gcs_port}",
-            "--truth",
-            str(truth),
-            "--uplink-ms",
-            str(ms),
-            "--downlink-ms",
-            str(ms),
-            "--param",
-            "SIM_INTR_PATH=1",
-            "--param",
-            "SIM_INTR_DELAY_S=16",
+            *sim_args(
+                gcs_port,
+                truth=truth,
+                uplink_ms=ms,
+                downlink_ms=ms,
+                extra=("--param", "SIM_INTR_PATH=1", "--param", "SIM_INTR_DELAY_S=16"),
+            ),
         )
         summary = summary_of(run, 75)
         sim.stop()
@@ -208,29 +159,15 @@ def test_ardupilot_avoidance_through_the_proxy_is_safe_and_logged(
     udp_port: Callable[[], int],
     start_sim: Callable[..., SimProcess],
     start_proxy: Callable[..., SimProcess],
-    delaygcs: Callable[..., _Proc],
+    delaygcs: Callable[..., DelaygcsProcess],
 ) -> None:
     gcs_port, proxy_port = udp_port(), udp_port()
     truth_c, truth_i = tmp_path / "truth_c.jsonl", tmp_path / "truth_i.jsonl"
     log_dir = tmp_path / "log"
     run = delaygcs(
-        "run",
-        "avoidance",
-        "--listen",
-        f"udpin:{LOCALHOST}:{gcs_port}",
-        "--controlled",
-        "1",
-        "--intruder",
-        "2",
-        "--uplink-ms",
-        "100",
-        "--downlink-ms",
-        "200",
-        "--log-dir",
-        str(log_dir),
-        "--timeout-s",
-        "85",
-        "--json",
+        *run_args(
+            "avoidance", gcs_port, downlink_ms=200, log_dir=log_dir, timeout_s=85, extra=("--json",)
+        ),
     )
     start_proxy(
         "--listen",
@@ -256,22 +193,14 @@ def test_ardupilot_avoidance_through_the_proxy_is_safe_and_logged(
         str(truth_c),
     )
     start_sim(
-        "--role",
-        "intruder",
-        "--sysid",
-        "2",
-        "--port",
-        "0",
-        "--gcs",
-        f"{LOCALHOST}:{gcs_port}",
-        "--truth",
-        str(truth_i),
-        "--uplink-ms",
-        "100",
-        "--downlink-ms",
-        "200",
-        "--param",
-        "SIM_INTR_DELAY_S=9",
+        *sim_args(
+            gcs_port,
+            vehicles=None,
+            sysid=2,
+            truth=truth_i,
+            downlink_ms=200,
+            extra=("--role", "intruder", "--param", "SIM_INTR_DELAY_S=9"),
+        ),
     )
     summary = summary_of(run, 95)
     assert summary["status"] == "goal_reached", summary

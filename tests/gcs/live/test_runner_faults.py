@@ -20,10 +20,8 @@ import pytest
 from gcs import thesis
 from gcs.live.config import RunnerConfig
 from gcs.steplog import read_jsonl
-from tests.conftest import LOCALHOST, SimProcess
-from tests.gcs.live.test_runner import _Proc
-from tests.gcs.live.test_runner import delaygcs as delaygcs  # the fixture
-from tests.gcs.live.test_runner_e2e import evaluate
+from tests.conftest import LOCALHOST, DelaygcsProcess, SimProcess
+from tests.helpers.runs import evaluate, run_args
 
 
 def _wait_steps(path: Path, n: int, timeout_s: float) -> None:
@@ -41,32 +39,20 @@ def test_silent_intruder_sets_grow_with_age_and_mission_holds(
     tmp_path: Path,
     udp_port: Callable[[], int],
     start_sim: Callable[..., SimProcess],
-    delaygcs: Callable[..., _Proc],
+    delaygcs: Callable[..., DelaygcsProcess],
 ) -> None:
     gcs_port = udp_port()
     delays = ["--uplink-ms", "100", "--downlink-ms", "100"]
     truth_c, truth_i = tmp_path / "truth_c.jsonl", tmp_path / "truth_i.jsonl"
     log_dir = tmp_path / "log"
     run = delaygcs(
-        "run",
-        "avoidance",
-        "--listen",
-        f"udpin:{LOCALHOST}:{gcs_port}",
-        "--controlled",
-        "1",
-        "--intruder",
-        "2",
-        "--uplink-ms",
-        "100",
-        "--downlink-ms",
-        "100",
-        "--log-dir",
-        str(log_dir),
-        "--timeout-s",
-        "60",
-        "--infeasible-hold-s",
-        "2",
-        "--json",
+        *run_args(
+            "avoidance",
+            gcs_port,
+            log_dir=log_dir,
+            timeout_s=60,
+            extra=("--infeasible-hold-s", "2", "--json"),
+        ),
     )
     ctrl = start_sim(
         "--sysid",

@@ -38,9 +38,8 @@ from gcs.link.transport import Datagram
 from gcs.live.config import RunnerConfig
 from gcs.live.runner import MissionRunner
 from gcs.steplog import read_jsonl
-from tests.conftest import LOCALHOST, SimProcess
-from tests.gcs.live.test_runner import _Proc
-from tests.gcs.live.test_runner import delaygcs as delaygcs
+from tests.conftest import LOCALHOST, DelaygcsProcess, SimProcess
+from tests.helpers.runs import run_args, sim_args
 from vehicle_sim.adsb import SIM_ICAO_BASE, icao_of_sysid
 
 # ---------------------------------------------------------------- batched sets
@@ -238,58 +237,42 @@ def test_three_intruders_one_only_by_adsb_goal_reached_safely_all_contained(
     tmp_path: Path,
     udp_port: Callable[[], int],
     start_sim: Callable[..., SimProcess],
-    delaygcs: Callable[..., _Proc],
+    delaygcs: Callable[..., DelaygcsProcess],
 ) -> None:
     gcs_port = udp_port()
     truth, log_dir = tmp_path / "truth.jsonl", tmp_path / "log"
     run = delaygcs(
-        "run",
-        "avoidance",
-        "--listen",
-        f"udpin:{LOCALHOST}:{gcs_port}",
-        "--controlled",
-        "1",
-        "--intruder",
-        "2,3",
-        "--adsb-intruders",
-        "1",
-        "--uplink-ms",
-        "100",
-        # the simulated receiver reports every other vehicle: 2 and 3 are tracked by
-        # telemetry, so their transponders are not ADS-B intruders (4 is heard only so)
-        "--adsb-ignore",
-        f"{icao_of_sysid(2):X},{icao_of_sysid(3):X}",
-        "--downlink-ms",
-        "100",
-        "--log-dir",
-        str(log_dir),
-        "--timeout-s",
-        "100",
-        "--json",
+        *run_args(
+            "avoidance",
+            gcs_port,
+            intruders="2,3",
+            log_dir=log_dir,
+            timeout_s=100,
+            extra=(
+                "--adsb-intruders",
+                "1",
+                "--adsb-ignore",
+                f"{icao_of_sysid(2):X},{icao_of_sysid(3):X}",
+                "--json",
+            ),
+        ),
     )
     start_sim(
-        "--vehicles",
-        "controlled,intruder,intruder,intruder",
-        "--sysid",
-        "1",
-        "--port",
-        "0",
-        "--gcs",
-        f"{LOCALHOST}:{gcs_port}",
-        "--truth",
-        str(truth),
-        "--uplink-ms",
-        "100",
-        "--downlink-ms",
-        "100",
-        "--param",
-        "SIM_INTR_PATH=2",
-        "--param",
-        "SIM_INTR_DELAY_S=9",
-        "--vehicle-param",
-        "1:SIM_ADSB_OUT=1",
-        "--vehicle-param",
-        "4:SIM_TELEM_OFF=1",
+        *sim_args(
+            gcs_port,
+            vehicles="controlled,intruder,intruder,intruder",
+            truth=truth,
+            extra=(
+                "--param",
+                "SIM_INTR_PATH=2",
+                "--param",
+                "SIM_INTR_DELAY_S=9",
+                "--vehicle-param",
+                "1:SIM_ADSB_OUT=1",
+                "--vehicle-param",
+                "4:SIM_TELEM_OFF=1",
+            ),
+        ),
     )
     run.proc.wait(timeout=120)
     run.stop()
@@ -343,22 +326,7 @@ def test_downlink_100_to_400_ms_mid_mission_is_followed_and_stays_safe(
     )
     runner = MissionRunner(config)
     start_sim(
-        "--vehicles",
-        "controlled,intruder",
-        "--sysid",
-        "1",
-        "--port",
-        "0",
-        "--gcs",
-        f"{LOCALHOST}:{gcs_port}",
-        "--truth",
-        str(truth),
-        "--uplink-ms",
-        "100",
-        "--downlink-ms",
-        "100",
-        "--param",
-        "SIM_INTR_DELAY_S=9",
+        *sim_args(gcs_port, truth=truth, extra=("--param", "SIM_INTR_DELAY_S=9")),
     )
     summary, t_change = asyncio.run(_fly_with_delay_change(runner, (1, 2), 3.0, 400.0))
     assert summary.status == "goal_reached", summary

@@ -28,9 +28,7 @@ from gcs.link.signing import SignatureVerifier
 from gcs.link.transport import Datagram, LinkSet
 from gcs.live.config import RunnerConfig
 from gcs.live.runner import MissionRunner
-from tests.conftest import SimProcess, free_udp_port
-from tests.gcs.live.test_runner import _Proc
-from tests.gcs.live.test_runner import delaygcs as delaygcs
+from tests.conftest import DelaygcsProcess, SimProcess, free_udp_port
 
 pytestmark = pytest.mark.integration
 
@@ -213,7 +211,7 @@ def test_signed_tracking_mission_with_the_real_simulator_completes(
     tmp_path: Path,
     udp_port: Callable[[], int],
     start_sim: Callable[..., SimProcess],
-    delaygcs: Callable[..., _Proc],
+    delaygcs: Callable[..., DelaygcsProcess],
 ) -> None:
     """``delaygcs run`` and ``delaygcs sim`` with the same key file fly a short mission."""
     key_file = tmp_path / "signing.key"
