@@ -739,10 +739,6 @@ class VehicleEndpoint(TelemetryMessages):
         )
         return [self._pack(m) for m in msgs]
 
-    def interval_s(self, msg_id: int) -> float | None:
-        """Current stream interval of ``msg_id``, s of simulation time (None = off)."""
-        return self._interval_s.get(msg_id)
-
     def _set_interval(self, msg_id: int, interval_us: float) -> None:
         """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, > 0 interval in µs."""
         if interval_us == 0:

@@ -251,11 +251,6 @@ class IntruderGuidance:
         """Fraction of the contract's ellipsoid the commanded acceleration stays in."""
         return self._b.margin
 
-    @property
-    def last_acceleration_ned_m_s2(self) -> np.ndarray:
-        """The last commanded acceleration, NED, m/s^2, shape (3,)."""
-        return np.array(self._acc)
-
     def reset(self, t_s: float) -> None:
         """Restart the jerk limiter from zero acceleration at time ``t_s`` (keeps the path)."""
         self._t_prev = float(t_s)

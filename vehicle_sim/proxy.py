@@ -211,11 +211,6 @@ class LatencyProxy:
         b = self._gcs_tr.get_extra_info("sockname")
         return (str(a[0]), int(a[1])), (str(b[0]), int(b[1]))
 
-    def set_delays(self, *, uplink: DelayConfig, downlink: DelayConfig) -> None:
-        """Change both directions from now on."""
-        self.uplink.set_config(uplink)
-        self.downlink.set_config(downlink)
-
     def cut_now(self, duration_s: float | None = None) -> None:
         """Cut both directions from now for ``duration_s`` (default ``cut_for_s``), s."""
         assert self._loop is not None, "start() first"

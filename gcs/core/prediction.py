@@ -455,11 +455,6 @@ class _PredictorBase:
         """State dimension ``n``."""
         return self._prop.dim
 
-    def disturbance_sets(self, n: int) -> list[Ellipsoid]:
-        r"""The summands :math:`A^i G W`, ``i = 0 .. n-1``, as ellipsoids (exact affine images)."""
-        n = _check_step(n)
-        return [self._prop.gw.affine(self._prop.power(i)) for i in range(n)]
-
     def _support_set(self, x_set: Ellipsoid, steps: np.ndarray, dirs: np.ndarray) -> np.ndarray:
         u = self._prop.transposed(steps, dirs)
         rho = np.asarray(x_set.support(u), dtype=np.float64)

@@ -15,7 +15,6 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs.link.events import Timesync
 from gcs.link.framing import GCS_COMPID, GCS_SYSID
 from gcs.link.signing import (
     KEY_LEN,
@@ -256,10 +255,6 @@ class CommandEncoder:
         """
         ts1_ns = round(now_s * 1e9)
         return self.pack(self._tx.timesync_encode(0, ts1_ns)), ts1_ns
-
-    def timesync_reply(self, request: Timesync, now_s: float) -> bytes:
-        """Answer a peer's TIMESYNC request: ``tc1 = our time (ns)``, ``ts1`` echoed."""
-        return self.pack(self._tx.timesync_encode(round(now_s * 1e9), request.ts1))
 
     def param_set(
         self,

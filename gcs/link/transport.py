@@ -112,10 +112,6 @@ class _Link:
         """A copy of the learned sysid -> source address map."""
         return dict(self._routes)
 
-    def learn_route(self, sysid: int, addr: Addr) -> None:
-        """Answer ``sysid`` at ``addr`` from now on."""
-        self._routes[sysid] = addr
-
     def stats(self) -> LinkStats:
         """A snapshot of the counters."""
         return LinkStats(
