@@ -12,8 +12,9 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from gcs import thesis
-from gcs.core.mission import Estimator, MissionKind, ModelName
+from gcs.core.mission import Estimator, MissionConfig, MissionKind, ModelName
 from gcs.link.address import parse_address
+from gcs.live.config import LIVE_MODEL, MAX_INTRUDERS
 
 MissionState = Literal[
     "pending", "running", "completed", "stopped", "infeasible", "failed", "aborted"
@@ -193,7 +194,7 @@ class MissionCreate(_In):
     dt_s: float = Field(default=thesis.DT_S, ge=0.02, le=1.0)
     horizon_steps: int = Field(default=thesis.HORIZON_STEPS, ge=1, le=60)
     estimator: Estimator = "delayed_state"
-    model: ModelName = "double_integrator3"
+    model: ModelName = LIVE_MODEL
     safety_radius_m: float = Field(default=thesis.SAFETY_RADIUS_M, gt=0, le=100)
     uplink_ms: float | None = Field(
         default=None, ge=0, le=10000, description="uplink bound; default from /link"
@@ -231,9 +232,22 @@ class MissionCreate(_In):
     def _distinct(self) -> MissionCreate:
         if self.controlled_sysid in self.intruder_sysids:
             raise ValueError("the controlled vehicle cannot be its own intruder")
-        if len(self.intruder_sysids) + self.adsb_intruders > 10:
-            raise ValueError("at most 10 intruders (telemetry + ADS-B slots)")
+        if len(self.intruder_sysids) + self.adsb_intruders > MAX_INTRUDERS:
+            raise ValueError(f"at most {MAX_INTRUDERS} intruders (telemetry + ADS-B slots)")
         return self
+
+    def mission_config(self) -> MissionConfig:
+        """What the mission is, as the core takes it (the delays and intruder count are the
+        runner's to set)."""
+        return MissionConfig(
+            kind=self.kind,
+            model=self.model,
+            estimator=self.estimator,
+            dt_s=self.dt_s,
+            horizon_steps=self.horizon_steps,
+            safety_radius_m=self.safety_radius_m,
+            goal_ned_m=self.goal_ned_m,
+        )
 
 
 class MissionMetrics(_Out):

@@ -599,21 +599,15 @@ class GcsService:
         log_dir = Path(self.settings.data_dir) / "missions" / mission_id
         runner = MissionRunner(
             RunnerConfig(
-                kind=req.kind,
+                mission=req.mission_config(),
                 listen=(self.settings.listen,),
                 controlled_sysid=req.controlled_sysid,
                 intruder_sysids=tuple(req.intruder_sysids),
-                goal_ned_m=req.goal_ned_m,
                 uplink_ms=up,
                 downlink_ms=down,
-                model=req.model,
                 timeout_s=req.timeout_s,
                 duration_s=req.duration_s,
                 log_dir=log_dir,
-                dt_s=req.dt_s,
-                horizon_steps=req.horizon_steps,
-                estimator=req.estimator,
-                safety_radius_m=req.safety_radius_m,
                 adsb_intruders=req.adsb_intruders,
                 stale_limit_s=req.stale_limit_s,
             ),

@@ -84,8 +84,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--model",
         choices=("double_integrator3", "quadrotor12"),
-        default="double_integrator3",
-        help="MPC model",
+        default=None,
+        help="MPC model (default: the live model, gcs.live.config.LIVE_MODEL)",
     )
     parser.add_argument("--timeout-s", type=float, default=120.0, help="give up after, s")
     parser.add_argument(
@@ -139,11 +139,12 @@ def run(args: argparse.Namespace) -> int:
     import signal
     import sys
 
-    from gcs import console, thesis
+    from gcs import console
+    from gcs.core.mission import MissionConfig
     from gcs.link.address import DEFAULT_LISTEN
     from gcs.link.adsb import AdsbConfig
     from gcs.link.signing import key_from_environment, key_id
-    from gcs.live.config import MissionSummary, RunnerConfig
+    from gcs.live.config import LIVE_MODEL, MissionSummary, RunnerConfig
     from gcs.live.runner import MissionRunner
 
     try:
@@ -153,8 +154,11 @@ def run(args: argparse.Namespace) -> int:
         return 2
 
     try:
+        mission = MissionConfig(
+            kind=args.mission, model=args.model or LIVE_MODEL, goal_ned_m=args.goal
+        )
         config = RunnerConfig(
-            kind=args.mission,
+            mission=mission,
             listen=tuple(args.listen or (DEFAULT_LISTEN,)),
             controlled_sysid=args.controlled,
             intruder_sysids=tuple(
@@ -166,13 +170,11 @@ def run(args: argparse.Namespace) -> int:
             adsb=AdsbConfig(
                 ignore_icao=frozenset(a for group in (args.adsb_ignore or []) for a in group)
             ),
-            goal_ned_m=args.goal,
             uplink_ms=args.uplink_ms,
             downlink_ms=args.downlink_ms,
-            model=args.model,
             timeout_s=args.timeout_s,
             duration_s=args.duration_s,
-            infeasible_hold_steps=max(1, round(args.infeasible_hold_s / thesis.DT_S)),
+            infeasible_hold_steps=max(1, round(args.infeasible_hold_s / mission.dt_s)),
             stale_limit_s=args.stale_limit_s,
             max_resumes=args.max_resumes,
             log_dir=args.log_dir,

@@ -147,6 +147,20 @@ class MissionConfig:
                 raise ValueError(f"MissionConfig.{name} must be >= 0")
         if len(self.goal_ned_m) != 3 or not all(math.isfinite(v) for v in self.goal_ned_m):
             raise ValueError("MissionConfig.goal_ned_m must be three finite numbers")
+        mpc = self.mpc
+        if mpc is not None:
+            # one source of N, dt and the model: the MPC settings must say the same
+            disagree = [
+                f"{name} {getattr(mpc, name)!r} (mission: {getattr(self, name)!r})"
+                for name in ("model", "dt_s", "horizon_steps")
+                if getattr(mpc, name) != getattr(self, name)
+            ]
+            if mpc.n_intruders < self.n_intruders:
+                disagree.append(f"n_intruders {mpc.n_intruders} (mission: {self.n_intruders})")
+            if disagree:
+                raise ValueError(
+                    "MissionConfig.mpc disagrees with the mission: " + "; ".join(disagree)
+                )
 
     def mpc_config(self) -> MPCConfig:
         """The MPC settings: ``mpc`` if given, else derived from this config."""

@@ -103,6 +103,7 @@ from gcs.core.models import ATT, POS, VEL
 from gcs.core.mpc import LIVE_TIME_LIMIT_S
 from gcs.experiments.loop import COLLISION_DISTANCE_M, offline_mission_config
 from gcs.experiments.tally import StepTally
+from gcs.live.config import LIVE_MODEL
 
 if TYPE_CHECKING:
     from vehicle_sim.physics import BodyState
@@ -163,7 +164,7 @@ class CampaignConfig:
     circle behaviour caps it by its centripetal limit (see the module notes)."""
     behaviours: tuple[BehaviourKind, ...] = BEHAVIOURS
     """Intruder behaviours, drawn uniformly."""
-    model: ModelName = "double_integrator3"
+    model: ModelName = LIVE_MODEL
     """The MPC model: the live runner's default (:class:`gcs.live.config.RunnerConfig`), the
     one that matches a vehicle tracking position/velocity/acceleration setpoints."""
     physics_rate_hz: float = PHYSICS_RATE_HZ
@@ -220,7 +221,7 @@ class MissionSpec:
     circle_center_ned_m: tuple[float, float, float] = (0.0, 0.0, -thesis.ALTITUDE_M)
     circle_radius_m: float = 10.0
     random_radius_m: float = 6.0
-    model: ModelName = "double_integrator3"
+    model: ModelName = LIVE_MODEL
     physics_rate_hz: float = PHYSICS_RATE_HZ
     horizon_steps: int = HORIZON_STEPS
 

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from gcs import thesis
-from gcs.core.mission import Estimator, MissionKind, ModelName
+from gcs.core.mission import MissionConfig, ModelName
 from gcs.link.address import DEFAULT_LISTEN
 from gcs.link.adsb import AdsbConfig
 from gcs.validation import require_positive
@@ -28,6 +28,11 @@ MissionStatus = Literal[
     "timeout",
     "setup_failed",
 ]
+LIVE_MODEL: ModelName = "double_integrator3"
+"""The live runner's MPC model: a vehicle tracking position, velocity and acceleration
+setpoints with its own controller is what the double integrator models, so the own-state
+compensation through the commands in flight is exact for it (:mod:`gcs.live.runner`)."""
+
 MAX_INTRUDERS = 10
 """Most intruders (telemetry + ADS-B slots) one mission's MPC is sized for."""
 
@@ -38,17 +43,16 @@ class RunnerConfig:
 
     Attributes
     ----------
-    kind : "avoidance" or "tracking"
+    mission : MissionConfig
+        What the mission is: kind, MPC model, goal, control period, horizon, estimator,
+        safety radius (default the live model, :data:`LIVE_MODEL`). Its delay steps and
+        intruder count are set from the delays and intruders below.
     listen : tuple of str
         Link addresses (``udpin:127.0.0.1:14550``, ``tcp:HOST:PORT`` ...).
     controlled_sysid, intruder_sysids
         MAVLink system ids.
-    goal_ned_m : (3,) tuple
-        Avoidance goal, NED m (default Table 3.1's, :mod:`gcs.thesis`).
     uplink_ms, downlink_ms : float
         Configured upper bounds on the one-way delays, ms (raised to what is measured).
-    model : ModelName
-        MPC model (:mod:`gcs.live.runner`; default ``double_integrator3``).
     altitude_m : float
         Take-off altitude above home, m.
     timeout_s : float
@@ -93,14 +97,12 @@ class RunnerConfig:
         mission ``vehicle_failsafe``).
     """
 
-    kind: MissionKind = "avoidance"
+    mission: MissionConfig = field(default_factory=lambda: MissionConfig(model=LIVE_MODEL))
     listen: tuple[str, ...] = (DEFAULT_LISTEN,)
     controlled_sysid: int = 1
     intruder_sysids: tuple[int, ...] = (2,)
-    goal_ned_m: tuple[float, float, float] = thesis.GOAL_NED_M
     uplink_ms: float = 100.0
     downlink_ms: float = 100.0
-    model: ModelName = "double_integrator3"
     altitude_m: float = thesis.ALTITUDE_M
     altitude_tolerance_m: float = 0.5
     timeout_s: float = 120.0
@@ -111,14 +113,6 @@ class RunnerConfig:
     ack_retries: int = 3
     infeasible_hold_steps: int = 30
     log_dir: Path | None = None
-    dt_s: float = thesis.DT_S
-    """Control period, s."""
-    horizon_steps: int = thesis.HORIZON_STEPS
-    """MPC horizon N, steps."""
-    estimator: Estimator = "delayed_state"
-    """How intruder sets are predicted (:class:`gcs.core.mission.MissionConfig`)."""
-    safety_radius_m: float = thesis.SAFETY_RADIUS_M
-    """Radius the intruder sets are grown by, m."""
     adsb_intruders: int = 0
     adsb: AdsbConfig = field(default_factory=AdsbConfig)
     stale_limit_s: float = 10.0

@@ -89,7 +89,7 @@ import logging
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -99,7 +99,6 @@ from pymavlink.dialects.v20 import common as mavlink2
 from gcs.core.compensation import CommandHistory, SentCommand
 from gcs.core.mission import (
     IntruderMeasurement,
-    MissionConfig,
     MissionCore,
     OwnMeasurement,
 )
@@ -180,16 +179,11 @@ class MissionRunner:
         )
         """The links, codec and tracker this mission flies on: its own for :meth:`run`,
         a service's when it is given one."""
-        self.mission_config = MissionConfig(
-            kind=config.kind,
-            model=config.model,
-            estimator=config.estimator,
-            dt_s=config.dt_s,
-            horizon_steps=config.horizon_steps,
-            safety_radius_m=config.safety_radius_m,
-            goal_ned_m=config.goal_ned_m,
-            uplink_steps=delay_steps(config.uplink_ms, None, config.dt_s),
-            downlink_steps=delay_steps(config.downlink_ms, None, config.dt_s),
+        dt_s = config.mission.dt_s
+        self.mission_config = replace(
+            config.mission,
+            uplink_steps=delay_steps(config.uplink_ms, None, dt_s),
+            downlink_steps=delay_steps(config.downlink_ms, None, dt_s),
             n_intruders=max(1, len(config.intruder_sysids) + config.adsb_intruders),
         )
         self.adsb = AdsbTable(config.adsb)
@@ -598,7 +592,7 @@ class MissionRunner:
             return End(status="stopped", reason="stopped by the operator")
         if self._clock() > deadline:
             return End(status="timeout", reason="mission timeout")
-        if cfg.kind == "tracking" and steps * self.dt_s >= cfg.duration_s:
+        if cfg.mission.kind == "tracking" and steps * self.dt_s >= cfg.duration_s:
             return End(status="completed", reason=f"tracking for {cfg.duration_s:g} s")
         return None
 

@@ -1,0 +1,138 @@
+"""One step of Algorithm 5 (gcs/core/mission.py), table-driven: delays, measurement gaps,
+infeasible steps, several intruders, and the configuration it accepts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcs.core.compensation import CommandHistory, SentCommand
+from gcs.core.mission import IntruderMeasurement, MissionConfig, MissionCore, OwnMeasurement
+from gcs.core.mpc import MPCConfig, MPCStatus
+from gcs.core.sets import Ellipsoid
+
+DI = "double_integrator3"
+GOAL = (20.0, 0.0, -10.0)
+
+
+def _core(**kw: object) -> MissionCore:
+    base = {"model": DI, "goal_ned_m": GOAL, "horizon_steps": 9}
+    return MissionCore(MissionConfig(**{**base, **kw}))  # type: ignore[arg-type]
+
+
+def _own(step: int, pos: tuple[float, float, float] = (0.0, 0.0, -10.0)) -> OwnMeasurement:
+    return OwnMeasurement(state=np.array([*pos, 0.0, 0.0, 0.0]), step=step)
+
+
+def _intruder(
+    sysid: int, step: int, pos: tuple[float, float, float], vel: tuple[float, float, float]
+) -> IntruderMeasurement:
+    return IntruderMeasurement(sysid=sysid, state=np.array([*pos, *vel]), step=step)
+
+
+@pytest.mark.parametrize(
+    ("tau_u", "tau_d"),
+    [(1, 1), (2, 2), (3, 1), (1, 4), (4, 4)],
+)
+def test_the_plan_starts_where_the_command_lands_and_sets_are_predicted_to_its_steps(
+    tau_u: int, tau_d: int
+) -> None:
+    core = _core(uplink_steps=tau_u, downlink_steps=tau_d)
+    k = 50
+    meas = _intruder(2, k - tau_d, (12.0, 2.0, -10.0), (-1.0, 0.0, 0.0))
+    out = core.step(k, _own(k - tau_d), [meas], CommandHistory(), tau_u)
+    assert out.effect_step == k + tau_u
+    targets = [p.target_step for p in out.predicted_sets]
+    assert targets == [k + tau_u + j for j in range(1, 10)]
+    assert [p.plan_index for p in out.predicted_sets] == list(range(1, 10))
+    # every predicted set is sound for the measured intruder flying on unchanged
+    for p in out.predicted_sets:
+        t = (p.target_step - meas.step) * core.config.dt_s
+        drift = meas.state[:3] + meas.state[3:] * t
+        assert Ellipsoid(center=p.center_ned_m, shape=p.shape_m2).contains(drift)
+    assert out.status.ok and out.result.plan_states.shape == (10, 6)
+
+
+@pytest.mark.parametrize("gap_steps", [0, 3, 10])
+def test_an_older_intruder_measurement_gives_larger_sets(gap_steps: int) -> None:
+    # the set grows with the measurement's age (thesis Alg. 1 from the newest measurement)
+    core = _core()
+    k = 50
+    fresh = core.step(
+        k, _own(k - 1), [_intruder(2, k - 1, (12.0, 2.0, -10.0), (0, 0, 0))], CommandHistory()
+    )
+    old = _core().step(
+        k,
+        _own(k - 1),
+        [_intruder(2, k - 1 - gap_steps, (12.0, 2.0, -10.0), (0, 0, 0))],
+        CommandHistory(),
+    )
+    tr_fresh = np.trace(fresh.predicted_sets[0].shape_m2)
+    tr_old = np.trace(old.predicted_sets[0].shape_m2)
+    assert (tr_old > tr_fresh) if gap_steps else (tr_old == pytest.approx(tr_fresh))
+
+
+def test_commands_in_flight_move_the_predicted_own_state() -> None:
+    core = _core(uplink_steps=3, downlink_steps=1)
+    k = 20
+    flying = CommandHistory().append(SentCommand(send_step=k - 1, u=np.array([1.0, 0, 0])))
+    still = core.step(k, _own(k - 1), [], CommandHistory(), 3)
+    moving = _core(uplink_steps=3, downlink_steps=1).step(k, _own(k - 1), [], flying, 3)
+    assert still.own_predicted[3] == pytest.approx(0.0)  # hovering: no velocity
+    assert moving.own_predicted[3] > 0.0  # the accepted command accelerates north
+
+
+def test_an_intruder_set_around_the_drone_is_infeasible_and_falls_back() -> None:
+    core = _core()
+    k = 50
+    # an intruder at the drone's own position: no plan keeps out of its grown set
+    out = core.step(
+        k, _own(k - 1), [_intruder(2, k - 1, (0.0, 0.0, -10.0), (0, 0, 0))], CommandHistory()
+    )
+    assert not out.status.ok and out.result.fallback
+    assert out.status in (MPCStatus.INFEASIBLE, MPCStatus.NUMERICAL_ERROR)
+    assert np.all(np.isfinite(out.u))
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_one_half_space_set_per_intruder_and_one_predicted_set_per_plan_step(n: int) -> None:
+    core = _core(n_intruders=n)
+    k = 50
+    meas = [
+        _intruder(2 + i, k - 1, (10.0 + 3 * i, 4.0 - 4 * i, -10.0), (0, 0, 0)) for i in range(n)
+    ]
+    out = core.step(k, _own(k - 1), meas, CommandHistory())
+    assert len(out.halfspaces) == n and all(h.n_steps == 9 for h in out.halfspaces)
+    assert sorted({p.sysid for p in out.predicted_sets}) == [2 + i for i in range(n)]
+    assert len(out.predicted_sets) == 9 * n
+    if out.status.ok:  # the plan keeps out of every intruder's half-spaces
+        plan = out.result.plan_states[1:, :3]
+        assert all(h.margins(plan).min() >= -1e-5 for h in out.halfspaces)
+
+
+def test_more_intruders_than_the_mission_is_sized_for_are_refused() -> None:
+    core = _core(n_intruders=1)
+    meas = [_intruder(s, 49, (10.0, 5.0 * s, -10.0), (0, 0, 0)) for s in (2, 3)]
+    with pytest.raises(ValueError, match="intruder"):
+        core.step(50, _own(49), meas, CommandHistory())
+
+
+@pytest.mark.parametrize(
+    ("mpc", "word"),
+    [
+        (MPCConfig(model=DI, horizon_steps=15), "horizon_steps 15"),
+        (MPCConfig(model=DI, horizon_steps=9, dt_s=0.05), "dt_s 0.05"),
+        (MPCConfig(model="quadrotor12", horizon_steps=9), "model 'quadrotor12'"),
+        (MPCConfig(model=DI, horizon_steps=9, n_intruders=1), "n_intruders 1"),
+    ],
+)
+def test_a_config_whose_mpc_disagrees_is_rejected_when_built(mpc: MPCConfig, word: str) -> None:
+    with pytest.raises(ValueError, match="disagrees") as err:
+        MissionConfig(model=DI, horizon_steps=9, n_intruders=2, mpc=mpc)
+    assert word in str(err.value)
+
+
+def test_a_config_whose_mpc_agrees_is_taken_as_it_is() -> None:
+    mpc = MPCConfig(model=DI, horizon_steps=9, n_intruders=2, time_limit_s=None)
+    cfg = MissionConfig(model=DI, horizon_steps=9, n_intruders=2, mpc=mpc)
+    assert cfg.mpc_config() is mpc
