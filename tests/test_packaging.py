@@ -167,6 +167,15 @@ def test_wheel_holds_the_packages_the_viewer_and_the_licence_but_not_bench(
     assert tops == {"gcs", "vehicle_sim", "api"}, tops
     for f in ("viewer.html", "viewer.js", "viewer.css"):
         assert f"api/static/{f}" in names, f
+    # every module of the checkout ships: a subpackage left out of the packages list
+    # installs fine in editable mode and fails only in the wheel (the image, a user's pip)
+    sources = {
+        p.relative_to(REPO_ROOT).as_posix()
+        for top in ("gcs", "vehicle_sim", "api")
+        for p in (REPO_ROOT / top).rglob("*.py")
+        if "__pycache__" not in p.parts
+    }
+    assert sources <= set(names), sorted(sources - set(names))
     assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names), names
     metadata = next(n for n in names if n.endswith(".dist-info/METADATA"))
     text = zipfile.ZipFile(path).read(metadata).decode()
