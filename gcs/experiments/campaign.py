@@ -91,19 +91,16 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from gcs import thesis
-from gcs.core.compensation import CommandHistory, SentCommand
-from gcs.core.mission import (
-    IntruderMeasurement,
-    MissionConfig,
-    MissionCore,
-    ModelName,
-    OwnMeasurement,
-)
+from gcs.core.mission import MissionConfig, MissionCore, ModelName, StepOutput
 from gcs.core.models import ATT, POS, VEL
 from gcs.core.mpc import LIVE_TIME_LIMIT_S
+from gcs.experiments.closed_loop import LinkSchedule, fly_offline
 from gcs.experiments.loop import COLLISION_DISTANCE_M, offline_mission_config
 from gcs.experiments.tally import StepTally
 from gcs.live.config import LIVE_MODEL
+from vehicle_sim.airframe import Airframe
+from vehicle_sim.autopilot import Autopilot, AutopilotConfig, FlightMode, PositionTarget
+from vehicle_sim.intruder import IntruderBehaviour, IntruderGuidance, fly_kinematic
 
 if TYPE_CHECKING:
     from vehicle_sim.physics import BodyState
@@ -129,6 +126,9 @@ _INTRUDER_SUBSTEPS = 20
 :func:`gcs.experiments.scenarios.fly_intruder`)."""
 
 PHYSICS_RATE_HZ = 200.0
+"""Default physics rate of the campaign's 6-DOF plant, Hz (the live simulator runs 400 Hz;
+see the module notes for the check that 200 Hz flies the same missions)."""
+
 HORIZON_STEPS = 15
 """The campaign's MPC horizon, steps: 1.5 s, the time to stop from the speed cap
 (3 m/s at 2 m/s^2), so a braking plan fits inside it. The campaign's intruders reach
@@ -136,8 +136,6 @@ HORIZON_STEPS = 15
 (0.9 s) the MPC first sees such an encounter when it can no longer sidestep it: on
 seed 0, 1000 missions, 1 collided at 9 steps (mission 761, 0.08 m, a circling intruder
 met head-on), none at 15 (mission 761: 1.26 m)."""
-"""Default physics rate of the campaign's 6-DOF plant, Hz (the live simulator runs 400 Hz;
-see the module notes for the check that 200 Hz flies the same missions)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -332,9 +330,7 @@ def draw_mission(index: int, config: CampaignConfig) -> MissionSpec:
     )
 
 
-def _behaviour(spec: MissionSpec) -> Any:
-    from vehicle_sim.intruder import IntruderBehaviour
-
+def _behaviour(spec: MissionSpec) -> IntruderBehaviour:
     kw: dict[str, Any] = {"kind": spec.behaviour, "cruise_m_s": spec.intruder_cruise_m_s}
     if spec.behaviour in ("line", "waypoints"):
         kw["waypoints_ned_m"] = spec.waypoints_ned_m
@@ -383,21 +379,50 @@ def _own_state(body: BodyState, nx: int) -> np.ndarray:
     return x
 
 
+@dataclass
+class _AutopilotPlant:
+    """The simulator's autopilot in GUIDED on its 6-DOF plant; keeps the true position
+    every ``sample_ticks`` physics ticks for the separation."""
+
+    pilot: Autopilot
+    nx: int
+    ticks: int
+    sample_ticks: int
+    fine_pos_ned_m: list[np.ndarray]
+
+    def measure(self) -> np.ndarray:
+        """What the live runner measures of it (:func:`_own_state`)."""
+        return _own_state(self.pilot.body, self.nx)
+
+    def command(self, out: StepOutput) -> None:
+        """The setpoint arrives: SET_POSITION_TARGET_LOCAL_NED, applied on receipt."""
+        sp = out.setpoint
+        self.pilot.set_position_target(
+            PositionTarget(
+                pos_ned_m=sp.pos_ned_m, vel_ned_m_s=sp.vel_ned_m_s, acc_ned_m_s2=sp.acc_ned_m_s2
+            )
+        )
+
+    def fly_step(self) -> None:
+        """``ticks`` physics ticks."""
+        for t in range(1, self.ticks + 1):
+            self.pilot.step()
+            if t % self.sample_ticks == 0:
+                self.fine_pos_ned_m.append(self.pilot.body.pos_ned_m)
+
+
 def run_mission(spec: MissionSpec, *, keep_trajectories: bool = True) -> MissionOutcome:
     """Fly one campaign mission offline (no sockets, no clocks) and measure it.
 
-    The loop per GCS step ``k`` (time ``k dt``): take the newest own and intruder
-    measurements that have arrived (:func:`_newest_available`), call
-    :meth:`MissionCore.step`, send its setpoint; then the simulator's
-    :class:`vehicle_sim.autopilot.Autopilot` (GUIDED) receives the newest-sent
-    setpoint that has arrived and flies ``dt / tick`` physics ticks of the 6-DOF
-    plant (:mod:`vehicle_sim.physics`). The minimum separation is taken every
+    The loop (:func:`gcs.experiments.closed_loop.fly_offline`) per GCS step ``k``
+    (time ``k dt``): take the newest own and intruder measurements that have arrived
+    (:func:`_newest_available`), call :meth:`MissionCore.step`, send its setpoint;
+    then the simulator's :class:`vehicle_sim.autopilot.Autopilot` (GUIDED) receives
+    the newest-sent setpoint that has arrived and flies ``dt / tick`` physics ticks of
+    the 6-DOF plant (:mod:`vehicle_sim.physics`). The minimum separation is taken every
     5 ms (the coarser of the physics tick and the intruder's substep, see
     :func:`_sampling`), not only at the control steps.
     """
-    from vehicle_sim.airframe import Airframe
-    from vehicle_sim.autopilot import Autopilot, AutopilotConfig, FlightMode, PositionTarget
-
     rng = np.random.default_rng(spec.seed)
     tau_u_max = spec.uplink_steps + (1 if spec.jitter_p > 0 else 0)
     tau_d_max = spec.downlink_steps + (1 if spec.jitter_p > 0 else 0)
@@ -429,55 +454,33 @@ def run_mission(spec: MissionSpec, *, keep_trajectories: bool = True) -> Mission
         rng,
     )
     pilot.set_mode(FlightMode.GUIDED)
-    nx = core.nx
-    x_own = np.zeros((n + 1, nx))
-    x_own[0] = _own_state(pilot.body, nx)
-    own_fine = [pilot.body.pos_ned_m]
-    setpoints: list[PositionTarget | None] = [None] * n
-    applied_send = -1  # send step of the setpoint being flown (-1: none yet, hold)
-    history = CommandHistory()
-    tally = StepTally.of((2,))
-    goal = np.asarray(spec.goal_ned_m)
-    reached = False
-    k = 0
-    for k in range(n):
-        # the first measurements: the GCS waits (the drone holds) until it has both
-        mo, mi = int(own_newest[k]), int(intr_newest[k])
-        if mo >= 0 and mi >= 0:
-            own = OwnMeasurement(state=x_own[mo], step=mo)
-            meas = IntruderMeasurement(sysid=2, state=intr[mi], step=mi)
-            out = core.step(k, own, [meas], history, tau_u_max)
-            history = history.append(SentCommand(send_step=k, u=out.u)).prune(mo, tau_u_max)
-            sp = out.setpoint
-            setpoints[k] = PositionTarget(
-                pos_ned_m=sp.pos_ned_m, vel_ned_m_s=sp.vel_ned_m_s, acc_ned_m_s2=sp.acc_ned_m_s2
-            )
-            tally.count(out, lambda _sid, steps: intr[steps, :3])
-        else:
-            up_arrive[k] = n + 10**6  # nothing sent this step
-        # the vehicle flies the newest-sent setpoint that has arrived, from its arrival
-        # (as the simulator's endpoint applies SET_POSITION_TARGET_LOCAL_NED on receipt)
-        arrived = np.flatnonzero(up_arrive[: k + 1] <= k)
-        if arrived.size and int(arrived.max()) > applied_send:
-            applied_send = int(arrived.max())
-            target = setpoints[applied_send]
-            assert target is not None
-            pilot.set_position_target(target)
-        for t in range(1, ticks + 1):
-            pilot.step()
-            if t % sample_ticks == 0:
-                own_fine.append(pilot.body.pos_ned_m)
-        x_own[k + 1] = _own_state(pilot.body, nx)
-        if float(np.linalg.norm(x_own[k + 1, POS] - goal)) <= mcfg.goal_tolerance_m:
-            reached = True
-            break
-    steps_run = k + 1
-    fine = np.array(own_fine)
+    plant = _AutopilotPlant(
+        pilot=pilot,
+        nx=core.nx,
+        ticks=ticks,
+        sample_ticks=sample_ticks,
+        fine_pos_ned_m=[pilot.body.pos_ned_m],
+    )
+    link = LinkSchedule(
+        own_newest=own_newest,
+        intruder_newest={2: intr_newest},
+        uplink_arrive=up_arrive,
+        uplink_bound_steps=tau_u_max,
+    )
+    run = fly_offline(core, plant, link, {2: intr}, steps=n, stop_at_goal=True)
+    fine = np.array(plant.fine_pos_ned_m)
     sep = np.linalg.norm(fine - intr_fine[: fine.shape[0]], axis=1)
-    own_pos = x_own[: steps_run + 1, POS]
-    intr_pos = intr[: steps_run + 1, :3]
+    own_pos = run.measured[:, POS]
+    intr_pos = intr[: run.steps_run + 1, :3]
     return _outcome(
-        spec, tally, float(sep.min()), reached, steps_run, own_pos, intr_pos, keep_trajectories
+        spec,
+        run.tally,
+        float(sep.min()),
+        run.reached_step is not None,
+        run.steps_run,
+        own_pos,
+        intr_pos,
+        keep_trajectories,
     )
 
 
@@ -488,8 +491,6 @@ def _intruder_truth(
     and its position at every 5 ms substep (the guidance on the kinematic double
     integrator, :func:`vehicle_sim.intruder.fly_kinematic`); it has been flying
     :data:`INTRUDER_HEAD_START_S` at step 0."""
-    from vehicle_sim.intruder import IntruderGuidance, fly_kinematic
-
     dt = mcfg.dt_s
     head = round(INTRUDER_HEAD_START_S / dt)
     start_i = np.asarray(spec.intruder_start_ned_m, dtype=float)

@@ -1,10 +1,12 @@
 r"""Offline closed loops of thesis §3.3 (Algorithm 5) with delays as step queues.
 
-No sockets: the controlled drone is simulated by its own linear model (the
+No sockets: the loop is :func:`gcs.experiments.closed_loop.fly_offline`; the
+controlled drone is simulated by its own linear model (:class:`ModelPlant`, the
 MPC's, so a plan is followed exactly), the intruder by the continuous-time
 bounded-acceleration flight of :func:`gcs.experiments.scenarios.fly_intruder`, the downlink
 delay by handing the GCS the states of step ``k - tau_d`` and the uplink delay
-by applying the command sent at step ``k - tau_u`` at step ``k``.
+by applying the command sent at step ``k - tau_u`` at step ``k``
+(:meth:`gcs.experiments.closed_loop.LinkSchedule.fixed`).
 
 The controlled drone starts hovering at its start position; before its first
 command arrives it keeps hovering (zero input deviation), as the thesis'
@@ -24,19 +26,17 @@ from typing import Any
 import numpy as np
 
 from gcs import thesis
-from gcs.core.compensation import CommandHistory, SentCommand
 from gcs.core.mission import (
     Estimator,
-    IntruderMeasurement,
     MissionConfig,
     MissionCore,
     MissionKind,
     ModelName,
-    OwnMeasurement,
     StepOutput,
 )
 from gcs.core.models import POS
 from gcs.core.mpc import MPCStatus
+from gcs.experiments.closed_loop import LinkSchedule, fly_offline
 from gcs.experiments.scenarios import IntruderFlight, fly_intruder
 from gcs.experiments.tally import StepTally
 from vehicle_sim.intruder import IntruderBehaviour
@@ -120,10 +120,38 @@ class LoopResult:
     is the first's)."""
 
 
-def _initial_state(nx: int, pos: np.ndarray) -> np.ndarray:
-    x = np.zeros(nx)
-    x[POS] = pos
-    return x
+@dataclass
+class ModelPlant:
+    """The controlled drone as the MPC's own linear model ``x+ = A x + B u`` (a plan is
+    followed exactly); it hovers (zero input deviation) until its first command
+    arrives, thesis assumption 3. Sums the control effort ``sum u^T u dt``."""
+
+    a: np.ndarray
+    b: np.ndarray
+    x: np.ndarray
+    u_now: np.ndarray
+    dt_s: float
+    effort: float = 0.0
+
+    @classmethod
+    def hovering(cls, core: MissionCore, pos_ned_m: np.ndarray) -> ModelPlant:
+        """At rest at ``pos_ned_m``."""
+        x = np.zeros(core.nx)
+        x[POS] = pos_ned_m
+        return cls(a=core.a, b=core.b, x=x, u_now=np.zeros(core.mpc.nu), dt_s=core.config.dt_s)
+
+    def measure(self) -> np.ndarray:
+        """The state, measured exactly."""
+        return self.x
+
+    def command(self, out: StepOutput) -> None:
+        """Fly the input deviation ``out.u`` from now on."""
+        self.u_now = out.u
+
+    def fly_step(self) -> None:
+        """One step of the model."""
+        self.effort += float(self.u_now @ self.u_now) * self.dt_s
+        self.x = self.a @ self.x + self.b @ self.u_now
 
 
 def run_loop(config: LoopConfig) -> LoopResult:
@@ -155,50 +183,32 @@ def run_loop(config: LoopConfig) -> LoopResult:
     n_h = mission_cfg.horizon_steps
     total = cfg.max_steps if cfg.kind == "avoidance" else cfg.tracking_steps
     flights = _fly_intruders(cfg, specs, mission_cfg, total + u_steps + n_h + 2)
-    nx, nu = core.nx, core.mpc.nu
-    x_own = np.zeros((total + 1, nx))
-    x_own[0] = _initial_state(nx, _own_start(cfg))
-    sent: dict[int, np.ndarray] = {}
-    history = CommandHistory()
-    tally = StepTally.of(s.sysid for s in specs)
+    plant = ModelPlant.hovering(core, _own_start(cfg))
     snapshots: list[dict[str, Any]] = []
-    reached_step: int | None = None
-    effort = 0.0
-    k = 0
-    for k in range(total):
-        ms = max(k - d_steps, 0)
-        own = OwnMeasurement(state=x_own[ms], step=ms)
-        meas = [
-            IntruderMeasurement(
-                sysid=sid, state=f.state[ms], step=ms, history_pos_ned_m=f.state[: ms + 1, :3]
-            )
-            for sid, f in flights.items()
-        ]
-        out = core.step(k, own, meas, history, u_steps)
-        history = history.append(SentCommand(send_step=k, u=out.u)).prune(ms, u_steps)
-        sent[k] = out.u
-        tally.count(out, lambda sid, steps: flights[sid].state[steps, :3])
+
+    def snapshot(k: int, out: StepOutput) -> None:
         if k % cfg.snapshot_every == 0:
             snapshots.append(_snapshot(k, out, n_h))
-        u_now = sent.get(k - u_steps, np.zeros(nu))
-        effort += float(u_now @ u_now) * mission_cfg.dt_s
-        x_own[k + 1] = core.a @ x_own[k] + core.b @ u_now
-        if cfg.kind == "avoidance" and reached_step is None:
-            dist = float(np.linalg.norm(x_own[k + 1, POS] - core._goal))
-            if dist <= mission_cfg.goal_tolerance_m:
-                reached_step = k + 1
-                break
-    steps_run = k + 1
-    own_pos = x_own[: steps_run + 1, POS]
-    intr_paths = {sid: f.state[: steps_run + 1, :3] for sid, f in flights.items()}
-    metrics = _metrics(cfg, mission_cfg, tally, own_pos, intr_paths, reached_step)
-    metrics["control_effort"] = effort
+
+    run = fly_offline(
+        core,
+        plant,
+        LinkSchedule.fixed(total, u_steps, d_steps, tuple(flights)),
+        {sid: f.state for sid, f in flights.items()},
+        steps=total,
+        stop_at_goal=cfg.kind == "avoidance",
+        on_step=snapshot,
+    )
+    own_pos = run.measured[:, POS]
+    intr_paths = {sid: f.state[: run.steps_run + 1, :3] for sid, f in flights.items()}
+    metrics = _metrics(cfg, mission_cfg, run.tally, own_pos, intr_paths, run.reached_step)
+    metrics["control_effort"] = plant.effort
     return LoopResult(
         config=cfg,
         metrics=metrics,
         own_pos_ned_m=own_pos,
         intruder_pos_ned_m=intr_paths[specs[0].sysid],
-        goal_ned_m=core._goal.copy(),
+        goal_ned_m=np.asarray(mission_cfg.goal_ned_m, dtype=float),
         snapshots=tuple(snapshots),
         intruders_pos_ned_m=intr_paths,
     )
