@@ -411,6 +411,8 @@ class Ellipsoid:
         Returns
         -------
         Ellipsoid
+            E itself when the cut leaves no smaller one (:math:`\alpha \le -1/r`, or
+            :math:`a^T Q a = 0` with E inside the half-space).
 
         Raises
         ------
@@ -494,6 +496,8 @@ class Ellipsoid:
         Returns
         -------
         Ellipsoid
+            E itself when the strip leaves no smaller one (neither side binding,
+            :math:`h^T Q h = 0` with E inside the strip, or :math:`1 + r t_1 t_2 \le 0`).
 
         Raises
         ------

@@ -33,6 +33,10 @@ class LinearMPC:
     ----------
     form : CondensedQP
         The conic QP it solves.
+    n_var, n_con : int
+        Variables and rows of the conic QP.
+    implied_input_rows : ndarray of int
+        Inputs whose bound rows the rate boxes imply (:class:`CondensedQP`).
     solver_constructions : int
         How many ``clarabel.DefaultSolver`` this controller built (1 after construction,
         and it stays 1).
@@ -83,24 +87,11 @@ class LinearMPC:
             np.setdiff1d(np.arange(self.nx), split_s),
             self._qp_inputs,
         )
+        self.n_var, self.n_con = self.form.n_var, self.form.n_con
+        self.implied_input_rows = self.form.implied_input_rows
         self._fallback = FallbackPlanner(cfg, self.A, self.B, self._lqr_gain)
         self.solver_constructions = 0
         self._solver = self._make_solver()
-
-    @property
-    def n_var(self) -> int:
-        """Variables of the conic QP."""
-        return self.form.n_var
-
-    @property
-    def n_con(self) -> int:
-        """Rows of the conic QP."""
-        return self.form.n_con
-
-    @property
-    def implied_input_rows(self) -> np.ndarray:
-        """Inputs whose bound rows the rate boxes imply (:class:`CondensedQP`)."""
-        return self.form.implied_input_rows
 
     # ----------------------------------------------------------------- construction
     def _settings(self) -> clarabel.DefaultSettings:
@@ -138,14 +129,11 @@ class LinearMPC:
         """N, steps."""
         return self.config.horizon_steps
 
-    def _solve_qp(
-        self,
-        x0: np.ndarray,
-        x_ref: np.ndarray,
-        u_ref: np.ndarray | None,
-        halfspaces: Sequence[HalfSpaces | None],
-    ) -> MPCResult:
-        x0 = self._stage(x0, x_ref, u_ref, halfspaces)
+    def _solve_qp(self, x0: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray | None) -> MPCResult:
+        """Solve the step :meth:`CondensedQP.stage` staged, from the x0, x_ref and u_ref it
+        returned (checked and broadcast), which the decoupled chains are staged from."""
+        for chain in self._free:
+            chain.stage(x0, x_ref, u_ref)
         self._solver.update(**self.form.update_args())
         sol = self._solver.solve()
         name = str(sol.status)
@@ -166,31 +154,11 @@ class LinearMPC:
                     status = MPCStatus.NUMERICAL_ERROR
                     name = f"AlmostSolved with constraint violation {viol:.3g}"
             if status.ok:
-                return MPCResult(
-                    status=status,
-                    plan_states=states,
-                    plan_inputs=inputs,
-                    u0=inputs[0],
-                    iterations=iterations,
-                    solve_time_s=solve_time,
-                    reason=f"clarabel: {name}",
-                    fallback=False,
+                return MPCResult.from_plan(
+                    status, states, inputs, iterations, solve_time, f"clarabel: {name}"
                 )
         _log.info("MPC not solved (%s): braking/hold fallback", name)
         return self._fallback_result(x0, status, f"clarabel: {name}", iterations, solve_time)
-
-    def _stage(
-        self,
-        x0: np.ndarray,
-        x_ref: np.ndarray,
-        u_ref: np.ndarray | None,
-        halfspaces: Sequence[HalfSpaces | None],
-    ) -> np.ndarray:
-        """One step's data into the QP and the decoupled chains; the checked x0."""
-        x0, x_ref_b, u_ref_b = self.form.stage(x0, x_ref, u_ref, halfspaces)
-        for chain in self._free:
-            chain.stage(x0, x_ref_b, u_ref_b)
-        return x0
 
     def qp_data(
         self,
@@ -215,29 +183,34 @@ class LinearMPC:
         set_shapes_m2: np.ndarray | None = None,
         radius_m: float = 0.0,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Brake/hold or escape plan from ``x0``: :meth:`FallbackPlanner.plan`.
+        """Brake/hold or escape plan from ``x0`` (whenever the optimiser's plan is not available).
+
+        Without intruder sets :meth:`FallbackPlanner.brake`; with them
+        :meth:`FallbackPlanner.escape` (the brake when it keeps out of them).
+
+        Parameters
+        ----------
+        x0 : ndarray, shape (nx,)
+        set_centers_ned_m, set_shapes_m2 : ndarray, shapes (K, N, 3) and (K, N, 3, 3), optional
+            The intruders' predicted position sets at plan steps 1..N (centres, NED m, and
+            shape matrices, m^2).
+        radius_m : float
+            Safety radius the sets are grown by, m (unused without sets).
 
         Returns
         -------
         states : ndarray, shape (N + 1, nx)
         inputs : ndarray, shape (N, nu)
         """
-        return self._fallback.plan(x0, set_centers_ned_m, set_shapes_m2, radius_m)
+        if set_centers_ned_m is None or set_shapes_m2 is None:
+            return self._fallback.brake(x0)
+        return self._fallback.escape(x0, set_centers_ned_m, set_shapes_m2, radius_m)
 
     def _fallback_result(
         self, x0: np.ndarray, status: MPCStatus, reason: str, iterations: int, solve_time_s: float
     ) -> MPCResult:
         states, inputs = self.fallback_plan(x0)
-        return MPCResult(
-            status=status,
-            plan_states=states,
-            plan_inputs=inputs,
-            u0=inputs[0],
-            iterations=iterations,
-            solve_time_s=solve_time_s,
-            reason=reason,
-            fallback=True,
-        )
+        return MPCResult.from_plan(status, states, inputs, iterations, solve_time_s, reason)
 
     def escape_fallback(
         self,
@@ -265,15 +238,9 @@ class LinearMPC:
         x0 = np.array(result.plan_states[0])
         states, inputs = self.fallback_plan(x0, set_centers_ned_m, set_shapes_m2, radius_m)
         what = "brake" if np.array_equal(inputs, result.plan_inputs) else "escape"
-        return MPCResult(
-            status=result.status,
-            plan_states=states,
-            plan_inputs=inputs,
-            u0=inputs[0],
-            iterations=result.iterations,
-            solve_time_s=result.solve_time_s,
-            reason=f"{result.reason}; fallback: {what}",
-            fallback=True,
+        reason = f"{result.reason}; fallback: {what}"
+        return MPCResult.from_plan(
+            result.status, states, inputs, result.iterations, result.solve_time_s, reason
         )
 
     # -------------------------------------------------------------------- setpoints
@@ -367,7 +334,7 @@ class AvoidanceMPC(LinearMPC):
         -------
         MPCResult
         """
-        return self._solve_qp(x0, x_ref, u_ref, halfspaces)
+        return self._solve_qp(*self.form.stage(x0, x_ref, u_ref, halfspaces))
 
 
 class TrackingMPC(LinearMPC):
@@ -406,7 +373,7 @@ class TrackingMPC(LinearMPC):
             raise ValueError(f"reference_pos_ned_m must have shape ({n1}, 3), got {ref_pos.shape}")
         vel = np.gradient(ref_pos, self.config.dt_s, axis=0) if n1 > 1 else np.zeros((1, 3))
         x_ref = self.state_reference(ref_pos, vel, yaw_rad)
-        result = self._solve_qp(x0, x_ref, None, halfspaces)
+        result = self._solve_qp(*self.form.stage(x0, x_ref, None, halfspaces))
         if result.status is MPCStatus.INFEASIBLE:
             return self._fallback_result(
                 x0,

@@ -9,7 +9,7 @@ from gcs.core.mpc.config import MPCConfig
 from gcs.validation import as_finite_array
 
 ESCAPE_HEADINGS = 16
-"""Evenly spaced horizontal headings among the escape candidates (:meth:`FallbackPlanner.plan`)."""
+"""Evenly spaced horizontal headings of the escape candidates (:meth:`FallbackPlanner.escape`)."""
 ESCAPE_QUANTUM_M = 0.01
 """Resolution of the leximin ranking of escape candidates, m."""
 
@@ -71,16 +71,8 @@ class FallbackPlanner:
         _, _, self.u_lo, self.u_hi = config.bounds()
         self._lqr_gain = lqr_gain
 
-    def plan(
-        self,
-        x0: np.ndarray,
-        set_centers_ned_m: np.ndarray | None = None,
-        set_shapes_m2: np.ndarray | None = None,
-        radius_m: float = 0.0,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        r"""Brake/hold or escape plan from ``x0`` (whenever the optimiser's plan is not available).
-
-        Without intruder sets, the brake (thesis Algorithms 3-4, "stop"):
+    def brake(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        r"""The brake/hold plan from ``x0`` (thesis Algorithms 3-4, "stop").
 
         * double integrator: per axis, decelerate at ``max_acc_m_s2`` until the
           velocity is zero, then hold (``u = clip(-v / dt, -a_max, a_max)``: the
@@ -91,11 +83,32 @@ class FallbackPlanner:
           is that hold position with zero velocity -- the onboard position loop
           brakes (PX4/ArduPilot "hold").
 
+        Parameters
+        ----------
+        x0 : ndarray, shape (nx,)
+
+        Returns
+        -------
+        states : ndarray, shape (N + 1, nx)
+        inputs : ndarray, shape (N, nu)
+        """
+        states, inputs = self._rollouts(self._checked_x0(x0), np.zeros((1, 3)))
+        return states[0], inputs[0]
+
+    def escape(
+        self,
+        x0: np.ndarray,
+        set_centers_ned_m: np.ndarray,
+        set_shapes_m2: np.ndarray,
+        radius_m: float,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        r"""The brake when it keeps out of the intruders' predicted sets, else the escape.
+
         With the intruders' predicted position sets :math:`E(c_{k,j}, Q_{k,j})` at
-        the plan steps (grown by ``radius_m``), the brake is kept when it stays out
-        of all of them (see below); otherwise -- braking would stop in the predicted sets, as
-        when a crossing intruder is faster than the brake clears its path -- the
-        plan is the *escape* that maximises the separation from the nearest
+        the plan steps (grown by ``radius_m``), the brake (:meth:`brake`) is kept when it
+        stays out of all of them (see below); otherwise -- braking would stop in the
+        predicted sets, as when a crossing intruder is faster than the brake clears its
+        path -- the plan is the *escape* that maximises the separation from the nearest
         predicted set over the horizon, in closed form over a finite family of
         bang-bang manoeuvres: fly to the velocity :math:`v^* = v_{max} d` at the
         input bound, :math:`u = (v^* - v)/\Delta t` scaled into the input box with
@@ -119,9 +132,9 @@ class FallbackPlanner:
         Parameters
         ----------
         x0 : ndarray, shape (nx,)
-        set_centers_ned_m : ndarray, shape (K, N, 3), optional
+        set_centers_ned_m : ndarray, shape (K, N, 3)
             Centres of the intruders' predicted position sets at plan steps 1..N.
-        set_shapes_m2 : ndarray, shape (K, N, 3, 3), optional
+        set_shapes_m2 : ndarray, shape (K, N, 3, 3)
             Their shape matrices (``E(c, Q) = {p : (p - c)^T Q^{-1} (p - c) <= 1}``).
         radius_m : float
             Safety radius the sets are grown by, m.
@@ -131,13 +144,8 @@ class FallbackPlanner:
         states : ndarray, shape (N + 1, nx)
         inputs : ndarray, shape (N, nu)
         """
-        x0 = as_finite_array(x0, "x0", ndim=1)
-        if x0.shape != (self.nx,):
-            raise ValueError(f"x0 must have shape ({self.nx},), got {x0.shape}")
+        x0 = self._checked_x0(x0)
         n_h = self.config.horizon_steps
-        if set_centers_ned_m is None or set_shapes_m2 is None:
-            states, inputs = self._rollouts(x0, np.zeros((1, 3)))
-            return states[0], inputs[0]
         centers = as_finite_array(set_centers_ned_m, "set_centers_ned_m", ndim=3)
         shapes = as_finite_array(set_shapes_m2, "set_shapes_m2", ndim=4)
         k = centers.shape[0]
@@ -147,7 +155,7 @@ class FallbackPlanner:
                 f"got {centers.shape} and {shapes.shape}"
             )
         if k == 0:
-            return self.plan(x0)
+            return self.brake(x0)
         ang = np.arange(ESCAPE_HEADINGS) * (2.0 * np.pi / ESCAPE_HEADINGS)
         away = x0[POS] - centers.reshape(-1, 3)
         away[:, 2] = 0.0
@@ -163,8 +171,14 @@ class FallbackPlanner:
         margins = set_margins(states[:, 1:, POS], centers, shapes, float(radius_m))
         best = 0 if np.all(margins[0] >= 0.0) else leximin(margins, ESCAPE_QUANTUM_M)
         if best == 0:  # braking keeps out of every set (or is the best): the thesis' stop
-            return self.plan(x0)  # the very plan of a set-free call, bit for bit
+            return self.brake(x0)  # the very plan of a set-free call, bit for bit
         return states[best], inputs[best]
+
+    def _checked_x0(self, x0: np.ndarray) -> np.ndarray:
+        x0 = as_finite_array(x0, "x0", ndim=1)
+        if x0.shape != (self.nx,):
+            raise ValueError(f"x0 must have shape ({self.nx},), got {x0.shape}")
+        return x0
 
     def _rollouts(self, x0: np.ndarray, vel_targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Fallback plans from ``x0`` towards each velocity target (C, 3), all at once.

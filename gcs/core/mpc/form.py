@@ -10,6 +10,7 @@ writes one step's values into the preallocated arrays; nothing is rebuilt.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import clarabel
 import numpy as np
@@ -49,6 +50,27 @@ def broadcast(value: np.ndarray, name: str, shape: tuple[int, int]) -> np.ndarra
     return arr
 
 
+@dataclass
+class _RowBlocks:
+    """The constraint rows while they are assembled, in order: dense row blocks over z,
+    the constant part of b and the x_0 part of b (``b = b_const + b_x0 @ x_0``)."""
+
+    a: list[np.ndarray] = field(default_factory=list)
+    b_const: list[np.ndarray] = field(default_factory=list)
+    b_x0: list[np.ndarray] = field(default_factory=list)
+
+    def add(self, a: np.ndarray, b_const: np.ndarray, b_x0: np.ndarray) -> None:
+        """Rows ``a z <= b_const + b_x0 @ x_0`` (or ``=``), (r, n_var), (r,), (r, nx)."""
+        self.a.append(a)
+        self.b_const.append(b_const)
+        self.b_x0.append(b_x0)
+
+    @property
+    def n_rows(self) -> int:
+        """Rows added so far."""
+        return sum(blk.shape[0] for blk in self.a)
+
+
 class CondensedQP:
     r"""The partially condensed QP (package docstring, "Form") of one controller.
 
@@ -73,6 +95,12 @@ class CondensedQP:
         Variables and rows of the QP.
     implied_input_rows : ndarray of int
         Inputs whose bound rows at steps 1..N-1 the rate boxes imply (left out).
+    box_rows : ndarray of int, shape (N, 2 nb)
+        Rows of the state boxes of steps 1..N in b: [hi rows, -lo rows].
+    box_bounds : ndarray, shape (N, 2 nb)
+        Their plain bounds, before the x_0 terms and any widening.
+    b_x0 : ndarray, shape (n_con, nx)
+        The x_0 part of b: b = constant + b_x0 @ x_0 (+ widening).
     """
 
     def __init__(
@@ -92,16 +120,14 @@ class CondensedQP:
         self.x_lo, self.x_hi, self.u_lo, self.u_hi = config.bounds()
         self._qp_states, self._qp_inputs = qp_states, qp_inputs
         n_h, k = config.horizon_steps, config.n_intruders
-        e_mat, f_mat, eq_a, eq_w = self._state_expressions(n_h)
+        e_mat, f_mat, blocks = self._state_expressions(n_h)
         self._cost(e_mat, f_mat, n_h)
-        a_blocks, b_const, b_x0 = self._box_rows(e_mat, f_mat, eq_a, eq_w, n_h)
-        self._halfspace_rows(e_mat, f_mat, a_blocks, b_const, b_x0, n_h, k)
+        self._box_rows(e_mat, f_mat, blocks, n_h)
+        self._halfspace_rows(e_mat, f_mat, blocks, n_h, k)
 
-    def _state_expressions(
-        self, n_h: int
-    ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], list[np.ndarray]]:
-        """The variable layout of z, E_j and F_j (N + 1, nx, ...), and the boundary
-        equalities ``A_eq z = W x_0`` they turn into."""
+    def _state_expressions(self, n_h: int) -> tuple[np.ndarray, np.ndarray, _RowBlocks]:
+        """The variable layout of z, E_j and F_j (N + 1, nx, ...), and the rows of the
+        boundary equalities ``A_eq z = W x_0`` they turn into (the zero cone)."""
         cfg = self.config
         nx = self.nx
         block = min(cfg.block_steps, n_h)
@@ -124,8 +150,7 @@ class CondensedQP:
         e_mat = np.zeros((n_h + 1, nx, n_var))
         f_mat = np.zeros((n_h + 1, nx, nx))
         f_mat[0] = np.eye(nx)
-        eq_a: list[np.ndarray] = []
-        eq_w: list[np.ndarray] = []
+        blocks = _RowBlocks()
         for t in range(n_h):
             e_next = self.A @ e_mat[t]
             e_next[:, u_cols[t]] += self.B[:, qu]
@@ -134,13 +159,13 @@ class CondensedQP:
                 sel = np.zeros((qs.size, n_var))
                 sel[np.arange(qs.size), x_var_cols[t + 1]] = 1.0
                 # x_j - (A x_{j-1} + B u_{j-1}) = (the x_0 part)
-                eq_a.append(sel - e_next[qs])
-                eq_w.append(f_next[qs])
+                blocks.add(sel - e_next[qs], np.zeros(qs.size), f_next[qs])
                 e_next[qs], f_next[qs] = sel, 0.0
             e_mat[t + 1], f_mat[t + 1] = e_next, f_next
         self._e_all = e_mat.reshape((n_h + 1) * nx, n_var)
         self._f_all = f_mat.reshape((n_h + 1) * nx, nx)
-        return e_mat, f_mat, eq_a, eq_w
+        self._n_eq = blocks.n_rows
+        return e_mat, f_mat, blocks
 
     def _cost(self, e_mat: np.ndarray, f_mat: np.ndarray, n_h: int) -> None:
         """P (upper triangle, sigma-scaled) and the x_0 and reference parts of q."""
@@ -178,29 +203,13 @@ class CondensedQP:
         self._q_x = sigma * h_x
         self._q_r = sigma * h_r
 
-    def _box_rows(
-        self,
-        e_mat: np.ndarray,
-        f_mat: np.ndarray,
-        eq_a: list[np.ndarray],
-        eq_w: list[np.ndarray],
-        n_h: int,
-    ) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
-        """Row blocks over z, constant part of b and x_0 part of b of the equalities, the
-        input boxes and the state boxes (with the braking-envelope bookkeeping)."""
+    def _box_rows(self, e_mat: np.ndarray, f_mat: np.ndarray, blocks: _RowBlocks, n_h: int) -> None:
+        """The rows of the input boxes and the state boxes, after the equalities (with the
+        braking-envelope bookkeeping)."""
         cfg, nx = self.config, self.nx
         qu, qs = self._qp_inputs, self._qp_states
         u_cols, n_var = self._u_cols, self.n_var
         steps = np.arange(n_h)
-        # constraint rows: dense row blocks over z, constant part of b, x_0 part of b
-        a_blocks: list[np.ndarray] = []
-        b_const: list[np.ndarray] = []
-        b_x0: list[np.ndarray] = []
-        for a_eq, w_eq in zip(eq_a, eq_w, strict=True):  # zero cone: A_eq z = W x_0
-            a_blocks.append(a_eq)
-            b_const.append(np.zeros(qs.size))
-            b_x0.append(w_eq)
-        n_eq = qs.size * len(eq_a)
         # inputs (Eq. 3.6): u_i <= hi, -u_i <= -lo; rows implied by a bounded state
         # that integrates the input alone are left out (see _implied_inputs)
         implied = self._implied_inputs()
@@ -209,59 +218,49 @@ class CondensedQP:
             keep = np.arange(qu.size) if t == 0 else np.flatnonzero(~np.isin(qu, implied))
             g = np.zeros((keep.size, n_var))
             g[np.arange(keep.size), u_cols[t][keep]] = 1.0
-            a_blocks += [g, -g]
-            b_const += [self.u_hi[qu[keep]], -self.u_lo[qu[keep]]]
-            b_x0 += [np.zeros((keep.size, nx))] * 2
+            no_x0 = np.zeros((keep.size, nx))
+            blocks.add(g, self.u_hi[qu[keep]], no_x0)
+            blocks.add(-g, -self.u_lo[qu[keep]], no_x0)
         # states: x_j <= hi, -x_j <= -lo (j = 1..N) for the bounded states only (speed,
         # tilt, rates); position and yaw are free and need no rows
         boxed = np.intersect1d(np.flatnonzero(self.x_hi > self.x_lo), qs)
-        r = sum(blk.shape[0] for blk in a_blocks)
+        r = blocks.n_rows
         xbox_rows: list[np.ndarray] = []
         for j in range(1, n_h + 1):
             e_b, f_b = e_mat[j][boxed], f_mat[j][boxed]
-            a_blocks += [e_b, -e_b]
-            b_const += [self.x_hi[boxed], -self.x_lo[boxed]]
-            b_x0 += [-f_b, f_b]
+            blocks.add(e_b, self.x_hi[boxed], -f_b)
+            blocks.add(-e_b, -self.x_lo[boxed], f_b)
             xbox_rows.append(r + np.arange(2 * boxed.size))
             r += 2 * boxed.size
         # state-box rows (N, 2 nb): [x_hi rows, -x_lo rows] of step j = 1..N, whose
         # bounds _stage widens to the braking envelope when x_0 needs it
         self._boxed = boxed
-        self._xbox_rows = np.array(xbox_rows, dtype=np.int64).reshape(n_h, 2 * boxed.size)
+        self.box_rows = np.array(xbox_rows, dtype=np.int64).reshape(n_h, 2 * boxed.size)
         rate, lag = cfg.box_envelope(boxed)
         self._box_decay = rate[None, :] * np.maximum((steps + 1)[:, None] - lag[None, :], 0.0)
         self._box_hi = np.tile(self.x_hi[boxed], (n_h, 1))
         self._box_lo = np.tile(-self.x_lo[boxed], (n_h, 1))
-        self._box_plain = np.concatenate([self._box_hi, self._box_lo], axis=1)
+        self.box_bounds = np.concatenate([self._box_hi, self._box_lo], axis=1)
         sel = np.eye(nx)[boxed]
         self._box_sel = np.vstack([sel, -sel])  # [x_b; -x_b] <= [hi; -lo] at step 1
-        self._box_first = self._box_plain[0]
-        self._n_eq = n_eq
-        return a_blocks, b_const, b_x0
+        self._box_first = self.box_bounds[0]
 
     def _halfspace_rows(
-        self,
-        e_mat: np.ndarray,
-        f_mat: np.ndarray,
-        a_blocks: list[np.ndarray],
-        b_const: list[np.ndarray],
-        b_x0: list[np.ndarray],
-        n_h: int,
-        k: int,
+        self, e_mat: np.ndarray, f_mat: np.ndarray, blocks: _RowBlocks, n_h: int, k: int
     ) -> None:
         """The N K half-space rows (structural coefficients at known CSC positions), the
         sparse A, b, and the cones."""
         cfg, nx, n_var = self.config, self.nx, self.n_var
         steps = np.arange(n_h)
         n_eq = self._n_eq
-        r = sum(blk.shape[0] for blk in a_blocks)
+        r = blocks.n_rows
         # half-spaces -a' p_j <= -b + a' F_j^p x_0 (j = 1..N, K per step): coefficients
         # -a' E_j^p on every column E_j^p touches (structural, also where a has a zero)
         self._hs_row0 = r
         hs_pattern = [
             np.flatnonzero(np.any(e_mat[j][POS] != 0.0, axis=0)) for j in range(1, n_h + 1)
         ]
-        a_dense = np.vstack([*a_blocks, np.zeros((n_h * k, n_var))])
+        a_dense = np.vstack([*blocks.a, np.zeros((n_h * k, n_var))])
         self.n_con = a_dense.shape[0]
         mask = a_dense != 0.0
         for j in range(n_h):
@@ -303,15 +302,15 @@ class CondensedQP:
         self._hs_coef = -self._hs_e[np.arange(axis.size), axis]
         self._normals = np.zeros((n_h, k, 3))
         self._offsets = np.zeros((n_h, k))
-        self._b_const = np.concatenate([*b_const, np.zeros(n_h * k)])
-        self._b_x0 = np.vstack([*b_x0, np.zeros((n_h * k, nx))])
+        self._b_const = np.concatenate([*blocks.b_const, np.zeros(n_h * k)])
+        self.b_x0 = np.vstack([*blocks.b_x0, np.zeros((n_h * k, nx))])
         self._b = self._b_const.copy()
         self._sqrt3_step_times = np.sqrt(3.0) * (steps + 1) * cfg.dt_s
         # entries of b a step changes (x_0 terms, half-space offsets; the state-box rows
         # as well while the braking envelope widens them, and once after)
-        x0_rows = np.flatnonzero(np.any(self._b_x0 != 0.0, axis=1))
+        x0_rows = np.flatnonzero(np.any(self.b_x0 != 0.0, axis=1))
         self._b_upd_idx = np.union1d(x0_rows, np.arange(self._hs_row0, self.n_con))
-        self._b_upd_box = np.union1d(self._b_upd_idx, self._xbox_rows.ravel())
+        self._b_upd_box = np.union1d(self._b_upd_idx, self.box_rows.ravel())
         self._b_upd = self._b_upd_idx
         self._b_upd_lists = (self._b_upd_idx.tolist(), self._b_upd_box.tolist())
         self._box_widened = False
@@ -410,7 +409,7 @@ class CondensedQP:
                     normals[:, kk] = INACTIVE_NORMAL
                     offsets[:, kk] = inactive
         b = self._b
-        np.add(self._b_const, self._b_x0 @ x0, out=b)
+        np.add(self._b_const, self.b_x0 @ x0, out=b)
         # state boxes, widened to the braking envelope where x_0 lies outside them
         # (MPCConfig.box_envelope): max(bound, x_0 - r max(0, j - l)) where x_0 is outside
         # only outside the box: one small product (x_0 inside is the common case)
@@ -423,7 +422,7 @@ class CondensedQP:
             hi, lo = self._box_hi, self._box_lo
             dec = self._box_decay  # (N, nb)
             wide = np.concatenate(widened_bounds(xb, hi[0], lo[0], dec), axis=1)
-            b[self._xbox_rows] += wide - self._box_plain
+            b[self.box_rows] += wide - self.box_bounds
         # half-spaces: -a' E_j^p z <= -b_j + a' F_j^p x_0
         p_free = (self._hs_f @ x0)[:, None, :]  # (N, 1, 3): F_j^p x_0
         b[self._hs_row0 :] = ((normals * p_free).sum(axis=2) - offsets).ravel()
@@ -462,21 +461,6 @@ class CondensedQP:
         inputs = np.empty((n_h, self.nu))
         inputs[:, self._qp_inputs] = z[self._u_cols]
         return states, inputs
-
-    @property
-    def box_rows(self) -> np.ndarray:
-        """Rows (N, 2 nb) of the state boxes of steps 1..N in b: [hi rows, -lo rows]."""
-        return self._xbox_rows
-
-    @property
-    def box_bounds(self) -> np.ndarray:
-        """Their plain bounds (N, 2 nb), before the x_0 terms and any widening."""
-        return self._box_plain
-
-    @property
-    def b_x0(self) -> np.ndarray:
-        """The x_0 part of b, (n_con, nx): b = constant + b_x0 @ x_0 (+ widening)."""
-        return self._b_x0
 
     def qp_data(self) -> QPData:
         """The conic QP as staged last (:meth:`stage`): what a solve would pass to Clarabel."""

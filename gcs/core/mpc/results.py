@@ -92,6 +92,39 @@ class MPCResult:
         if self.fallback == self.status.ok:
             raise ValueError("MPCResult: fallback must be set exactly when the status is not ok")
 
+    @classmethod
+    def from_plan(
+        cls,
+        status: MPCStatus,
+        states: np.ndarray,
+        inputs: np.ndarray,
+        iterations: int,
+        solve_time_s: float,
+        reason: str,
+    ) -> MPCResult:
+        """The result whose plan is ``(states, inputs)``: ``u0 = inputs[0]``, and
+        ``fallback`` set exactly when ``status`` is not ok (the plan is then the fallback's).
+
+        Parameters
+        ----------
+        status : MPCStatus
+        states : ndarray, shape (N + 1, nx)
+        inputs : ndarray, shape (N, nu)
+        iterations : int
+        solve_time_s : float
+        reason : str
+        """
+        return cls(
+            status=status,
+            plan_states=states,
+            plan_inputs=inputs,
+            u0=inputs[0],
+            iterations=iterations,
+            solve_time_s=solve_time_s,
+            reason=reason,
+            fallback=not status.ok,
+        )
+
 
 @dataclass(frozen=True, kw_only=True)
 class Setpoint:
