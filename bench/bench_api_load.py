@@ -29,7 +29,6 @@ import json
 import os
 import socket
 import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Iterator
@@ -40,7 +39,7 @@ from typing import Any
 import httpx
 import numpy as np
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
+from bench import stack
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -168,23 +167,9 @@ async def run_load(
     }
 
 
-def _free_port(kind: int) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @contextlib.contextmanager
 def _proc(args: list[str], ready: str, timeout_s: float = 30.0) -> Iterator[subprocess.Popen[str]]:
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    p = subprocess.Popen(
-        [sys.executable, "-m", "gcs.cli", *args],
-        cwd=REPO_ROOT,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
+    p = stack.popen_delaygcs(args)
     try:
         deadline = time.monotonic() + timeout_s
         assert p.stdout is not None
@@ -195,12 +180,7 @@ def _proc(args: list[str], ready: str, timeout_s: float = 30.0) -> Iterator[subp
                 raise RuntimeError(f"{args[0]} did not start")
         yield p
     finally:
-        p.terminate()
-        try:
-            p.wait(10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
+        stack.stop_process(p)
 
 
 def _cpu_s(pid: int) -> float:
@@ -209,13 +189,34 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _wait(cond: Any, timeout_s: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if got := cond():
-            return got
-        time.sleep(0.2)
-    raise RuntimeError(f"timed out waiting for {what}")
+def start_tracking(c: httpx.Client, duration_s: float, timeout_s: float) -> str:
+    """Start vehicle 1 tracking vehicle 2 for ``duration_s`` (``POST /missions``) once a GCS
+    heartbeat is through, and wait up to ``timeout_s`` for its first 10 steps; its id.
+
+    Raises
+    ------
+    RuntimeError
+        When the mission is refused, or does not reach 10 steps in time.
+    """
+    time.sleep(2.0)  # a GCS heartbeat through before arming
+    r = c.post(
+        "/missions",
+        json={
+            "kind": "tracking",
+            "controlled_sysid": 1,
+            "intruder_sysids": [2],
+            "duration_s": duration_s,
+        },
+    )
+    if r.status_code != 201:
+        raise RuntimeError(f"mission refused: {r.status_code} {r.text}")
+    mid = str(r.json()["id"])
+    stack.wait_until(
+        lambda: c.get(f"/missions/{mid}").json()["metrics"]["step"] >= 10,
+        timeout_s,
+        "the mission to run",
+    )
+    return mid
 
 
 def measure(
@@ -223,61 +224,18 @@ def measure(
 ) -> dict[str, Any]:
     """Fly one tracking mission on a fresh stack: idle window, then loaded window."""
     data = Path(tempfile.mkdtemp(prefix="bench-api-load-"))
-    udp, http = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_STREAM)
+    udp, http = stack.free_port(socket.SOCK_DGRAM), stack.free_port(socket.SOCK_STREAM)
     url = f"http://127.0.0.1:{http}"
-    sim_args = [
-        "sim",
-        "--bind",
-        "127.0.0.1",
-        "--vehicles",
-        "controlled,intruder",
-        "--gcs",
-        f"127.0.0.1:{udp}",
-        "--port",
-        "0",
-        "--param",
-        "SIM_INTR_DELAY_S=3600",
-    ]  # the intruder hovers: a steady mission
-    serve_args = [
-        "serve",
-        "--listen",
-        f"udpin:127.0.0.1:{udp}",
-        "--host",
-        "127.0.0.1",
-        "--port",
-        str(http),
-        "--data-dir",
-        str(data),
-    ]
+    # the intruder hovers: a steady mission
+    sim_args = stack.two_vehicle_sim_args(udp, "--param", "SIM_INTR_DELAY_S=3600")
     with (
         _proc(sim_args, "sim: ready"),
-        _proc(serve_args, "serve: ready") as serve,
+        _proc(stack.serve_args(udp, http, data), "serve: ready") as serve,
         httpx.Client(base_url=url, timeout=30.0) as c,
     ):
-
-        def heard() -> bool:
-            v = {x["sysid"]: x for x in c.get("/vehicles").json()}
-            return all(s in v and v[s]["pos_ned_m"] is not None for s in (1, 2))
-
-        _wait(heard, 20, "both vehicles")
-        time.sleep(2.0)  # a GCS heartbeat through before arming
-        total = idle_s + load_s + 20.0  # the loaded window must end before the mission
-        r = c.post(
-            "/missions",
-            json={
-                "kind": "tracking",
-                "controlled_sysid": 1,
-                "intruder_sysids": [2],
-                "duration_s": total,
-            },
-        )
-        r.raise_for_status()
-        mid = r.json()["id"]
-        _wait(
-            lambda: c.get(f"/missions/{mid}").json()["metrics"]["step"] >= 10,
-            60,
-            "the mission to run",
-        )
+        stack.wait_until(lambda: stack.vehicles_heard(c), 20, "both vehicles")
+        # the loaded window must end before the mission
+        mid = start_tracking(c, idle_s + load_s + 20.0, timeout_s=60)
         t_idle0, cpu_idle0 = time.time(), _cpu_s(serve.pid)
         time.sleep(idle_s)
         t_load0, cpu_load0 = time.time(), _cpu_s(serve.pid)

@@ -7,31 +7,50 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import re
-import signal
 import socket
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
+from typing import Any, ParamSpec, TypeVar
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-LOCALHOST = "127.0.0.1"
+from bench.stack import LOCALHOST, free_port, popen_delaygcs, stop_process
+from bench.stack import REPO_ROOT as REPO_ROOT  # the tests import it from here
+
+P = ParamSpec("P")
+T = TypeVar("T")
 
 
 def free_udp_port() -> int:
     """A UDP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((LOCALHOST, 0))
-        return int(s.getsockname()[1])
+    return free_port(socket.SOCK_DGRAM)
+
+
+def closing_factory(
+    make: Callable[P, T], close: Callable[[T], object], *, ignore_errors: bool = False
+) -> Iterator[Callable[P, T]]:
+    """The body of a factory fixture (``yield from closing_factory(...)``): the test gets
+    ``make``, and everything it made is closed at teardown, in order (``ignore_errors``:
+    an exception of ``close`` does not stop the others)."""
+    made: list[T] = []
+
+    def tracked(*args: P.args, **kwargs: P.kwargs) -> T:
+        item = make(*args, **kwargs)
+        made.append(item)
+        return item
+
+    yield tracked
+    for item in made:
+        if ignore_errors:
+            with contextlib.suppress(Exception):
+                close(item)
+        else:
+            close(item)
 
 
 @pytest.fixture
@@ -123,16 +142,7 @@ class MavPeer:
 @pytest.fixture
 def mav_peer() -> Iterator[Callable[..., MavPeer]]:
     """Factory of :class:`MavPeer` objects, closed at teardown."""
-    peers: list[MavPeer] = []
-
-    def make(port: int = 0, **kw: Any) -> MavPeer:
-        p = MavPeer(port, **kw)
-        peers.append(p)
-        return p
-
-    yield make
-    for p in peers:
-        p.close()
+    yield from closing_factory(MavPeer, MavPeer.close)
 
 
 @dataclass
@@ -146,14 +156,7 @@ class SimProcess:
 
     def stop(self, timeout_s: float = 10.0) -> int:
         """SIGTERM and wait; returns the exit code (kills on timeout)."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        return int(self.proc.returncode)
+        return stop_process(self.proc, timeout_s)
 
     def output(self) -> str:
         """All stdout lines read so far (complete after :meth:`stop`)."""
@@ -176,15 +179,7 @@ _PORT_LINE = re.compile(r"sim: sysid=(\d+) .*udp=[\d.]+:(\d+)")
 
 
 def _start_delaygcs(args: list[str], ready: str, timeout_s: float) -> SimProcess:
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "gcs.cli", *args],
-        cwd=REPO_ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env=env,
-    )
+    proc = popen_delaygcs(args)
     sp = SimProcess(proc)
     got_ready = threading.Event()
 
@@ -215,48 +210,28 @@ def start_sim() -> Iterator[Callable[..., SimProcess]]:
 
     Every process is stopped (SIGTERM, then kill) at teardown.
     """
-    procs: list[SimProcess] = []
 
     def start(*args: str, timeout_s: float = 30.0) -> SimProcess:
-        sp = _start_delaygcs(["sim", "--bind", LOCALHOST, *args], "sim: ready", timeout_s)
-        procs.append(sp)
-        return sp
+        return _start_delaygcs(["sim", "--bind", LOCALHOST, *args], "sim: ready", timeout_s)
 
-    yield start
-    for sp in procs:
-        with contextlib.suppress(Exception):
-            sp.stop()
+    yield from closing_factory(start, SimProcess.stop, ignore_errors=True)
 
 
 @pytest.fixture
 def start_proxy() -> Iterator[Callable[..., SimProcess]]:
     """Factory: runs ``delaygcs proxy ARGS`` and waits for its start-up line."""
-    procs: list[SimProcess] = []
 
     def start(*args: str, timeout_s: float = 20.0) -> SimProcess:
-        sp = _start_delaygcs(["proxy", *args], "proxy: listen=", timeout_s)
-        procs.append(sp)
-        return sp
+        return _start_delaygcs(["proxy", *args], "proxy: listen=", timeout_s)
 
-    yield start
-    for sp in procs:
-        with contextlib.suppress(Exception):
-            sp.stop()
+    yield from closing_factory(start, SimProcess.stop, ignore_errors=True)
 
 
 class DelaygcsProcess:
     """A delaygcs subprocess whose stdout lines are collected by a thread."""
 
     def __init__(self, args: list[str]) -> None:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "gcs.cli", *args],
-            cwd=REPO_ROOT,
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
+        self.proc = popen_delaygcs(args)
         self.lines: list[str] = []
         self._seen = threading.Condition()
         self._thread = threading.Thread(target=self._read, daemon=True)
@@ -279,27 +254,15 @@ class DelaygcsProcess:
             ) and any(text in ln for ln in self.lines)
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        stop_process(self.proc)
         self._thread.join(5)
 
 
 @pytest.fixture
 def delaygcs() -> Iterator[Callable[..., DelaygcsProcess]]:
     """Factory of delaygcs subprocesses, terminated (then killed) at teardown."""
-    procs: list[DelaygcsProcess] = []
 
     def start(*args: str) -> DelaygcsProcess:
-        p = DelaygcsProcess(list(args))
-        procs.append(p)
-        return p
+        return DelaygcsProcess(list(args))
 
-    yield start
-    for p in procs:
-        with contextlib.suppress(Exception):
-            p.stop()
+    yield from closing_factory(start, DelaygcsProcess.stop, ignore_errors=True)

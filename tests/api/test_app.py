@@ -8,7 +8,8 @@ from typing import Any
 
 import pytest
 
-from api.store import ABORT_REASON, MissionRecord, MissionStore
+from api.store import ABORT_REASON, MissionStore
+from bench.bench_api import stored_mission
 from tests.api.conftest import LiveServer
 
 TOKEN = "s3cret-token"
@@ -128,18 +129,11 @@ def test_restart_marks_running_mission_aborted(
     store = MissionStore(tmp_path / "missions.sqlite3")
     for seq, status in ((1, "completed"), (2, "running"), (3, "stopped")):
         store.add(
-            MissionRecord(
-                id=f"m{seq}",
-                seq=seq,
-                kind="avoidance",
-                status=status,
-                reason=None,
-                controlled_sysid=1,
-                intruder_sysids=[2],
+            stored_mission(
+                seq,
+                status,
                 created_unix=1.0e9 + seq,
                 started_unix=1.0e9 + seq,
-                ended_unix=None,
-                uplink_ms=100.0,
                 downlink_ms=100.0,
                 request=MISSION,
                 metrics={"step": 3},

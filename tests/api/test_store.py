@@ -6,34 +6,15 @@ from pathlib import Path
 
 import pytest
 
-from api.store import ABORT_REASON, MissionRecord, MissionStore
-
-
-def _rec(seq: int, status: str) -> MissionRecord:
-    return MissionRecord(
-        id=f"m{seq}",
-        seq=seq,
-        kind="avoidance",
-        status=status,
-        reason=None,
-        controlled_sysid=1,
-        intruder_sysids=[2],
-        created_unix=1000.0 + seq,
-        started_unix=None,
-        ended_unix=None,
-        uplink_ms=100.0,
-        downlink_ms=200.0,
-        request={"kind": "avoidance", "controlled_sysid": 1, "intruder_sysids": [2]},
-        metrics={"step": seq},
-        log_dir=f"/logs/m{seq}",
-    )
+from api.store import ABORT_REASON, MissionStore
+from bench.bench_api import stored_mission
 
 
 def test_round_trip_and_update(tmp_path: Path) -> None:
     store = MissionStore(tmp_path / "db" / "m.sqlite3")
     assert store.next_seq() == 1
-    store.add(_rec(1, "pending"))
-    assert store.get("m1") == _rec(1, "pending")
+    store.add(stored_mission(1, "pending"))
+    assert store.get("m1") == stored_mission(1, "pending")
     store.update("m1", status="running", started_unix=1002.5, metrics={"step": 7})
     got = store.get("m1")
     assert got is not None and got.status == "running" and got.metrics == {"step": 7}
@@ -64,8 +45,8 @@ def test_restart_aborts_only_flying_missions(
 ) -> None:
     path = tmp_path / "m.sqlite3"
     store = MissionStore(path)
-    store.add(_rec(1, "completed"))
-    store.add(_rec(2, status))
+    store.add(stored_mission(1, "completed"))
+    store.add(stored_mission(2, status))
     store.close()
     again = MissionStore(path)
     recs = {r.id: r for r in again.list()}

@@ -17,13 +17,11 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-import httpx
 import numpy as np
 import pytest
 
-from bench.bench_api_load import StepTiming, run_load, step_timing
-from tests.api.conftest import Stack, free_tcp_port, wait_until
-from tests.conftest import _start_delaygcs, free_udp_port
+from bench.bench_api_load import StepTiming, run_load, start_tracking, step_timing
+from tests.api.conftest import Stack, running_stack
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.serial]
 
@@ -31,38 +29,8 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.serial]
 @pytest.fixture
 def stack(tmp_path: Path) -> Iterator[Stack]:
     """The API tests' stack, but the intruder hovers (a steady mission through both windows)."""
-    udp, http = free_udp_port(), free_tcp_port()
-    sim = _start_delaygcs(
-        [
-            "sim",
-            "--bind",
-            "127.0.0.1",
-            "--vehicles",
-            "controlled,intruder",
-            "--gcs",
-            f"127.0.0.1:{udp}",
-            "--port",
-            "0",
-            "--param",
-            "SIM_INTR_DELAY_S=3600",
-        ],
-        "sim: ready",
-        30.0,
-    )
-    st = Stack(udp, http, tmp_path / "serve", sim, sim, [sim])
-    try:
-        st.start_serve()
-        with st.client() as c:
-            wait_until(lambda: _heard(c), 15, "both vehicles on /vehicles")
+    with running_stack(tmp_path / "serve", "--param", "SIM_INTR_DELAY_S=3600") as st:
         yield st
-    finally:
-        for p in reversed(st.procs):
-            p.stop()
-
-
-def _heard(c: httpx.Client) -> bool:
-    v = {x["sysid"]: x for x in c.get("/vehicles").json()}
-    return all(s in v and v[s]["pos_ned_m"] is not None for s in (1, 2))
 
 
 def test_step_timing_finds_latency_skips_and_late_steps() -> None:
@@ -81,23 +49,7 @@ def test_step_timing_finds_latency_skips_and_late_steps() -> None:
 
 def test_control_loop_on_time_under_concurrent_readers(stack: Stack) -> None:
     with stack.client() as c:
-        time.sleep(2.0)  # a GCS heartbeat through before arming
-        r = c.post(
-            "/missions",
-            json={
-                "kind": "tracking",
-                "controlled_sysid": 1,
-                "intruder_sysids": [2],
-                "duration_s": 22.0,
-            },
-        )
-        assert r.status_code == 201, r.text
-        mid = r.json()["id"]
-        wait_until(
-            lambda: c.get(f"/missions/{mid}").json()["metrics"]["step"] >= 10,
-            45,
-            "the mission to run",
-        )
+        mid = start_tracking(c, 22.0, timeout_s=45)
         t_idle0 = time.time()
         time.sleep(7.0)
         t_load0 = time.time()

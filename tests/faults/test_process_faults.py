@@ -26,9 +26,9 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
+from bench.stack import vehicles_heard
 from gcs.steplog import read_jsonl
-from tests.api.conftest import Stack, free_tcp_port, wait_until
-from tests.conftest import _start_delaygcs, free_udp_port
+from tests.api.conftest import running_stack, wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -47,9 +47,13 @@ def _status(c: httpx.Client, mid: str) -> dict[str, Any]:
     return dict(r.json())
 
 
-def _heard(c: httpx.Client) -> bool:
-    v = {x["sysid"]: x for x in c.get("/vehicles").json()}
-    return all(s in v and v[s]["pos_ned_m"] is not None for s in (1, 2))
+def _post_avoidance(c: httpx.Client) -> str:
+    """``POST /missions``: vehicle 1 avoiding 2; the new mission's id."""
+    r = c.post(
+        "/missions", json={"kind": "avoidance", "controlled_sysid": 1, "intruder_sysids": [2]}
+    )
+    assert r.status_code == 201, r.text
+    return str(r.json()["id"])
 
 
 def test_sigkill_mid_mission_vehicle_holds_then_lands_and_restart_is_clean(
@@ -57,39 +61,17 @@ def test_sigkill_mid_mission_vehicle_holds_then_lands_and_restart_is_clean(
 ) -> None:
     truth = tmp_path / "truth.jsonl"
     data_dir = tmp_path / "data"
-    udp, http = free_udp_port(), free_tcp_port()
-    sim = _start_delaygcs(
-        [
-            "sim",
-            "--bind",
-            "127.0.0.1",
-            "--vehicles",
-            "controlled,intruder",
-            "--gcs",
-            f"127.0.0.1:{udp}",
-            "--port",
-            "0",
-            "--truth",
-            str(truth),
-            "--param",
-            f"FS_GCS_LAND_S={LAND_AFTER_S:g}",
-            "--param",
-            "SIM_INTR_DELAY_S=30",
-        ],
-        "sim: ready",
-        30.0,
-    )
-    st = Stack(udp, http, data_dir, sim, sim, [sim])
-    try:
-        st.start_serve()
+    with running_stack(
+        data_dir,
+        "--truth",
+        str(truth),
+        "--param",
+        f"FS_GCS_LAND_S={LAND_AFTER_S:g}",
+        "--param",
+        "SIM_INTR_DELAY_S=30",
+    ) as st:
         with st.client() as c:
-            wait_until(lambda: _heard(c), 15, "both vehicles on /vehicles")
-            r = c.post(
-                "/missions",
-                json={"kind": "avoidance", "controlled_sysid": 1, "intruder_sysids": [2]},
-            )
-            assert r.status_code == 201, r.text
-            mid = r.json()["id"]
+            mid = _post_avoidance(c)
             wait_until(lambda: _status(c, mid)["metrics"]["step"] >= 30, 45, "30 steps")
         st.serve.proc.send_signal(signal.SIGKILL)
         st.serve.proc.wait(10)
@@ -141,15 +123,10 @@ def test_sigkill_mid_mission_vehicle_holds_then_lands_and_restart_is_clean(
         st.start_serve()
         with st.client() as c:
             assert _status(c, mid)["status"] == "aborted"
-            wait_until(lambda: _heard(c), 15, "both vehicles heard again")
+            wait_until(lambda: vehicles_heard(c), 15, "both vehicles heard again")
             # posted at once: the runner sends a heartbeat before arming, so the vehicle's
             # GCS-loss failsafe (still dating from the killed process) does not hold it
-            r = c.post(
-                "/missions",
-                json={"kind": "avoidance", "controlled_sysid": 1, "intruder_sysids": [2]},
-            )
-            assert r.status_code == 201, r.text
-            new_id = r.json()["id"]
+            new_id = _post_avoidance(c)
             assert new_id != mid
             final = wait_until(
                 lambda: (s := _status(c, new_id))["status"] != "pending" and s,
@@ -170,6 +147,3 @@ def test_sigkill_mid_mission_vehicle_holds_then_lands_and_restart_is_clean(
                 }
             )
         )
-    finally:
-        for proc in reversed(st.procs):
-            proc.stop()

@@ -54,15 +54,6 @@ def cli(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict[str, 
     return code, json.loads(out.strip().splitlines()[-1])
 
 
-def exit_counters(sim: SimProcess) -> dict[str, int]:
-    assert sim.stop() == 0
-    time.sleep(0.2)
-    for line in reversed(sim.lines):
-        if line.startswith("{") and "sim_stats" in line:
-            return dict(json.loads(line)["sim_stats"][0]["endpoint"])
-    raise AssertionError("no stats line in:\n" + sim.output())
-
-
 def ack_of_arm(peer: MavPeer, timeout_s: float) -> bool:
     """Whether ``peer`` receives a COMMAND_ACK of ARM within ``timeout_s``."""
     return (
@@ -121,7 +112,7 @@ def test_setup_provisions_an_unsigned_sim_over_udpout(
         key_file(tmp_path, NEW),
     )
     assert code == 0 and res["status"] == "confirmed", res
-    c = exit_counters(sim)
+    c = sim.stop_and_endpoint_counters()
     assert c["setup_signing_on"] >= 1 and c["sign_unsigned"] >= 1 and c["sign_ok"] >= 1
     assert c["setup_signing_off"] >= 1
 
@@ -171,7 +162,7 @@ def test_rotate_status_and_remove_a_signed_sim_over_udpin(
 
     code, res = cli(capsys, *STATUS, *link)
     assert code == 0 and res["signs"] is False and res["verifies"] is None
-    c = exit_counters(sim)
+    c = sim.stop_and_endpoint_counters()
     assert c["setup_signing_on"] >= 1 and c["setup_signing_off"] >= 1
 
 
@@ -197,7 +188,7 @@ def test_a_vehicle_signing_with_another_key_is_left_unchanged(
     assert code == 1 and res["status"] == "refused"
     code, res = cli(capsys, *STATUS, *link, "--signing-key-file", key_file(tmp_path, OLD))
     assert code == 0 and res["verifies"] is True  # still the old key
-    c = exit_counters(sim)
+    c = sim.stop_and_endpoint_counters()
     assert c.get("setup_signing_on", 0) == 0 and c.get("setup_signing_off", 0) == 0
 
 
