@@ -7,6 +7,8 @@ of position ellipsoids, each ``{"sysid", "t_unix", "center_ned_m",
 half-spaces, the command sent and the solver's status and time. The names are
 kept stable so users can join the log with the simulator's truth log
 (:mod:`vehicle_sim.truth`) with their own tools; :mod:`gcs.experiments.evaluate` does it.
+:class:`AppendLog`, the append-and-flush file under the step log, also carries the
+mission's .tlog (:class:`gcs.link.tlog.TlogWriter`).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import os
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any
+from typing import IO, Any, Self
 
 
 def jsonable(obj: Any) -> Any:
@@ -33,36 +35,50 @@ def jsonable(obj: Any) -> Any:
     return obj
 
 
-class StepLogWriter:
-    """Append step records to a JSON Lines file, flushing after every line.
+class AppendLog:
+    """A log file appended to one record at a time, each flushed; a context manager.
+
+    What :class:`StepLogWriter` and :class:`gcs.link.tlog.TlogWriter` share: the file
+    is created with its parent directories (appended to if it exists) and flushed per
+    record, so a crash loses at most the record being written.
 
     Parameters
     ----------
     path : str or Path
-        Created with its parent directories; appended to if it exists.
+        The file.
+    kind : str
+        What the file is, as named in the error on writing after :meth:`close`.
+    binary : bool
+        Open in binary mode; else as UTF-8 text.
     """
 
-    def __init__(self, path: str | os.PathLike[str]) -> None:
+    def __init__(self, path: str | os.PathLike[str], *, kind: str, binary: bool) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh: IO[str] | None = open(self.path, "a", encoding="utf-8")  # closed in close()
-        self.lines = 0
+        self._kind = kind
+        # closed in close()
+        self._file: IO[Any] | None = (
+            open(self.path, "ab") if binary else open(self.path, "a", encoding="utf-8")
+        )
 
-    def write(self, record: Mapping[str, Any]) -> None:
-        """Write one record (numpy values converted, NaN/inf as null) and flush."""
-        if self._fh is None:
-            raise ValueError(f"step log {self.path} is closed")
-        self._fh.write(json.dumps(jsonable(record), allow_nan=False) + "\n")
-        self._fh.flush()
-        self.lines += 1
+    def _require_open(self) -> IO[Any]:
+        """The file to write to; ``ValueError`` after :meth:`close`."""
+        if self._file is None:
+            raise ValueError(f"{self._kind} {self.path} is closed")
+        return self._file
 
     def close(self) -> None:
-        """Close the file (idempotent)."""
-        if self._fh is not None:
-            self._fh.close()
-            self._fh = None
+        """Flush and close the file (idempotent)."""
+        if self._file is not None:
+            self._file.close()
+            self._file = None
 
-    def __enter__(self) -> StepLogWriter:
+    @property
+    def closed(self) -> bool:
+        """True after :meth:`close`."""
+        return self._file is None
+
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(
@@ -72,6 +88,27 @@ class StepLogWriter:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+class StepLogWriter(AppendLog):
+    """Append step records to a JSON Lines file, flushing after every line.
+
+    Parameters
+    ----------
+    path : str or Path
+        Created with its parent directories; appended to if it exists.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        super().__init__(path, kind="step log", binary=False)
+        self.lines = 0
+
+    def write(self, record: Mapping[str, Any]) -> None:
+        """Write one record (numpy values converted, NaN/inf as null) and flush."""
+        file = self._require_open()
+        file.write(json.dumps(jsonable(record), allow_nan=False) + "\n")
+        file.flush()
+        self.lines += 1
 
 
 def read_jsonl(path: str | os.PathLike[str]) -> Iterator[dict[str, Any]]:

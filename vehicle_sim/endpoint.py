@@ -198,6 +198,21 @@ class _Cmd:
     src_sys: int
     src_comp: int
 
+    @classmethod
+    def of(cls, msg: Any, x: float, y: float, z: float, frame: int, *, is_int: bool) -> _Cmd:
+        """The command of ``msg``, with its position fields as given (they differ by type)."""
+        return cls(
+            msg.command,
+            (msg.param1, msg.param2, msg.param3, msg.param4),
+            x,
+            y,
+            z,
+            frame,
+            is_int,
+            msg.get_srcSystem(),
+            msg.get_srcComponent(),
+        )
+
 
 class VehicleEndpoint(TelemetryMessages):
     """MAVLink side of one simulated vehicle (see module notes).
@@ -520,31 +535,11 @@ class VehicleEndpoint(TelemetryMessages):
         ]
 
     def _on_command_long(self, msg: Any, now_unix_s: float) -> list[bytes]:
-        cmd = _Cmd(
-            msg.command,
-            (msg.param1, msg.param2, msg.param3, msg.param4),
-            msg.param5,
-            msg.param6,
-            msg.param7,
-            M.MAV_FRAME_GLOBAL,
-            False,
-            msg.get_srcSystem(),
-            msg.get_srcComponent(),
-        )
+        cmd = _Cmd.of(msg, msg.param5, msg.param6, msg.param7, M.MAV_FRAME_GLOBAL, is_int=False)
         return self._on_command(cmd, now_unix_s)
 
     def _on_command_int(self, msg: Any, now_unix_s: float) -> list[bytes]:
-        cmd = _Cmd(
-            msg.command,
-            (msg.param1, msg.param2, msg.param3, msg.param4),
-            float(msg.x),
-            float(msg.y),
-            msg.z,
-            msg.frame,
-            True,
-            msg.get_srcSystem(),
-            msg.get_srcComponent(),
-        )
+        cmd = _Cmd.of(msg, float(msg.x), float(msg.y), msg.z, msg.frame, is_int=True)
         return self._on_command(cmd, now_unix_s)
 
     def _on_command(self, cmd: _Cmd, now_unix_s: float) -> list[bytes]:

@@ -63,6 +63,20 @@ INTRUDER_KINDS: tuple[str, ...] = ("waypoints", "line", "circle", "random")
 INTRUDER_PATHS: tuple[str, ...] = ("thesis", "tracking", "multi")
 """SIM_INTR_PATH values, by index: whose waypoints (and, for tracking, cruise speed) it flies."""
 
+
+def _choice_param(name: str, choices: tuple[str, ...], description: str) -> ParamSpec:
+    """An integer parameter that picks one of ``choices`` by index (default: the first)."""
+    return ParamSpec(
+        name=name,
+        default=0,
+        min_value=0,
+        max_value=len(choices) - 1,
+        unit="",
+        description=description,
+        integer=True,
+    )
+
+
 PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec(
         name="SYSID_THISMAV",
@@ -188,25 +202,17 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
         integer=True,
         runtime=True,
     ),
-    ParamSpec(
-        name="SIM_INTR_KIND",
-        default=0,
-        min_value=0,
-        max_value=len(INTRUDER_KINDS) - 1,
-        unit="",
-        description="intruder path: 0 waypoints, 1 line, 2 circle, 3 random",
-        integer=True,
+    _choice_param(
+        "SIM_INTR_KIND",
+        INTRUDER_KINDS,
+        "intruder path: 0 waypoints, 1 line, 2 circle, 3 random",
     ),
-    ParamSpec(
-        name="SIM_INTR_PATH",
-        default=0,
-        min_value=0,
-        max_value=len(INTRUDER_PATHS) - 1,
-        unit="",
-        description="intruder waypoints: 0 the thesis encounter (Table 3.1), "
+    _choice_param(
+        "SIM_INTR_PATH",
+        INTRUDER_PATHS,
+        "intruder waypoints: 0 the thesis encounter (Table 3.1), "
         "1 the tracking scenario's open S (gcs.experiments.loop), 2 the multi-intruder "
         "encounter (vehicle_sim.scenarios.multi_intruder_specs, by intruder order)",
-        integer=True,
     ),
     ParamSpec(
         name="SIM_INTR_DELAY_S",
@@ -327,21 +333,18 @@ class ParamStore:
 
     def uplink_config(self) -> DelayConfig:
         """Delay line of the GCS->vehicle direction."""
-        return DelayConfig(
-            delay_ms=self.get("SIM_LAT_UP_MS"),
-            jitter_ms=self.get("SIM_JITTER_MS"),
-            loss_pct=self.get("SIM_LOSS_UP"),
-            reorder=self.get("SIM_REORDER") >= 0.5,
-            dup_pct=self.get("SIM_DUP_PCT"),
-            cut_s=self.get("SIM_CUT_S"),
-        )
+        return self._delay_config("SIM_LAT_UP_MS", "SIM_LOSS_UP")
 
     def downlink_config(self) -> DelayConfig:
         """Delay line of the vehicle->GCS direction."""
+        return self._delay_config("SIM_LAT_DN_MS", "SIM_LOSS_DN")
+
+    def _delay_config(self, delay_param: str, loss_param: str) -> DelayConfig:
+        """One direction's delay line: its own delay and loss, the jitter etc. both share."""
         return DelayConfig(
-            delay_ms=self.get("SIM_LAT_DN_MS"),
+            delay_ms=self.get(delay_param),
             jitter_ms=self.get("SIM_JITTER_MS"),
-            loss_pct=self.get("SIM_LOSS_DN"),
+            loss_pct=self.get(loss_param),
             reorder=self.get("SIM_REORDER") >= 0.5,
             dup_pct=self.get("SIM_DUP_PCT"),
             cut_s=self.get("SIM_CUT_S"),

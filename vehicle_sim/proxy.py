@@ -42,6 +42,7 @@ import numpy as np
 
 from gcs.link.framing import split_frames
 from gcs.link.signing import KEY_LEN, SignatureVerifier, key_id
+from vehicle_sim.fanout import live_destinations, send_each
 from vehicle_sim.latency import AsyncDelayLine, DelayConfig, DelayLine
 
 log = logging.getLogger(__name__)
@@ -226,14 +227,10 @@ class LatencyProxy:
         if self.audit_down is not None:
             self.audit_down.audit(data, time.time())
         assert self._down is not None and self._loop is not None
-        now = self._loop.time()
-        dests = [self.config.gcs]
-        for peer, seen in list(self._gcs_peers.items()):
-            if now - seen > self.config.peer_timeout_s:
-                del self._gcs_peers[peer]
-            elif peer not in dests:
-                dests.append(peer)
-        self._down.push((data, tuple(dests)))
+        dests = live_destinations(
+            self.config.gcs, self._gcs_peers, self._loop.time(), self.config.peer_timeout_s
+        )
+        self._down.push((data, dests))
 
     def _from_gcs(self, data: bytes, addr: Addr) -> None:
         self.stats.up_in += 1
@@ -253,11 +250,8 @@ class LatencyProxy:
 
     def _release_down(self, item: tuple[bytes, tuple[Addr, ...]]) -> None:
         data, dests = item
-        if self._gcs_tr is None:
-            return
-        for d in dests:
-            self._gcs_tr.sendto(data, d)
-            self.stats.down_out += 1
+        if self._gcs_tr is not None:
+            self.stats.down_out += send_each(self._gcs_tr, data, dests)
 
     async def run(self, stop: asyncio.Event) -> None:
         """Forward until ``stop`` is set, then close."""

@@ -47,6 +47,7 @@ from vehicle_sim.adsb import Traffic
 from vehicle_sim.airframe import Airframe
 from vehicle_sim.autopilot import Autopilot, AutopilotConfig, FlightMode
 from vehicle_sim.endpoint import EndpointConfig, VehicleEndpoint
+from vehicle_sim.fanout import live_destinations, send_each
 from vehicle_sim.intruder import IntruderBehaviour
 from vehicle_sim.latency import AsyncDelayLine, DelayLine
 from vehicle_sim.modes import AutopilotKind, setpoint_timeout_s
@@ -423,14 +424,9 @@ class SimVehicle:
     def destinations(self) -> tuple[Addr, ...]:
         """GCS address plus live peers."""
         assert self._loop is not None
-        now = self._loop.time()
-        dests: list[Addr] = [] if self._gcs_addr is None else [self._gcs_addr]
-        for addr, seen in list(self.peers.items()):
-            if now - seen > self._peer_timeout_s:
-                del self.peers[addr]
-            elif addr not in dests:
-                dests.append(addr)
-        return tuple(dests)
+        return live_destinations(
+            self._gcs_addr, self.peers, self._loop.time(), self._peer_timeout_s
+        )
 
     def send(self, pkt: bytes) -> None:
         """Queue one packet into the downlink delay line, for every destination."""
@@ -439,11 +435,8 @@ class SimVehicle:
 
     def _on_downlink(self, item: tuple[bytes, tuple[Addr, ...]]) -> None:
         pkt, dests = item
-        if self._transport is None:
-            return
-        for addr in dests:
-            self._transport.sendto(pkt, addr)
-            self.tx_datagrams += 1
+        if self._transport is not None:
+            self.tx_datagrams += send_each(self._transport, pkt, dests)
 
     def poll_streams(self, unix_of: Callable[[float], float] | None = None) -> None:
         """Send every stream message due now.

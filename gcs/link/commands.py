@@ -126,10 +126,7 @@ class CommandEncoder:
         confirmation: int = 0,
     ) -> bytes:
         """COMMAND_LONG with up to 7 params (missing ones are 0; NaN means "default" to PX4)."""
-        p = [float(x) for x in params]
-        if len(p) > 7:
-            raise ValueError(f"COMMAND_LONG has 7 params, got {len(p)}")
-        p += [0.0] * (7 - len(p))
+        p = _padded_params(params, 7, "COMMAND_LONG has 7 params")
         return self.pack(
             self._tx.command_long_encode(target_sysid, target_compid, command, confirmation, *p)
         )
@@ -147,10 +144,7 @@ class CommandEncoder:
         target_compid: int = 1,
     ) -> bytes:
         """COMMAND_INT: params 1-4, ``x``/``y`` as integers (degE7 for global frames), ``z``."""
-        p = [float(v) for v in params]
-        if len(p) > 4:
-            raise ValueError(f"COMMAND_INT has 4 float params, got {len(p)}")
-        p += [0.0] * (4 - len(p))
+        p = _padded_params(params, 4, "COMMAND_INT has 4 float params")
         return self.pack(
             self._tx.command_int_encode(
                 target_sysid, target_compid, frame, command, 0, 0, *p, int(x), int(y), float(z)
@@ -330,6 +324,14 @@ def setpoint_type_mask(
     if not yaw_rate:
         mask |= 0x800
     return mask
+
+
+def _padded_params(params: Sequence[float], n: int, limit: str) -> list[float]:
+    """``params`` as floats padded with 0.0 to ``n``; more than ``n``: ValueError(``limit``)."""
+    p = [float(x) for x in params]
+    if len(p) > n:
+        raise ValueError(f"{limit}, got {len(p)}")
+    return p + [0.0] * (n - len(p))
 
 
 def _vec3_or_zero(name: str, value: Sequence[float] | None) -> tuple[float, float, float]:

@@ -18,8 +18,9 @@ rx_time_s : float
     Our receive time of the datagram (Unix seconds), an argument of the codec.
 
 Messages with a vehicle clock carry it raw (``time_boot_ms``, ``time_usec``)
-so that reordering is detected by exact integer comparison; ``time_boot_s``
-gives it in seconds.
+so that reordering is detected by exact integer comparison; those stamped with
+``time_boot_ms`` first are :class:`BootTimedEvent`, whose ``time_boot_s`` gives it in
+seconds.
 """
 
 from __future__ import annotations
@@ -48,6 +49,11 @@ def _check_range(name: str, value: int, lo: int, hi: int) -> None:
         raise ValueError(f"{name} must be in [{lo}, {hi}], got {value}")
 
 
+def _check_lat_lon(lat_deg: float, lon_deg: float) -> None:
+    if not (-90.0 <= lat_deg <= 90.0 and -180.0 <= lon_deg <= 180.0):
+        raise ValueError(f"lat/lon out of range: {lat_deg}, {lon_deg}")
+
+
 @dataclass(frozen=True, kw_only=True, slots=True)
 class TelemetryEvent:
     """Base of every decoded message (see the module docstring for the fields)."""
@@ -63,6 +69,18 @@ class TelemetryEvent:
         _check_range("seq", self.seq, 0, 255)
         if not math.isfinite(self.rx_time_s):
             raise ValueError(f"rx_time_s must be finite, got {self.rx_time_s}")
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class BootTimedEvent(TelemetryEvent):
+    """An event stamped with the vehicle's time since boot, ``time_boot_ms`` (ms)."""
+
+    time_boot_ms: int
+
+    @property
+    def time_boot_s(self) -> float:
+        """Vehicle time since boot (s)."""
+        return self.time_boot_ms * 1e-3
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -93,10 +111,9 @@ class Heartbeat(TelemetryEvent):
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
-class LocalPositionNed(TelemetryEvent):
+class LocalPositionNed(BootTimedEvent):
     """LOCAL_POSITION_NED (#32): position (m) and velocity (m/s) in MAV_FRAME_LOCAL_NED."""
 
-    time_boot_ms: int
     pos_ned_m: Vec3
     vel_ned_m_s: Vec3
 
@@ -105,17 +122,11 @@ class LocalPositionNed(TelemetryEvent):
         _check_vec("pos_ned_m", self.pos_ned_m, 3)
         _check_vec("vel_ned_m_s", self.vel_ned_m_s, 3)
 
-    @property
-    def time_boot_s(self) -> float:
-        """Vehicle time since boot (s)."""
-        return self.time_boot_ms * 1e-3
-
 
 @dataclass(frozen=True, kw_only=True, slots=True)
-class Attitude(TelemetryEvent):
+class Attitude(BootTimedEvent):
     """ATTITUDE (#30): roll, pitch, yaw (rad) and body rates FRD (rad/s)."""
 
-    time_boot_ms: int
     rpy_rad: Vec3
     rates_frd_rad_s: Vec3
 
@@ -124,17 +135,11 @@ class Attitude(TelemetryEvent):
         _check_vec("rpy_rad", self.rpy_rad, 3)
         _check_vec("rates_frd_rad_s", self.rates_frd_rad_s, 3)
 
-    @property
-    def time_boot_s(self) -> float:
-        """Vehicle time since boot (s)."""
-        return self.time_boot_ms * 1e-3
-
 
 @dataclass(frozen=True, kw_only=True, slots=True)
-class GlobalPositionInt(TelemetryEvent):
+class GlobalPositionInt(BootTimedEvent):
     """GLOBAL_POSITION_INT (#33) in degrees, metres and m/s; ``hdg_deg`` None if unknown."""
 
-    time_boot_ms: int
     lat_deg: float
     lon_deg: float
     alt_amsl_m: float
@@ -144,8 +149,7 @@ class GlobalPositionInt(TelemetryEvent):
 
     def __post_init__(self) -> None:
         TelemetryEvent.__post_init__(self)
-        if not (-90.0 <= self.lat_deg <= 90.0 and -180.0 <= self.lon_deg <= 180.0):
-            raise ValueError(f"lat/lon out of range: {self.lat_deg}, {self.lon_deg}")
+        _check_lat_lon(self.lat_deg, self.lon_deg)
         _check_vec("vel_ned_m_s", self.vel_ned_m_s, 3)
 
 
@@ -162,8 +166,7 @@ class HomePosition(TelemetryEvent):
 
     def __post_init__(self) -> None:
         TelemetryEvent.__post_init__(self)
-        if not (-90.0 <= self.lat_deg <= 90.0 and -180.0 <= self.lon_deg <= 180.0):
-            raise ValueError(f"lat/lon out of range: {self.lat_deg}, {self.lon_deg}")
+        _check_lat_lon(self.lat_deg, self.lon_deg)
         _check_vec("pos_ned_m", self.pos_ned_m, 3)
 
 
@@ -191,14 +194,13 @@ class ExtendedSysState(TelemetryEvent):
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
-class PositionTargetLocalNed(TelemetryEvent):
+class PositionTargetLocalNed(BootTimedEvent):
     """POSITION_TARGET_LOCAL_NED (#85): the setpoint the vehicle is applying (its echo).
 
     A group (position, velocity, acceleration) is None when all three of its
     ignore bits are set in ``type_mask``; ignored single components read 0.0.
     """
 
-    time_boot_ms: int
     coordinate_frame: int
     type_mask: int
     pos_ned_m: Vec3 | None
@@ -217,11 +219,6 @@ class PositionTargetLocalNed(TelemetryEvent):
             v = getattr(self, name)
             if v is not None and not math.isfinite(v):
                 raise ValueError(f"{name} is not finite: {v}")
-
-    @property
-    def time_boot_s(self) -> float:
-        """Vehicle time since boot (s)."""
-        return self.time_boot_ms * 1e-3
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -292,8 +289,7 @@ class AdsbVehicle(TelemetryEvent):
 
     def __post_init__(self) -> None:
         TelemetryEvent.__post_init__(self)
-        if not (-90.0 <= self.lat_deg <= 90.0 and -180.0 <= self.lon_deg <= 180.0):
-            raise ValueError(f"lat/lon out of range: {self.lat_deg}, {self.lon_deg}")
+        _check_lat_lon(self.lat_deg, self.lon_deg)
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)

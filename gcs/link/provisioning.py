@@ -161,7 +161,47 @@ def _describe(hb: HeartbeatSeen | None) -> str:
     return "signed (" + ", ".join(f"{r} key: {v}" for r, v in sorted(hb.verdicts.items())) + ")"
 
 
-class Provisioner:
+class _Procedure:
+    """What :class:`Provisioner` and :class:`StatusProbe` share: fed time, deadline, heartbeat.
+
+    There is no clock: time is what their ``feed`` and ``tick`` are given (Unix s).
+    """
+
+    def __init__(self, *, sysid: int, start_s: float, timeout_s: float) -> None:
+        if not 1 <= sysid <= 254:
+            raise ValueError(f"--sysid must be in 1..254, got {sysid}")
+        if not timeout_s > 0:
+            raise ValueError(f"--timeout-s must be > 0, got {timeout_s}")
+        self.sysid = sysid
+        self.timeout_s = timeout_s
+        self._now_s = start_s
+        self._deadline_s = start_s + timeout_s
+        self._next_heartbeat_s = start_s
+        self.outcome: Outcome | None = None
+
+    def _advance(self, now_s: float) -> bool:
+        """Move the time up to ``now_s``; False once done (at the deadline: done now)."""
+        self._now_s = max(self._now_s, now_s)
+        if self.outcome is not None:
+            return False
+        if self._now_s >= self._deadline_s:
+            self.outcome = self._at_deadline()
+            return False
+        return True
+
+    def _at_deadline(self) -> Outcome:
+        """The outcome when the time runs out."""
+        raise NotImplementedError
+
+    def _heartbeat_due(self) -> bool:
+        """Whether our GCS HEARTBEAT is due now; if so, the next one is scheduled."""
+        if self._now_s < self._next_heartbeat_s:
+            return False
+        self._next_heartbeat_s = self._now_s + GCS_HEARTBEAT_PERIOD_S
+        return True
+
+
+class Provisioner(_Procedure):
     """``setup`` or ``remove`` as a sans-I/O state machine (see the module notes).
 
     Feed it every received datagram (:meth:`feed`) and call :meth:`tick`
@@ -193,10 +233,7 @@ class Provisioner:
         start_s: float,
         timeout_s: float,
     ) -> None:
-        if not 1 <= sysid <= 254:
-            raise ValueError(f"--sysid must be in 1..254, got {sysid}")
-        if not timeout_s > 0:
-            raise ValueError(f"--timeout-s must be > 0, got {timeout_s}")
+        super().__init__(sysid=sysid, start_s=start_s, timeout_s=timeout_s)
         if action == "setup" and new_key is None:
             raise ValueError("setup needs the new key (--signing-key-file)")
         if action == "remove" and current_key is None:
@@ -204,12 +241,8 @@ class Provisioner:
         if new_key is not None and new_key == bytes(KEY_LEN):
             raise ValueError("the all-zero key turns signing off: use 'delaygcs signing remove'")
         self.action = action
-        self.sysid = sysid
         self._new_key = new_key
         self._current_key = current_key
-        self._now_s = start_s
-        self._deadline_s = start_s + timeout_s
-        self.timeout_s = timeout_s
         clock = lambda: self._now_s  # noqa: E731 -- signing timestamps follow the fed time
         self._plain = MavlinkCodec(signing_clock=clock)
         self._with_current = (
@@ -225,12 +258,10 @@ class Provisioner:
         self._sender: MavlinkCodec | None = None  # packs SETUP_SIGNING, once decided
         # signed like the vehicle is expected to sign: one that signs answers only such frames
         self._heartbeat_codec = self._with_current or self._plain
-        self._next_heartbeat_s = start_s
         self._sends = 0
         self._last_send_s = start_s
         self._last: HeartbeatSeen | None = None
         self.heartbeats = 0
-        self.outcome: Outcome | None = None
 
     # --------------------------------------------------------------- inputs
     def feed(self, data: bytes, *, rx_time_s: float, peer: Any) -> list[bytes]:
@@ -247,11 +278,7 @@ class Provisioner:
 
     def tick(self, now_s: float) -> list[bytes]:
         """Time passes: re-send, send our heartbeat, or time out; returns the frames to send."""
-        self._now_s = max(self._now_s, now_s)
-        if self.outcome is not None:
-            return []
-        if self._now_s >= self._deadline_s:
-            self.outcome = self._timeout()
+        if not self._advance(now_s):
             return []
         out: list[bytes] = []
         if (
@@ -260,8 +287,7 @@ class Provisioner:
             and self._now_s - self._last_send_s >= RETRY_INTERVAL_S
         ):
             out.append(self._setup_frame())
-        if self._now_s >= self._next_heartbeat_s:
-            self._next_heartbeat_s = self._now_s + GCS_HEARTBEAT_PERIOD_S
+        if self._heartbeat_due():
             out.append(self._heartbeat_codec.heartbeat())
         return out
 
@@ -355,7 +381,7 @@ class Provisioner:
             report=self._report("refused"),
         )
 
-    def _timeout(self) -> Outcome:
+    def _at_deadline(self) -> Outcome:
         if self.heartbeats == 0:
             text = (
                 f"no heartbeat from sysid {self.sysid} within {self.timeout_s:g} s "
@@ -374,7 +400,7 @@ class Provisioner:
         return Outcome(exit_code=1, message=text, report=self._report("timeout"))
 
 
-class StatusProbe:
+class StatusProbe(_Procedure):
     """``status``: listen for heartbeats of one sysid and tell whether they are signed.
 
     Parameters
@@ -398,24 +424,16 @@ class StatusProbe:
         timeout_s: float,
         heartbeats: int,
     ) -> None:
-        if not 1 <= sysid <= 254:
-            raise ValueError(f"--sysid must be in 1..254, got {sysid}")
-        if not timeout_s > 0:
-            raise ValueError(f"--timeout-s must be > 0, got {timeout_s}")
+        super().__init__(sysid=sysid, start_s=start_s, timeout_s=timeout_s)
         if heartbeats < 1:
             raise ValueError(f"--heartbeats must be >= 1, got {heartbeats}")
-        self.sysid = sysid
         self._key = key
-        self._now_s = start_s
-        self._deadline_s = start_s + timeout_s
         self._wanted = heartbeats
         clock = lambda: self._now_s  # noqa: E731
         # our heartbeat is signed with the key given, so a signing vehicle answers us
         self._codec = MavlinkCodec(signing_key=key, signing_clock=clock)
         self._watch = HeartbeatWatch(sysid, {} if key is None else {"given": key})
         self._seen: list[HeartbeatSeen] = []
-        self._next_heartbeat_s = start_s
-        self.outcome: Outcome | None = None
 
     def feed(self, data: bytes, *, rx_time_s: float, peer: Any) -> list[bytes]:
         """Handle one received datagram (nothing is sent in reply)."""
@@ -428,16 +446,12 @@ class StatusProbe:
 
     def tick(self, now_s: float) -> list[bytes]:
         """Time passes: our 1 Hz heartbeat, or the report at the deadline."""
-        self._now_s = max(self._now_s, now_s)
-        if self.outcome is not None:
+        if not self._advance(now_s):
             return []
-        if self._now_s >= self._deadline_s:
-            self.outcome = self._result()
-            return []
-        if self._now_s >= self._next_heartbeat_s:
-            self._next_heartbeat_s = self._now_s + GCS_HEARTBEAT_PERIOD_S
-            return [self._codec.heartbeat()]
-        return []
+        return [self._codec.heartbeat()] if self._heartbeat_due() else []
+
+    def _at_deadline(self) -> Outcome:
+        return self._result()
 
     def _result(self) -> Outcome:
         n = len(self._seen)

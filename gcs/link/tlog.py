@@ -14,16 +14,15 @@ from __future__ import annotations
 import math
 import os
 import struct
-from pathlib import Path
-from types import TracebackType
-from typing import BinaryIO, Protocol
+from typing import Protocol
 
 from gcs.link.framing import split_frames
+from gcs.steplog import AppendLog
 
 _TIMESTAMP = struct.Struct(">Q")
 
 
-class TlogWriter:
+class TlogWriter(AppendLog):
     """Append MAVLink traffic, incoming and outgoing, to a .tlog file.
 
     Parameters
@@ -33,9 +32,7 @@ class TlogWriter:
     """
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: BinaryIO | None = open(self.path, "ab")  # closed in close()
+        super().__init__(path, kind="tlog", binary=True)
         self.records = 0
         self.skipped_bytes = 0
 
@@ -47,8 +44,7 @@ class TlogWriter:
         ValueError
             If the writer is closed or the time is not a finite, non-negative Unix time.
         """
-        if self._file is None:
-            raise ValueError(f"tlog {self.path} is closed")
+        file = self._require_open()
         if not (math.isfinite(t_unix_s) and t_unix_s >= 0):
             raise ValueError(f"t_unix_s must be a finite Unix time, got {t_unix_s}")
         stamp = _TIMESTAMP.pack(round(t_unix_s * 1e6))
@@ -62,33 +58,11 @@ class TlogWriter:
                 self.skipped_bytes += b - a
         self.skipped_bytes += len(data) - rest
         if chunks:
-            self._file.write(b"".join(chunks))
-            self._file.flush()
+            file.write(b"".join(chunks))
+            file.flush()
         n = len(chunks) // 2
         self.records += n
         return n
-
-    def close(self) -> None:
-        """Flush and close the file (idempotent)."""
-        if self._file is not None:
-            self._file.close()
-            self._file = None
-
-    @property
-    def closed(self) -> bool:
-        """True after :meth:`close`."""
-        return self._file is None
-
-    def __enter__(self) -> TlogWriter:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 class TlogSink(Protocol):

@@ -71,6 +71,7 @@ from gcs.link.events import (
     AdsbVehicle,
     Attitude,
     BatteryStatus,
+    BootTimedEvent,
     CommandAck,
     ExtendedSysState,
     GlobalPositionInt,
@@ -467,6 +468,12 @@ class VehicleTracker:
         veh.ignored_old += 1
         return False
 
+    def _replaces(self, veh: _Vehicle, old: BootTimedEvent | None, ev: BootTimedEvent) -> bool:
+        """:meth:`_newer` for ``ev`` against the event it would replace (None: none yet)."""
+        if old is None:
+            return self._newer(veh, None, ev.time_boot_ms)
+        return self._newer(veh, old.time_boot_ms, ev.time_boot_ms, ev.rx_time_s - old.rx_time_s)
+
     def _on_heartbeat(self, veh: _Vehicle, ev: Heartbeat) -> None:
         if ev.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
             return  # a camera, gimbal ...: not the autopilot
@@ -474,33 +481,15 @@ class VehicleTracker:
         veh.last_heartbeat_rx_s = ev.rx_time_s
 
     def _on_position(self, veh: _Vehicle, ev: LocalPositionNed) -> None:
-        old = veh.position
-        if self._newer(
-            veh,
-            None if old is None else old.time_boot_ms,
-            ev.time_boot_ms,
-            0.0 if old is None else ev.rx_time_s - old.rx_time_s,
-        ):
+        if self._replaces(veh, veh.position, ev):
             veh.position = ev
 
     def _on_attitude(self, veh: _Vehicle, ev: Attitude) -> None:
-        old = veh.attitude
-        if self._newer(
-            veh,
-            None if old is None else old.time_boot_ms,
-            ev.time_boot_ms,
-            0.0 if old is None else ev.rx_time_s - old.rx_time_s,
-        ):
+        if self._replaces(veh, veh.attitude, ev):
             veh.attitude = ev
 
     def _on_global(self, veh: _Vehicle, ev: GlobalPositionInt) -> None:
-        old = veh.global_pos
-        if self._newer(
-            veh,
-            None if old is None else old.time_boot_ms,
-            ev.time_boot_ms,
-            0.0 if old is None else ev.rx_time_s - old.rx_time_s,
-        ):
+        if self._replaces(veh, veh.global_pos, ev):
             veh.global_pos = ev
 
     def _on_home(self, veh: _Vehicle, ev: HomePosition) -> None:

@@ -24,8 +24,7 @@ import logging
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from types import TracebackType
-from typing import Any
+from typing import Any, ClassVar
 
 from gcs.link.address import DEFAULT_LISTEN, LinkAddress, parse_address
 from gcs.link.framing import GCS_SYSID, FrameSplitter, verified_sysids
@@ -76,19 +75,29 @@ class LinkStats:
 
 
 class _Link:
-    """What UDP and TCP links share: routes, delivery, counters, the tlog."""
+    """What UDP and TCP links share: routes, delivery, counters, the tlog.
+
+    Parameters as :class:`UdpLink`; a subclass sets up its own socket state in
+    :meth:`_init_socket_state`.
+    """
+
+    _UDP: ClassVar[bool]
+    """Whether the link takes ``udpin``/``udpout`` addresses (else ``tcp``/``tcpin``)."""
 
     def __init__(
         self,
         address: LinkAddress,
         *,
-        on_datagram: DatagramHandler | None,
-        clock: Callable[[], float],
-        tlog: TlogSink | None,
-        own_sysid: int,
-        queue_size: int,
+        on_datagram: DatagramHandler | None = None,
+        clock: Callable[[], float] = time.time,
+        tlog: TlogSink | None = None,
+        own_sysid: int = GCS_SYSID,
+        queue_size: int = 65536,
         signing_key: bytes | None = None,
     ) -> None:
+        if address.is_udp != self._UDP:
+            kind = "udp" if self._UDP else "tcp"
+            raise ValueError(f"{type(self).__name__} needs a {kind} address, got {address}")
         self.address = address
         self._verifier = None if signing_key is None else SignatureVerifier(signing_key)
         self._name = str(address)
@@ -105,6 +114,11 @@ class _Link:
         self._tx_bytes = 0
         self._tx_unroutable = 0
         self._tx_errors = 0
+        self._init_socket_state()
+
+    def _init_socket_state(self) -> None:
+        """Set the subclass's socket state (not yet started)."""
+        raise NotImplementedError
 
     # routes
     @property
@@ -185,29 +199,9 @@ class UdpLink(_Link, asyncio.DatagramProtocol):
         Learn routes only from frames signed with this 32-byte key.
     """
 
-    def __init__(
-        self,
-        address: LinkAddress,
-        *,
-        on_datagram: DatagramHandler | None = None,
-        clock: Callable[[], float] = time.time,
-        tlog: TlogSink | None = None,
-        own_sysid: int = GCS_SYSID,
-        queue_size: int = 65536,
-        signing_key: bytes | None = None,
-    ) -> None:
-        if not address.is_udp:
-            raise ValueError(f"UdpLink needs a udp address, got {address}")
-        _Link.__init__(
-            self,
-            address,
-            on_datagram=on_datagram,
-            clock=clock,
-            tlog=tlog,
-            own_sysid=own_sysid,
-            queue_size=queue_size,
-            signing_key=signing_key,
-        )
+    _UDP = True
+
+    def _init_socket_state(self) -> None:
         self._transport: asyncio.DatagramTransport | None = None
         self._remote: Addr | None = None
 
@@ -289,29 +283,9 @@ class TcpLink(_Link):
     connection's peer address as ``addr``. Parameters as :class:`UdpLink`.
     """
 
-    def __init__(
-        self,
-        address: LinkAddress,
-        *,
-        on_datagram: DatagramHandler | None = None,
-        clock: Callable[[], float] = time.time,
-        tlog: TlogSink | None = None,
-        own_sysid: int = GCS_SYSID,
-        queue_size: int = 65536,
-        signing_key: bytes | None = None,
-    ) -> None:
-        if address.is_udp:
-            raise ValueError(f"TcpLink needs a tcp address, got {address}")
-        _Link.__init__(
-            self,
-            address,
-            on_datagram=on_datagram,
-            clock=clock,
-            tlog=tlog,
-            own_sysid=own_sysid,
-            queue_size=queue_size,
-            signing_key=signing_key,
-        )
+    _UDP = False
+
+    def _init_socket_state(self) -> None:
         self._server: asyncio.Server | None = None
         self._writers: dict[Addr, asyncio.StreamWriter] = {}
         self._tasks: set[asyncio.Task[None]] = set()
@@ -528,12 +502,7 @@ class LinkSet:
         await self.start()
         return self
 
-    async def __aexit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    async def __aexit__(self, *exc_info: object) -> None:
         self.close()
         with contextlib.suppress(Exception):
             await asyncio.sleep(0)  # let transports finish closing
