@@ -43,13 +43,12 @@ import gcs
 from api import schemas
 from api.settings import Settings
 from api.store import MissionRecord, MissionStore
-from gcs.link.codec import Decoded, MavlinkCodec
+from gcs.link.codec import Decoded
 from gcs.link.framing import split_frames, verified_sysids
 from gcs.link.tlog import TlogWriter
-from gcs.link.tracker import VehicleTracker
-from gcs.link.transport import Addr, Datagram, LinkSet
+from gcs.link.transport import Addr, Datagram
 from gcs.live.config import MissionSummary, RunnerConfig
-from gcs.live.ground_link import GroundLink
+from gcs.live.ground_link import GroundLink, OnGroundLink
 from gcs.live.records import StepRecord
 from gcs.live.runner import MissionRunner
 from gcs.steplog import StepLogWriter
@@ -186,7 +185,7 @@ class LinkLoop:
             self._thread.join(timeout_s)
 
 
-class GcsService:
+class GcsService(OnGroundLink):
     """The long-lived GCS: links, tracker, delay settings, missions (see the module docstring).
 
     Parameters
@@ -256,21 +255,6 @@ class GcsService:
         except BaseException:
             self._stop_link()
             raise
-
-    @property
-    def links(self) -> LinkSet:
-        """The ground link's links."""
-        return self.ground.links
-
-    @property
-    def codec(self) -> MavlinkCodec:
-        """The ground link's codec."""
-        return self.ground.codec
-
-    @property
-    def tracker(self) -> VehicleTracker:
-        """The ground link's vehicle tracker."""
-        return self.ground.tracker
 
     async def _start(self) -> None:
         await self.ground.start()

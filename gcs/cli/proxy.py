@@ -23,39 +23,35 @@ counters as JSON on SIGINT/SIGTERM.
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
-from gcs.cli.sim import (
+from gcs.cli.common import (
     add_delay_arguments,
     add_signing_argument,
     nonneg_float,
     parse_addr,
+    run_service,
     signing_key,
 )
+
+if TYPE_CHECKING:
+    from vehicle_sim.latency import DelayConfig
+    from vehicle_sim.proxy import ProxyConfig
+
+
+_ADDRESS_OPTIONS: tuple[tuple[str, tuple[str, int] | None, str], ...] = (
+    ("--vehicle", None, "vehicle's UDP address for uplink (default: wherever it sends from)"),
+    ("--gcs", ("127.0.0.1", 14550), "GCS address for downlink"),
+    ("--listen", ("127.0.0.1", 14560), "address the vehicle sends its telemetry to"),
+    ("--gcs-bind", ("127.0.0.1", 0), "local address of the GCS-facing socket"),
+)
+"""The proxy's UDP addresses, each ``HOST:PORT``: (flag, default, help)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``delaygcs proxy``."""
-    parser.add_argument(
-        "--vehicle",
-        type=parse_addr,
-        default=None,
-        help="vehicle's UDP address for uplink (default: wherever it sends from)",
-    )
-    parser.add_argument(
-        "--gcs", type=parse_addr, default=("127.0.0.1", 14550), help="GCS address for downlink"
-    )
-    parser.add_argument(
-        "--listen",
-        type=parse_addr,
-        default=("127.0.0.1", 14560),
-        help="address the vehicle sends its telemetry to",
-    )
-    parser.add_argument(
-        "--gcs-bind",
-        type=parse_addr,
-        default=("127.0.0.1", 0),
-        help="local address of the GCS-facing socket",
-    )
+    for flag, default, help_text in _ADDRESS_OPTIONS:
+        parser.add_argument(flag, type=parse_addr, default=default, help=help_text)
     add_delay_arguments(parser)
     parser.add_argument(
         "--cut-at",
@@ -75,65 +71,66 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_signing_argument(parser)
 
 
+def build_config(args: argparse.Namespace) -> ProxyConfig:
+    """The :class:`~vehicle_sim.proxy.ProxyConfig` the arguments describe.
+
+    Raises
+    ------
+    ValueError
+        A delay line out of range, or an unreadable key file or bad passphrase.
+    """
+    from vehicle_sim.latency import DelayConfig
+    from vehicle_sim.proxy import ProxyConfig
+
+    def delay_line(delay_ms: float, loss_pct: float) -> DelayConfig:
+        # jitter, reordering and duplication are set once for both directions
+        return DelayConfig(
+            delay_ms=delay_ms,
+            jitter_ms=args.jitter_ms,
+            loss_pct=loss_pct,
+            reorder=args.reorder,
+            dup_pct=args.dup_pct,
+        )
+
+    return ProxyConfig(
+        listen=args.listen,
+        vehicle=args.vehicle,
+        gcs=args.gcs,
+        gcs_bind=args.gcs_bind,
+        uplink=delay_line(args.uplink_ms, args.loss_up),
+        downlink=delay_line(args.downlink_ms, args.loss_down),
+        seed=args.seed,
+        cut_at_s=args.cut_at,
+        cut_for_s=args.cut_for,
+        signing_key=signing_key(args),
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     """Forward until SIGINT/SIGTERM."""
     import asyncio
     import signal
 
-    from gcs.console import emit, emit_json
+    from gcs.console import emit
     from gcs.link.signing import key_id
-    from vehicle_sim.latency import DelayConfig
-    from vehicle_sim.proxy import LatencyProxy, ProxyConfig
+    from vehicle_sim.proxy import LatencyProxy
 
-    try:
-        config = ProxyConfig(
-            listen=args.listen,
-            vehicle=args.vehicle,
-            gcs=args.gcs,
-            gcs_bind=args.gcs_bind,
-            uplink=DelayConfig(
-                delay_ms=args.uplink_ms,
-                jitter_ms=args.jitter_ms,
-                loss_pct=args.loss_up,
-                reorder=args.reorder,
-                dup_pct=args.dup_pct,
-            ),
-            downlink=DelayConfig(
-                delay_ms=args.downlink_ms,
-                jitter_ms=args.jitter_ms,
-                loss_pct=args.loss_down,
-                reorder=args.reorder,
-                dup_pct=args.dup_pct,
-            ),
-            seed=args.seed,
-            cut_at_s=args.cut_at,
-            cut_for_s=args.cut_for,
-            signing_key=signing_key(args),
-        )
-    except ValueError as exc:
-        emit(f"proxy: error: {exc}")
-        return 2
-
-    async def main() -> int:
-        proxy = LatencyProxy(config)
-        try:
-            listen, gcs_side = await proxy.start()
-        except OSError as exc:
-            emit(f"proxy: error: cannot bind: {exc}")
-            return 1
-        stop = asyncio.Event()
-        loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, stop.set)
-        loop.add_signal_handler(signal.SIGUSR1, proxy.cut_now)
+    def started(proxy: LatencyProxy, bound: tuple[tuple[str, int], tuple[str, int]]) -> None:
+        listen, gcs_side = bound
+        config = proxy.config
+        # SIGUSR1 cuts the link for --cut-for s (module docstring)
+        asyncio.get_running_loop().add_signal_handler(signal.SIGUSR1, proxy.cut_now)
         veh = "auto" if config.vehicle is None else f"{config.vehicle[0]}:{config.vehicle[1]}"
+        key = config.signing_key
         emit(
             f"proxy: listen={listen[0]}:{listen[1]} gcs_side={gcs_side[0]}:{gcs_side[1]} "
             f"-> gcs={config.gcs[0]}:{config.gcs[1]} vehicle={veh}"
-            + ("" if config.signing_key is None else f" signing_audit={key_id(config.signing_key)}")
+            + ("" if key is None else f" signing_audit={key_id(key)}")
         )
-        await proxy.run(stop)
-        emit_json({"proxy_stats": proxy.report()})
-        return 0
 
-    return asyncio.run(main())
+    return run_service(
+        "proxy",
+        lambda: LatencyProxy(build_config(args)),
+        started,
+        lambda proxy: {"proxy_stats": proxy.report()},
+    )

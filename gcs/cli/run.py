@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from gcs.cli.common import on_stop_signals
+
 
 def _goal(text: str) -> tuple[float, float, float]:
     parts = [float(p) for p in text.split(",")]
@@ -136,7 +138,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Fly the mission; exit 0 when it ended as planned (goal reached / tracking completed)."""
     import asyncio
-    import signal
     import sys
 
     from gcs import console
@@ -190,9 +191,7 @@ def run(args: argparse.Namespace) -> int:
         progress(f"MAVLink signing on (key id {key_id(signing_key)})")
 
     async def main() -> MissionSummary:
-        loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, runner.stop)
+        on_stop_signals(runner.stop)
         return await runner.run()
 
     try:

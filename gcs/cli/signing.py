@@ -28,6 +28,24 @@ if TYPE_CHECKING:
 STATUS_HEARTBEATS = 3
 """Heartbeats ``status`` listens for before it reports, by default."""
 
+_CURRENT_KEY_HELP = "passphrase of the key the vehicle signs with now"
+_KEY_FILES: dict[str, tuple[tuple[str, bool, str], ...]] = {
+    "setup": (
+        ("--signing-key-file", True, "passphrase of the NEW key (key = its SHA-256, as MAVProxy)"),
+        ("--current-key-file", False, _CURRENT_KEY_HELP),
+    ),
+    "remove": (("--current-key-file", True, _CURRENT_KEY_HELP),),
+    "status": (
+        (
+            "--signing-key-file",
+            False,
+            "also check the signatures against this key (default: "
+            "$DELAYGCS_SIGNING_KEY_FILE, else $DELAYGCS_SIGNING_KEY)",
+        ),
+    ),
+}
+"""Action -> its key-file options: (flag, required, help)."""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``delaygcs signing``."""
@@ -50,29 +68,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         p.add_argument(
             "--sysid", type=int, required=True, metavar="N", help="the vehicle's MAVLink system id"
         )
-        if action == "setup":
-            p.add_argument(
-                "--signing-key-file",
-                required=True,
-                metavar="FILE",
-                help="passphrase of the NEW key (key = its SHA-256, as MAVProxy)",
-            )
-        if action == "status":
-            p.add_argument(
-                "--signing-key-file",
-                default=None,
-                metavar="FILE",
-                help="also check the signatures against this key (default: "
-                "$DELAYGCS_SIGNING_KEY_FILE, else $DELAYGCS_SIGNING_KEY)",
-            )
-        if action in ("setup", "remove"):
-            p.add_argument(
-                "--current-key-file",
-                required=action == "remove",
-                default=None,
-                metavar="FILE",
-                help="passphrase of the key the vehicle signs with now",
-            )
+        for flag, required, key_help in _KEY_FILES[action]:
+            p.add_argument(flag, required=required, default=None, metavar="FILE", help=key_help)
         if action == "status":
             p.add_argument(
                 "--heartbeats",

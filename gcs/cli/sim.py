@@ -41,19 +41,13 @@ import argparse
 import dataclasses
 from typing import Any
 
-
-def parse_addr(text: str) -> tuple[str, int]:
-    """``HOST:PORT`` -> (host, port); raises ``argparse.ArgumentTypeError``."""
-    host, sep, port = text.rpartition(":")
-    if not sep or not host:
-        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
-    try:
-        p = int(port)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"bad port in {text!r}") from None
-    if not 0 <= p <= 65535:
-        raise argparse.ArgumentTypeError(f"port out of range in {text!r}")
-    return host, p
+from gcs.cli.common import (
+    add_delay_arguments,
+    add_signing_argument,
+    parse_addr,
+    run_service,
+    signing_key,
+)
 
 
 def _gcs_addr(text: str) -> tuple[str, int] | None:
@@ -91,40 +85,6 @@ def _vehicle_param(text: str) -> tuple[int, str, float]:
         raise argparse.ArgumentTypeError(f"bad sysid in {text!r}") from None
     name, value = _param(rest)
     return sid, name, value
-
-
-def nonneg_float(text: str) -> float:
-    """A finite number >= 0 from the command line."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (v >= 0 and v != float("inf")):
-        raise argparse.ArgumentTypeError(f"must be finite and >= 0, got {text!r}")
-    return v
-
-
-def add_delay_arguments(parser: argparse.ArgumentParser) -> None:
-    """The delay-line options shared by ``delaygcs sim`` and ``delaygcs proxy``."""
-    parser.add_argument("--uplink-ms", type=nonneg_float, default=0.0, help="GCS->vehicle delay")
-    parser.add_argument("--downlink-ms", type=nonneg_float, default=0.0, help="vehicle->GCS delay")
-    parser.add_argument(
-        "--jitter-ms",
-        type=nonneg_float,
-        default=0.0,
-        help="extra uniform delay U[0, J] per datagram, both directions",
-    )
-    parser.add_argument("--loss-up", type=nonneg_float, default=0.0, help="uplink loss, percent")
-    parser.add_argument(
-        "--loss-down", type=nonneg_float, default=0.0, help="downlink loss, percent"
-    )
-    parser.add_argument("--reorder", action="store_true", help="let jitter reorder datagrams")
-    parser.add_argument(
-        "--dup-pct",
-        type=nonneg_float,
-        default=0.0,
-        help="datagram duplication, percent, both directions",
-    )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -198,31 +158,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_signing_argument(parser)
 
 
-def add_signing_argument(parser: argparse.ArgumentParser) -> None:
-    """``--signing-key-file`` (shared by ``delaygcs sim`` and ``delaygcs proxy``)."""
-    parser.add_argument(
-        "--signing-key-file",
-        default=None,
-        metavar="FILE",
-        help="MAVLink 2 signing passphrase file (key = SHA-256 of the "
-        "passphrase, as MAVProxy); default $DELAYGCS_SIGNING_KEY_FILE, "
-        "then $DELAYGCS_SIGNING_KEY",
-    )
-
-
-def signing_key(args: argparse.Namespace) -> bytes | None:
-    """The signing key the arguments and environment give (None: signing off).
-
-    Raises
-    ------
-    ValueError
-        An unreadable file or a bad passphrase (message names the source, never the key).
-    """
-    from gcs.link.signing import key_from_environment
-
-    return key_from_environment(getattr(args, "signing_key_file", None))
-
-
 def build_config(args: argparse.Namespace) -> Any:
     """The :class:`~vehicle_sim.runner.SimConfig` the arguments describe."""
     from gcs.geo import Home
@@ -279,30 +214,12 @@ def build_config(args: argparse.Namespace) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     """Run the simulator until SIGINT/SIGTERM."""
-    import asyncio
-    import signal
-
-    from gcs.console import emit, emit_json
+    from gcs.console import emit
     from gcs.link.signing import key_id
     from vehicle_sim.runner import SimRunner
 
-    try:
-        config = build_config(args)
-        runner = SimRunner(config)  # validates parameters
-    except ValueError as exc:
-        emit(f"sim: error: {exc}")
-        return 2
-
-    async def main() -> int:
-        try:
-            bound = await runner.start()
-        except OSError as exc:
-            emit(f"sim: error: cannot bind: {exc}")
-            return 1
-        stop = asyncio.Event()
-        loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, stop.set)
+    def started(runner: SimRunner, bound: list[tuple[int, tuple[str, int]]]) -> None:
+        config = runner.config
         gcs = "none" if config.gcs_addr is None else f"{config.gcs_addr[0]}:{config.gcs_addr[1]}"
         for spec, (_sysid, (host, port)) in zip(config.vehicles, bound, strict=True):
             emit(
@@ -312,8 +229,10 @@ def run(args: argparse.Namespace) -> int:
         key = config.signing_key
         emit("sim: signing off" if key is None else f"sim: signing key_id={key_id(key)}")
         emit(f"sim: ready speedup={config.speedup:g}")
-        await runner.run(stop)
-        emit_json({"sim_stats": runner.stats()})
-        return 0
 
-    return asyncio.run(main())
+    return run_service(
+        "sim",
+        lambda: SimRunner(build_config(args)),  # SimRunner validates the parameters
+        started,
+        lambda runner: {"sim_stats": runner.stats()},
+    )

@@ -7,7 +7,7 @@ link faults, the default stale limit) and :mod:`gcs.live.supervisor`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -189,20 +189,5 @@ class MissionSummary:
     """Longest the controlled vehicle went without a heartbeat during the loop, s."""
 
     def as_dict(self) -> dict[str, Any]:
-        """The summary as a JSON-ready dict."""
-        return {
-            "status": self.status,
-            "reason": self.reason,
-            "goal_reached": self.goal_reached,
-            "min_separation_m": self.min_separation_m,
-            "steps": self.steps,
-            "mission_time_s": self.mission_time_s,
-            "infeasible_steps": self.infeasible_steps,
-            "solve_ms_median": self.solve_ms_median,
-            "solve_ms_p99": self.solve_ms_p99,
-            "uplink_steps_max": self.uplink_steps_max,
-            "measured_delays_ms": dict(self.measured_delays_ms),
-            "hold_steps": self.hold_steps,
-            "resumes": self.resumes,
-            "longest_silence_s": self.longest_silence_s,
-        }
+        """The summary as a JSON-ready dict (the fields by name, in their order)."""
+        return asdict(self)

@@ -135,3 +135,26 @@ class GroundLink:
     def send(self, sysid: int, data: bytes) -> bool:
         """Send to ``sysid`` where it was heard."""
         return self.links.send(sysid, data)
+
+
+class OnGroundLink:
+    """Base of what flies on a :class:`GroundLink` (a mission runner, the service): the
+    ground link's links, codec and tracker as its own attributes."""
+
+    ground: GroundLink
+    """The ground link (set by the subclass's ``__init__``)."""
+
+    @property
+    def links(self) -> LinkSet:
+        """The ground link's links."""
+        return self.ground.links
+
+    @property
+    def codec(self) -> MavlinkCodec:
+        """The ground link's codec."""
+        return self.ground.codec
+
+    @property
+    def tracker(self) -> VehicleTracker:
+        """The ground link's vehicle tracker."""
+        return self.ground.tracker

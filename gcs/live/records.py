@@ -10,7 +10,7 @@ evaluate``, the viewer, users' scripts) and stay as they are.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -56,17 +56,8 @@ class MeasurementRecord:
     stale: bool
 
     def as_json(self) -> dict[str, Any]:
-        """The step log's measurement object."""
-        return {
-            "sysid": self.sysid,
-            "pos_ned_m": self.pos_ned_m,
-            "vel_ned_m_s": self.vel_ned_m_s,
-            "t_unix": self.t_unix,
-            "age_s": self.age_s,
-            "meas_step": self.meas_step,
-            "meas_step_t_unix": self.meas_step_t_unix,
-            "stale": self.stale,
-        }
+        """The step log's measurement object: the fields by name, in their order."""
+        return asdict(self)
 
 
 def measured_separation(
@@ -181,7 +172,12 @@ class StepRecord:
         return self.t_origin + step * self.dt_s
 
     def as_json(self) -> dict[str, Any]:
-        """The step log line (arrays as numpy; :func:`gcs.steplog.jsonable` converts)."""
+        """The step log line (arrays as numpy; :func:`gcs.steplog.jsonable` converts).
+
+        ``own``, ``intruders``, ``link`` and ``delays`` are those records' fields by name,
+        in their order: the fields of :class:`MeasurementRecord`, :class:`LinkState` and
+        :class:`PlanningDelays` are step-log keys too.
+        """
         out = self.output
         plan = out.result.plan_states
         cmd = self.command
@@ -220,26 +216,10 @@ class StepRecord:
                 "effect_step": out.effect_step,
                 "source": cmd.source,
             },
-            "link": {
-                "silence_s": self.link.silence_s,
-                "own_age_s": self.link.own_age_s,
-                "gap": self.link.gap,
-                "mode": self.link.mode,
-                "mode_unknown": self.link.mode_unknown,
-                "vehicle": self.link.vehicle,
-                "resumes": self.link.resumes,
-            },
+            "link": asdict(self.link),
             "solver": {
                 "status": out.status.name,
                 "solve_time_ms": self.solve_time_ms,
             },
-            "delays": {
-                "uplink_steps": self.delays.uplink_steps,
-                "downlink_steps": self.delays.downlink_steps,
-                "uplink_floor_ms": self.delays.uplink_floor_ms,
-                "downlink_floor_ms": self.delays.downlink_floor_ms,
-                "downlink_ms": self.delays.downlink_ms,
-                "uplink_ms": self.delays.uplink_ms,
-                "rtt_ms": self.delays.rtt_ms,
-            },
+            "delays": asdict(self.delays),
         }

@@ -104,14 +104,12 @@ from gcs.core.mission import (
 )
 from gcs.core.models import ATT, POS, RATES, VEL
 from gcs.link.adsb import AdsbTable, AdsbTrack, home_from_event
-from gcs.link.codec import MavlinkCodec
 from gcs.link.events import AdsbVehicle, encode_mode
 from gcs.link.tlog import TlogWriter
-from gcs.link.tracker import VehicleSnapshot, VehicleTracker
-from gcs.link.transport import LinkSet
+from gcs.link.tracker import VehicleSnapshot
 from gcs.live.config import MissionStatus, MissionSummary, RunnerConfig
 from gcs.live.grid import delay_steps, forward_filled, measurement_step
-from gcs.live.ground_link import GroundLink
+from gcs.live.ground_link import GroundLink, OnGroundLink
 from gcs.live.records import (
     CommandSent,
     LinkState,
@@ -144,7 +142,7 @@ class SetupError(RuntimeError):
     """The vehicle could not be brought to the mission start (with the reason)."""
 
 
-class MissionRunner:
+class MissionRunner(OnGroundLink):
     """Fly one mission (see the module docstring). ``await runner.run()`` returns the summary.
 
     Parameters
@@ -227,21 +225,6 @@ class MissionRunner:
             up if uplink_ms is None else float(uplink_ms),
             down if downlink_ms is None else float(downlink_ms),
         )
-
-    @property
-    def codec(self) -> MavlinkCodec:
-        """The ground link's codec."""
-        return self.ground.codec
-
-    @property
-    def tracker(self) -> VehicleTracker:
-        """The ground link's vehicle tracker."""
-        return self.ground.tracker
-
-    @property
-    def links(self) -> LinkSet:
-        """The ground link's links."""
-        return self.ground.links
 
     def ingest_adsb(self, events: Sequence[object]) -> None:
         """Feed the ADSB_VEHICLE events the controlled vehicle relays into :attr:`adsb`.

@@ -1,0 +1,155 @@
+"""What several subcommands share: argument types, the delay-line and signing options
+of ``delaygcs sim`` and ``delaygcs proxy``, their run until SIGINT/SIGTERM, and stopping
+on those signals."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import signal
+from collections.abc import Callable
+from typing import Any, Protocol, TypeVar
+
+_S = TypeVar("_S", bound="Service")
+
+
+def parse_addr(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` -> (host, port); raises ``argparse.ArgumentTypeError``."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host:
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    try:
+        p = int(port)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"bad port in {text!r}") from None
+    if not 0 <= p <= 65535:
+        raise argparse.ArgumentTypeError(f"port out of range in {text!r}")
+    return host, p
+
+
+def nonneg_float(text: str) -> float:
+    """A finite number >= 0 from the command line."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (v >= 0 and v != float("inf")):
+        raise argparse.ArgumentTypeError(f"must be finite and >= 0, got {text!r}")
+    return v
+
+
+_DELAY_LINE_OPTIONS = (
+    ("--uplink-ms", "GCS->vehicle delay"),
+    ("--downlink-ms", "vehicle->GCS delay"),
+    ("--jitter-ms", "extra uniform delay U[0, J] per datagram, both directions"),
+    ("--loss-up", "uplink loss, percent"),
+    ("--loss-down", "downlink loss, percent"),
+)
+"""The delay lines' numbers (all >= 0, default 0): (flag, help)."""
+
+
+def add_delay_arguments(parser: argparse.ArgumentParser) -> None:
+    """The delay-line options shared by ``delaygcs sim`` and ``delaygcs proxy``."""
+    for flag, help_text in _DELAY_LINE_OPTIONS:
+        parser.add_argument(flag, type=nonneg_float, default=0.0, help=help_text)
+    parser.add_argument("--reorder", action="store_true", help="let jitter reorder datagrams")
+    parser.add_argument(  # one of the numbers, listed after --reorder as it always was
+        "--dup-pct",
+        type=nonneg_float,
+        default=0.0,
+        help="datagram duplication, percent, both directions",
+    )
+
+
+def add_signing_argument(parser: argparse.ArgumentParser) -> None:
+    """``--signing-key-file`` (shared by ``delaygcs sim`` and ``delaygcs proxy``)."""
+    parser.add_argument(
+        "--signing-key-file",
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing passphrase file (key = SHA-256 of the "
+        "passphrase, as MAVProxy); default $DELAYGCS_SIGNING_KEY_FILE, "
+        "then $DELAYGCS_SIGNING_KEY",
+    )
+
+
+def signing_key(args: argparse.Namespace) -> bytes | None:
+    """The signing key the arguments and environment give (None: signing off).
+
+    Raises
+    ------
+    ValueError
+        An unreadable file or a bad passphrase (message names the source, never the key).
+    """
+    from gcs.link.signing import key_from_environment
+
+    return key_from_environment(getattr(args, "signing_key_file", None))
+
+
+def on_stop_signals(stop: Callable[[], None]) -> None:
+    """Call ``stop`` on SIGINT or SIGTERM (handlers of the running event loop)."""
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop)
+
+
+class Service(Protocol):
+    """What ``delaygcs sim`` and ``delaygcs proxy`` run: bind its sockets, then serve."""
+
+    async def start(self) -> Any:
+        """Bind; returns the addresses bound."""
+        ...
+
+    async def run(self, stop: asyncio.Event) -> None:
+        """Serve until ``stop`` is set, then close."""
+        ...
+
+
+def run_service(
+    name: str,
+    build: Callable[[], _S],
+    started: Callable[[_S, Any], None],
+    stats: Callable[[_S], dict[str, Any]],
+) -> int:
+    """Build a service, bind it and serve until SIGINT/SIGTERM; the exit status.
+
+    Parameters
+    ----------
+    name : str
+        The subcommand, first word of its error lines.
+    build : callable
+        Makes the service; a ``ValueError`` is a bad configuration.
+    started : callable
+        Called with the service and what its ``start()`` bound, before serving (the
+        start-up lines).
+    stats : callable
+        The service's counters, printed as one JSON line once it has stopped.
+
+    Returns
+    -------
+    int
+        2 for a bad configuration, 1 when it cannot bind (each after an error line
+        ``NAME: error: ...``), else 0.
+    """
+    from gcs.console import emit, emit_json
+
+    try:
+        service = build()
+    except ValueError as exc:
+        emit(f"{name}: error: {exc}")
+        return 2
+
+    async def main() -> int:
+        try:
+            bound = await service.start()
+        except OSError as exc:
+            emit(f"{name}: error: cannot bind: {exc}")
+            return 1
+        stop = asyncio.Event()
+        on_stop_signals(stop.set)
+        started(service, bound)
+        await service.run(stop)
+        emit_json(stats(service))
+        return 0
+
+    return asyncio.run(main())
