@@ -9,14 +9,16 @@ from collections.abc import Iterable
 import numpy as np
 
 
-def as_finite_array(value: object, name: str, *, ndim: int | None = None) -> np.ndarray:
-    """Convert ``value`` to a float64 array, checking its rank and finiteness.
+def as_finite_array(
+    value: object, name: str, *, ndim: int | None = None, shape: tuple[int, ...] | None = None
+) -> np.ndarray:
+    """Convert ``value`` to a float64 array, checking its rank, shape and finiteness.
 
     Raises
     ------
     ValueError
-        If the value is not numeric, has the wrong number of dimensions, or
-        holds NaN or infinity; the message names ``name``.
+        If the value is not numeric, has the wrong number of dimensions or the wrong
+        shape, or holds NaN or infinity; the message names ``name``.
     """
     try:
         arr = np.asarray(value, dtype=np.float64)
@@ -24,6 +26,8 @@ def as_finite_array(value: object, name: str, *, ndim: int | None = None) -> np.
         raise ValueError(f"{name} must be numeric: {exc}") from None
     if ndim is not None and arr.ndim != ndim:
         raise ValueError(f"{name} must have {ndim} dimension(s), got shape {arr.shape}")
+    if shape is not None and arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} contains NaN or infinity")
     return arr

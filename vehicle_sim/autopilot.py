@@ -113,9 +113,7 @@ class CommandResult(enum.IntEnum):
 def _opt_vec(value: object, name: str) -> np.ndarray | None:
     if value is None:
         return None
-    arr = as_finite_array(value, f"PositionTarget.{name}", ndim=1).copy()
-    if arr.shape != (3,):
-        raise ValueError(f"PositionTarget.{name} must have shape (3,), got {arr.shape}")
+    arr = as_finite_array(value, f"PositionTarget.{name}", ndim=1, shape=(3,)).copy()
     arr.flags.writeable = False
     return arr
 
@@ -227,9 +225,7 @@ class Autopilot:
         start_pos_ned_m: np.ndarray,
         rng: np.random.Generator,
     ) -> None:
-        start = as_finite_array(start_pos_ned_m, "start_pos_ned_m", ndim=1)
-        if start.shape != (3,):
-            raise ValueError(f"start_pos_ned_m must have shape (3,), got {start.shape}")
+        start = as_finite_array(start_pos_ned_m, "start_pos_ned_m", ndim=1, shape=(3,))
         self._cfg = config
         self._af = airframe
         self._rng = rng

@@ -205,9 +205,7 @@ class IntruderGuidance:
         start_pos_ned_m: np.ndarray,
         rng: np.random.Generator,
     ) -> None:
-        start = as_finite_array(start_pos_ned_m, "start_pos_ned_m", ndim=1)
-        if start.shape != (3,):
-            raise ValueError(f"start_pos_ned_m must have shape (3,), got {start.shape}")
+        start = as_finite_array(start_pos_ned_m, "start_pos_ned_m", ndim=1, shape=(3,))
         self._b = behaviour
         self._start = (float(start[0]), float(start[1]), float(start[2]))
         self._rng = np.random.default_rng(behaviour.seed) if behaviour.seed is not None else rng

@@ -78,9 +78,9 @@ class BodyState:
             ("rates_frd_rad_s", 3),
             ("motor_thrust_n", 4),
         ):
-            arr = as_finite_array(getattr(self, name), f"BodyState.{name}", ndim=1).copy()
-            if arr.shape != (n,):
-                raise ValueError(f"BodyState.{name} must have shape ({n},), got {arr.shape}")
+            arr = as_finite_array(
+                getattr(self, name), f"BodyState.{name}", ndim=1, shape=(n,)
+            ).copy()
             arr.flags.writeable = False
             object.__setattr__(self, name, arr)
         norm = float(np.linalg.norm(self.quat_wxyz))

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from gcs.core.sets import Ellipsoid
+from gcs.experiments.loop import LoopResult
 from gcs.experiments.scenarios import PredictionResult
 
 
@@ -110,27 +111,22 @@ def write_prediction(result: PredictionResult, out_dir: Path) -> dict[str, Path]
     return {"png": png_path, "csv": csv_path, "json": json_path}
 
 
-def write_loop(result: Any, out_dir: Path) -> Path:
-    """Fig. 3.4-style plot of one closed loop: paths, predicted sets, half-spaces, plans.
+def _colours(paths: dict[int, np.ndarray]) -> dict[int, str]:
+    """One colour per intruder, in sysid order of appearance."""
+    return {sid: _INTRUDER_COLOURS[i % len(_INTRUDER_COLOURS)] for i, sid in enumerate(paths)}
 
-    Parameters
-    ----------
-    result : gcs.experiments.loop.LoopResult
-    out_dir : Path
 
-    Returns
-    -------
-    Path
-        The PNG written.
-    """
+def write_loop(result: LoopResult, out_dir: Path) -> Path:
+    """Fig. 3.4-style plot of one closed loop into ``out_dir``: paths, predicted sets,
+    half-spaces, plans; returns the PNG written."""
     out_dir.mkdir(parents=True, exist_ok=True)
     plt = _pyplot()
     m = result.metrics
     fig, ax = plt.subplots(figsize=(7, 7))
     own = result.own_pos_ned_m
-    paths = getattr(result, "intruders_pos_ned_m", None) or {0: result.intruder_pos_ned_m}
+    paths = result.intruders_pos_ned_m or {0: result.intruder_pos_ned_m}
     multi = len(paths) > 1
-    colours = {sid: _INTRUDER_COLOURS[i % len(_INTRUDER_COLOURS)] for i, sid in enumerate(paths)}
+    colours = _colours(paths)
     for snap in result.snapshots:
         if multi:
             # first and last plan instant of every intruder, and every intruder's half-space
@@ -200,7 +196,7 @@ def _draw_halfspace(ax: Any, normal: np.ndarray, offset: float, center: np.ndarr
     ax.plot(seg[:, 1], seg[:, 0], color="tab:green", lw=0.8, alpha=0.7)
 
 
-def write_multi_prediction(result: Any, out_dir: Path, *, instants: int = 4) -> Path:
+def write_multi_prediction(result: LoopResult, out_dir: Path, *, instants: int = 4) -> Path:
     """The reachable-set figure (cf. thesis Fig. 2.3) for several intruders.
 
     Left: at ``instants`` snapshot steps spread over the run, every intruder's
@@ -209,22 +205,14 @@ def write_multi_prediction(result: Any, out_dir: Path, *, instants: int = 4) -> 
     projection of each set against its plan index (the sets grow with the time
     from the measurement, ``tau_d + tau_u + j`` steps).
 
-    Parameters
-    ----------
-    result : gcs.experiments.loop.LoopResult
-        A run with ``intruders_pos_ned_m`` and snapshots with ``horizon_sets``.
-    out_dir : Path
-
-    Returns
-    -------
-    Path
-        The PNG written.
+    ``result`` is a run with ``intruders_pos_ned_m`` and snapshots with
+    ``horizon_sets``; the PNG goes into ``out_dir`` and its path is returned.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     plt = _pyplot()
     m = result.metrics
     paths = result.intruders_pos_ned_m
-    colours = {sid: _INTRUDER_COLOURS[i % len(_INTRUDER_COLOURS)] for i, sid in enumerate(paths)}
+    colours = _colours(paths)
     snaps = list(result.snapshots)
     picks = sorted({snaps[round(i)]["step"] for i in np.linspace(0, len(snaps) - 1, instants)})
     fig, (ax, ax_size) = plt.subplots(1, 2, figsize=(14, 6.5))
@@ -277,7 +265,7 @@ def write_multi_prediction(result: Any, out_dir: Path, *, instants: int = 4) -> 
     return path
 
 
-def write_thesis(avoid: list[Any], track: list[Any], out_dir: Path) -> Path:
+def write_thesis(avoid: list[LoopResult], track: list[LoopResult], out_dir: Path) -> Path:
     """The ``scenario thesis`` report: Markdown with the figures and a comparison table."""
     out_dir.mkdir(parents=True, exist_ok=True)
     lines = [
