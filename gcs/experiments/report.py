@@ -265,9 +265,55 @@ def write_multi_prediction(result: LoopResult, out_dir: Path, *, instants: int =
     return path
 
 
+def _md_table(header: tuple[str, ...], rows: list[tuple[object, ...]]) -> list[str]:
+    """A Markdown table's lines."""
+    return [
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+        *("| " + " | ".join(str(v) for v in row) + " |" for row in rows),
+    ]
+
+
 def write_thesis(avoid: list[LoopResult], track: list[LoopResult], out_dir: Path) -> Path:
     """The ``scenario thesis`` report: Markdown with the figures and a comparison table."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    avoid_rows = [
+        (
+            m["uplink_steps"],
+            m["goal_reached"],
+            m["collision"],
+            f"{m['min_separation_m']:.2f}",
+            f"{m['path_length_m']:.2f}",
+            "-" if m["time_to_goal_s"] is None else f"{m['time_to_goal_s']:.1f}",
+            m["infeasible_steps"],
+            f"{m['containment_rate']:.3f}",
+        )
+        for m in (r.metrics for r in avoid)
+    ]
+    track_rows = [
+        (
+            m["uplink_steps"],
+            m["downlink_steps"],
+            m["collision"],
+            f"{m['min_separation_m']:.2f}",
+            f"{m['mean_speed_m_s']:.3f}",
+            f"{m['mean_gap_m']:.2f}",
+            m["stops"],
+            f"{m['containment_rate']:.3f}",
+        )
+        for m in (r.metrics for r in track)
+    ]
+    solve_rows = [
+        (
+            m["kind"],
+            m["uplink_steps"],
+            m["downlink_steps"],
+            f"{m['solve_ms_median']:.2f}",
+            f"{m['solve_ms_p99']:.2f}",
+            m["over_time_limit_steps"],
+        )
+        for m in (r.metrics for r in [*avoid, *track])
+    ]
     lines = [
         "# Thesis experiments reproduced offline",
         "",
@@ -278,50 +324,58 @@ def write_thesis(avoid: list[LoopResult], track: list[LoopResult], out_dir: Path
         "",
         "## Collision avoidance (thesis Fig. 3.4: more delay, larger sets, longer path)",
         "",
-        "| delay (steps each way) | goal reached | collision | min separation, m | "
-        "path length, m | time to goal, s | infeasible steps | containment |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for r in avoid:
-        m = r.metrics
-        t_goal = "-" if m["time_to_goal_s"] is None else f"{m['time_to_goal_s']:.1f}"
-        lines.append(
-            f"| {m['uplink_steps']} | {m['goal_reached']} | {m['collision']} | "
-            f"{m['min_separation_m']:.2f} | {m['path_length_m']:.2f} | {t_goal} | "
-            f"{m['infeasible_steps']} | {m['containment_rate']:.3f} |"
-        )
-    lines += ["", *[f"![avoidance]({write_loop(r, out_dir).name})" for r in avoid], ""]
-    lines += [
+        *_md_table(
+            (
+                "delay (steps each way)",
+                "goal reached",
+                "collision",
+                "min separation, m",
+                "path length, m",
+                "time to goal, s",
+                "infeasible steps",
+                "containment",
+            ),
+            avoid_rows,
+        ),
+        "",
+        *[f"![avoidance]({write_loop(r, out_dir).name})" for r in avoid],
+        "",
         "## Tracking (thesis Figs. 3.6-3.9: more delay, larger sets, slower tracking)",
         "",
-        "| tau_u | tau_d | collision | min separation, m | mean speed, m/s | mean gap, m | "
-        "stops | containment |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for r in track:
-        m = r.metrics
-        lines.append(
-            f"| {m['uplink_steps']} | {m['downlink_steps']} | {m['collision']} | "
-            f"{m['min_separation_m']:.2f} | {m['mean_speed_m_s']:.3f} | {m['mean_gap_m']:.2f} | "
-            f"{m['stops']} | {m['containment_rate']:.3f} |"
-        )
-    lines += ["", *[f"![tracking]({write_loop(r, out_dir).name})" for r in track], ""]
-    lines += [
+        *_md_table(
+            (
+                "tau_u",
+                "tau_d",
+                "collision",
+                "min separation, m",
+                "mean speed, m/s",
+                "mean gap, m",
+                "stops",
+                "containment",
+            ),
+            track_rows,
+        ),
+        "",
+        *[f"![tracking]({write_loop(r, out_dir).name})" for r in track],
+        "",
         "## Solver time on this machine",
         "",
         "Wall clock: the only figures of this report that change from run to run. Offline no",
         "solve is cut by the clock; a live runner would cut the steps counted in the last column.",
         "",
-        "| run | tau_u | tau_d | solve median, ms | solve p99, ms | steps over the live limit |",
-        "|---|---|---|---|---|---|",
+        *_md_table(
+            (
+                "run",
+                "tau_u",
+                "tau_d",
+                "solve median, ms",
+                "solve p99, ms",
+                "steps over the live limit",
+            ),
+            solve_rows,
+        ),
+        "",
     ]
-    for r in [*avoid, *track]:
-        m = r.metrics
-        lines.append(
-            f"| {m['kind']} | {m['uplink_steps']} | {m['downlink_steps']} | "
-            f"{m['solve_ms_median']:.2f} | {m['solve_ms_p99']:.2f} | {m['over_time_limit_steps']} |"
-        )
-    lines.append("")
     path = out_dir / "thesis_report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
