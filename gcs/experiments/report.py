@@ -265,55 +265,59 @@ def write_multi_prediction(result: LoopResult, out_dir: Path, *, instants: int =
     return path
 
 
-def _md_table(header: tuple[str, ...], rows: list[tuple[object, ...]]) -> list[str]:
+def _md_table(header: tuple[str, ...], rows: list[tuple[str, ...]]) -> list[str]:
     """A Markdown table's lines."""
     return [
         "| " + " | ".join(header) + " |",
         "|" + "---|" * len(header),
-        *("| " + " | ".join(str(v) for v in row) + " |" for row in rows),
+        *("| " + " | ".join(row) + " |" for row in rows),
     ]
+
+
+_FORMATS = {
+    "min_separation_m": "{:.2f}",
+    "path_length_m": "{:.2f}",
+    "time_to_goal_s": "{:.1f}",
+    "containment_rate": "{:.3f}",
+    "mean_speed_m_s": "{:.3f}",
+    "mean_gap_m": "{:.2f}",
+    "solve_ms_median": "{:.2f}",
+    "solve_ms_p99": "{:.2f}",
+}
+"""How the thesis report prints a metric (default ``str``; None prints ``-``)."""
+_AVOID_KEYS: tuple[str, ...] = (
+    "uplink_steps",
+    "goal_reached",
+    "collision",
+    "min_separation_m",
+    "path_length_m",
+)
+_AVOID_KEYS += ("time_to_goal_s", "infeasible_steps", "containment_rate")
+_TRACK_KEYS: tuple[str, ...] = ("uplink_steps", "downlink_steps", "collision", "min_separation_m")
+_TRACK_KEYS += ("mean_speed_m_s", "mean_gap_m", "stops", "containment_rate")
+_SOLVE_KEYS: tuple[str, ...] = (
+    "kind",
+    "uplink_steps",
+    "downlink_steps",
+    "solve_ms_median",
+    "solve_ms_p99",
+)
+_SOLVE_KEYS += ("over_time_limit_steps",)
+
+
+def _cells(metrics: dict[str, Any], keys: tuple[str, ...]) -> tuple[str, ...]:
+    """One row of the thesis report: ``metrics[key]`` printed as :data:`_FORMATS` says."""
+    return tuple(
+        "-" if metrics[k] is None else _FORMATS.get(k, "{}").format(metrics[k]) for k in keys
+    )
 
 
 def write_thesis(avoid: list[LoopResult], track: list[LoopResult], out_dir: Path) -> Path:
     """The ``scenario thesis`` report: Markdown with the figures and a comparison table."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    avoid_rows = [
-        (
-            m["uplink_steps"],
-            m["goal_reached"],
-            m["collision"],
-            f"{m['min_separation_m']:.2f}",
-            f"{m['path_length_m']:.2f}",
-            "-" if m["time_to_goal_s"] is None else f"{m['time_to_goal_s']:.1f}",
-            m["infeasible_steps"],
-            f"{m['containment_rate']:.3f}",
-        )
-        for m in (r.metrics for r in avoid)
-    ]
-    track_rows = [
-        (
-            m["uplink_steps"],
-            m["downlink_steps"],
-            m["collision"],
-            f"{m['min_separation_m']:.2f}",
-            f"{m['mean_speed_m_s']:.3f}",
-            f"{m['mean_gap_m']:.2f}",
-            m["stops"],
-            f"{m['containment_rate']:.3f}",
-        )
-        for m in (r.metrics for r in track)
-    ]
-    solve_rows = [
-        (
-            m["kind"],
-            m["uplink_steps"],
-            m["downlink_steps"],
-            f"{m['solve_ms_median']:.2f}",
-            f"{m['solve_ms_p99']:.2f}",
-            m["over_time_limit_steps"],
-        )
-        for m in (r.metrics for r in [*avoid, *track])
-    ]
+    avoid_rows = [_cells(r.metrics, _AVOID_KEYS) for r in avoid]
+    track_rows = [_cells(r.metrics, _TRACK_KEYS) for r in track]
+    solve_rows = [_cells(r.metrics, _SOLVE_KEYS) for r in [*avoid, *track]]
     lines = [
         "# Thesis experiments reproduced offline",
         "",
