@@ -22,6 +22,9 @@ from pymavlink.dialects.v20 import common as mavlink2
 from bench.stack import LOCALHOST, free_port, popen_delaygcs, stop_process
 from bench.stack import REPO_ROOT as REPO_ROOT  # the tests import it from here
 
+pytest_plugins = ["tests.helpers.flight"]
+"""The live tests' ``flight`` fixture."""
+
 P = ParamSpec("P")
 T = TypeVar("T")
 

@@ -11,7 +11,6 @@ import asyncio
 import json
 import math
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -22,10 +21,11 @@ from pymavlink.dialects.v20 import common as mavlink2
 from gcs import thesis
 from gcs.steplog import read_jsonl
 from tests.conftest import DelaygcsProcess, MavPeer, SimProcess
-from tests.helpers.runs import evaluate, run_args, sim_args
+from tests.helpers.proxy import start_proxy_rig
+from tests.helpers.runs import LiveFlight, evaluate, summary_of, wait_steps
 from vehicle_sim.latency import DelayConfig, DelayLine
 from vehicle_sim.params import ParamStore
-from vehicle_sim.proxy import LatencyProxy, ProxyConfig
+from vehicle_sim.proxy import ProxyConfig
 
 LOCALHOST = "127.0.0.1"
 
@@ -164,53 +164,31 @@ def test_cut_params_and_bounds() -> None:
         ProxyConfig(listen=(LOCALHOST, 0), vehicle=None, gcs=(LOCALHOST, 1), cut_for_s=-1.0)
 
 
-class _Recorder(asyncio.DatagramProtocol):
-    def __init__(self) -> None:
-        self.got: list[tuple[float, bytes]] = []
-        self.transport: asyncio.DatagramTransport | None = None
-
-    def connection_made(self, transport: Any) -> None:
-        self.transport = transport
-
-    def datagram_received(self, data: bytes, addr: Any) -> None:
-        self.got.append((asyncio.get_running_loop().time(), data))
-
-
 @pytest.mark.integration
 def test_proxy_scheduled_cut_and_duplication_over_udp() -> None:
     async def main() -> dict[str, Any]:
         loop = asyncio.get_running_loop()
-        tv, vehicle = await loop.create_datagram_endpoint(_Recorder, local_addr=(LOCALHOST, 0))
-        tg, gcs = await loop.create_datagram_endpoint(_Recorder, local_addr=(LOCALHOST, 0))
-        proxy = LatencyProxy(
-            ProxyConfig(
-                listen=(LOCALHOST, 0),
-                vehicle=tv.get_extra_info("sockname")[:2],
-                gcs=tg.get_extra_info("sockname")[:2],
-                uplink=DelayConfig(dup_pct=100.0),
-                downlink=DelayConfig(),
-                cut_at_s=0.3,
-                cut_for_s=0.4,
-                seed=1,
-            )
+        rig = await start_proxy_rig(
+            uplink=DelayConfig(dup_pct=100.0),
+            downlink=DelayConfig(),
+            cut_at_s=0.3,
+            cut_for_s=0.4,
+            seed=1,
         )
-        t0 = loop.time()
-        listen, gcs_side = await proxy.start()
+        t0 = rig.t_start_s
         sent: list[tuple[float, int]] = []
         for k in range(100):  # 1 s of traffic both ways at 100 Hz
             sent.append((loop.time() - t0, k))
-            vehicle.transport.sendto(k.to_bytes(2, "big"), listen)  # type: ignore[union-attr]
-            gcs.transport.sendto(k.to_bytes(2, "big"), gcs_side)  # type: ignore[union-attr]
+            rig.vehicle.send(k.to_bytes(2, "big"), rig.listen)
+            rig.gcs.send(k.to_bytes(2, "big"), rig.gcs_side)
             await asyncio.sleep(0.01)
         await asyncio.sleep(0.1)
-        report = proxy.report()
-        proxy.close()
-        tv.close()
-        tg.close()
+        report = rig.proxy.report()
+        rig.close()
         return {
             "sent": sent,
-            "down": [(t - t0, d) for t, d in gcs.got],
-            "up": [(t - t0, d) for t, d in vehicle.got],
+            "down": [(t - t0, d) for t, d, _ in rig.gcs.got],
+            "up": [(t - t0, d) for t, d, _ in rig.vehicle.got],
             "report": report,
         }
 
@@ -262,41 +240,11 @@ def _param_set_all(ports: dict[int, int], name: str, value: float, *, ack: bool 
         peer.close()
 
 
-def _wait_steps(path: Path, n: int, timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if path.exists() and sum(1 for _ in path.open()) >= n:
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"{path}: fewer than {n} steps after {timeout_s} s")
-
-
-def _fly(
-    tmp_path: Path,
-    udp_port: Callable[[], int],
-    start_sim: Callable[..., SimProcess],
-    delaygcs: Callable[..., DelaygcsProcess],
-    *more_sim_args: str,
-) -> tuple[DelaygcsProcess, SimProcess, Path, Path]:
-    gcs_port = udp_port()
-    truth, log_dir = tmp_path / "truth.jsonl", tmp_path / "log"
-    run = delaygcs(
-        *run_args(
-            "avoidance",
-            gcs_port,
-            log_dir=log_dir,
-            timeout_s=55,
-            extra=("--infeasible-hold-s", "3", "--json"),
-        ),
-    )
-    sim = start_sim(
-        *sim_args(
-            gcs_port,
-            truth=truth,
-            extra=("--jitter-ms", "20", "--param", "SIM_INTR_DELAY_S=8", *more_sim_args),
-        ),
-    )
-    return run, sim, log_dir / "steps.jsonl", truth
+def _fly(flight: LiveFlight, *more_sim_args: str) -> tuple[DelaygcsProcess, SimProcess, Path, Path]:
+    """``run avoidance`` against both vehicles with 20 ms jitter; the step log and the truth."""
+    run = flight.run("avoidance", timeout_s=55, extra=("--infeasible-hold-s", "3", "--json"))
+    sim = flight.sim(extra=("--jitter-ms", "20", "--param", "SIM_INTR_DELAY_S=8", *more_sim_args))
+    return run, sim, flight.steps, flight.truth
 
 
 def _assert_clean_and_safe(summary: dict[str, Any], steps: Path, truth: Path) -> dict[str, Any]:
@@ -319,10 +267,7 @@ def _assert_clean_and_safe(summary: dict[str, Any], steps: Path, truth: Path) ->
 @pytest.mark.integration
 @pytest.mark.slow
 def test_mission_with_30_pct_loss_both_ways_jitter_reorder_and_dups_is_safe(
-    tmp_path: Path,
-    udp_port: Callable[[], int],
-    start_sim: Callable[..., SimProcess],
-    delaygcs: Callable[..., DelaygcsProcess],
+    flight: LiveFlight,
 ) -> None:
     # 1 Hz heartbeats both ways and the GCS failsafe of ArduCopter's default (FS_GCS_TIMEOUT
     # 5 s, read off the SITL binary; PX4's COM_DL_LOSS_T is 10 s): at 30 % loss it takes 4
@@ -332,22 +277,17 @@ def test_mission_with_30_pct_loss_both_ways_jitter_reorder_and_dups_is_safe(
     # and a little jitter suffice, p ~ 0.09 per beat: 4 holds a mission, beyond max_resumes
     # often enough to make this test fail one run in several.)
     run, sim, steps, truth = _fly(
-        tmp_path,
-        udp_port,
-        start_sim,
-        delaygcs,
+        flight,
         "--reorder",
         "--dup-pct",
         "10",
         "--param",
         "FS_GCS_TIMEOUT=5",
     )
-    _wait_steps(steps, 3, 40)  # the mission runs: from now on 30 % loss each way
+    wait_steps(steps, 3, 40)  # the mission runs: from now on 30 % loss each way
     for name in ("SIM_LOSS_DN", "SIM_LOSS_UP"):
         _param_set_all(sim.ports, name, 30.0)
-    run.proc.wait(timeout=60)
-    run.stop()
-    summary = json.loads(run.lines[-1])
+    summary = summary_of(run, 60)
     sim.stop()
     stats = json.loads(next(ln for ln in sim.lines if "sim_stats" in ln))
     metrics = _assert_clean_and_safe(summary, steps, truth)
@@ -393,20 +333,15 @@ def _cut_phases(lines: list[dict[str, Any]], t_cut: float) -> dict[str, Any]:
 @pytest.mark.integration
 @pytest.mark.slow
 def test_mission_with_a_5_s_cut_of_both_links_holds_then_resumes_to_the_goal(
-    tmp_path: Path,
-    udp_port: Callable[[], int],
-    start_sim: Callable[..., SimProcess],
-    delaygcs: Callable[..., DelaygcsProcess],
+    flight: LiveFlight,
 ) -> None:
     # the simulator's defaults: setpoint timeout 1 s -> HOLD, GCS heartbeat lost 3 s -> HOLD,
     # LAND only 5 s later: a 5 s cut leaves it holding, the GCS (stale limit 10 s) resumes
-    run, sim, steps, truth = _fly(tmp_path, udp_port, start_sim, delaygcs)
-    _wait_steps(steps, 100, 45)  # 10 s into the mission
+    run, sim, steps, truth = _fly(flight)
+    wait_steps(steps, 100, 45)  # 10 s into the mission
     t_cut = time.time()
     _param_set_all(sim.ports, "SIM_CUT_S", 5.0, ack=False)  # both vehicles, both directions
-    run.proc.wait(timeout=60)
-    run.stop()
-    summary = json.loads(run.lines[-1])
+    summary = summary_of(run, 60)
     time.sleep(1.0)
     sim.stop()
     stats = json.loads(next(ln for ln in sim.lines if "sim_stats" in ln))
@@ -459,28 +394,20 @@ def test_mission_with_a_5_s_cut_of_both_links_holds_then_resumes_to_the_goal(
 @pytest.mark.integration
 @pytest.mark.slow
 def test_cut_longer_than_the_vehicle_failsafe_ends_the_mission_without_overriding_it(
-    tmp_path: Path,
-    udp_port: Callable[[], int],
-    start_sim: Callable[..., SimProcess],
-    delaygcs: Callable[..., DelaygcsProcess],
+    flight: LiveFlight,
 ) -> None:
     # GCS failsafe at 1.5 s, LAND 1 s later: the vehicle is landing when the 5 s cut ends
     run, sim, steps, truth = _fly(
-        tmp_path,
-        udp_port,
-        start_sim,
-        delaygcs,
+        flight,
         "--param",
         "FS_GCS_TIMEOUT=1.5",
         "--param",
         "FS_GCS_LAND_S=1",
     )
-    _wait_steps(steps, 60, 45)
+    wait_steps(steps, 60, 45)
     t_cut = time.time()
     _param_set_all(sim.ports, "SIM_CUT_S", 5.0, ack=False)
-    run.proc.wait(timeout=60)
-    run.stop()
-    summary = json.loads(run.lines[-1])
+    summary = summary_of(run, 60)
     time.sleep(2.0)
     sim.stop()
     metrics = _assert_clean_and_safe(summary, steps, truth)

@@ -1,5 +1,5 @@
 """Link-layer test material shared by the codec and tracker tests: a fake clock's start, an
-event feed for the tracker, and the codec's round-trip table."""
+event feed for the tracker, a sender's packing, and the codec's round-trip table."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import itertools
 from collections.abc import Callable
 from typing import Any
 
+import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.link import events as ev
@@ -19,6 +20,45 @@ QUAD, GCS_TYPE, CAMERA = 2, 6, 30
 T0 = 1_700_000_000.0  # a Unix time: our fake clock starts here
 
 
+POS_NED_M = (1.0, 2.0, -3.0)  # where the fed vehicle is, unless told
+
+
+def event_header(
+    *, sysid: int = 1, compid: int = 1, seq: int = 0, rx_time_s: float = T0
+) -> dict[str, Any]:
+    """The fields every event starts with, as keywords."""
+    return {"sysid": sysid, "compid": compid, "seq": seq, "rx_time_s": rx_time_s}
+
+
+def heartbeat_event(
+    header: dict[str, Any],
+    *,
+    autopilot: int = PX4,
+    base: int = 1,
+    custom: int = 0,
+    mav_type: int = QUAD,
+) -> ev.Heartbeat:
+    """The HEARTBEAT of an active system: its type, autopilot and base and custom modes."""
+    return ev.Heartbeat(
+        **header,
+        mav_type=mav_type,
+        autopilot=autopilot,
+        base_mode=base,
+        custom_mode=custom,
+        system_status=4,
+        mavlink_version=3,
+    )
+
+
+def position_event(
+    header: dict[str, Any], boot_ms: int, pos: tuple[float, float, float] = POS_NED_M
+) -> ev.LocalPositionNed:
+    """A LOCAL_POSITION_NED at ``pos`` (m), moving at (0.1, 0.2, 0.3) m/s."""
+    return ev.LocalPositionNed(
+        **header, time_boot_ms=boot_ms, pos_ned_m=pos, vel_ned_m_s=(0.1, 0.2, 0.3)
+    )
+
+
 class Feed:
     """Builds events for one vehicle with a running sequence number."""
 
@@ -27,52 +67,28 @@ class Feed:
         self._seq = itertools.count()
 
     def _hdr(self, rx: float, seq: int | None, compid: int | None) -> dict[str, Any]:
-        return {
-            "sysid": self.sysid,
-            "compid": self.compid if compid is None else compid,
-            "seq": (next(self._seq) if seq is None else seq) % 256,
-            "rx_time_s": rx,
-        }
+        return event_header(
+            sysid=self.sysid,
+            compid=self.compid if compid is None else compid,
+            seq=(next(self._seq) if seq is None else seq) % 256,
+            rx_time_s=rx,
+        )
 
     def heartbeat(
-        self,
-        rx: float,
-        *,
-        autopilot: int = PX4,
-        base: int = 1,
-        custom: int = 0,
-        mav_type: int = QUAD,
-        seq: int | None = None,
-        compid: int | None = None,
+        self, rx: float, *, seq: int | None = None, compid: int | None = None, **mode: int
     ) -> None:
-        self.tracker.ingest(
-            ev.Heartbeat(
-                **self._hdr(rx, seq, compid),
-                mav_type=mav_type,
-                autopilot=autopilot,
-                base_mode=base,
-                custom_mode=custom,
-                system_status=4,
-                mavlink_version=3,
-            )
-        )
+        """A :func:`heartbeat_event` received at ``rx``; ``mode``: its keywords."""
+        self.tracker.ingest(heartbeat_event(self._hdr(rx, seq, compid), **mode))
 
     def position(
         self,
         rx: float,
         boot_ms: int,
-        pos: tuple[float, float, float] = (1.0, 2.0, -3.0),
+        pos: tuple[float, float, float] = POS_NED_M,
         *,
         seq: int | None = None,
     ) -> None:
-        self.tracker.ingest(
-            ev.LocalPositionNed(
-                **self._hdr(rx, seq, None),
-                time_boot_ms=boot_ms,
-                pos_ned_m=pos,
-                vel_ned_m_s=(0.1, 0.2, 0.3),
-            )
-        )
+        self.tracker.ingest(position_event(self._hdr(rx, seq, None), boot_ms, pos))
 
     def system_time(self, rx: float, unix_usec: int, boot_ms: int) -> None:
         hdr = self._hdr(rx, None, None)
@@ -95,6 +111,14 @@ class Feed:
                 yaw_rate_rad_s=None,
             )
         )
+
+
+def pack_next(mav: mavlink2.MAVLink, msg: Any, *, v1: bool = False) -> bytes:
+    """``msg`` packed as ``mav``'s next frame (MAVLink 1 if ``v1``): ``mav.seq`` advances, as
+    ``MAVLink.send`` advances it."""
+    buf = bytes(msg.pack(mav, force_mavlink1=v1))
+    mav.seq = (mav.seq + 1) % 256
+    return buf
 
 
 M = mavlink2.MAVLink(None, 1, 1)  # only used for its *_encode helpers
@@ -154,3 +178,7 @@ ROUND_TRIPS: list[tuple[str, Callable[[], Any], type, Callable[[Any], bool]]] = 
     ("other (VIBRATION)", lambda: M.vibration_encode(1, 0.1, 0.2, 0.3, 0, 0, 0), ev.OtherMessage,
      lambda e: e.msg_type == "VIBRATION" and e.msgid == 241 and e.fields["clipping_0"] == 0),
 ]  # fmt: skip
+EACH_ROUND_TRIP = pytest.mark.parametrize(
+    ("name", "make", "cls", "check"), ROUND_TRIPS, ids=[r[0] for r in ROUND_TRIPS]
+)
+"""A test's parameters: each row of :data:`ROUND_TRIPS`, named by its first column."""

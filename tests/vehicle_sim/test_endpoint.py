@@ -16,6 +16,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from gcs.geo import Home, global_to_ned, ned_to_global
 from gcs.link import signing
 from gcs.link.signing import SignatureVerifier
+from tests.helpers.link import pack_next
 from vehicle_sim.airframe import Airframe
 from vehicle_sim.autopilot import Autopilot, AutopilotConfig, FlightMode
 from vehicle_sim.endpoint import EndpointConfig, VehicleEndpoint
@@ -36,9 +37,7 @@ class Gcs:
         self.rx = M.MAVLink(None, srcSystem=sysid, srcComponent=190)
 
     def pack(self, msg: Any) -> bytes:
-        buf = bytes(msg.pack(self.tx))
-        self.tx.seq = (self.tx.seq + 1) % 256
-        return buf
+        return pack_next(self.tx, msg)
 
     def parse(self, packets: list[bytes]) -> list[Any]:
         out: list[Any] = []

@@ -18,6 +18,8 @@ from typing import Any
 
 import pytest
 
+from tests.helpers.runs import cli_options, local_addr
+
 pytestmark = [pytest.mark.interop, pytest.mark.integration]
 
 LOCALHOST = "127.0.0.1"
@@ -94,18 +96,14 @@ def test_mavproxy_mode_arm_guided_reposition_and_params(
     port = udp_port()
     truth = tmp_path / "truth.jsonl"
     start_sim(
-        "--port",
-        "0",
-        "--gcs",
-        f"{LOCALHOST}:{port}",
-        "--autopilot",
-        "ardupilot",
-        "--speedup",
-        "2",
-        "--truth",
-        str(truth),
-        "--uplink-ms",
-        "20",
+        *cli_options(
+            port=0,
+            gcs=local_addr(port),
+            autopilot="ardupilot",
+            speedup=2,
+            truth=truth,
+            uplink_ms=20,
+        )
     )
     mp = MavProxy(f"udpin:{LOCALHOST}:{port}", tmp_path)
     try:
@@ -160,14 +158,7 @@ def test_mavproxy_with_the_passphrase_controls_a_signed_sim(
     key_file = tmp_path / "key"
     key_file.write_text(SIGNING_PASSPHRASE)
     sim = start_sim(
-        "--port",
-        "0",
-        "--gcs",
-        f"{LOCALHOST}:{port}",
-        "--autopilot",
-        "ardupilot",
-        "--signing-key-file",
-        str(key_file),
+        *cli_options(port=0, gcs=local_addr(port), autopilot="ardupilot", signing_key_file=key_file)
     )
     mp = MavProxy(f"udpin:{LOCALHOST}:{port}", tmp_path)
     try:
@@ -196,7 +187,7 @@ def test_mavproxy_signing_setup_provisions_an_unsigned_sim(
     start_sim: Callable[..., Any], udp_port: Callable[[], int], tmp_path: Path
 ) -> None:
     port = udp_port()
-    sim = start_sim("--port", "0", "--gcs", f"{LOCALHOST}:{port}", "--autopilot", "ardupilot")
+    sim = start_sim(*cli_options(port=0, gcs=local_addr(port), autopilot="ardupilot"))
     mp = MavProxy(f"udpin:{LOCALHOST}:{port}", tmp_path)
     try:
         mp.wait_for(r"online system 1", 20)

@@ -9,6 +9,8 @@ from typing import Any, TypeVar
 
 import pytest
 
+from tests.helpers.runs import cli_options, local_addr
+
 mavsdk = pytest.importorskip("mavsdk.asyncio")
 
 pytestmark = [pytest.mark.interop, pytest.mark.integration]
@@ -48,16 +50,7 @@ def test_mavsdk_telemetry_arm_offboard_position_and_stop_holds(
 
     port = udp_port()
     speedup = 2.0
-    start_sim(
-        "--port",
-        "0",
-        "--gcs",
-        f"{LOCALHOST}:{port}",
-        "--autopilot",
-        "px4",
-        "--speedup",
-        str(speedup),
-    )
+    start_sim(*cli_options(port=0, gcs=local_addr(port), autopilot="px4", speedup=speedup))
 
     async def main() -> None:
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)

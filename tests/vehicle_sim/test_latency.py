@@ -49,23 +49,15 @@ def test_jitter_spread_is_uniform_in_delay_plus_jitter() -> None:
     assert np.std(extra_ms) == pytest.approx(40 / math.sqrt(12), rel=0.05)
 
 
-def test_without_reorder_jitter_never_overtakes() -> None:
-    cfg = DelayConfig(delay_ms=20.0, jitter_ms=50.0, reorder=False)
-    line: DelayLine[int] = DelayLine(cfg, np.random.default_rng(2))
-    for i in range(300):
-        line.push(i, i * 1e-3)
-    out = [item for _, item in drain(line, 1.0)]
-    assert out == list(range(300))
-
-
-def test_with_reorder_jitter_reorders() -> None:
-    cfg = DelayConfig(delay_ms=20.0, jitter_ms=50.0, reorder=True)
-    line: DelayLine[int] = DelayLine(cfg, np.random.default_rng(3))
+@pytest.mark.parametrize(("reorder", "seed"), [(False, 2), (True, 3)])
+def test_jitter_overtakes_only_with_reorder(reorder: bool, seed: int) -> None:
+    cfg = DelayConfig(delay_ms=20.0, jitter_ms=50.0, reorder=reorder)
+    line: DelayLine[int] = DelayLine(cfg, np.random.default_rng(seed))
     for i in range(300):
         line.push(i, i * 1e-3)
     out = [item for _, item in drain(line, 1.0)]
     assert sorted(out) == list(range(300))
-    assert out != list(range(300))
+    assert (out == list(range(300))) is not reorder
 
 
 @pytest.mark.parametrize("loss_pct", [0.0, 5.0, 30.0, 100.0])

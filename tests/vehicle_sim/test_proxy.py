@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import json
 import time
 from collections.abc import Callable
 from typing import Any
@@ -13,75 +12,51 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.link import signing
+from tests.helpers.proxy import start_proxy_rig
+from tests.helpers.runs import cli_options, local_addr, proxy_args, proxy_stats
 from vehicle_sim.latency import DelayConfig
-from vehicle_sim.proxy import LatencyProxy, ProxyConfig
 
 M = mavlink2
 LOCALHOST = "127.0.0.1"
 pytestmark = pytest.mark.integration
 
 
-class _Recorder(asyncio.DatagramProtocol):
-    def __init__(self) -> None:
-        self.got: list[tuple[float, bytes, tuple[str, int]]] = []
-        self.transport: asyncio.DatagramTransport | None = None
-
-    def connection_made(self, transport: Any) -> None:
-        self.transport = transport
-
-    def datagram_received(self, data: bytes, addr: Any) -> None:
-        self.got.append((asyncio.get_running_loop().time(), data, addr))
-
-
-async def _endpoint(loop: asyncio.AbstractEventLoop) -> tuple[_Recorder, tuple[str, int]]:
-    tr, proto = await loop.create_datagram_endpoint(_Recorder, local_addr=(LOCALHOST, 0))
-    return proto, tr.get_extra_info("sockname")[:2]
-
-
 def test_forwards_untouched_with_per_direction_delay_and_loss() -> None:
     async def main() -> dict[str, Any]:
         loop = asyncio.get_running_loop()
-        vehicle, vehicle_addr = await _endpoint(loop)
-        gcs, gcs_addr = await _endpoint(loop)
-        proxy = LatencyProxy(
-            ProxyConfig(
-                listen=(LOCALHOST, 0),
-                vehicle=vehicle_addr,
-                gcs=gcs_addr,
-                uplink=DelayConfig(delay_ms=80.0),
-                downlink=DelayConfig(delay_ms=30.0, loss_pct=50),
-                seed=1,
-            )
+        rig = await start_proxy_rig(
+            uplink=DelayConfig(delay_ms=80.0),
+            downlink=DelayConfig(delay_ms=30.0, loss_pct=50),
+            seed=1,
         )
-        listen, gcs_side = await proxy.start()
-        assert vehicle.transport is not None and gcs.transport is not None
+        vehicle, gcs = rig.vehicle, rig.gcs
         rng = np.random.default_rng(2)
         payloads = [rng.bytes(int(rng.integers(1, 1400))) for _ in range(20)]
         sent_up: dict[bytes, float] = {}
         sent_down: dict[bytes, float] = {}
         for p in payloads:  # GCS -> proxy gcs side -> vehicle (uplink)
             sent_up[p] = loop.time()
-            gcs.transport.sendto(p, gcs_side)
+            gcs.send(p, rig.gcs_side)
             await asyncio.sleep(0.002)
         down = [rng.bytes(64) for _ in range(200)]
         for p in down:  # vehicle -> proxy listen -> GCS (downlink)
             sent_down[p] = loop.time()
-            vehicle.transport.sendto(p, listen)
+            vehicle.send(p, rig.listen)
             await asyncio.sleep(0.002)
         await asyncio.sleep(0.3)
-        report = proxy.report()
-        proxy.close()
+        report = rig.proxy.report()
+        rig.close()
         up_lat = [t - sent_up[d] for t, d, _ in vehicle.got]
         down_lat = [t - sent_down[d] for t, d, _ in gcs.got]
         return {
             "report": report,
             "payloads": payloads,
-            "vehicle_got": [d for _, d, _ in vehicle.got],
+            "vehicle_got": vehicle.received(),
             "up_lat": up_lat,
             "down_lat": down_lat,
             "n_down": len(gcs.got),
             "from": {a for _, _, a in vehicle.got},
-            "listen": listen,
+            "listen": rig.listen,
         }
 
     r = asyncio.run(main())
@@ -108,20 +83,9 @@ def test_delaygcs_proxy_in_front_of_the_simulator(
     peer = mav_peer()
     listen, vehicle_port, gcs_side = udp_port(), udp_port(), udp_port()
     proxy = start_proxy(
-        "--listen",
-        f"{LOCALHOST}:{listen}",
-        "--vehicle",
-        f"{LOCALHOST}:{vehicle_port}",
-        "--gcs",
-        f"{LOCALHOST}:{peer.port}",
-        "--gcs-bind",
-        f"{LOCALHOST}:{gcs_side}",
-        "--uplink-ms",
-        "120",
-        "--downlink-ms",
-        "70",
+        *proxy_args(listen, peer.port, vehicle_port, gcs_side, uplink_ms=120, downlink_ms=70)
     )
-    start_sim("--port", str(vehicle_port), "--gcs", f"{LOCALHOST}:{listen}")
+    start_sim(*cli_options(port=vehicle_port, gcs=local_addr(listen)))
     peer.target = (LOCALHOST, gcs_side)
     got = peer.wait_for("HEARTBEAT", 10.0)
     assert got is not None and got[1].get_srcSystem() == 1
@@ -134,9 +98,7 @@ def test_delaygcs_proxy_in_front_of_the_simulator(
         rtts.append((time.monotonic_ns() - ts1) / 1e6)
     assert np.median(rtts) == pytest.approx(190.0, abs=10.0), rtts
     assert min(rtts) >= 189.0
-    assert proxy.stop() == 0
-    time.sleep(0.2)
-    stats = json.loads(next(ln for ln in proxy.lines if "proxy_stats" in ln))["proxy_stats"]
+    stats = proxy_stats(proxy)
     assert stats["up_in"] >= 5 and stats["down_in"] > 10
 
 
@@ -149,38 +111,26 @@ def test_signed_frames_pass_byte_identical_and_are_audited() -> None:
         return [bytes(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mav)) for _ in range(n)]
 
     async def main() -> dict[str, Any]:
-        loop = asyncio.get_running_loop()
-        vehicle, vehicle_addr = await _endpoint(loop)
-        gcs, gcs_addr = await _endpoint(loop)
-        proxy = LatencyProxy(
-            ProxyConfig(
-                listen=(LOCALHOST, 0),
-                vehicle=vehicle_addr,
-                gcs=gcs_addr,
-                uplink=DelayConfig(delay_ms=10.0),
-                downlink=DelayConfig(delay_ms=10.0),
-                signing_key=key,
-            )
+        rig = await start_proxy_rig(
+            uplink=DelayConfig(delay_ms=10.0), downlink=DelayConfig(delay_ms=10.0), signing_key=key
         )
-        listen, gcs_side = await proxy.start()
-        assert vehicle.transport is not None and gcs.transport is not None
         up = frames(key, 5, 255) + frames(None, 2, 254) + frames(b"\x01" * 32, 3, 253)
         down = frames(key, 8, 1)
         down.append(b"".join(frames(key, 2, 2)))  # two frames in one datagram
         down.append(down[0])  # a replay is forwarded as well, and reported
         for d in up:
-            gcs.transport.sendto(d, gcs_side)
+            rig.gcs.send(d, rig.gcs_side)
         for d in down:
-            vehicle.transport.sendto(d, listen)
+            rig.vehicle.send(d, rig.listen)
         await asyncio.sleep(0.2)
-        report = proxy.report()
-        proxy.close()
+        report = rig.proxy.report()
+        rig.close()
         return {
             "up": up,
             "down": down,
             "report": report,
-            "vehicle_got": [d for _, d, _ in vehicle.got],
-            "gcs_got": [d for _, d, _ in gcs.got],
+            "vehicle_got": rig.vehicle.received(),
+            "gcs_got": rig.gcs.received(),
         }
 
     r = asyncio.run(main())

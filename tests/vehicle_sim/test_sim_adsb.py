@@ -14,6 +14,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.geo import Home, global_to_ned
+from tests.helpers.runs import cli_options, local_addr
 from vehicle_sim.adsb import (
     ADSB_OUT_FLAGS,
     AdsbOut,
@@ -107,18 +108,14 @@ def test_controlled_vehicle_reports_intruders_over_udp(
     truth_path = tmp_path / "truth.jsonl"
     peer = mav_peer()
     sim = start_sim(
-        "--port",
-        "0",
-        "--gcs",
-        f"{LOCALHOST}:{peer.port}",
-        "--vehicles",
-        "controlled,intruder,intruder,intruder",
-        "--param",
-        "SIM_ADSB_OUT=1",
-        "--vehicle-param",
-        "4:SIM_TELEM_OFF=1",
-        "--truth",
-        str(truth_path),
+        *cli_options(
+            port=0,
+            gcs=local_addr(peer.port),
+            vehicles="controlled,intruder,intruder,intruder",
+            param="SIM_ADSB_OUT=1",
+            vehicle_param="4:SIM_TELEM_OFF=1",
+            truth=truth_path,
+        )
     )
     assert peer.wait_for("HEARTBEAT", 10.0) is not None
     got: list[tuple[float, Any]] = []

@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.link import signing
 from gcs.link.framing import split_frames
+from tests.helpers.runs import cli_options, local_addr, proxy_args, proxy_stats
 
 M = mavlink2
 LOCALHOST = "127.0.0.1"
@@ -290,28 +291,12 @@ def test_delaygcs_proxy_forwards_a_signed_link_and_reports_it_signed(
     peer = keyed(mav_peer(), KEY)
     listen, vehicle_port, gcs_side = udp_port(), udp_port(), udp_port()
     proxy = start_proxy(
-        "--listen",
-        f"{LOCALHOST}:{listen}",
-        "--vehicle",
-        f"{LOCALHOST}:{vehicle_port}",
-        "--gcs",
-        f"{LOCALHOST}:{peer.port}",
-        "--gcs-bind",
-        f"{LOCALHOST}:{gcs_side}",
-        "--uplink-ms",
-        "30",
-        "--signing-key-file",
-        str(key_file),
+        *proxy_args(
+            listen, peer.port, vehicle_port, gcs_side, uplink_ms=30, signing_key_file=key_file
+        )
     )
     assert f"signing_audit={signing.key_id(KEY)}" in proxy.output()
-    start_sim(
-        "--port",
-        str(vehicle_port),
-        "--gcs",
-        f"{LOCALHOST}:{listen}",
-        "--signing-key-file",
-        str(key_file),
-    )
+    start_sim(*cli_options(port=vehicle_port, gcs=local_addr(listen), signing_key_file=key_file))
     peer.target = (LOCALHOST, gcs_side)
     assert peer.wait_for("HEARTBEAT", 10.0) is not None  # still verifies: bytes untouched
     peer.send(command(peer, M.MAV_CMD_COMPONENT_ARM_DISARM, 1))
@@ -319,9 +304,6 @@ def test_delaygcs_proxy_forwards_a_signed_link_and_reports_it_signed(
     plain = mav_peer()
     plain.send(command(plain, M.MAV_CMD_COMPONENT_ARM_DISARM, 0), (LOCALHOST, gcs_side))
     time.sleep(0.2)
-    assert proxy.stop() == 0
-    time.sleep(0.2)
-    stats = json.loads(next(ln for ln in proxy.lines if "proxy_stats" in ln))["proxy_stats"]
-    audit = stats["signing"]
+    audit = proxy_stats(proxy)["signing"]
     assert audit["downlink"]["signed_ok"] > 10 and set(audit["downlink"]) == {"signed_ok"}
     assert audit["uplink"]["signed_ok"] >= 1 and audit["uplink"]["unsigned"] == 1

@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
+from tests.helpers.runs import cli_options, local_addr
+
 M = mavlink2
 LOCALHOST = "127.0.0.1"
 # MavPeer and SimProcess come from the fixtures of tests/conftest.py
@@ -278,16 +280,13 @@ def test_two_vehicles_ports_sysids_truth_and_speedup(
     truth = tmp_path / "truth.jsonl"
     peer = mav_peer()
     sim = start_sim(
-        "--vehicles",
-        "controlled,intruder",
-        "--port",
-        "0",
-        "--gcs",
-        f"{LOCALHOST}:{peer.port}",
-        "--truth",
-        str(truth),
-        "--speedup",
-        "2",
+        *cli_options(
+            vehicles="controlled,intruder",
+            port=0,
+            gcs=local_addr(peer.port),
+            truth=truth,
+            speedup=2,
+        )
     )
     assert sorted(sim.ports) == [1, 2] and sim.ports[1] != sim.ports[2]
     seen: dict[int, Any] = {}

@@ -347,7 +347,11 @@ def test_output_filter_incremental_equals_batch_and_gap() -> None:
 # --------------------------------------------------------------------------- exactness
 
 
-def _cases() -> list[tuple[str, np.ndarray, np.ndarray | None, Ellipsoid]]:
+System = tuple[str, np.ndarray, np.ndarray | None, Ellipsoid]
+"""A predictor's case: its name, A, G (None: the identity) and the disturbance set W."""
+
+
+def _cases() -> list[System]:
     a6, g6 = double_integrator3(DT_S)
     a12, b12 = quadrotor12(DT_S)
     g12 = np.zeros((12, 3))
@@ -372,10 +376,15 @@ def _cases() -> list[tuple[str, np.ndarray, np.ndarray | None, Ellipsoid]]:
     ]
 
 
-@pytest.mark.parametrize(("name", "a", "g", "w"), _cases(), ids=[c[0] for c in _cases()])
-def test_support_is_exact_sum_of_supports(
-    name: str, a: np.ndarray, g: np.ndarray | None, w: Ellipsoid
-) -> None:
+@pytest.fixture(params=_cases(), ids=lambda case: case[0])
+def system(request: pytest.FixtureRequest) -> System:
+    """Each case of :func:`_cases`."""
+    case: System = request.param
+    return case
+
+
+def test_support_is_exact_sum_of_supports(system: System) -> None:
+    _, a, g, w = system
     rng = np.random.default_rng(11)
     dim = a.shape[0]
     gw = w.affine(np.eye(dim) if g is None else g)
@@ -403,10 +412,8 @@ def test_support_is_exact_sum_of_supports(
     assert value == pytest.approx(float(np.asarray(state.support(x, 5, dirs[:1]))[0]))
 
 
-@pytest.mark.parametrize(("name", "a", "g", "w"), _cases(), ids=[c[0] for c in _cases()])
-def test_support_many_matches_support(
-    name: str, a: np.ndarray, g: np.ndarray | None, w: Ellipsoid
-) -> None:
+def test_support_many_matches_support(system: System) -> None:
+    _, a, g, w = system
     rng = np.random.default_rng(12)
     dim = a.shape[0]
     x = np.asarray(rng.normal(size=dim))
@@ -425,10 +432,8 @@ def test_support_many_matches_support(
     assert pred.support_many(x, np.zeros(0, dtype=int), np.zeros((0, dim))).shape == (0,)
 
 
-@pytest.mark.parametrize(("name", "a", "g", "w"), _cases(), ids=[c[0] for c in _cases()])
-def test_min_trace_ellipsoids_contain_exact_sets(
-    name: str, a: np.ndarray, g: np.ndarray | None, w: Ellipsoid
-) -> None:
+def test_min_trace_ellipsoids_contain_exact_sets(system: System) -> None:
+    name, a, g, w = system
     rng = np.random.default_rng(13)
     dim = a.shape[0]
     x = np.asarray(rng.normal(size=dim))
@@ -529,6 +534,22 @@ def _di() -> tuple[np.ndarray, Ellipsoid]:
     return a, sound_acceleration_disturbance(np.eye(3), DT_S)
 
 
+def _ball(n: int) -> Ellipsoid:
+    """The unit ball of R^n about the origin."""
+    return Ellipsoid(center=np.zeros(n), shape=np.eye(n))
+
+
+def _state_predictor() -> DelayedStatePredictor:
+    """A valid delayed-state predictor (the double integrator) to call with bad arguments."""
+    return DelayedStatePredictor(_di()[0], None, _di()[1])
+
+
+def _output_predictor(h: np.ndarray, v: Ellipsoid) -> DelayedOutputPredictor:
+    """The double integrator's delayed-output predictor measuring ``h x`` with noise in ``v``,
+    from the unit ball of states."""
+    return DelayedOutputPredictor(_di()[0], None, _di()[1], h, v, _ball(6))
+
+
 @pytest.mark.parametrize(
     ("build", "message"),
     [
@@ -537,55 +558,26 @@ def _di() -> tuple[np.ndarray, Ellipsoid]:
         (lambda: DelayedStatePredictor(_di()[0], np.ones((6, 3)), _di()[1]), "dimension"),
         (lambda: DelayedStatePredictor(_di()[0], None, np.eye(6)), "Ellipsoid"),  # type: ignore[arg-type]
         (lambda: DelayedStatePredictor(np.full((6, 6), np.nan), None, _di()[1]), "NaN"),
+        (lambda: _state_predictor().support(np.zeros(5), 1, np.ones(6)), "x must"),
+        (lambda: _state_predictor().support(np.zeros(6), -1, np.ones(6)), "steps"),
         (
-            lambda: DelayedStatePredictor(*_di()[:1], None, _di()[1]).support(
-                np.zeros(5), 1, np.ones(6)
-            ),
-            "x must",
-        ),
-        (
-            lambda: DelayedStatePredictor(_di()[0], None, _di()[1]).support(
-                np.zeros(6), -1, np.ones(6)
-            ),
-            "steps",
-        ),
-        (
-            lambda: DelayedStatePredictor(_di()[0], None, _di()[1]).support(
+            lambda: _state_predictor().support(
                 np.zeros(6),
                 1.5,  # type: ignore[arg-type]
                 np.ones(6),
             ),
             "integer",
         ),
+        (lambda: _state_predictor().support(np.zeros(6), True, np.ones(6)), "integer"),
+        (lambda: _state_predictor().support(np.zeros(6), 1, np.ones(5)), "directions"),
+        (lambda: _state_predictor().predict(np.zeros(6), -2), "steps"),
         (
-            lambda: DelayedStatePredictor(_di()[0], None, _di()[1]).support(
-                np.zeros(6), True, np.ones(6)
-            ),
-            "integer",
-        ),
-        (
-            lambda: DelayedStatePredictor(_di()[0], None, _di()[1]).support(
-                np.zeros(6), 1, np.ones(5)
-            ),
-            "directions",
-        ),
-        (lambda: DelayedStatePredictor(_di()[0], None, _di()[1]).predict(np.zeros(6), -2), "steps"),
-        (
-            lambda: DelayedStatePredictor(_di()[0], None, _di()[1]).support_many(
-                np.zeros(6), [1, 2], np.ones((3, 6))
-            ),
+            lambda: _state_predictor().support_many(np.zeros(6), [1, 2], np.ones((3, 6))),
             "one direction per step",
         ),
+        (lambda: _state_predictor().support_many(np.zeros(6), [1, -2], np.ones((2, 6))), "steps"),
         (
-            lambda: DelayedStatePredictor(_di()[0], None, _di()[1]).support_many(
-                np.zeros(6), [1, -2], np.ones((2, 6))
-            ),
-            "steps",
-        ),
-        (
-            lambda: DelayedStatePredictor(_di()[0], None, _di()[1]).support_many(
-                np.zeros(6), [1.0, 2.5], np.ones((2, 6))
-            ),
+            lambda: _state_predictor().support_many(np.zeros(6), [1.0, 2.5], np.ones((2, 6))),
             "integers",
         ),
         (
@@ -593,51 +585,14 @@ def _di() -> tuple[np.ndarray, Ellipsoid]:
             "Ellipsoid",
         ),
         (
-            lambda: InitialConditionPredictor(_di()[0], None, _di()[1]).predict(
-                Ellipsoid(center=np.zeros(3), shape=np.eye(3)), 3
-            ),
+            lambda: InitialConditionPredictor(_di()[0], None, _di()[1]).predict(_ball(3), 3),
             "dimension 6",
         ),
-        (
-            lambda: DelayedOutputPredictor(
-                _di()[0],
-                None,
-                _di()[1],
-                np.eye(3),
-                Ellipsoid(center=np.zeros(3), shape=np.eye(3)),
-                Ellipsoid(center=np.zeros(6), shape=np.eye(6)),
-            ),
-            "H must",
-        ),
-        (
-            lambda: DelayedOutputPredictor(
-                _di()[0],
-                None,
-                _di()[1],
-                np.eye(3, 6),
-                Ellipsoid(center=np.zeros(2), shape=np.eye(2)),
-                Ellipsoid(center=np.zeros(6), shape=np.eye(6)),
-            ),
-            "V must",
-        ),
-        (
-            lambda: DelayedOutputPredictor(
-                _di()[0],
-                None,
-                _di()[1],
-                np.eye(3, 6),
-                Ellipsoid(center=np.zeros(3), shape=np.eye(3)),
-                Ellipsoid(center=np.zeros(6), shape=np.eye(6)),
-            ).filter(np.zeros((2, 2))),
-            "zs must",
-        ),
+        (lambda: _output_predictor(np.eye(3), _ball(3)), "H must"),
+        (lambda: _output_predictor(np.eye(3, 6), _ball(2)), "V must"),
+        (lambda: _output_predictor(np.eye(3, 6), _ball(3)).filter(np.zeros((2, 2))), "zs must"),
         (lambda: OutputFilterState(estimate=np.eye(2), step=0), "Ellipsoid"),  # type: ignore[arg-type]
-        (
-            lambda: OutputFilterState(
-                estimate=Ellipsoid(center=np.zeros(2), shape=np.eye(2)), step=-1
-            ),
-            "steps",
-        ),
+        (lambda: OutputFilterState(estimate=_ball(2), step=-1), "steps"),
     ],
 )
 def test_invalid_inputs_raise_value_error(build: object, message: str) -> None:

@@ -206,19 +206,42 @@ def test_sum_with_point_is_exact_translate() -> None:
 CUT_CASES = [(n, rank, seed) for n in (2, 3, 6, 12) for rank in (None, 1, 2) for seed in range(4)]
 
 
+Mask = Callable[[np.ndarray], np.ndarray]
+
+
+def _halfspace_cut(
+    e: Ellipsoid, a: np.ndarray, root: float, rng: np.random.Generator
+) -> tuple[Ellipsoid, Mask]:
+    """A deep or shallow cut of ``e`` by {a.x <= b}, and that half-space as a point mask."""
+    b = float(a @ e.center) + rng.uniform(-0.95, 0.9) * root
+    return e.cut_halfspace(a, b), lambda pts: pts @ a <= b
+
+
+def _strip_cut(
+    e: Ellipsoid, h: np.ndarray, root: float, rng: np.random.Generator
+) -> tuple[Ellipsoid, Mask]:
+    """A cut of ``e`` by the strip {|h.x - z| <= d}, and that strip as a point mask."""
+    z = float(h @ e.center) + rng.uniform(-0.8, 0.8) * root
+    d = rng.uniform(0.02, 0.6) * root
+    return e.cut_strip(h, z, d), lambda pts: np.abs(pts @ h - z) <= d
+
+
+@pytest.mark.parametrize(
+    ("cut", "seed_base"), [(_halfspace_cut, 100), (_strip_cut, 200)], ids=["halfspace", "strip"]
+)
 @pytest.mark.parametrize(("n", "rank", "seed"), CUT_CASES)
-def test_cut_halfspace_contains_true_intersection(n: int, rank: int | None, seed: int) -> None:
-    rng = np.random.default_rng(100 + seed)
+def test_cut_contains_true_intersection(
+    cut: Callable[..., tuple[Ellipsoid, Mask]], seed_base: int, n: int, rank: int | None, seed: int
+) -> None:
+    rng = np.random.default_rng(seed_base + seed)
     e = random_ellipsoid(rng, n, rank)
     a = rng.standard_normal(n)
-    root = math.sqrt(a @ e.shape @ a)
-    b = float(a @ e.center) + rng.uniform(-0.95, 0.9) * root
-    cut = e.cut_halfspace(a, b)
-    assert_finite_psd(cut)
+    out, kept = cut(e, a, math.sqrt(a @ e.shape @ a), rng)
+    assert_finite_psd(out)
     pts = points_of(e, 3000, rng)
-    keep = pts[pts @ a <= b]
+    keep = pts[kept(pts)]
     assert keep.shape[0] > 0
-    assert np.all(cut.contains(keep, tol=1e-7))
+    assert np.all(out.contains(keep, tol=1e-7))
 
 
 def test_deep_cut_volume_not_larger_than_toolbox_slab_fusion() -> None:
@@ -245,22 +268,6 @@ def test_deep_cut_volume_not_larger_than_toolbox_slab_fusion() -> None:
         shrink = delta ** (n / 2) * math.sqrt((n - 1) * (1.0 - alpha) / ((n + 1) * (1.0 + alpha)))
         if alpha > -1.0 / n:  # shallower cuts keep E itself
             assert vol == pytest.approx(shrink * e.volume(), rel=1e-9)
-
-
-@pytest.mark.parametrize(("n", "rank", "seed"), CUT_CASES)
-def test_cut_strip_contains_true_intersection(n: int, rank: int | None, seed: int) -> None:
-    rng = np.random.default_rng(200 + seed)
-    e = random_ellipsoid(rng, n, rank)
-    h = rng.standard_normal(n)
-    root = math.sqrt(h @ e.shape @ h)
-    z = float(h @ e.center) + rng.uniform(-0.8, 0.8) * root
-    d = rng.uniform(0.02, 0.6) * root
-    cut = e.cut_strip(h, z, d)
-    assert_finite_psd(cut)
-    pts = points_of(e, 3000, rng)
-    keep = pts[np.abs(pts @ h - z) <= d]
-    assert keep.shape[0] > 0
-    assert np.all(cut.contains(keep, tol=1e-7))
 
 
 def test_parallel_cut_is_the_min_volume_fusion_member() -> None:

@@ -17,23 +17,12 @@ from typing import Any
 import pytest
 
 from gcs.experiments.loop import WALL_CLOCK_METRICS
-
-
-def _delaygcs(*args: str) -> str:
-    proc = subprocess.run(
-        [sys.executable, "-m", "gcs.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
-    assert proc.returncode == 0, proc.stderr
-    return proc.stdout
+from tests.helpers.runs import delaygcs_output
 
 
 def test_prediction_scenario_sizes_from_written_files(tmp_path: Path) -> None:
     tau = 4
-    out = _delaygcs(
+    out = delaygcs_output(
         "scenario", "prediction", "--delay-steps", str(tau), "--steps", "20", "--out", str(tmp_path)
     )
     assert "prediction.png" in out
@@ -62,7 +51,7 @@ def test_prediction_scenario_sizes_from_written_files(tmp_path: Path) -> None:
 def test_avoidance_thesis_delays_reach_goal_safely_and_longer_with_delay(tmp_path: Path) -> None:
     results = []
     for d in (1, 2, 3, 4):
-        out = _delaygcs(
+        out = delaygcs_output(
             "scenario",
             "avoidance",
             "--uplink-steps",
@@ -101,7 +90,7 @@ def test_tracking_never_collides_and_slows_with_delay() -> None:
     speeds = {}
     for u, d in ((1, 1), (2, 2), (3, 1)):
         m = json.loads(
-            _delaygcs(
+            delaygcs_output(
                 "scenario",
                 "tracking",
                 "--uplink-steps",

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,19 +10,8 @@ import pytest
 
 from gcs.experiments import loop
 from gcs.experiments.loop import LoopConfig, run_multi
+from tests.helpers.runs import delaygcs_output
 from vehicle_sim.scenarios import multi_intruder_specs
-
-
-def _delaygcs(*args: str) -> str:
-    proc = subprocess.run(
-        [sys.executable, "-m", "gcs.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
-    assert proc.returncode == 0, proc.stderr
-    return proc.stdout
 
 
 @pytest.mark.parametrize("delay", [1, pytest.param(3, marks=pytest.mark.slow)])
@@ -85,7 +72,9 @@ def test_builtin_geometry_bounds(n: int) -> None:
 
 def test_cli_avoidance_with_three_intruders_writes_plot_and_set_figure(tmp_path: Path) -> None:
     m = json.loads(
-        _delaygcs("scenario", "avoidance", "--intruders", "3", "--json", "--out", str(tmp_path))
+        delaygcs_output(
+            "scenario", "avoidance", "--intruders", "3", "--json", "--out", str(tmp_path)
+        )
     )
     for key in (
         "goal_reached",
@@ -102,5 +91,5 @@ def test_cli_avoidance_with_three_intruders_writes_plot_and_set_figure(tmp_path:
     assert all(r["containment_rate"] == 1.0 for r in m["intruders"])
     for key in ("figure", "sets_figure"):
         assert Path(m[key]).stat().st_size > 10_000
-    table = _delaygcs("scenario", "multi", "--out", str(tmp_path / "multi"))
+    table = delaygcs_output("scenario", "multi", "--out", str(tmp_path / "multi"))
     assert "per intruder" in table and "sets figure written" in table

@@ -44,9 +44,9 @@ def _decode(msg: Any, *, rx: float = 1000.0, sysid: int = 1) -> AdsbVehicle:
 
 def _msg(
     *,
-    lat_e7: int,
-    lon_e7: int,
-    alt_mm: int,
+    lat_e7: int = 473977420,
+    lon_e7: int = 85455940,
+    alt_mm: int = 500_000,
     heading_cdeg: int = 0,
     hor_cm_s: int = 0,
     ver_cm_s: int = 0,
@@ -55,6 +55,7 @@ def _msg(
     icao: int = 0xABC123,
     altitude_type: int = adsb.ALTITUDE_QNH,
 ) -> Any:
+    """An ADSB_VEHICLE message; by default from above home (12 m), still, all flags valid."""
     return M.MAVLink_adsb_vehicle_message(
         icao,
         lat_e7,
@@ -124,16 +125,7 @@ def test_home_local_offset_and_geometric_altitude() -> None:
 def test_velocity_from_heading_ground_speed_and_climb(
     heading_cdeg: int, hor_cm_s: int, ver_cm_s: int, vel_ned: tuple[float, float, float]
 ) -> None:
-    ev = _decode(
-        _msg(
-            lat_e7=473977420,
-            lon_e7=85455940,
-            alt_mm=500_000,
-            heading_cdeg=heading_cdeg,
-            hor_cm_s=hor_cm_s,
-            ver_cm_s=ver_cm_s,
-        )
-    )
+    ev = _decode(_msg(heading_cdeg=heading_cdeg, hor_cm_s=hor_cm_s, ver_cm_s=ver_cm_s))
     track = adsb.decode_track(ev, HOME)
     assert track.vel_ned_m_s is not None
     np.testing.assert_allclose(track.vel_ned_m_s, vel_ned, atol=1e-9)
@@ -148,7 +140,7 @@ def test_velocity_from_heading_ground_speed_and_climb(
     ],
 )
 def test_invalid_position_is_rejected_with_reason(flags: int, reason: str) -> None:
-    ev = _decode(_msg(lat_e7=473977420, lon_e7=85455940, alt_mm=500_000, flags=flags))
+    ev = _decode(_msg(flags=flags))
     with pytest.raises(adsb.AdsbRejected) as info:
         adsb.decode_track(ev, HOME)
     assert info.value.reason == reason
@@ -167,16 +159,7 @@ def test_invalid_position_is_rejected_with_reason(flags: int, reason: str) -> No
     ],
 )
 def test_velocity_used_only_when_flags_vouch_for_it(flags: int, has_velocity: bool) -> None:
-    ev = _decode(
-        _msg(
-            lat_e7=473977420,
-            lon_e7=85455940,
-            alt_mm=500_000,
-            heading_cdeg=9000,
-            hor_cm_s=300,
-            flags=flags,
-        )
-    )
+    ev = _decode(_msg(heading_cdeg=9000, hor_cm_s=300, flags=flags))
     track = adsb.decode_track(ev, HOME)
     assert (track.vel_ned_m_s is not None) is has_velocity
     assert (track.state() is not None) is has_velocity
@@ -188,7 +171,7 @@ def test_velocity_used_only_when_flags_vouch_for_it(flags: int, has_velocity: bo
 
 
 def test_age_from_tslc_and_downlink_delay() -> None:
-    ev = _decode(_msg(lat_e7=473977420, lon_e7=85455940, alt_mm=500_000, tslc=5), rx=2000.0)
+    ev = _decode(_msg(tslc=5), rx=2000.0)
     track = adsb.decode_track(ev, HOME, downlink_delay_s=0.25)
     assert track.age_at_rx_s == pytest.approx(5.25)
     assert track.t_meas_s == pytest.approx(2000.0 - 5.25)
@@ -211,17 +194,7 @@ def test_stale_traffic_gives_larger_predicted_sets() -> None:
     dirs = np.vstack([np.eye(6)[:3], -np.eye(6)[:3]])
     volumes, widths = [], []
     for tslc in (0, 1, 2, 5):
-        ev = _decode(
-            _msg(
-                lat_e7=473977420,
-                lon_e7=85455940,
-                alt_mm=500_000,
-                heading_cdeg=9000,
-                hor_cm_s=300,
-                tslc=tslc,
-            ),
-            rx=100.0,
-        )
+        ev = _decode(_msg(heading_cdeg=9000, hor_cm_s=300, tslc=tslc), rx=100.0)
         track = adsb.decode_track(ev, HOME, downlink_delay_s=0.1)
         x = track.state()
         assert x is not None
@@ -236,15 +209,14 @@ def test_stale_traffic_gives_larger_predicted_sets() -> None:
 
 def test_table_keeps_the_newest_report_per_icao_and_expires_old_ones() -> None:
     table = adsb.AdsbTable(adsb.AdsbConfig(max_age_s=3.0, ignore_icao=frozenset({0x111111})))
-    base = dict(lat_e7=473977420, lon_e7=85455940, alt_mm=500_000)
-    t1 = table.ingest(_decode(_msg(**base, tslc=0, icao=0xA1), rx=10.0), HOME)
+    t1 = table.ingest(_decode(_msg(tslc=0, icao=0xA1), rx=10.0), HOME)
     assert t1 is not None
     # received later but older (tslc 2): not newer than what we have
-    assert table.ingest(_decode(_msg(**base, tslc=2, icao=0xA1), rx=11.0), HOME) is None
-    t3 = table.ingest(_decode(_msg(**base, tslc=0, icao=0xA1), rx=11.5), HOME)
+    assert table.ingest(_decode(_msg(tslc=2, icao=0xA1), rx=11.0), HOME) is None
+    t3 = table.ingest(_decode(_msg(tslc=0, icao=0xA1), rx=11.5), HOME)
     assert t3 is not None and t3.t_meas_s == 11.5
-    assert table.ingest(_decode(_msg(**base, icao=0xA2), rx=9.0), HOME) is not None
-    assert table.ingest(_decode(_msg(**base, icao=0x111111), rx=11.0), HOME) is None
+    assert table.ingest(_decode(_msg(icao=0xA2), rx=9.0), HOME) is not None
+    assert table.ingest(_decode(_msg(icao=0x111111), rx=11.0), HOME) is None
     assert [t.icao_address for t in table.tracks(11.6)] == [0xA1, 0xA2]
     assert [t.icao_address for t in table.tracks(12.5)] == [0xA1]  # 0xA2 is 3.5 s old
     assert table.counters == {"accepted": 3, "older": 1, "ignored": 1, "expired": 1}

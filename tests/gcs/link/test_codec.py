@@ -18,7 +18,15 @@ from gcs.link.codec import Decoded, MavlinkCodec
 from gcs.link.commands import setpoint_type_mask
 from gcs.link.framing import FrameSplitter, split_frames, verified_sysids
 from gcs.link.tracker import VehicleTracker
-from tests.helpers.link import ROUND_TRIPS, M
+from tests.helpers.link import (
+    EACH_ROUND_TRIP,
+    ROUND_TRIPS,
+    M,
+    event_header,
+    heartbeat_event,
+    pack_next,
+    position_event,
+)
 
 PEER = ("127.0.0.1", 14555)
 NAN = float("nan")
@@ -31,9 +39,7 @@ class Vehicle:
         self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
 
     def pack(self, msg: Any, *, v1: bool = False) -> bytes:
-        buf = bytes(msg.pack(self.mav, force_mavlink1=v1))
-        self.mav.seq = (self.mav.seq + 1) % 256
-        return buf
+        return pack_next(self.mav, msg, v1=v1)
 
 
 def _one(codec: MavlinkCodec, data: bytes, rx: float = 100.0) -> Decoded:
@@ -44,9 +50,7 @@ def _one(codec: MavlinkCodec, data: bytes, rx: float = 100.0) -> Decoded:
 
 
 @pytest.mark.parametrize("fast_path", [True, False])
-@pytest.mark.parametrize(
-    ("name", "make", "cls", "check"), ROUND_TRIPS, ids=[r[0] for r in ROUND_TRIPS]
-)
+@EACH_ROUND_TRIP
 def test_round_trip_every_event_type(
     name: str, make: Callable[[], Any], cls: type, check: Callable[[Any], bool], fast_path: bool
 ) -> None:
@@ -481,28 +485,9 @@ def test_mode_decoding_and_encoding(
 
 def test_event_constructors_validate() -> None:
     with pytest.raises(ValueError, match="sysid"):
-        ev.Heartbeat(
-            sysid=0,
-            compid=1,
-            seq=0,
-            rx_time_s=0.0,
-            mav_type=2,
-            autopilot=12,
-            base_mode=0,
-            custom_mode=0,
-            system_status=0,
-            mavlink_version=3,
-        )
+        heartbeat_event(event_header(sysid=0))
     with pytest.raises(ValueError, match="pos_ned_m"):
-        ev.LocalPositionNed(
-            sysid=1,
-            compid=1,
-            seq=0,
-            rx_time_s=0.0,
-            time_boot_ms=0,
-            pos_ned_m=(0.0, 0.0),
-            vel_ned_m_s=(0.0, 0.0, 0.0),
-        )  # type: ignore[arg-type]
+        position_event(event_header(), 0, (0.0, 0.0))  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="reason"):
         ev.Rejection(peer="x", reason="because", nbytes=1)
     with pytest.raises(ValueError, match="unknown mode"):

@@ -18,7 +18,7 @@ from gcs.link.codec import SIGNING_REJECT_REASONS, Decoded, MavlinkCodec
 from gcs.link.framing import GCS_SYSID, verified_sysids
 from gcs.link.signing import SignatureVerifier
 from gcs.link.tracker import TrackerConfig, VehicleTracker
-from tests.helpers.link import ROUND_TRIPS
+from tests.helpers.link import EACH_ROUND_TRIP, ROUND_TRIPS, pack_next
 
 PEER = ("127.0.0.1", 14_556)
 NOW = 1_765_000_000.0  # Unix s, 2025
@@ -38,9 +38,7 @@ class Sender:
             signing.configure_outgoing(self.mav, key, now_unix_s=now)
 
     def pack(self, msg: Any, *, v1: bool = False) -> bytes:
-        buf = bytes(msg.pack(self.mav, force_mavlink1=v1))
-        self.mav.seq = (self.mav.seq + 1) % 256
-        return buf
+        return pack_next(self.mav, msg, v1=v1)
 
 
 class FakeClock:
@@ -67,9 +65,7 @@ def _position(sender: Sender, t_ms: int, pos: tuple[float, float, float]) -> byt
 
 # ------------------------------------------------------------------ accepted
 @pytest.mark.parametrize("fast_path", [True, False])
-@pytest.mark.parametrize(
-    ("name", "make", "cls", "check"), ROUND_TRIPS, ids=[r[0] for r in ROUND_TRIPS]
-)
+@EACH_ROUND_TRIP
 def test_signed_frames_decode_as_their_unsigned_twins(
     name: str, make: Callable[[], Any], cls: type, check: Callable[[Any], bool], fast_path: bool
 ) -> None:

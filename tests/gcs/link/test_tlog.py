@@ -11,6 +11,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.link.codec import MavlinkCodec
 from gcs.link.tlog import TlogWriter
+from tests.helpers.link import pack_next
 
 T0 = 1_765_700_000.0
 
@@ -20,8 +21,7 @@ def _vehicle_frames(n: int) -> list[bytes]:
     out = []
     for k in range(n):
         msg = mav.local_position_ned_encode(k * 100, 1.0 * k, 2.0, -3.0, 0.0, 0.0, 0.0)
-        out.append(bytes(msg.pack(mav)))
-        mav.seq = (mav.seq + 1) % 256
+        out.append(pack_next(mav, msg))
     return out
 
 

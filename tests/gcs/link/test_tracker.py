@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
@@ -11,7 +9,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from gcs.link import events as ev
 from gcs.link.codec import MavlinkCodec
 from gcs.link.tracker import TrackerConfig, VehicleTracker
-from tests.helpers.link import APM, CAMERA, GCS_TYPE, INVALID, PX4, T0, Feed
+from tests.helpers.link import APM, CAMERA, GCS_TYPE, INVALID, PX4, T0, Feed, event_header
 
 
 @pytest.fixture
@@ -254,10 +252,9 @@ def test_snapshot_is_immutable(tracker: VehicleTracker) -> None:
 
 
 def test_acks_params_and_statustext_are_kept(tracker: VehicleTracker) -> None:
-    hdr: dict[str, Any] = {"sysid": 1, "compid": 1, "seq": 0, "rx_time_s": T0}
     tracker.ingest(
         ev.CommandAck(
-            **hdr,
+            **event_header(),
             command=400,
             result=0,
             progress=0,
@@ -268,7 +265,7 @@ def test_acks_params_and_statustext_are_kept(tracker: VehicleTracker) -> None:
     )
     tracker.ingest(
         ev.ParamValue(
-            **{**hdr, "seq": 1},
+            **event_header(seq=1),
             param_id="SIM_LAT_UP_MS",
             param_value=150.0,
             param_type=9,

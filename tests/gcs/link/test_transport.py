@@ -15,6 +15,7 @@ from gcs.link.address import LinkAddress, parse_address
 from gcs.link.codec import MavlinkCodec
 from gcs.link.tlog import TlogWriter
 from gcs.link.transport import Datagram, LinkSet, TcpLink, UdpLink, open_link
+from tests.helpers.link import pack_next
 
 pytestmark = pytest.mark.integration
 
@@ -40,9 +41,7 @@ class UdpVehicle:
         self.parser = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
 
     def pack(self, msg: Any) -> bytes:
-        buf = bytes(msg.pack(self.mav))
-        self.mav.seq = (self.mav.seq + 1) % 256
-        return buf
+        return pack_next(self.mav, msg)
 
     def heartbeat(self) -> bytes:
         return self.pack(self.mav.heartbeat_encode(2, 12, 1, 6 << 16, 4, 3))

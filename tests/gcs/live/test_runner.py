@@ -10,10 +10,7 @@ not after a take-off's head start. Delays: uplink 100 ms, downlink 200 ms,
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from collections.abc import Callable
-from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
@@ -22,8 +19,8 @@ from gcs import thesis
 from gcs.experiments.evaluate import COLLISION_DISTANCE_M
 from gcs.live.grid import delay_steps, measurement_step
 from gcs.steplog import read_jsonl
-from tests.conftest import REPO_ROOT, DelaygcsProcess, SimProcess
-from tests.helpers.runs import run_args, sim_args
+from tests.conftest import DelaygcsProcess
+from tests.helpers.runs import LiveFlight, evaluate, run_args
 
 
 @pytest.mark.parametrize(
@@ -71,33 +68,16 @@ def test_delay_steps_discounts_the_measurement_bias(
 
 @pytest.mark.integration
 @pytest.mark.slow
-def test_avoidance_end_to_end_reaches_goal_safely_with_full_containment(
-    tmp_path: Path,
-    udp_port: Callable[[], int],
-    start_sim: Callable[..., SimProcess],
-    delaygcs: Callable[..., DelaygcsProcess],
-) -> None:
-    gcs_port = udp_port()
-    truth = tmp_path / "truth.jsonl"
-    log_dir = tmp_path / "log"
-    run = delaygcs(
-        *run_args("avoidance", gcs_port, downlink_ms=200, log_dir=log_dir, timeout_s=85),
-    )
+def test_avoidance_end_to_end_reaches_goal_safely_with_full_containment(flight: LiveFlight) -> None:
+    run = flight.run("avoidance", downlink_ms=200, timeout_s=85)
     # one simulator process: the intruder hovers at its start for the ~8 s the controlled
     # vehicle needs to arm and climb, then flies its Table 3.1 path
-    start_sim(
-        *sim_args(
-            gcs_port,
-            truth=truth,
-            downlink_ms=200,
-            extra=("--jitter-ms", "20", "--param", "SIM_INTR_DELAY_S=8"),
-        ),
-    )
+    flight.sim(downlink_ms=200, extra=("--jitter-ms", "20", "--param", "SIM_INTR_DELAY_S=8"))
     run.proc.wait(timeout=85)
     run.stop()  # joins the reader
     assert run.proc.returncode == 0, "\n".join(run.lines)
     assert any("goal_reached" in ln for ln in run.lines), "\n".join(run.lines)
-    tlog = mavutil.mavlink_connection(str(log_dir / "mission.tlog"))
+    tlog = mavutil.mavlink_connection(str(flight.log_dir / "mission.tlog"))
     senders: set[tuple[int, str]] = set()
     while (msg := tlog.recv_match()) is not None:
         senders.add((msg.get_srcSystem(), msg.get_type()))
@@ -108,7 +88,7 @@ def test_avoidance_end_to_end_reaches_goal_safely_with_full_containment(
         (1, "LOCAL_POSITION_NED"),
         (2, "LOCAL_POSITION_NED"),
     } <= senders
-    first = next(read_jsonl(log_dir / "steps.jsonl"))
+    first = next(read_jsonl(flight.steps))
     assert {
         "t_unix",
         "step",
@@ -121,28 +101,7 @@ def test_avoidance_end_to_end_reaches_goal_safely_with_full_containment(
     } <= set(first)
     assert {"sysid", "t_unix", "center_ned_m", "shape_m2"} <= set(first["predicted_sets"][0])
 
-    ev = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "gcs.cli",
-            "evaluate",
-            "--log",
-            str(log_dir / "steps.jsonl"),
-            "--truth",
-            str(truth),
-            "--downlink-ms",
-            "200",
-            "--json",
-        ],
-        cwd=REPO_ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-    )
-    assert ev.returncode == 0, ev.stdout + ev.stderr
-    metrics = json.loads(ev.stdout.strip().splitlines()[-1])
+    metrics = evaluate(flight.steps, [flight.truth], 200)
     assert metrics["steps_evaluated"] > 100
     assert metrics["containment_rate"] == 1.0
     assert metrics["min_separation_m"] >= thesis.SAFETY_RADIUS_M

@@ -13,7 +13,6 @@
 
 from __future__ import annotations
 
-import json
 import re
 import subprocess
 import sys
@@ -29,21 +28,20 @@ from gcs.experiments.evaluate import COLLISION_DISTANCE_M
 from gcs.live.config import RunnerConfig
 from gcs.live.grid import delay_steps
 from gcs.steplog import read_jsonl
-from tests.conftest import LOCALHOST, DelaygcsProcess, SimProcess
-from tests.helpers.runs import evaluate, run_args, sim_args
+from tests.conftest import SimProcess
+from tests.helpers.runs import (
+    LiveFlight,
+    cli_options,
+    evaluate,
+    local_addr,
+    proxy_args,
+    summary_of,
+)
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 MAVLOGDUMP = Path(sys.executable).parent / "mavlogdump.py"
 _DUMP_LINE = re.compile(r"^\S+ \S+: (\w+) \{.*\} srcSystem=(\d+)", re.MULTILINE)
-
-
-def summary_of(run: DelaygcsProcess, timeout_s: float) -> dict[str, Any]:
-    """Wait for ``delaygcs run --json`` and return its summary."""
-    run.proc.wait(timeout=timeout_s)
-    run.stop()
-    out: dict[str, Any] = json.loads(run.lines[-1])
-    return out
 
 
 def following_from_intruder_start(truths: list[Path], window_s: float) -> dict[str, float]:
@@ -88,38 +86,25 @@ def assert_safe(metrics: dict[str, Any]) -> None:
 
 
 def test_tracking_two_delays_safe_slower_with_more_delay_and_delays_measured(
-    tmp_path: Path,
-    udp_port: Callable[[], int],
-    start_sim: Callable[..., SimProcess],
-    delaygcs: Callable[..., DelaygcsProcess],
+    flight: LiveFlight,
 ) -> None:
     follow: dict[int, dict[str, float]] = {}
     for steps in (1, 2):
         ms = 100 * steps
-        gcs_port = udp_port()
-        truth = tmp_path / f"truth_{steps}.jsonl"
-        log_dir = tmp_path / f"log_{steps}"
-        run = delaygcs(
-            *run_args(
-                "tracking",
-                gcs_port,
-                uplink_ms=ms,
-                downlink_ms=ms,
-                timeout_s=60,
-                log_dir=log_dir,
-                extra=("--duration-s", "19", "--json"),
-            ),
+        fly = flight.again(f"delay_{steps}")
+        run = fly.run(
+            "tracking",
+            uplink_ms=ms,
+            downlink_ms=ms,
+            timeout_s=60,
+            extra=("--duration-s", "19", "--json"),
         )
         # one process; the intruder hovers until sim time 16 s, so the follower (airborne
         # after ~8-10 s) first settles at its equilibrium gap behind it in both runs
-        sim = start_sim(
-            *sim_args(
-                gcs_port,
-                truth=truth,
-                uplink_ms=ms,
-                downlink_ms=ms,
-                extra=("--param", "SIM_INTR_PATH=1", "--param", "SIM_INTR_DELAY_S=16"),
-            ),
+        sim = fly.sim(
+            uplink_ms=ms,
+            downlink_ms=ms,
+            extra=("--param", "SIM_INTR_PATH=1", "--param", "SIM_INTR_DELAY_S=16"),
         )
         summary = summary_of(run, 75)
         sim.stop()
@@ -128,8 +113,8 @@ def test_tracking_two_delays_safe_slower_with_more_delay_and_delays_measured(
         # acceptance 5 (zero jitter): one-way downlink and round trip
         assert abs(measured["downlink"] - ms) <= 10.0, measured
         assert abs(measured["rtt"] - 2 * ms) <= 10.0, measured
-        steps_log = log_dir / "steps.jsonl"
-        metrics = evaluate(steps_log, [truth], ms)
+        steps_log = fly.steps
+        metrics = evaluate(steps_log, [fly.truth], ms)
         assert_safe(metrics)
         assert abs(metrics["downlink_delay_error_ms"]) <= 10.0
         lines = list(read_jsonl(steps_log))
@@ -143,7 +128,7 @@ def test_tracking_two_delays_safe_slower_with_more_delay_and_delays_measured(
                 d["uplink_floor_ms"], measured_s, thesis.DT_S, measured_slack_s=slack_s
             )
             assert d["uplink_floor_ms"] == ms and d["uplink_steps"] == want >= steps, d
-        follow[steps] = f = following_from_intruder_start([truth], 10.0)
+        follow[steps] = f = following_from_intruder_start([fly.truth], 10.0)
         assert lines[0]["t_unix"] + 4.0 < f["t_start"] < lines[-1]["t_unix"] - 10.0
     # The larger delay's larger sets hold the follower further back; in steady following
     # both match the intruder's 2 m/s, so over a fixed horizon from a common start (the
@@ -155,61 +140,33 @@ def test_tracking_two_delays_safe_slower_with_more_delay_and_delays_measured(
 
 
 def test_ardupilot_avoidance_through_the_proxy_is_safe_and_logged(
-    tmp_path: Path,
-    udp_port: Callable[[], int],
-    start_sim: Callable[..., SimProcess],
-    start_proxy: Callable[..., SimProcess],
-    delaygcs: Callable[..., DelaygcsProcess],
+    flight: LiveFlight, udp_port: Callable[[], int], start_proxy: Callable[..., SimProcess]
 ) -> None:
-    gcs_port, proxy_port = udp_port(), udp_port()
-    truth_c, truth_i = tmp_path / "truth_c.jsonl", tmp_path / "truth_i.jsonl"
-    log_dir = tmp_path / "log"
-    run = delaygcs(
-        *run_args(
-            "avoidance", gcs_port, downlink_ms=200, log_dir=log_dir, timeout_s=85, extra=("--json",)
-        ),
-    )
-    start_proxy(
-        "--listen",
-        f"{LOCALHOST}:{proxy_port}",
-        "--gcs",
-        f"{LOCALHOST}:{gcs_port}",
-        "--uplink-ms",
-        "100",
-        "--downlink-ms",
-        "200",
-    )
+    proxy_port = udp_port()
+    truth_c, truth_i = flight.truth, flight.dir / "truth_i.jsonl"
+    run = flight.run("avoidance", downlink_ms=200, timeout_s=85, extra=("--json",))
+    start_proxy(*proxy_args(proxy_port, flight.gcs_port, uplink_ms=100, downlink_ms=200))
     # the controlled ArduPilot-style vehicle has no latency of its own: only the proxy's
-    start_sim(
-        "--autopilot",
-        "ardupilot",
-        "--sysid",
-        "1",
-        "--port",
-        "0",
-        "--gcs",
-        f"{LOCALHOST}:{proxy_port}",
-        "--truth",
-        str(truth_c),
+    flight.start_sim(
+        *cli_options(
+            autopilot="ardupilot", sysid=1, port=0, gcs=local_addr(proxy_port), truth=truth_c
+        )
     )
-    start_sim(
-        *sim_args(
-            gcs_port,
-            vehicles=None,
-            sysid=2,
-            truth=truth_i,
-            downlink_ms=200,
-            extra=("--role", "intruder", "--param", "SIM_INTR_DELAY_S=9"),
-        ),
+    flight.sim(
+        vehicles=None,
+        sysid=2,
+        truth=truth_i,
+        downlink_ms=200,
+        extra=("--role", "intruder", "--param", "SIM_INTR_DELAY_S=9"),
     )
     summary = summary_of(run, 95)
     assert summary["status"] == "goal_reached", summary
-    metrics = evaluate(log_dir / "steps.jsonl", [truth_c, truth_i], 200)
+    metrics = evaluate(flight.steps, [truth_c, truth_i], 200)
     assert_safe(metrics)
     assert metrics["min_separation_m"] >= COLLISION_DISTANCE_M
     # acceptance 6: pymavlink's mavlogdump reads the tlog; both directions are in it
     dump = subprocess.run(
-        [sys.executable, str(MAVLOGDUMP), "--show-source", str(log_dir / "mission.tlog")],
+        [sys.executable, str(MAVLOGDUMP), "--show-source", str(flight.log_dir / "mission.tlog")],
         capture_output=True,
         text=True,
         timeout=120,

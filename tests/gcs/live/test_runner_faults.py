@@ -9,10 +9,7 @@ leaving the controlled vehicle holding. Real ``delaygcs sim``/``run`` processes 
 
 from __future__ import annotations
 
-import json
 import time
-from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,72 +17,22 @@ import pytest
 from gcs import thesis
 from gcs.live.config import RunnerConfig
 from gcs.steplog import read_jsonl
-from tests.conftest import LOCALHOST, DelaygcsProcess, SimProcess
-from tests.helpers.runs import evaluate, run_args
-
-
-def _wait_steps(path: Path, n: int, timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if path.exists() and sum(1 for _ in path.open()) >= n:
-            return
-        time.sleep(0.1)
-    raise AssertionError(f"{path}: fewer than {n} steps after {timeout_s} s")
+from tests.helpers.runs import LiveFlight, evaluate, summary_of, wait_steps
 
 
 @pytest.mark.integration
 @pytest.mark.slow
-def test_silent_intruder_sets_grow_with_age_and_mission_holds(
-    tmp_path: Path,
-    udp_port: Callable[[], int],
-    start_sim: Callable[..., SimProcess],
-    delaygcs: Callable[..., DelaygcsProcess],
-) -> None:
-    gcs_port = udp_port()
-    delays = ["--uplink-ms", "100", "--downlink-ms", "100"]
-    truth_c, truth_i = tmp_path / "truth_c.jsonl", tmp_path / "truth_i.jsonl"
-    log_dir = tmp_path / "log"
-    run = delaygcs(
-        *run_args(
-            "avoidance",
-            gcs_port,
-            log_dir=log_dir,
-            timeout_s=60,
-            extra=("--infeasible-hold-s", "2", "--json"),
-        ),
-    )
-    ctrl = start_sim(
-        "--sysid",
-        "1",
-        "--port",
-        "0",
-        "--gcs",
-        f"{LOCALHOST}:{gcs_port}",
-        "--truth",
-        str(truth_c),
-        *delays,
-    )
-    intruder = start_sim(
-        "--role",
-        "intruder",
-        "--sysid",
-        "2",
-        "--port",
-        "0",
-        "--gcs",
-        f"{LOCALHOST}:{gcs_port}",
-        "--truth",
-        str(truth_i),
-        *delays,
-    )
-    steps_log = log_dir / "steps.jsonl"
-    _wait_steps(steps_log, 30, 45)
+def test_silent_intruder_sets_grow_with_age_and_mission_holds(flight: LiveFlight) -> None:
+    run = flight.run("avoidance", timeout_s=60, extra=("--infeasible-hold-s", "2", "--json"))
+    truth_c, truth_i = flight.truth, flight.dir / "truth_i.jsonl"
+    ctrl = flight.sim(vehicles=None)
+    intruder = flight.sim(vehicles=None, sysid=2, truth=truth_i, extra=("--role", "intruder"))
+    steps_log = flight.steps
+    wait_steps(steps_log, 30, 45)
     intruder.proc.kill()  # silent at once: no goodbye, no more telemetry
     intruder.proc.wait(10)
     t_kill = time.time()
-    run.proc.wait(timeout=40)
-    run.stop()
-    summary = json.loads(run.lines[-1])
+    summary = summary_of(run, 40)
     assert summary["status"] == "infeasible_hold", summary
     assert "intruder sysid 2 silent" in summary["reason"], summary
     assert summary["goal_reached"] is False

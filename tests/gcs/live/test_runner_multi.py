@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -38,8 +37,8 @@ from gcs.link.transport import Datagram
 from gcs.live.config import RunnerConfig
 from gcs.live.runner import MissionRunner
 from gcs.steplog import read_jsonl
-from tests.conftest import LOCALHOST, DelaygcsProcess, SimProcess
-from tests.helpers.runs import run_args, sim_args
+from tests.conftest import LOCALHOST
+from tests.helpers.runs import LiveFlight
 from vehicle_sim.adsb import SIM_ICAO_BASE, icao_of_sysid
 
 # ---------------------------------------------------------------- batched sets
@@ -234,57 +233,44 @@ def per_intruder_metrics(steps_path: Path, truths: list[Path]) -> dict[int, dict
 @pytest.mark.integration
 @pytest.mark.slow
 def test_three_intruders_one_only_by_adsb_goal_reached_safely_all_contained(
-    tmp_path: Path,
-    udp_port: Callable[[], int],
-    start_sim: Callable[..., SimProcess],
-    delaygcs: Callable[..., DelaygcsProcess],
+    flight: LiveFlight,
 ) -> None:
-    gcs_port = udp_port()
-    truth, log_dir = tmp_path / "truth.jsonl", tmp_path / "log"
-    run = delaygcs(
-        *run_args(
-            "avoidance",
-            gcs_port,
-            intruders="2,3",
-            log_dir=log_dir,
-            timeout_s=100,
-            extra=(
-                "--adsb-intruders",
-                "1",
-                "--adsb-ignore",
-                f"{icao_of_sysid(2):X},{icao_of_sysid(3):X}",
-                "--json",
-            ),
+    run = flight.run(
+        "avoidance",
+        intruders="2,3",
+        timeout_s=100,
+        extra=(
+            "--adsb-intruders",
+            "1",
+            "--adsb-ignore",
+            f"{icao_of_sysid(2):X},{icao_of_sysid(3):X}",
+            "--json",
         ),
     )
-    start_sim(
-        *sim_args(
-            gcs_port,
-            vehicles="controlled,intruder,intruder,intruder",
-            truth=truth,
-            extra=(
-                "--param",
-                "SIM_INTR_PATH=2",
-                "--param",
-                "SIM_INTR_DELAY_S=9",
-                "--vehicle-param",
-                "1:SIM_ADSB_OUT=1",
-                "--vehicle-param",
-                "4:SIM_TELEM_OFF=1",
-            ),
+    flight.sim(
+        vehicles="controlled,intruder,intruder,intruder",
+        extra=(
+            "--param",
+            "SIM_INTR_PATH=2",
+            "--param",
+            "SIM_INTR_DELAY_S=9",
+            "--vehicle-param",
+            "1:SIM_ADSB_OUT=1",
+            "--vehicle-param",
+            "4:SIM_TELEM_OFF=1",
         ),
     )
     run.proc.wait(timeout=120)
     run.stop()
     assert run.proc.returncode == 0, "\n".join(run.lines[-40:])
-    metrics = per_intruder_metrics(log_dir / "steps.jsonl", [truth])
+    metrics = per_intruder_metrics(flight.steps, [flight.truth])
     assert sorted(metrics) == [2, 3, 4], metrics  # 4: its ADS-B key, mapped back
     for sysid, m in metrics.items():
         assert m["steps_evaluated"] >= 0.9 * m["steps_logged"] > 100, (sysid, m)
         assert m["containment_rate"] == 1.0, (sysid, m)
         assert m["collision"] is False, (sysid, m)
         assert m["min_separation_m"] >= COLLISION_DISTANCE_M, (sysid, m)
-    lines = list(read_jsonl(log_dir / "steps.jsonl"))
+    lines = list(read_jsonl(flight.steps))
     adsb_key = intruder_key(icao_of_sysid(4))
     assert any(r["sysid"] == adsb_key for ln in lines for r in ln["intruders"])
 
@@ -311,26 +297,20 @@ async def _fly_with_delay_change(
 
 @pytest.mark.integration
 @pytest.mark.slow
-def test_downlink_100_to_400_ms_mid_mission_is_followed_and_stays_safe(
-    tmp_path: Path, udp_port: Callable[[], int], start_sim: Callable[..., SimProcess]
-) -> None:
-    gcs_port = udp_port()
-    truth, log_dir = tmp_path / "truth.jsonl", tmp_path / "log"
+def test_downlink_100_to_400_ms_mid_mission_is_followed_and_stays_safe(flight: LiveFlight) -> None:
     config = RunnerConfig(
-        listen=(f"udpin:{LOCALHOST}:{gcs_port}",),
+        listen=(f"udpin:{LOCALHOST}:{flight.gcs_port}",),
         intruder_sysids=(2,),
         uplink_ms=100.0,
         downlink_ms=100.0,
         timeout_s=100.0,
-        log_dir=log_dir,
+        log_dir=flight.log_dir,
     )
     runner = MissionRunner(config)
-    start_sim(
-        *sim_args(gcs_port, truth=truth, extra=("--param", "SIM_INTR_DELAY_S=9")),
-    )
+    flight.sim(extra=("--param", "SIM_INTR_DELAY_S=9"))
     summary, t_change = asyncio.run(_fly_with_delay_change(runner, (1, 2), 3.0, 400.0))
     assert summary.status == "goal_reached", summary
-    lines = list(read_jsonl(log_dir / "steps.jsonl"))
+    lines = list(read_jsonl(flight.steps))
     t = np.array([ln["t_unix"] for ln in lines])
     dn = np.array([ln["delays"]["downlink_steps"] for ln in lines])
     assert np.all(dn[t < t_change - 0.2] == 1), dn
@@ -346,7 +326,7 @@ def test_downlink_100_to_400_ms_mid_mission_is_followed_and_stays_safe(
     meas = np.array([ln["delays"]["downlink_ms"] or 0.0 for ln in lines])
     late = meas[t >= t_change + 4.0]
     assert late.size > 10 and np.median(late) == pytest.approx(400.0, abs=20.0), late
-    m = per_intruder_metrics(log_dir / "steps.jsonl", [truth])
+    m = per_intruder_metrics(flight.steps, [flight.truth])
     assert sorted(m) == [2]
     assert m[2]["containment_rate"] == 1.0 and m[2]["collision"] is False, m
     assert m[2]["min_separation_m"] >= thesis.SAFETY_RADIUS_M, m

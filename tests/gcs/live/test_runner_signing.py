@@ -15,8 +15,6 @@ import contextlib
 import json
 import socket
 import time
-from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -28,7 +26,9 @@ from gcs.link.signing import SignatureVerifier
 from gcs.link.transport import Datagram, LinkSet
 from gcs.live.config import RunnerConfig
 from gcs.live.runner import MissionRunner
-from tests.conftest import DelaygcsProcess, SimProcess, free_udp_port
+from tests.conftest import free_udp_port
+from tests.helpers.link import pack_next
+from tests.helpers.runs import LiveFlight, cli_options, local_addr
 
 pytestmark = pytest.mark.integration
 
@@ -61,8 +61,7 @@ class SignedVehicle:
     def _send(self, msg: Any) -> None:
         if self.mav.signing.sign_outgoing:
             signing.advance_outgoing(self.mav, time.time())
-        self.sock.sendto(bytes(msg.pack(self.mav)), self.gcs)
-        self.mav.seq = (self.mav.seq + 1) % 256
+        self.sock.sendto(pack_next(self.mav, msg), self.gcs)
 
     async def run(self) -> None:
         loop = asyncio.get_running_loop()
@@ -207,22 +206,15 @@ def test_a_foreign_sender_cannot_steal_the_vehicles_route() -> None:
 
 
 @pytest.mark.slow
-def test_signed_tracking_mission_with_the_real_simulator_completes(
-    tmp_path: Path,
-    udp_port: Callable[[], int],
-    start_sim: Callable[..., SimProcess],
-    delaygcs: Callable[..., DelaygcsProcess],
-) -> None:
+def test_signed_tracking_mission_with_the_real_simulator_completes(flight: LiveFlight) -> None:
     """``delaygcs run`` and ``delaygcs sim`` with the same key file fly a short mission."""
-    key_file = tmp_path / "signing.key"
+    key_file = flight.dir / "signing.key"
     key_file.write_text("e2e-signing-passphrase\n")
-    gcs_port = udp_port()
-    log_dir = tmp_path / "log"
-    run = delaygcs(
+    run = flight.delaygcs(
         "run",
         "tracking",
         "--listen",
-        f"udpin:{HOST}:{gcs_port}",
+        f"udpin:{HOST}:{flight.gcs_port}",
         "--controlled",
         "1",
         "--intruder",
@@ -232,22 +224,19 @@ def test_signed_tracking_mission_with_the_real_simulator_completes(
         "--timeout-s",
         "50",
         "--log-dir",
-        str(log_dir),
+        str(flight.log_dir),
         "--signing-key-file",
         str(key_file),
         "--json",
     )
-    start_sim(
-        "--vehicles",
-        "controlled,intruder",
-        "--sysid",
-        "1",
-        "--port",
-        "0",
-        "--gcs",
-        f"{HOST}:{gcs_port}",
-        "--signing-key-file",
-        str(key_file),
+    flight.start_sim(
+        *cli_options(
+            vehicles="controlled,intruder",
+            sysid=1,
+            port=0,
+            gcs=local_addr(flight.gcs_port),
+            signing_key_file=key_file,
+        )
     )
     run.proc.wait(timeout=60)
     run.stop()
@@ -255,7 +244,7 @@ def test_signed_tracking_mission_with_the_real_simulator_completes(
     summary = json.loads(run.lines[-1])
     assert summary["status"] == "completed" and summary["steps"] > 20, summary
     # every frame in the mission's tlog, both directions, is signed
-    tlog = mavutil.mavlink_connection(str(log_dir / "mission.tlog"))
+    tlog = mavutil.mavlink_connection(str(flight.log_dir / "mission.tlog"))
     signed: dict[int, set[bool]] = {}
     while (msg := tlog.recv_match()) is not None:
         if msg.get_type() != "BAD_DATA":

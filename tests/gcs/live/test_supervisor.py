@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from gcs.link.codec import MavlinkCodec
 from gcs.link.events import encode_mode
 from gcs.link.tracker import VehicleSnapshot, VehicleTracker
-from gcs.live.supervisor import End, Supervisor, SupervisorConfig, Watch
+from gcs.live.supervisor import Decision, End, Supervisor, SupervisorConfig, Watch
 
 PX4 = mavlink2.MAV_AUTOPILOT_PX4
 APM = mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA
@@ -63,6 +63,39 @@ def _supervisor(autopilot: int = PX4, mode_set_s: float = 990.0) -> Supervisor:
     sup = Supervisor(CONFIG, mission_mode="OFFBOARD" if autopilot == PX4 else "GUIDED")
     sup.mode_set(mode_set_s)
     return sup
+
+
+def _flying_watched(last_beat_s: float) -> tuple[Vehicle, Supervisor, Watch]:
+    """A vehicle flying the plan (OFFBOARD, last heard at ``last_beat_s``), its supervisor and
+    the supervisor's watch at 1000 s."""
+    v = Vehicle()
+    sup = _supervisor()
+    v.beat("OFFBOARD", last_beat_s)
+    w = sup.watch(1000.0, v.snap(1000.0), resuming=False)
+    assert isinstance(w, Watch)
+    return v, sup, w
+
+
+def _decide(
+    sup: Supervisor,
+    v: Vehicle,
+    w: Watch,
+    now_s: float,
+    *,
+    own_age_s: float = 0.2,
+    plan_ok: bool = True,
+    resuming: bool = False,
+) -> Decision:
+    """``sup.decide`` at ``now_s`` on ``v``'s snapshot, against a 0.2 s downlink bound."""
+    return sup.decide(
+        now_s,
+        v.snap(now_s),
+        w,
+        own_age_s=own_age_s,
+        downlink_bound_s=0.2,
+        plan_ok=plan_ok,
+        resuming=resuming,
+    )
 
 
 @pytest.mark.parametrize(
@@ -136,14 +169,10 @@ def test_a_holding_vehicle_is_resumed_up_to_max_resumes_then_the_mission_ends() 
         v.beat("AUTO.LOITER", t - 0.05)
         w = sup.watch(t, v.snap(t), resuming=False)
         assert isinstance(w, Watch) and w.vehicle == "hold"
-        d = sup.decide(
-            t, v.snap(t), w, own_age_s=0.2, downlink_bound_s=0.2, plan_ok=True, resuming=False
-        )
+        d = _decide(sup, v, w, t)
         assert d.hold and d.resume and sup.resumes == n + 1
         # while the switch is under way no second one starts
-        again = sup.decide(
-            t, v.snap(t), w, own_age_s=0.2, downlink_bound_s=0.2, plan_ok=True, resuming=True
-        )
+        again = _decide(sup, v, w, t, resuming=True)
         assert again.hold and not again.resume
         t += 1.0
     v.beat("AUTO.LOITER", t - 0.05)
@@ -165,65 +194,25 @@ def test_refused_resumes_end_the_mission_with_the_vehicles_reason() -> None:
 
 
 def test_a_link_gap_holds_and_so_does_a_mode_not_heard_since() -> None:
-    v = Vehicle()
-    sup = _supervisor()
-    v.beat("OFFBOARD", 999.0)
-    w = sup.watch(1000.0, v.snap(1000.0), resuming=False)
-    assert isinstance(w, Watch)
+    v, sup, w = _flying_watched(999.0)
     # own measurement 0.8 s old against a 0.2 s bound: 0.6 s > link_gap_s 0.5
-    gap = sup.decide(
-        1000.0,
-        v.snap(1000.0),
-        w,
-        own_age_s=0.8,
-        downlink_bound_s=0.2,
-        plan_ok=True,
-        resuming=False,
-    )
+    gap = _decide(sup, v, w, 1000.0, own_age_s=0.8)
     assert gap.hold and gap.gap and not gap.resume
     # the link is back, but the newest heartbeat is from before the gap: still hold
-    back = sup.decide(
-        1000.1,
-        v.snap(1000.1),
-        w,
-        own_age_s=0.2,
-        downlink_bound_s=0.2,
-        plan_ok=True,
-        resuming=False,
-    )
+    back = _decide(sup, v, w, 1000.1)
     assert back.hold and back.mode_unknown and not back.gap
     # a heartbeat after the gap tells the mode: fly the plan again
     v.beat("OFFBOARD", 1000.15)
-    fly = sup.decide(
-        1000.2,
-        v.snap(1000.2),
-        w,
-        own_age_s=0.2,
-        downlink_bound_s=0.2,
-        plan_ok=True,
-        resuming=False,
-    )
+    fly = _decide(sup, v, w, 1000.2)
     assert not (fly.hold or fly.mode_unknown or fly.gap)
     assert sup.hold_steps == 2 and sup.infeasible_steps == 0
 
 
 def test_unsolved_steps_in_a_row_end_the_mission_but_holds_do_not_count() -> None:
-    v = Vehicle()
-    sup = _supervisor()
-    v.beat("OFFBOARD", 999.9)
-    w = sup.watch(1000.0, v.snap(1000.0), resuming=False)
-    assert isinstance(w, Watch)
+    v, sup, w = _flying_watched(999.9)
 
     def step(*, ok: bool, own_age_s: float = 0.2, now: float = 1000.0) -> End | None:
-        sup.decide(
-            now,
-            v.snap(now),
-            w,
-            own_age_s=own_age_s,
-            downlink_bound_s=0.2,
-            plan_ok=ok,
-            resuming=False,
-        )
+        _decide(sup, v, w, now, own_age_s=own_age_s, plan_ok=ok)
         return sup.infeasible_end("INFEASIBLE", [])
 
     assert step(ok=False) is None and step(ok=False) is None
@@ -237,20 +226,8 @@ def test_unsolved_steps_in_a_row_end_the_mission_but_holds_do_not_count() -> Non
 
 
 def test_silent_intruders_are_named_in_the_infeasible_end() -> None:
-    v = Vehicle()
-    sup = _supervisor()
-    v.beat("OFFBOARD", 999.9)
-    w = sup.watch(1000.0, v.snap(1000.0), resuming=False)
-    assert isinstance(w, Watch)
+    v, sup, w = _flying_watched(999.9)
     for _ in range(CONFIG.infeasible_hold_steps):
-        sup.decide(
-            1000.0,
-            v.snap(1000.0),
-            w,
-            own_age_s=0.2,
-            downlink_bound_s=0.2,
-            plan_ok=False,
-            resuming=False,
-        )
+        _decide(sup, v, w, 1000.0, plan_ok=False)
     end = sup.infeasible_end("INFEASIBLE", ["intruder sysid 2 silent for 3.0 s"])
     assert end is not None and "intruder sysid 2 silent for 3.0 s" in end.reason
