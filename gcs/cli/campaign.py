@@ -69,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
         if args.physics_hz is not None:
             config = replace(config, physics_rate_hz=args.physics_hz)
         if args.horizon_steps is not None:
-            config = replace(config, horizon_steps=args.horizon_steps)
+            mission = replace(config.mission, horizon_steps=args.horizon_steps)
+            config = replace(config, mission=mission)
     except ValueError as exc:
         console.emit(f"campaign: error: {exc}", stream=sys.stderr)
         return 2

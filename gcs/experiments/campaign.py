@@ -84,14 +84,14 @@ import math
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from gcs import thesis
-from gcs.core.mission import MissionConfig, MissionCore, ModelName, StepOutput
+from gcs.core.mission import MissionConfig, MissionCore, StepOutput
 from gcs.core.models import ATT, POS, VEL
 from gcs.core.mpc import LIVE_TIME_LIMIT_S
 from gcs.experiments.closed_loop import LinkSchedule, fly_offline
@@ -137,6 +137,12 @@ HORIZON_STEPS = 15
 seed 0, 1000 missions, 1 collided at 9 steps (mission 761, 0.08 m, a circling intruder
 met head-on), none at 15 (mission 761: 1.26 m)."""
 
+CAMPAIGN_MISSION = MissionConfig(kind="avoidance", model=LIVE_MODEL, horizon_steps=HORIZON_STEPS)
+"""What every campaign mission shares: avoidance with the live runner's MPC model (the one
+that matches a vehicle tracking position/velocity/acceleration setpoints,
+:data:`gcs.live.config.LIVE_MODEL`) and the stopping-time horizon :data:`HORIZON_STEPS`;
+the thesis' bounds and safety radius."""
+
 
 @dataclass(frozen=True, kw_only=True)
 class CampaignConfig:
@@ -162,13 +168,11 @@ class CampaignConfig:
     circle behaviour caps it by its centripetal limit (see the module notes)."""
     behaviours: tuple[BehaviourKind, ...] = BEHAVIOURS
     """Intruder behaviours, drawn uniformly."""
-    model: ModelName = LIVE_MODEL
-    """The MPC model: the live runner's default (:class:`gcs.live.config.RunnerConfig`), the
-    one that matches a vehicle tracking position/velocity/acceleration setpoints."""
+    mission: MissionConfig = field(default_factory=lambda: CAMPAIGN_MISSION)
+    """What every mission shares (:data:`CAMPAIGN_MISSION`); each mission draws its goal
+    and delays on top."""
     physics_rate_hz: float = PHYSICS_RATE_HZ
     """Rate of the simulated 6-DOF plant and its autopilot, Hz."""
-    horizon_steps: int = HORIZON_STEPS
-    """MPC horizon N, steps (see :data:`HORIZON_STEPS`)."""
     keep_trajectories: bool = True
     """Return trajectories with each outcome (for the worst-case plot)."""
 
@@ -188,11 +192,14 @@ class CampaignConfig:
                 raise ValueError(f"CampaignConfig.{name} must be 0 < lo <= hi")
         if not self.behaviours or any(b not in BEHAVIOURS for b in self.behaviours):
             raise ValueError(f"CampaignConfig.behaviours must be a subset of {BEHAVIOURS}")
-        if self.model not in ("quadrotor12", "double_integrator3"):
-            raise ValueError(f"CampaignConfig.model is unknown: {self.model!r}")
-        if not (isinstance(self.horizon_steps, int) and 1 <= self.horizon_steps <= 60):
+        m = self.mission
+        if m.kind != "avoidance" or m.mpc is not None:
+            raise ValueError("CampaignConfig.mission must be an avoidance mission without mpc")
+        if m.model not in ("quadrotor12", "double_integrator3"):
+            raise ValueError(f"CampaignConfig.mission.model is unknown: {m.model!r}")
+        if not (isinstance(m.horizon_steps, int) and 1 <= m.horizon_steps <= 60):
             raise ValueError(
-                f"CampaignConfig.horizon_steps must be in 1..60, got {self.horizon_steps!r}"
+                f"CampaignConfig.mission.horizon_steps must be in 1..60, got {m.horizon_steps!r}"
             )
         if not (math.isfinite(self.physics_rate_hz) and self.physics_rate_hz > 0):
             raise ValueError("CampaignConfig.physics_rate_hz must be finite and > 0")
@@ -219,9 +226,20 @@ class MissionSpec:
     circle_center_ned_m: tuple[float, float, float] = (0.0, 0.0, -thesis.ALTITUDE_M)
     circle_radius_m: float = 10.0
     random_radius_m: float = 6.0
-    model: ModelName = LIVE_MODEL
+    mission: MissionConfig = field(default_factory=lambda: CAMPAIGN_MISSION)
+    """The campaign's shared mission (:attr:`CampaignConfig.mission`)."""
     physics_rate_hz: float = PHYSICS_RATE_HZ
-    horizon_steps: int = HORIZON_STEPS
+
+    def as_json(self) -> dict[str, Any]:
+        """The drawn values by name, and the shared mission's ``model`` and
+        ``horizon_steps`` (the keys of ``worst_mission`` in ``campaign.json``)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "mission"}
+        physics = out.pop("physics_rate_hz")
+        return out | {
+            "model": self.mission.model,
+            "physics_rate_hz": physics,
+            "horizon_steps": self.mission.horizon_steps,
+        }
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -324,9 +342,8 @@ def draw_mission(index: int, config: CampaignConfig) -> MissionSpec:
         circle_center_ned_m=center,
         circle_radius_m=radius,
         random_radius_m=rand_radius,
-        model=cfg.model,
+        mission=cfg.mission,
         physics_rate_hz=cfg.physics_rate_hz,
-        horizon_steps=cfg.horizon_steps,
     )
 
 
@@ -429,13 +446,11 @@ def run_mission(spec: MissionSpec, *, keep_trajectories: bool = True) -> Mission
     # offline there is no control deadline: a wall-clock limit would make the outcome
     # depend on the machine's load; the solve-time distribution shows what it would cut
     mcfg = offline_mission_config(
-        MissionConfig(
-            kind="avoidance",
-            model=spec.model,
+        replace(
+            spec.mission,
             uplink_steps=tau_u_max,
             downlink_steps=tau_d_max,
             goal_ned_m=spec.goal_ned_m,
-            horizon_steps=spec.horizon_steps,
         )
     )
     core = MissionCore(mcfg)
@@ -614,7 +629,7 @@ def summarise(
         "collision_distance_m": COLLISION_DISTANCE_M,
         "safety_radius_m": thesis.SAFETY_RADIUS_M,
         "behaviours": by_behaviour,
-        "worst_mission": None if worst is None else asdict(worst.spec),
+        "worst_mission": None if worst is None else worst.spec.as_json(),
         "worst_min_separation_m": None if worst is None else worst.min_separation_m,
     }
 
@@ -679,8 +694,8 @@ def run_campaign(
     summary["seed"] = config.seed
     summary["steps_per_mission"] = config.steps
     summary["plant"] = f"vehicle_sim 6-DOF + autopilot at {config.physics_rate_hz:g} Hz"
-    summary["horizon_steps"] = config.horizon_steps
-    summary["mpc_model"] = config.model
+    summary["horizon_steps"] = config.mission.horizon_steps
+    summary["mpc_model"] = config.mission.model
     summary["intruder_cruise_m_s"] = list(config.intruder_cruise_m_s)
     return outcomes, summary
 

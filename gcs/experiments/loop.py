@@ -69,13 +69,12 @@ def offline_mission_config(config: MissionConfig) -> MissionConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class LoopConfig:
-    """One offline closed-loop run."""
+    """One offline closed-loop run: the mission (kind, model, estimator, delays as its
+    planning bounds, which offline are also the delays flown) and what the loop adds."""
 
-    kind: MissionKind = "avoidance"
-    uplink_steps: int = 1
-    downlink_steps: int = 1
-    model: ModelName = "quadrotor12"
-    estimator: Estimator = "delayed_state"
+    mission: MissionConfig = field(default_factory=MissionConfig)
+    """The mission; its ``n_intruders`` is set from the intruders flown, its wall-clock
+    limit removed (:func:`offline_mission_config`)."""
     seed: int = 0
     max_steps: int = 700
     """Avoidance: give up after this many steps (70 s at 0.1 s)."""
@@ -93,12 +92,10 @@ class LoopConfig:
     :func:`multi_intruder_specs`; the MPC is sized for ``len(intruders)``."""
 
     def __post_init__(self) -> None:
-        if self.uplink_steps < 0 or self.downlink_steps < 0:
-            raise ValueError("LoopConfig: delays must be >= 0 steps")
         if self.intruders is not None:
             if not self.intruders:
                 raise ValueError("LoopConfig.intruders must not be empty")
-            if self.kind != "avoidance":
+            if self.mission.kind != "avoidance":
                 raise ValueError("LoopConfig.intruders: several intruders need kind='avoidance'")
             sysids = [i.sysid for i in self.intruders]
             if len(set(sysids)) != len(sysids):
@@ -167,21 +164,12 @@ def run_loop(config: LoopConfig) -> LoopResult:
         active in the plan, :data:`gcs.experiments.tally.ACTIVE_MARGIN_M`).
     """
     cfg = config
-    u_steps, d_steps = cfg.uplink_steps, cfg.downlink_steps
     specs = _intruder_specs(cfg)
-    mission_cfg = offline_mission_config(
-        MissionConfig(
-            kind=cfg.kind,
-            model=cfg.model,
-            estimator=cfg.estimator,
-            uplink_steps=u_steps,
-            downlink_steps=d_steps,
-            n_intruders=len(specs),
-        )
-    )
+    mission_cfg = offline_mission_config(replace(cfg.mission, n_intruders=len(specs)))
+    u_steps, d_steps = mission_cfg.uplink_steps, mission_cfg.downlink_steps
     core = MissionCore(mission_cfg)
     n_h = mission_cfg.horizon_steps
-    total = cfg.max_steps if cfg.kind == "avoidance" else cfg.tracking_steps
+    total = cfg.max_steps if cfg.mission.kind == "avoidance" else cfg.tracking_steps
     flights = _fly_intruders(cfg, specs, mission_cfg, total + u_steps + n_h + 2)
     plant = ModelPlant.hovering(core, _own_start(cfg))
     snapshots: list[dict[str, Any]] = []
@@ -196,7 +184,7 @@ def run_loop(config: LoopConfig) -> LoopResult:
         LinkSchedule.fixed(total, u_steps, d_steps, tuple(flights)),
         {sid: f.state for sid, f in flights.items()},
         steps=total,
-        stop_at_goal=cfg.kind == "avoidance",
+        stop_at_goal=cfg.mission.kind == "avoidance",
         on_step=snapshot,
     )
     own_pos = run.measured[:, POS]
@@ -216,7 +204,7 @@ def run_loop(config: LoopConfig) -> LoopResult:
 
 def _own_start(cfg: LoopConfig) -> np.ndarray:
     """Where the controlled drone starts (tracking: behind the intruder's first leg)."""
-    if cfg.kind == "avoidance" or cfg.intruder is not None:
+    if cfg.mission.kind == "avoidance" or cfg.intruder is not None:
         return np.array(thesis.CONTROLLED_START_NED_M)
     intr_start = np.array(thesis.INTRUDER_START_NED_M)
     first_leg = np.array(TRACKING_BEHAVIOUR_WAYPOINTS[0]) - intr_start
@@ -258,11 +246,11 @@ def _metrics(
     seps = {sid: np.linalg.norm(own_pos - p, axis=1) for sid, p in intr_paths.items()}
     min_sep = float(min(float(v.min()) for v in seps.values()))
     metrics: dict[str, Any] = {
-        "kind": cfg.kind,
-        "uplink_steps": cfg.uplink_steps,
-        "downlink_steps": cfg.downlink_steps,
-        "model": cfg.model,
-        "estimator": cfg.estimator,
+        "kind": mission_cfg.kind,
+        "uplink_steps": mission_cfg.uplink_steps,
+        "downlink_steps": mission_cfg.downlink_steps,
+        "model": mission_cfg.model,
+        "estimator": mission_cfg.estimator,
         "collision": bool(min_sep < COLLISION_DISTANCE_M),
         "min_separation_m": min_sep,
         "safety_radius_m": mission_cfg.safety_radius_m,
@@ -272,7 +260,7 @@ def _metrics(
         **tally.solve_figures(),
         "containment_rate": tally.containment_rate(),
     }
-    if cfg.kind == "avoidance":
+    if cfg.mission.kind == "avoidance":
         metrics["goal_reached"] = reached_step is not None
         metrics["time_to_goal_s"] = (
             reached_step * mission_cfg.dt_s if reached_step is not None else None
@@ -304,7 +292,7 @@ def _intruder_specs(cfg: LoopConfig) -> tuple[IntruderSpec, ...]:
         return cfg.intruders
     if cfg.intruder is not None:
         behaviour = cfg.intruder
-    elif cfg.kind == "avoidance":
+    elif cfg.mission.kind == "avoidance":
         behaviour = IntruderBehaviour()
     else:
         behaviour = IntruderBehaviour(
@@ -335,33 +323,67 @@ def _snapshot(k: int, out: StepOutput, n_h: int) -> dict[str, Any]:
     }
 
 
+def _mission(
+    kind: MissionKind,
+    uplink_steps: int,
+    downlink_steps: int,
+    model: ModelName = "quadrotor12",
+    estimator: Estimator = "delayed_state",
+) -> MissionConfig:
+    """The thesis mission of ``kind`` with these delays (both the planning bounds and the
+    delays flown offline)."""
+    return MissionConfig(
+        kind=kind,
+        model=model,
+        estimator=estimator,
+        uplink_steps=uplink_steps,
+        downlink_steps=downlink_steps,
+    )
+
+
 def run_multi(
-    n_intruders: int = 3, uplink_steps: int = 1, downlink_steps: int = 1, **kw: Any
+    n_intruders: int = 3,
+    uplink_steps: int = 1,
+    downlink_steps: int = 1,
+    *,
+    model: ModelName = "quadrotor12",
+    estimator: Estimator = "delayed_state",
+    **kw: Any,
 ) -> LoopResult:
     """Avoidance with ``n_intruders`` (1..3) intruders of :func:`multi_intruder_specs`."""
     return run_loop(
         LoopConfig(
-            kind="avoidance",
-            uplink_steps=uplink_steps,
-            downlink_steps=downlink_steps,
+            mission=_mission("avoidance", uplink_steps, downlink_steps, model, estimator),
             intruders=multi_intruder_specs(n_intruders),
             **kw,
         )
     )
 
 
-def run_avoidance(uplink_steps: int, downlink_steps: int, **kw: Any) -> LoopResult:
+def run_avoidance(
+    uplink_steps: int,
+    downlink_steps: int,
+    *,
+    model: ModelName = "quadrotor12",
+    estimator: Estimator = "delayed_state",
+    **kw: Any,
+) -> LoopResult:
     """Thesis §3.3.1 with the Table 3.1 geometry (:mod:`gcs.thesis`)."""
-    return run_loop(
-        LoopConfig(kind="avoidance", uplink_steps=uplink_steps, downlink_steps=downlink_steps, **kw)
-    )
+    mission = _mission("avoidance", uplink_steps, downlink_steps, model, estimator)
+    return run_loop(LoopConfig(mission=mission, **kw))
 
 
-def run_tracking(uplink_steps: int, downlink_steps: int, **kw: Any) -> LoopResult:
+def run_tracking(
+    uplink_steps: int,
+    downlink_steps: int,
+    *,
+    model: ModelName = "quadrotor12",
+    estimator: Estimator = "delayed_state",
+    **kw: Any,
+) -> LoopResult:
     """Thesis §3.3.2: follow the intruder's measured past positions, stay behind its set."""
-    return run_loop(
-        LoopConfig(kind="tracking", uplink_steps=uplink_steps, downlink_steps=downlink_steps, **kw)
-    )
+    mission = _mission("tracking", uplink_steps, downlink_steps, model, estimator)
+    return run_loop(LoopConfig(mission=mission, **kw))
 
 
 THESIS_AVOIDANCE_DELAYS = (1, 2, 3, 4)

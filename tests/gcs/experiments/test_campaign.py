@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -18,10 +19,10 @@ import pytest
 
 from gcs import thesis
 from gcs.cli import campaign as campaign_cli
-from gcs.core.mission import MissionConfig
 from gcs.core.sets import Ellipsoid
 from gcs.experiments.campaign import (
     BEHAVIOURS,
+    CAMPAIGN_MISSION,
     ENCOUNTER_DISTANCE_M,
     CampaignConfig,
     _newest_available,
@@ -74,10 +75,11 @@ def test_physics_sampling(rate_hz: float, expected: tuple[int, int, int]) -> Non
     [
         ({"physics_rate_hz": 300.0}, "physics tick"),
         ({"physics_rate_hz": 0.0}, "physics_rate_hz"),
-        ({"model": "hexacopter"}, "model"),
+        ({"mission": replace(CAMPAIGN_MISSION, model="hexacopter")}, "model"),  # type: ignore[arg-type]
         ({"intruder_cruise_m_s": (2.0, 1.0)}, "intruder_cruise_m_s"),
         ({"delay_steps": (3, 1)}, "delay_steps"),
-        ({"horizon_steps": 0}, "horizon_steps"),
+        ({"mission": replace(CAMPAIGN_MISSION, horizon_steps=61)}, "horizon_steps"),
+        ({"mission": replace(CAMPAIGN_MISSION, kind="tracking")}, "avoidance"),
     ],
 )
 def test_config_rejects_bad_values(kwargs: dict[str, object], match: str) -> None:
@@ -140,9 +142,9 @@ def test_head_on_circling_intruder_is_passed_safely_within_the_stopping_time_hor
     asserted here; passing it safely at the default is what the method must do.
     """
     cfg = CampaignConfig(missions=1000)
-    mpc = MissionConfig(model=cfg.model, horizon_steps=cfg.horizon_steps).mpc_config()
+    mpc = cfg.mission.mpc_config()
     stop_s = mpc.max_speed_m_s / mpc.max_acc_m_s2
-    assert cfg.horizon_steps * mpc.dt_s >= stop_s - 1e-9 > 9 * mpc.dt_s
+    assert cfg.mission.horizon_steps * mpc.dt_s >= stop_s - 1e-9 > 9 * mpc.dt_s
     default = run_mission(draw_mission(761, cfg))
     assert not default.collision and default.containment_rate == 1.0
     assert default.min_separation_m >= thesis.SAFETY_RADIUS_M

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gcs.core.mission import MissionConfig
 from gcs.experiments import loop
 from gcs.experiments.loop import LoopConfig, run_multi
 from tests.helpers.runs import delaygcs_output
@@ -55,7 +56,10 @@ def test_one_intruder_of_the_multi_geometry_is_the_thesis_run() -> None:
     ("kwargs", "match"),
     [
         ({"intruders": ()}, "must not be empty"),
-        ({"intruders": multi_intruder_specs(2), "kind": "tracking"}, "kind='avoidance'"),
+        (
+            {"intruders": multi_intruder_specs(2), "mission": MissionConfig(kind="tracking")},
+            "kind='avoidance'",
+        ),
         ({"intruders": multi_intruder_specs(1) * 2}, "duplicate sysids"),
     ],
 )
