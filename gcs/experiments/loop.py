@@ -323,67 +323,46 @@ def _snapshot(k: int, out: StepOutput, n_h: int) -> dict[str, Any]:
     }
 
 
-def _mission(
+def _run_thesis_kind(
     kind: MissionKind,
     uplink_steps: int,
     downlink_steps: int,
+    *,
     model: ModelName = "quadrotor12",
     estimator: Estimator = "delayed_state",
-) -> MissionConfig:
+    **kw: Any,
+) -> LoopResult:
     """The thesis mission of ``kind`` with these delays (both the planning bounds and the
-    delays flown offline)."""
-    return MissionConfig(
+    delays flown offline); ``kw``: the other :class:`LoopConfig` fields."""
+    mission = MissionConfig(
         kind=kind,
         model=model,
         estimator=estimator,
         uplink_steps=uplink_steps,
         downlink_steps=downlink_steps,
     )
+    return run_loop(LoopConfig(mission=mission, **kw))
 
 
 def run_multi(
-    n_intruders: int = 3,
-    uplink_steps: int = 1,
-    downlink_steps: int = 1,
-    *,
-    model: ModelName = "quadrotor12",
-    estimator: Estimator = "delayed_state",
-    **kw: Any,
+    n_intruders: int = 3, uplink_steps: int = 1, downlink_steps: int = 1, **kw: Any
 ) -> LoopResult:
-    """Avoidance with ``n_intruders`` (1..3) intruders of :func:`multi_intruder_specs`."""
-    return run_loop(
-        LoopConfig(
-            mission=_mission("avoidance", uplink_steps, downlink_steps, model, estimator),
-            intruders=multi_intruder_specs(n_intruders),
-            **kw,
-        )
-    )
+    """Avoidance with ``n_intruders`` (1..3) intruders of :func:`multi_intruder_specs`;
+    ``kw`` as :func:`run_avoidance`."""
+    intruders = multi_intruder_specs(n_intruders)
+    return _run_thesis_kind("avoidance", uplink_steps, downlink_steps, intruders=intruders, **kw)
 
 
-def run_avoidance(
-    uplink_steps: int,
-    downlink_steps: int,
-    *,
-    model: ModelName = "quadrotor12",
-    estimator: Estimator = "delayed_state",
-    **kw: Any,
-) -> LoopResult:
-    """Thesis §3.3.1 with the Table 3.1 geometry (:mod:`gcs.thesis`)."""
-    mission = _mission("avoidance", uplink_steps, downlink_steps, model, estimator)
-    return run_loop(LoopConfig(mission=mission, **kw))
+def run_avoidance(uplink_steps: int, downlink_steps: int, **kw: Any) -> LoopResult:
+    """Thesis §3.3.1 with the Table 3.1 geometry (:mod:`gcs.thesis`); ``kw``: ``model``,
+    ``estimator`` and the other :class:`LoopConfig` fields."""
+    return _run_thesis_kind("avoidance", uplink_steps, downlink_steps, **kw)
 
 
-def run_tracking(
-    uplink_steps: int,
-    downlink_steps: int,
-    *,
-    model: ModelName = "quadrotor12",
-    estimator: Estimator = "delayed_state",
-    **kw: Any,
-) -> LoopResult:
-    """Thesis §3.3.2: follow the intruder's measured past positions, stay behind its set."""
-    mission = _mission("tracking", uplink_steps, downlink_steps, model, estimator)
-    return run_loop(LoopConfig(mission=mission, **kw))
+def run_tracking(uplink_steps: int, downlink_steps: int, **kw: Any) -> LoopResult:
+    """Thesis §3.3.2: follow the intruder's measured past positions, stay behind its set;
+    ``kw`` as :func:`run_avoidance`."""
+    return _run_thesis_kind("tracking", uplink_steps, downlink_steps, **kw)
 
 
 THESIS_AVOIDANCE_DELAYS = (1, 2, 3, 4)
