@@ -44,7 +44,7 @@ from api import schemas
 from api.settings import Settings
 from api.store import MissionRecord, MissionStore
 from gcs.link.codec import Decoded
-from gcs.link.framing import split_frames, verified_sysids
+from gcs.link.framing import verified_sysids
 from gcs.link.tlog import TlogWriter
 from gcs.link.transport import Addr, Datagram
 from gcs.live.config import MissionSummary, RunnerConfig
@@ -325,8 +325,7 @@ class GcsService(OnGroundLink):
         data = dg.data
         if self.signing_key is not None:
             data = b"".join(verified_frames)
-            frames = sum(1 for _, _, is_frame in split_frames(dg.data)[0] if is_frame)
-            self.forward_dropped += frames - len(verified_frames)
+            self.forward_dropped += dg.split().n_frames - len(verified_frames)
             if not data:
                 return
         ground_sysids = self.tracker.other_gcs()
@@ -338,7 +337,9 @@ class GcsService(OnGroundLink):
                     del self._ground_peers[key]
                 elif key[0] == dg.link:
                     send_to(key[1], data)
-        elif self.signing_key is not None or verified_sysids(data, own_sysid=-1):
+        elif self.signing_key is not None or verified_sysids(
+            data, own_sysid=-1, framing=dg.split()
+        ):
             self._ground_peers[(dg.link, dg.addr)] = dg.rx_time_s
             for addr in vehicles:
                 send_to(addr, data)

@@ -9,7 +9,8 @@ reason -- nothing raises and nothing absurd gets through.
 
 How a datagram is decoded
 -------------------------
-1. :func:`gcs.link.framing.split_frames` cuts the bytes at MAVLink frame boundaries, exactly
+1. :func:`gcs.link.framing.split_frames` cuts the bytes at MAVLink frame boundaries (once per
+   received datagram, in the transport: :class:`gcs.link.framing.Framing`), exactly
    as pymavlink's parser does (v1 magic 0xFE: ``len + 8`` bytes; v2 magic 0xFD:
    ``len + 12`` bytes, ``+ 13`` if signed); bytes before a magic byte are
    ``bad_prefix``, a frame cut off by the end of the datagram is ``truncated``.
@@ -70,12 +71,12 @@ from gcs.link.framing import (
     MAGIC_V1,
     MAGIC_V2,
     FrameSplitter,
+    Framing,
     Peer,
     crc16,
     crc_ok,
     frame_header,
     peer_key,
-    split_frames,
 )
 from gcs.link.signing import IFLAG_SIGNED as _IFLAG_SIGNED
 from gcs.link.signing import SIGNATURE_LEN as _SIGNATURE_LEN
@@ -258,11 +259,19 @@ class MavlinkCodec(CommandEncoder):
         return self._key_id
 
     # ----------------------------------------------------------------- decoding
-    def decode_datagram(self, data: bytes | bytearray, *, rx_time_s: float, peer: Peer) -> Decoded:
+    def decode_datagram(
+        self,
+        data: bytes | bytearray,
+        *,
+        rx_time_s: float,
+        peer: Peer,
+        framing: Framing | None = None,
+    ) -> Decoded:
         """Decode one UDP datagram received at ``rx_time_s`` (Unix s) from ``peer``.
 
         Never raises on any content of ``data``; a frame cut off by the end of
-        the datagram is rejected as ``truncated``.
+        the datagram is rejected as ``truncated``. ``framing``: its frames as the
+        transport cut them (:class:`gcs.link.transport.Datagram`); cut here if not given.
         """
         key = self._keys.get(peer)
         if key is None:
@@ -280,7 +289,8 @@ class MavlinkCodec(CommandEncoder):
                 peer=key, events=(), rejections=tuple(rejections), nbytes_in=0, nbytes_accepted=0
             )
         buf = data if isinstance(data, bytes) else bytes(data)
-        spans, rest = split_frames(buf)
+        cut = framing or Framing.of(buf)
+        spans, rest = cut.spans, cut.rest
         accepted = 0
         verified: list[bytes] = []
         for a, b, is_frame in spans:

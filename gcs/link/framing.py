@@ -8,7 +8,8 @@ CRC-valid (and, with a key, signature-valid) frames claim, for routing.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -83,6 +84,41 @@ def split_frames(buf: bytes | bytearray) -> tuple[list[tuple[int, int, bool]], i
     return spans, n
 
 
+@dataclass(frozen=True, slots=True)
+class Framing:
+    """Where one datagram's frames are: :func:`split_frames` of it, cut once on receipt.
+
+    The transport cuts every datagram it receives (:class:`gcs.link.transport.Datagram`
+    carries the result); routing, the codec, the tlog and the service's forwarding read
+    these spans instead of cutting the bytes again.
+    """
+
+    spans: tuple[tuple[int, int, bool], ...]
+    """(start, end, is_frame) ranges covering ``data[:rest]``, as :func:`split_frames`."""
+    rest: int
+    """Start of an incomplete frame at the end (the length if none)."""
+
+    @classmethod
+    def of(cls, data: bytes | bytearray) -> Framing:
+        """Cut ``data``."""
+        spans, rest = split_frames(data)
+        return cls(spans=tuple(spans), rest=rest)
+
+    @classmethod
+    def single(cls, n: int, *, is_frame: bool) -> Framing:
+        """A chunk of ``n`` bytes a stream splitter already cut: one frame or one garbage run."""
+        return cls(spans=((0, n, is_frame),) if n else (), rest=n)
+
+    def frames(self, data: bytes | bytearray) -> Iterator[bytes | bytearray]:
+        """The complete frames of ``data`` (the datagram these spans were cut from)."""
+        return (data[a:b] for a, b, is_frame in self.spans if is_frame)
+
+    @property
+    def n_frames(self) -> int:
+        """How many complete frames."""
+        return sum(1 for _, _, is_frame in self.spans if is_frame)
+
+
 class FrameSplitter:
     """Stateful :func:`split_frames` for a byte stream (TCP): keeps a partial frame.
 
@@ -149,6 +185,7 @@ def verified_sysids(
     own_sysid: int = GCS_SYSID,
     verifier: SignatureVerifier | None = None,
     now_unix_s: float = 0.0,
+    framing: Framing | None = None,
 ) -> set[int]:
     """System ids of the frames in ``data`` whose CRC checks out (known messages only).
 
@@ -159,13 +196,10 @@ def verified_sysids(
     time, for the replay rules), so an unsigned, foreign-key or replayed frame
     cannot steal a vehicle's route; the verifier must be this caller's own
     (it keeps replay state per stream). Without one, signatures are not checked.
+    ``framing``: the datagram's frames, if already cut.
     """
     out: set[int] = set()
-    spans, _ = split_frames(data)
-    for a, b, is_frame in spans:
-        if not is_frame:
-            continue
-        frame = data[a:b]
+    for frame in (framing or Framing.of(data)).frames(data):
         sysid, _, _, msgid = frame_header(frame)
         cls = mavlink2.mavlink_map.get(msgid)
         if cls is None or sysid == 0 or sysid == own_sysid:

@@ -16,7 +16,7 @@ import os
 import struct
 from typing import Protocol
 
-from gcs.link.framing import split_frames
+from gcs.link.framing import Framing
 from gcs.steplog import AppendLog
 
 _TIMESTAMP = struct.Struct(">Q")
@@ -36,8 +36,11 @@ class TlogWriter(AppendLog):
         self.records = 0
         self.skipped_bytes = 0
 
-    def write(self, data: bytes | bytearray, t_unix_s: float) -> int:
+    def write(
+        self, data: bytes | bytearray, t_unix_s: float, framing: Framing | None = None
+    ) -> int:
         """Log the frames of one datagram (either direction) at ``t_unix_s``; return records.
+        ``framing``: its frames, if already cut.
 
         Raises
         ------
@@ -48,9 +51,10 @@ class TlogWriter(AppendLog):
         if not (math.isfinite(t_unix_s) and t_unix_s >= 0):
             raise ValueError(f"t_unix_s must be a finite Unix time, got {t_unix_s}")
         stamp = _TIMESTAMP.pack(round(t_unix_s * 1e6))
-        spans, rest = split_frames(data)
+        cut = framing or Framing.of(data)
+        rest = cut.rest
         chunks = []
-        for a, b, is_frame in spans:
+        for a, b, is_frame in cut.spans:
             if is_frame:
                 chunks.append(stamp)
                 chunks.append(bytes(data[a:b]))
@@ -68,8 +72,11 @@ class TlogWriter(AppendLog):
 class TlogSink(Protocol):
     """Where a link logs its traffic: :class:`TlogWriter` or :class:`TlogFanout`."""
 
-    def write(self, data: bytes | bytearray, t_unix_s: float) -> int:
-        """Log the frames of one datagram at ``t_unix_s``; return the records written."""
+    def write(
+        self, data: bytes | bytearray, t_unix_s: float, framing: Framing | None = None
+    ) -> int:
+        """Log the frames of one datagram at ``t_unix_s`` (``framing``: its frames, if
+        already cut); return the records written."""
         ...
 
 
@@ -93,10 +100,13 @@ class TlogFanout:
         """Stop copying to ``writer`` (it stays open)."""
         self._targets.remove(writer)
 
-    def write(self, data: bytes | bytearray, t_unix_s: float) -> int:
+    def write(
+        self, data: bytes | bytearray, t_unix_s: float, framing: Framing | None = None
+    ) -> int:
         """Log to every attached writer; the records each of them wrote."""
         n = 0
+        cut = framing if framing is not None or not self._targets else Framing.of(data)
         for target in list(self._targets):
-            n = target.write(data, t_unix_s)
+            n = target.write(data, t_unix_s, cut)
         self.records += n
         return n

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from gcs.link.address import DEFAULT_LISTEN, LinkAddress, parse_address
-from gcs.link.framing import GCS_SYSID, FrameSplitter, verified_sysids
+from gcs.link.framing import GCS_SYSID, FrameSplitter, Framing, verified_sysids
 from gcs.link.signing import SignatureVerifier
 from gcs.link.tlog import TlogSink
 
@@ -50,12 +50,19 @@ class Datagram:
         Our receive time (Unix s, from the link's clock).
     link : str
         The link address it arrived on (``str(LinkAddress)``).
+    framing : Framing, optional
+        Its frames, cut once on receipt (:meth:`split`).
     """
 
     data: bytes
     addr: Addr
     rx_time_s: float
     link: str
+    framing: Framing | None = None
+
+    def split(self) -> Framing:
+        """Its frames: as the transport cut them, or cut now (a datagram made elsewhere)."""
+        return self.framing if self.framing is not None else Framing.of(self.data)
 
 
 DatagramHandler = Callable[[Datagram], None]
@@ -142,18 +149,23 @@ class _Link:
         """The next received datagram (only when no ``on_datagram`` callback is set)."""
         return await self._queue.get()
 
-    def _deliver(self, data: bytes, addr: Addr, rx_time_s: float, *, learn: bool) -> None:
+    def _deliver(self, data: bytes, addr: Addr, rx_time_s: float, framing: Framing) -> None:
+        """Hand on one received datagram, cut into frames once (``framing``)."""
         self._rx_datagrams += 1
         self._rx_bytes += len(data)
-        if learn:
+        if framing.n_frames:
             sysids = verified_sysids(
-                data, own_sysid=self._own_sysid, verifier=self._verifier, now_unix_s=rx_time_s
+                data,
+                own_sysid=self._own_sysid,
+                verifier=self._verifier,
+                now_unix_s=rx_time_s,
+                framing=framing,
             )
             for sysid in sysids:
                 self._routes[sysid] = addr
         if self._tlog is not None:
-            self._log(data, rx_time_s)
-        dg = Datagram(data=data, addr=addr, rx_time_s=rx_time_s, link=self._name)
+            self._log(data, rx_time_s, framing)
+        dg = Datagram(data=data, addr=addr, rx_time_s=rx_time_s, link=self._name, framing=framing)
         if self._on_datagram is not None:
             try:
                 self._on_datagram(dg)
@@ -165,10 +177,10 @@ class _Link:
         except asyncio.QueueFull:
             self._rx_dropped += 1
 
-    def _log(self, data: bytes, t_s: float) -> None:
+    def _log(self, data: bytes, t_s: float, framing: Framing | None = None) -> None:
         assert self._tlog is not None
         try:
-            self._tlog.write(data, t_s)
+            self._tlog.write(data, t_s, framing)
         except (OSError, ValueError):
             logger.exception("tlog write failed on %s", self._name)
 
@@ -230,7 +242,7 @@ class UdpLink(_Link, asyncio.DatagramProtocol):
 
     # asyncio.DatagramProtocol
     def datagram_received(self, data: bytes, addr: Any) -> None:
-        self._deliver(data, (str(addr[0]), int(addr[1])), self._clock(), learn=True)
+        self._deliver(data, (str(addr[0]), int(addr[1])), self._clock(), Framing.of(data))
 
     def error_received(self, exc: Exception) -> None:
         # e.g. ICMP port unreachable after sending to a vehicle that went away
@@ -334,7 +346,7 @@ class TcpLink(_Link):
                     break
                 rx = self._clock()
                 for chunk, is_frame in splitter.feed(data):
-                    self._deliver(chunk, addr, rx, learn=is_frame)
+                    self._deliver(chunk, addr, rx, Framing.single(len(chunk), is_frame=is_frame))
         except (ConnectionError, OSError) as exc:
             logger.info("tcp connection %s on %s closed: %s", addr, self._name, exc)
         finally:

@@ -74,7 +74,9 @@ class GroundLink:
 
     def feed(self, dg: Datagram) -> Decoded:
         """Decode one received datagram, update the tracker, hand both to the subscribers."""
-        dec = self.codec.decode_datagram(dg.data, rx_time_s=dg.rx_time_s, peer=dg.addr)
+        dec = self.codec.decode_datagram(
+            dg.data, rx_time_s=dg.rx_time_s, peer=dg.addr, framing=dg.split()
+        )
         self.tracker.ingest_all(dec.events)
         for fn in list(self._subscribers):
             try:

@@ -1,0 +1,79 @@
+"""The ground link cuts every received datagram into frames once.
+
+A real UDP link on 127.0.0.1 with two missions' tlogs attached: routing, both tlogs
+and the codec read the one cut the transport made (:class:`gcs.link.framing.Framing`),
+so :func:`gcs.link.framing.split_frames` runs once per datagram however many
+consumers there are.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+import sys
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from gcs.link import framing
+from gcs.link.tlog import TlogWriter
+from gcs.live.ground_link import GroundLink
+from tests.conftest import LOCALHOST
+from tests.helpers.link import pack_next
+
+pytestmark = pytest.mark.integration
+
+
+def test_each_datagram_is_cut_once_for_routes_codec_and_every_tlog(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cuts: list[int] = []
+    real_split = framing.split_frames
+
+    def counting_split(buf: bytes | bytearray) -> tuple[list[tuple[int, int, bool]], int]:
+        cuts.append(len(buf))
+        return real_split(buf)
+
+    # wherever a module holds the splitter (imported by name or not), count it there
+    for name, module in list(sys.modules.items()):
+        if name.split(".")[0] in ("gcs", "api") and getattr(module, "split_frames", None) is (
+            real_split
+        ):
+            monkeypatch.setattr(module, "split_frames", counting_split)
+    vehicle = mavlink2.MAVLink(None, 7, 1)
+    datagrams = [
+        pack_next(vehicle, vehicle.heartbeat_encode(2, 12, 1 | 128, 6 << 16, 4, 3))
+        + pack_next(vehicle, vehicle.local_position_ned_encode(1000 + i, i, 0.0, -10.0, 1, 0, 0))
+        for i in range(5)
+    ]
+
+    async def fly() -> tuple[GroundLink, int]:
+        ground = GroundLink([f"udpin:{LOCALHOST}:0"])
+        await ground.links.start()
+        writers = [TlogWriter(tmp_path / f"m{i}.tlog") for i in range(2)]
+        for w in writers:
+            ground.tlog.attach(w)
+        decoded: list[int] = []
+        ground.subscribe(lambda dg, dec: decoded.append(len(dec.events)))
+        (link,) = ground.links.links
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            for data in datagrams:
+                sock.sendto(data, link.local_address)
+            for _ in range(200):
+                if len(decoded) == len(datagrams):
+                    break
+                await asyncio.sleep(0.01)
+        finally:
+            sock.close()
+            await ground.close()
+            for w in writers:
+                assert w.records == 2 * len(datagrams)
+                w.close()
+        return ground, sum(decoded)
+
+    ground, events = asyncio.run(fly())
+    assert events == 2 * len(datagrams)  # both frames of every datagram decoded
+    assert 7 in ground.links.links[0].routes  # the route learned from the same cut
+    assert cuts == [len(d) for d in datagrams]  # one cut per datagram, nothing else
