@@ -78,3 +78,33 @@ def global_to_ned(lat_deg: float, lon_deg: float, alt_m: float, home: Home) -> n
     n = math.radians(lat_deg - home.lat_deg) * EARTH_RADIUS_M
     e = math.radians(lon_deg - home.lon_deg) * EARTH_RADIUS_M * math.cos(lat0)
     return np.array([n, e, home.alt_m - alt_m])
+
+
+def change_origin(pos_ned_m: np.ndarray, from_origin: Home, to_origin: Home) -> np.ndarray:
+    r"""A position in the local NED frame about ``from_origin``, in the one about ``to_origin``.
+
+    Through WGS84: :func:`ned_to_global` about ``from_origin`` (what the vehicle that
+    owns that frame does to report GLOBAL_POSITION_INT; ArduPilot and PX4 use this
+    flat-earth map about their EKF origin), then :func:`global_to_ned` about
+    ``to_origin``. The same origins give back the position exactly (no round trip).
+
+    Error: both maps are exact in north and down and scale east by
+    :math:`\cos\varphi_0` of their own origin, so a position with east coordinate
+    :math:`e` in a frame whose origin lies :math:`D_n` north of ``to_origin`` lands
+    within :math:`|e| \tan|\varphi| |D_n| / R` of where the target frame's own map
+    would put it: 1.1 mm for a vehicle 10 m east of its origin, origins 1 km apart at
+    35 deg, 4 cm for 500 m and 500 m at 47 deg. Velocities need no conversion: the
+    north axes of two frames whose origins are :math:`D` apart differ by
+    :math:`D \tan\varphi / R` rad (1.7e-3 rad at 10 km, 5 mm/s at 3 m/s).
+    """
+    if from_origin == to_origin:
+        return np.array(pos_ned_m, dtype=float)
+    lat, lon, alt = ned_to_global(np.asarray(pos_ned_m, dtype=float), from_origin)
+    return global_to_ned(lat, lon, alt, to_origin)
+
+
+def origin_from_home(home: Home, home_pos_ned_m: np.ndarray) -> Home:
+    """The geodetic origin of a local frame in which ``home`` stands at ``home_pos_ned_m``
+    (HOME_POSITION carries both): the point ``-home_pos_ned_m`` from home."""
+    lat, lon, alt = ned_to_global(-np.asarray(home_pos_ned_m, dtype=float), home)
+    return Home(lat_deg=lat, lon_deg=lon, alt_m=alt)
