@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from bench.cli import table_main
 from gcs import thesis
 from gcs.core.compensation import CommandHistory, SentCommand
 from gcs.core.mission import IntruderMeasurement, MissionConfig, MissionCore, OwnMeasurement
@@ -237,12 +238,8 @@ def rows_gcs_cycle(cycles: int = 10_000) -> list[dict[str, Any]]:
     return rows
 
 
-def main() -> int:
-    """Print the table."""
-    from gcs.console import emit_table
-
-    emit_table(rows_gcs_cycle(), title="GCS cycle on 127.0.0.1 (ms)")
-    return 0
+main = table_main(rows_gcs_cycle, "GCS cycle on 127.0.0.1 (ms)")
+"""Print the table."""
 
 
 if __name__ == "__main__":

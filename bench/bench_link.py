@@ -31,6 +31,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from bench.cli import table_main
 from gcs.link.address import parse_address
 from gcs.link.codec import MavlinkCodec
 from gcs.link.tracker import VehicleTracker
@@ -229,18 +230,13 @@ COLUMNS = [
 ]
 
 
-def main() -> int:
-    """Print the table through :mod:`gcs.console`."""
-    from gcs.console import emit_table
-
-    rows = rows_link()
-    emit_table(
-        rows,
-        columns=COLUMNS,
-        title=f"MAVLink telemetry ingest, one core (need {REQUIRED_MSG_S} msg/s for "
-        f"{N_VEHICLES} vehicles x {RATE_HZ} Hz)",
-    )
-    return 0
+main = table_main(
+    rows_link,
+    f"MAVLink telemetry ingest, one core (need {REQUIRED_MSG_S} msg/s for "
+    f"{N_VEHICLES} vehicles x {RATE_HZ} Hz)",
+    COLUMNS,
+)
+"""Print the table."""
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from bench.cli import table_main
 from gcs.core.mission import MissionConfig, MissionCore, StepOutput
 from gcs.experiments import loop
 
@@ -71,12 +72,8 @@ def rows_mission(horizons: tuple[int, ...] = (9, 20)) -> list[dict[str, Any]]:
     return rows
 
 
-def main() -> int:
-    """Print the table."""
-    from gcs.console import emit_table
-
-    emit_table(rows_mission(), title="mission.step in the offline avoidance loop (ms)")
-    return 0
+main = table_main(rows_mission, "mission.step in the offline avoidance loop (ms)")
+"""Print the table."""
 
 
 if __name__ == "__main__":

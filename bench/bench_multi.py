@@ -34,8 +34,8 @@ from typing import Any
 
 import numpy as np
 
+from bench.cli import table_main
 from gcs import thesis
-from gcs.console import emit_table
 from gcs.core.compensation import CommandHistory, SentCommand
 from gcs.core.mission import IntruderMeasurement, MissionConfig, MissionCore, OwnMeasurement
 from gcs.core.models import POS
@@ -224,10 +224,8 @@ def rows_multi(max_steps: int = 400) -> list[dict[str, Any]]:
     return rows
 
 
-def main() -> int:
-    """Print the table."""
-    emit_table(rows_multi(), title=f"{N_INTRUDERS} intruders, quadrotor12, N = {HORIZON_STEPS}")
-    return 0
+main = table_main(rows_multi, f"{N_INTRUDERS} intruders, quadrotor12, N = {HORIZON_STEPS}")
+"""Print the table."""
 
 
 if __name__ == "__main__":

@@ -24,6 +24,8 @@ from functools import partial
 
 import numpy as np
 
+from bench.cli import table_main
+
 HORIZON = 20
 DELAYS = (0, 1, 2, 4, 10)
 DT_S = 0.1
@@ -108,15 +110,11 @@ def rows_prediction(repeats: int = 15) -> list[dict[str, object]]:
     return rows
 
 
-def main() -> int:
-    """Print the table through :mod:`gcs.console`."""
-    from gcs.console import emit_table
-
-    emit_table(
-        rows_prediction(),
-        title=f"per-intruder MPC prediction: N = {HORIZON} steps, one direction per step (µs)",
-    )
-    return 0
+main = table_main(
+    rows_prediction,
+    f"per-intruder MPC prediction: N = {HORIZON} steps, one direction per step (µs)",
+)
+"""Print the table."""
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.console import emit_table
+from bench.cli import table_main
 from gcs.thesis import CONTROLLED_START_NED_M, INTRUDER_START_NED_M
 from vehicle_sim.airframe import Airframe
 from vehicle_sim.autopilot import Autopilot, AutopilotConfig, FlightMode, PositionTarget
@@ -86,10 +86,9 @@ def rows_sim(sim_s: float = 20.0) -> list[dict[str, Any]]:
     return rows
 
 
-def main() -> None:
-    """Print the table."""
-    emit_table(rows_sim(), title="vehicle_sim physics + autopilot at 400 Hz (real-time factor)")
+main = table_main(rows_sim, "vehicle_sim physics + autopilot at 400 Hz (real-time factor)")
+"""Print the table."""
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -8,13 +8,15 @@
 Output: one table per benchmark; with ``--json`` a single JSON document on one
 line, ``{"rows": [...]}``, each row the benchmark's own dict (its keys
 unchanged) plus ``"bench"`` naming the benchmark it came from.
-Benchmark modules are imported only when they run.
+Benchmark modules are imported only when they run; one that prints a single table
+makes its ``main`` (``python -m bench.bench_X``) with :func:`table_main`.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 # name -> (module, rows function)
@@ -29,6 +31,37 @@ BENCHES: dict[str, tuple[str, str]] = {
     "multi": ("bench.bench_multi", "rows_multi"),
     "api_load": ("bench.bench_api_load", "rows_api_load"),
 }
+
+
+def table_main(
+    rows: Callable[[], Sequence[Mapping[str, Any]]],
+    title: str,
+    columns: Sequence[str] | None = None,
+) -> Callable[[], int]:
+    """A benchmark module's ``main``: run ``rows()`` and print them as one table.
+
+    Parameters
+    ----------
+    rows : callable
+        The benchmark, run with its defaults; one dict per table row.
+    title : str
+        The line above the table.
+    columns : sequence of str, optional
+        The columns shown, in order (default: every key, in the rows' order).
+
+    Returns
+    -------
+    callable
+        ``main()``, which prints the table and returns the exit status 0.
+    """
+
+    def main() -> int:
+        from gcs.console import emit_table
+
+        emit_table(rows(), columns, title=title)
+        return 0
+
+    return main
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from fastapi import APIRouter, status
 from fastapi.responses import FileResponse, Response, StreamingResponse
+from fastapi.types import DecoratedCallable
 
 from api import schemas
 from api.deps import Reader, ServiceDep, Writer
-from api.service import ServiceError
+from api.service import GcsService, ServiceError
 
 router = APIRouter(prefix="/missions", tags=["missions"])
 _404: dict[int | str, dict[str, Any]] = {
@@ -89,32 +91,42 @@ async def events(mission_id: str, service: ServiceDep) -> StreamingResponse:
     return StreamingResponse(stream(), media_type="text/event-stream", headers=headers)
 
 
-def _file(rec_dir: str, name: str, media_type: str, mission_id: str) -> FileResponse:
-    path = Path(rec_dir) / name
-    if not path.is_file():
-        raise ServiceError(404, f"mission {mission_id} has no {name} (yet)")
-    return FileResponse(path, media_type=media_type, filename=f"{mission_id}-{name}")
+@dataclass(frozen=True)
+class _LogFile:
+    """A file of a mission's log folder, served at ``GET /missions/{mission_id}/<route>``."""
+
+    route: str
+    name: str
+    media_type: str
+
+    def get(self) -> Callable[[DecoratedCallable], DecoratedCallable]:
+        """The router's decorator of this file's ``GET`` route."""
+        return router.get(
+            f"/{{mission_id}}/{self.route}",
+            dependencies=[Reader],
+            response_class=FileResponse,
+            responses={**_404, 200: {"content": {self.media_type: {}}}},
+        )
+
+    def response(self, mission_id: str, service: GcsService) -> FileResponse:
+        """The mission's file; ServiceError 404 if the mission or the file (yet) is not there."""
+        path = Path(service.get(mission_id).log_dir) / self.name
+        if not path.is_file():
+            raise ServiceError(404, f"mission {mission_id} has no {self.name} (yet)")
+        return FileResponse(path, media_type=self.media_type, filename=f"{mission_id}-{self.name}")
 
 
-@router.get(
-    "/{mission_id}/log",
-    dependencies=[Reader],
-    response_class=FileResponse,
-    responses={**_404, 200: {"content": {"application/x-ndjson": {}}}},
-)
+_STEP_LOG = _LogFile(route="log", name="steps.jsonl", media_type="application/x-ndjson")
+_TLOG = _LogFile(route="tlog", name="mission.tlog", media_type="application/octet-stream")
+
+
+@_STEP_LOG.get()
 def step_log(mission_id: str, service: ServiceDep) -> FileResponse:
     """The JSON Lines step log (one object per control step)."""
-    return _file(service.get(mission_id).log_dir, "steps.jsonl", "application/x-ndjson", mission_id)
+    return _STEP_LOG.response(mission_id, service)
 
 
-@router.get(
-    "/{mission_id}/tlog",
-    dependencies=[Reader],
-    response_class=FileResponse,
-    responses={**_404, 200: {"content": {"application/octet-stream": {}}}},
-)
+@_TLOG.get()
 def tlog(mission_id: str, service: ServiceDep) -> FileResponse:
     """The MAVLink telemetry log of the mission (readable by pymavlink/MAVProxy tools)."""
-    return _file(
-        service.get(mission_id).log_dir, "mission.tlog", "application/octet-stream", mission_id
-    )
+    return _TLOG.response(mission_id, service)

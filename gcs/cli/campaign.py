@@ -18,7 +18,30 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from gcs.cli.common import Option, add_options
+
 _BAR_WIDTH = 30
+
+_RUN_OPTIONS: tuple[Option, ...] = (
+    ("--out", Path, Path("out/campaign"), "report directory"),
+    ("--seed", int, 0, "campaign seed (0)"),
+    ("--steps", int, 80, "steps per mission (80 = 8 s)"),
+    ("--batch-size", int, 5, "missions per Dask task (5)"),
+    (
+        "--physics-hz",
+        float,
+        None,
+        "rate of the 6-DOF plant, Hz (default 200; the live simulator runs 400)",
+    ),
+    (
+        "--horizon-steps",
+        int,
+        None,
+        "MPC horizon, steps (default 15 = 1.5 s, the time to stop from the speed cap)",
+    ),
+)
+"""Where the report goes and what each mission is: (flag, type, default, help); without
+``--physics-hz`` or ``--horizon-steps`` the campaign's own defaults hold."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,22 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     where.add_argument(
         "--scheduler", default=None, help="a running Dask scheduler, tcp://HOST:PORT"
     )
-    parser.add_argument("--out", type=Path, default=Path("out/campaign"), help="report directory")
-    parser.add_argument("--seed", type=int, default=0, help="campaign seed (0)")
-    parser.add_argument("--steps", type=int, default=80, help="steps per mission (80 = 8 s)")
-    parser.add_argument("--batch-size", type=int, default=5, help="missions per Dask task (5)")
-    parser.add_argument(
-        "--physics-hz",
-        type=float,
-        default=None,
-        help="rate of the 6-DOF plant, Hz (default 200; the live simulator runs 400)",
-    )
-    parser.add_argument(
-        "--horizon-steps",
-        type=int,
-        default=None,
-        help="MPC horizon, steps (default 15 = 1.5 s, the time to stop from the speed cap)",
-    )
+    add_options(parser, _RUN_OPTIONS)
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON line")
 
 

@@ -1,16 +1,34 @@
-"""What several subcommands share: argument types, the delay-line and signing options
-of ``delaygcs sim`` and ``delaygcs proxy``, their run until SIGINT/SIGTERM, and stopping
-on those signals."""
+"""What several subcommands share: argument types, options declared from a table, the
+delay-line and signing options of ``delaygcs sim`` and ``delaygcs proxy``, their run until
+SIGINT/SIGTERM, and stopping on those signals."""
 
 from __future__ import annotations
 
 import argparse
 import asyncio
 import signal
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any, Protocol, TypeVar
 
 _S = TypeVar("_S", bound="Service")
+_V = TypeVar("_V")
+
+Option = tuple[str, Callable[[str], Any], Any, str | None]
+"""One option of a table: (flag, type, default, help); see :func:`add_options`."""
+
+
+def add_options(parser: argparse.ArgumentParser, options: Iterable[Option]) -> None:
+    """Declare each ``(flag, type, default, help)`` of ``options``, in their order."""
+    for flag, kind, default, help_text in options:
+        parser.add_argument(flag, type=kind, default=default, help=help_text)
+
+
+def parse_value(text: str, kind: Callable[[str], _V], error: str) -> _V:
+    """``kind(text)``; its ``ValueError`` becomes ``argparse.ArgumentTypeError(error)``."""
+    try:
+        return kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(error) from None
 
 
 def parse_addr(text: str) -> tuple[str, int]:
@@ -18,10 +36,7 @@ def parse_addr(text: str) -> tuple[str, int]:
     host, sep, port = text.rpartition(":")
     if not sep or not host:
         raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
-    try:
-        p = int(port)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"bad port in {text!r}") from None
+    p = parse_value(port, int, f"bad port in {text!r}")
     if not 0 <= p <= 65535:
         raise argparse.ArgumentTypeError(f"port out of range in {text!r}")
     return host, p
@@ -29,10 +44,7 @@ def parse_addr(text: str) -> tuple[str, int]:
 
 def nonneg_float(text: str) -> float:
     """A finite number >= 0 from the command line."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    v = parse_value(text, float, f"expected a number, got {text!r}")
     if not (v >= 0 and v != float("inf")):
         raise argparse.ArgumentTypeError(f"must be finite and >= 0, got {text!r}")
     return v
@@ -86,8 +98,9 @@ def signing_key(args: argparse.Namespace) -> bytes | None:
     return key_from_environment(getattr(args, "signing_key_file", None))
 
 
-def on_stop_signals(stop: Callable[[], None]) -> None:
-    """Call ``stop`` on SIGINT or SIGTERM (handlers of the running event loop)."""
+def on_stop_signals(stop: Callable[[], object]) -> None:
+    """Call ``stop`` on SIGINT or SIGTERM (handlers of the running event loop; what it
+    returns is ignored)."""
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop)

@@ -14,23 +14,23 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from gcs.cli.common import Option, add_options, on_stop_signals
+
+_OPTIONS: tuple[Option, ...] = (
+    ("--host", str, "127.0.0.1", "HTTP bind address"),
+    ("--http-port", int, 8000, "HTTP port (0: any free)"),
+    ("--mavlink-port", int, 14550, "UDP port the GCS listens on (127.0.0.1)"),
+    ("--data-dir", Path, Path("out/demo/live"), "mission logs and the SQLite store"),
+    ("--uplink-ms", float, 100.0, "injected uplink delay"),
+    ("--downlink-ms", float, 200.0, "injected downlink delay"),
+)
+"""Where the demo serves and listens, and the delays it injects: (flag, type, default, help)."""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the live demo."""
     parser.add_argument("--once", action="store_true", help="exit when the mission ended")
-    parser.add_argument("--host", default="127.0.0.1", help="HTTP bind address")
-    parser.add_argument("--http-port", type=int, default=8000, help="HTTP port (0: any free)")
-    parser.add_argument(
-        "--mavlink-port", type=int, default=14550, help="UDP port the GCS listens on (127.0.0.1)"
-    )
-    parser.add_argument(
-        "--data-dir",
-        type=Path,
-        default=Path("out/demo/live"),
-        help="mission logs and the SQLite store",
-    )
-    parser.add_argument("--uplink-ms", type=float, default=100.0, help="injected uplink delay")
-    parser.add_argument("--downlink-ms", type=float, default=200.0, help="injected downlink delay")
+    add_options(parser, _OPTIONS)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -46,7 +46,6 @@ def run(args: argparse.Namespace) -> int:
 async def _main(args: argparse.Namespace) -> int:
     import asyncio
     import contextlib
-    import signal
     import socket
     import sys
 
@@ -59,8 +58,7 @@ async def _main(args: argparse.Namespace) -> int:
     # Ctrl-C / SIGTERM cancel this task, so the finally below stops server and simulator.
     me = asyncio.current_task()
     assert me is not None
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        asyncio.get_running_loop().add_signal_handler(sig, me.cancel)
+    on_stop_signals(me.cancel)
     http_port = args.http_port
     if http_port == 0:
         with socket.socket() as s:

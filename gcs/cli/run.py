@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from gcs.cli.common import on_stop_signals
+from gcs.cli.common import Option, add_options, on_stop_signals
 
 
 def _goal(text: str) -> tuple[float, float, float]:
@@ -33,6 +33,35 @@ def _icaos(text: str) -> list[int]:
     if not all(0 <= a < 1 << 24 for a in out):
         raise argparse.ArgumentTypeError("--adsb-ignore takes 24-bit ICAO addresses")
     return out
+
+
+_LIMIT_OPTIONS: tuple[Option, ...] = (
+    ("--timeout-s", float, 120.0, "give up after, s"),
+    ("--duration-s", float, 25.0, "tracking: length of the mission, s"),
+    (
+        "--infeasible-hold-s",
+        float,
+        3.0,
+        "end with infeasible-hold after no safe plan for this long, s",
+    ),
+    (
+        "--stale-limit-s",
+        float,
+        10.0,
+        "end the mission (vehicle_lost) when the controlled vehicle has "
+        "sent no heartbeat for this long, s (>= 1; shorter link outages "
+        "are held through and resumed; default 10)",
+    ),
+    (
+        "--max-resumes",
+        int,
+        5,
+        "switch a vehicle that holds after a link loss back to "
+        "OFFBOARD/GUIDED at most this often (0: a hold ends the mission)",
+    ),
+    ("--log-dir", Path, None, "write steps.jsonl and mission.tlog here"),
+)
+"""How long a mission may take and hold, and where its logs go: (flag, type, default, help)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -89,34 +118,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="MPC model (default: the live model, gcs.live.config.LIVE_MODEL)",
     )
-    parser.add_argument("--timeout-s", type=float, default=120.0, help="give up after, s")
-    parser.add_argument(
-        "--duration-s", type=float, default=25.0, help="tracking: length of the mission, s"
-    )
-    parser.add_argument(
-        "--infeasible-hold-s",
-        type=float,
-        default=3.0,
-        help="end with infeasible-hold after no safe plan for this long, s",
-    )
-    parser.add_argument(
-        "--stale-limit-s",
-        type=float,
-        default=10.0,
-        help="end the mission (vehicle_lost) when the controlled vehicle has "
-        "sent no heartbeat for this long, s (>= 1; shorter link outages "
-        "are held through and resumed; default 10)",
-    )
-    parser.add_argument(
-        "--max-resumes",
-        type=int,
-        default=5,
-        help="switch a vehicle that holds after a link loss back to "
-        "OFFBOARD/GUIDED at most this often (0: a hold ends the mission)",
-    )
-    parser.add_argument(
-        "--log-dir", type=Path, default=None, help="write steps.jsonl and mission.tlog here"
-    )
+    add_options(parser, _LIMIT_OPTIONS)
     parser.add_argument(
         "--signing-key-file",
         type=Path,

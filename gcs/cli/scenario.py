@@ -12,13 +12,12 @@ import math
 from pathlib import Path
 from typing import Any
 
+from gcs.cli.common import parse_value
+
 
 def _intruder_count(text: str) -> int:
     # the built-in geometry (vehicle_sim.scenarios.multi_intruder_specs) places up to 3
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    n = parse_value(text, int, f"expected an integer, got {text!r}")
     if not 1 <= n <= 3:
         raise argparse.ArgumentTypeError(f"1..3 intruders, got {n}")
     return n

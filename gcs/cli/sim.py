@@ -42,9 +42,12 @@ import dataclasses
 from typing import Any
 
 from gcs.cli.common import (
+    Option,
     add_delay_arguments,
+    add_options,
     add_signing_argument,
     parse_addr,
+    parse_value,
     run_service,
     signing_key,
 )
@@ -58,10 +61,7 @@ def _home(text: str) -> tuple[float, float, float]:
     parts = text.split(",")
     if len(parts) != 3:
         raise argparse.ArgumentTypeError(f"expected LAT,LON,ALT, got {text!r}")
-    try:
-        lat, lon, alt = (float(p) for p in parts)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected numbers in {text!r}") from None
+    lat, lon, alt = (parse_value(p, float, f"expected numbers in {text!r}") for p in parts)
     return lat, lon, alt
 
 
@@ -69,32 +69,37 @@ def _param(text: str) -> tuple[str, float]:
     name, sep, value = text.partition("=")
     if not sep:
         raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
-    try:
-        return name.strip().upper(), float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"bad value in {text!r}") from None
+    return name.strip().upper(), parse_value(value, float, f"bad value in {text!r}")
 
 
 def _vehicle_param(text: str) -> tuple[int, str, float]:
     sysid, sep, rest = text.partition(":")
     if not sep:
         raise argparse.ArgumentTypeError(f"expected SYSID:NAME=VALUE, got {text!r}")
-    try:
-        sid = int(sysid)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"bad sysid in {text!r}") from None
+    sid = parse_value(sysid, int, f"bad sysid in {text!r}")
     name, value = _param(rest)
     return sid, name, value
+
+
+_ROLES = ("controlled", "intruder")
+"""What a simulated vehicle is (``--role``, ``--vehicles``)."""
+
+_GCS_ADDR = ("127.0.0.1", 14550)
+"""Where vehicles send their telemetry by default: the GCS port of the ecosystem."""
+
+_SOCKET_OPTIONS: tuple[Option, ...] = (
+    ("--gcs", _gcs_addr, _GCS_ADDR, "GCS address telemetry goes to (HOST:PORT or 'none')"),
+    ("--bind", str, "127.0.0.1", "local address to bind"),
+    ("--port", int, 18570, "local UDP port of the (first) vehicle; 0 = any free port"),
+)
+"""Where the vehicles' UDP sockets send and bind: (flag, type, default, help)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``delaygcs sim``."""
     parser.add_argument("--sysid", type=int, default=1, help="(first) MAVLink system id")
     parser.add_argument(
-        "--role",
-        choices=("controlled", "intruder"),
-        default="controlled",
-        help="role of a single vehicle",
+        "--role", choices=_ROLES, default="controlled", help="role of a single vehicle"
     )
     parser.add_argument(
         "--vehicles",
@@ -108,19 +113,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="px4",
         help="firmware whose MAVLink flavour is mimicked",
     )
-    parser.add_argument(
-        "--gcs",
-        type=_gcs_addr,
-        default=("127.0.0.1", 14550),
-        help="GCS address telemetry goes to (HOST:PORT or 'none')",
-    )
-    parser.add_argument("--bind", default="127.0.0.1", help="local address to bind")
-    parser.add_argument(
-        "--port",
-        type=int,
-        default=18570,
-        help="local UDP port of the (first) vehicle; 0 = any free port",
-    )
+    add_options(parser, _SOCKET_OPTIONS)
     add_delay_arguments(parser)
     parser.add_argument(
         "--speedup",
@@ -165,7 +158,7 @@ def build_config(args: argparse.Namespace) -> Any:
 
     if args.vehicles:
         roles = tuple(r.strip() for r in args.vehicles.split(",") if r.strip())
-        bad = [r for r in roles if r not in ("controlled", "intruder")]
+        bad = [r for r in roles if r not in _ROLES]
         if bad or not roles:
             raise ValueError(f"--vehicles takes controlled/intruder names, got {args.vehicles!r}")
     else:

@@ -39,85 +39,66 @@ MAX_INTRUDERS = 10
 
 @dataclass(frozen=True, kw_only=True)
 class RunnerConfig:
-    """One live mission.
-
-    Attributes
-    ----------
-    mission : MissionConfig
-        What the mission is: kind, MPC model, goal, control period, horizon, estimator,
-        safety radius (default the live model, :data:`LIVE_MODEL`). Its delay steps and
-        intruder count are set from the delays and intruders below.
-    listen : tuple of str
-        Link addresses (``udpin:127.0.0.1:14550``, ``tcp:HOST:PORT`` ...).
-    controlled_sysid, intruder_sysids
-        MAVLink system ids.
-    uplink_ms, downlink_ms : float
-        Configured upper bounds on the one-way delays, ms (raised to what is measured).
-    altitude_m : float
-        Take-off altitude above home, m.
-    timeout_s : float
-        Whole mission (setup included) gives up after this long, s.
-    duration_s : float
-        Tracking missions end ("completed") after this long in the loop, s.
-    heartbeat_wait_s, intruder_wait_s : float
-        How long to wait for the controlled vehicle's heartbeat, and for the
-        intruders once the controlled vehicle is at the start, s.
-    ack_timeout_s : float
-        Wait for a COMMAND_ACK this long per try (3 tries), s, plus the delay bounds.
-    infeasible_hold_steps : int
-        This many consecutive unsolved steps end the mission (infeasible-hold);
-        the brake fallback flies meanwhile, so a short infeasibility during an
-        encounter does not end it.
-    log_dir : Path or None
-        Where ``steps.jsonl`` and ``mission.tlog`` go.
-    adsb_intruders : int
-        ADS-B traffic as intruders: this many MPC slots are reserved for
-        the ADSB_VEHICLE tracks the *controlled* vehicle relays (its receiver),
-        on top of ``intruder_sysids``; 0 (default) ignores ADS-B. Every track
-        with a valid velocity is an intruder; when there are more tracks than
-        slots the nearest ones (to the controlled vehicle) are taken. A track's
-        intruder key is :func:`gcs.link.adsb.intruder_key` of its ICAO address
-        (never a MAVLink sysid). Tracks are not de-duplicated against telemetry
-        intruders: an aircraft seen both ways takes an ADS-B slot and gets two
-        predictors (conservative); list its ICAO in ``adsb.ignore_icao`` (or size
-        the slots for every track) so that it does not crowd out another aircraft.
-    adsb : AdsbConfig
-        Acceptance of ADS-B traffic (maximum age, ignored ICAO addresses).
-    stale_limit_s : float
-        The controlled vehicle without a heartbeat for longer than this ends the
-        mission ``vehicle_lost``, s (>= 1, one MAVLink heartbeat period). Until
-        then the runner rides the outage out (:mod:`gcs.live.runner`, "Link faults";
-        why 10 s by default).
-    link_gap_s : float
-        An own measurement older than the downlink planning bound by more than
-        this is a link gap: the runner holds instead of flying the MPC plan, s.
-    max_resumes : int
-        How many times a mission switches a holding vehicle back to
-        OFFBOARD/GUIDED after a link loss; 0 never does (a hold then ends the
-        mission ``vehicle_failsafe``).
-    """
+    """One live mission: its :class:`MissionConfig` and what only a live mission has."""
 
     mission: MissionConfig = field(default_factory=lambda: MissionConfig(model=LIVE_MODEL))
+    """What the mission is: kind, MPC model, goal, control period, horizon, estimator,
+    safety radius (default the live model, :data:`LIVE_MODEL`). Its delay steps and
+    intruder count are set from the delays and intruders below."""
     listen: tuple[str, ...] = (DEFAULT_LISTEN,)
+    """Link addresses (``udpin:127.0.0.1:14550``, ``tcp:HOST:PORT`` ...)."""
     controlled_sysid: int = 1
+    """MAVLink system id of the controlled vehicle."""
     intruder_sysids: tuple[int, ...] = (2,)
+    """MAVLink system ids of the intruders."""
     uplink_ms: float = 100.0
+    """Configured upper bound on the uplink delay, ms (raised to what is measured)."""
     downlink_ms: float = 100.0
+    """Configured upper bound on the downlink delay, ms (raised to what is measured)."""
     altitude_m: float = thesis.ALTITUDE_M
+    """Take-off altitude above home, m."""
     altitude_tolerance_m: float = 0.5
+    """Take-off is done within this much below ``altitude_m``, m."""
     timeout_s: float = 120.0
+    """Whole mission (setup included) gives up after this long, s."""
     duration_s: float = 25.0
+    """Tracking missions end ("completed") after this long in the loop, s."""
     ack_timeout_s: float = 0.5
+    """Wait for a COMMAND_ACK this long per try (``ack_retries`` tries), s, plus the delay
+    bounds."""
     heartbeat_wait_s: float = 15.0
+    """How long to wait for the controlled vehicle's heartbeat, s."""
     intruder_wait_s: float = 30.0
+    """How long to wait for the intruders once the controlled vehicle is at the start, s."""
     ack_retries: int = 3
+    """Tries of each command that wants a COMMAND_ACK."""
     infeasible_hold_steps: int = 30
+    """This many consecutive unsolved steps end the mission (infeasible-hold); the brake
+    fallback flies meanwhile, so a short infeasibility during an encounter does not end it."""
     log_dir: Path | None = None
+    """Where ``steps.jsonl`` and ``mission.tlog`` go."""
     adsb_intruders: int = 0
+    """ADS-B traffic as intruders: this many MPC slots are reserved for the ADSB_VEHICLE
+    tracks the *controlled* vehicle relays (its receiver), on top of ``intruder_sysids``;
+    0 (default) ignores ADS-B. Every track with a valid velocity is an intruder; when there
+    are more tracks than slots the nearest ones (to the controlled vehicle) are taken. A
+    track's intruder key is :func:`gcs.link.adsb.intruder_key` of its ICAO address (never a
+    MAVLink sysid). Tracks are not de-duplicated against telemetry intruders: an aircraft
+    seen both ways takes an ADS-B slot and gets two predictors (conservative); list its ICAO
+    in ``adsb.ignore_icao`` (or size the slots for every track) so that it does not crowd
+    out another aircraft."""
     adsb: AdsbConfig = field(default_factory=AdsbConfig)
+    """Acceptance of ADS-B traffic (maximum age, ignored ICAO addresses)."""
     stale_limit_s: float = 10.0
+    """The controlled vehicle without a heartbeat for longer than this ends the mission
+    ``vehicle_lost``, s (>= 1, one MAVLink heartbeat period). Until then the runner rides
+    the outage out (:mod:`gcs.live.runner`, "Link faults"; why 10 s by default)."""
     link_gap_s: float = 0.5
+    """An own measurement older than the downlink planning bound by more than this is a
+    link gap: the runner holds instead of flying the MPC plan, s."""
     max_resumes: int = 5
+    """How many times a mission switches a holding vehicle back to OFFBOARD/GUIDED after a
+    link loss; 0 never does (a hold then ends the mission ``vehicle_failsafe``)."""
     measured_delay_slack_ms: float = 20.0
     """A *measured* delay raises the planning delay past a step boundary only when it
     exceeds the boundary by more than this, ms: the echo-based uplink estimate is an
