@@ -136,15 +136,6 @@ _STREAMS_HZ: tuple[tuple[int, float], ...] = (
 )
 """Streams requested from every vehicle, Hz. The setpoint echo runs at 50 Hz: the
 tracker's uplink estimate is late by up to one echo period (gcs.link.tracker (c))."""
-_SUPERVISOR_LIMITS: tuple[str, ...] = (
-    "controlled_sysid",
-    "stale_limit_s",
-    "link_gap_s",
-    "max_resumes",
-    "infeasible_hold_steps",
-)
-"""The :class:`SupervisorConfig` limits a :class:`RunnerConfig` has under the same names (its
-``ack_retries`` are the supervisor's ``max_refusals``)."""
 
 
 class SetupError(RuntimeError):
@@ -533,8 +524,12 @@ class MissionRunner(OnGroundLink):
             cfg = self.config
             self._supervisor = Supervisor(
                 SupervisorConfig(
+                    controlled_sysid=cfg.controlled_sysid,
+                    stale_limit_s=cfg.stale_limit_s,
+                    link_gap_s=cfg.link_gap_s,
+                    max_resumes=cfg.max_resumes,
                     max_refusals=cfg.ack_retries,
-                    **{name: getattr(cfg, name) for name in _SUPERVISOR_LIMITS},
+                    infeasible_hold_steps=cfg.infeasible_hold_steps,
                 ),
                 mission_mode=self._mission_mode(),
             )
