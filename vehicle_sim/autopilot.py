@@ -52,7 +52,7 @@ import enum
 import logging
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Generic, Literal, TypeVar, overload
 
 import numpy as np
 
@@ -203,6 +203,36 @@ _FLYING_MODES = (
 )
 _BRAKE_STOPPED_M_S = 0.2
 
+_T = TypeVar("_T")
+
+
+class _ReadOnly(Generic[_T]):
+    """A public read-only attribute that reads a private one (a one-line property).
+
+    ``time_s = _ReadOnly[float]("_time_s")`` in a class body makes ``obj.time_s``
+    return ``obj._time_s``; assigning to ``obj.time_s`` raises ``AttributeError``.
+    """
+
+    def __init__(self, private_name: str) -> None:
+        self._private_name = private_name
+        self._public_name = private_name
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self._public_name = name
+
+    @overload
+    def __get__(self, obj: None, owner: type | None = None) -> _ReadOnly[_T]: ...
+    @overload
+    def __get__(self, obj: object, owner: type | None = None) -> _T: ...
+    def __get__(self, obj: object | None, owner: type | None = None) -> _T | _ReadOnly[_T]:
+        if obj is None:
+            return self
+        value: _T = getattr(obj, self._private_name)
+        return value
+
+    def __set__(self, obj: object, value: object) -> None:
+        raise AttributeError(f"{type(obj).__name__}.{self._public_name} is read-only")
+
 
 class Autopilot:
     """One simulated vehicle: plant state, modes, failsafes and controller (mutable, sans-I/O).
@@ -225,10 +255,9 @@ class Autopilot:
         start_pos_ned_m: np.ndarray,
         rng: np.random.Generator,
     ) -> None:
-        start = as_finite_array(start_pos_ned_m, "start_pos_ned_m", ndim=1, shape=(3,))
         self._cfg = config
         self._af = airframe
-        self._rng = rng
+        start = as_finite_array(start_pos_ned_m, "start_pos_ned_m", ndim=1, shape=(3,))
         self._dt = airframe.dt_s
         self._plant = plant_constants(airframe, self._dt)
         self._thrust_total_n = 0.0
@@ -293,45 +322,35 @@ class Autopilot:
 
     # -- read-only state -------------------------------------------------------------------
 
-    @property
-    def time_s(self) -> float:
-        """Simulated time since start, s (advanced only by :meth:`step`)."""
-        return self._time_s
-
-    @property
-    def body(self) -> BodyState:
-        """Plant state at ``time_s``."""
-        return self._body
-
-    @property
-    def mode(self) -> FlightMode:
-        """Current flight mode."""
-        return self._mode
-
-    @property
-    def armed(self) -> bool:
-        """Motors armed."""
-        return self._armed
+    time_s = _ReadOnly[float]("_time_s")
+    """Simulated time since start, s (advanced only by :meth:`step`)."""
+    body = _ReadOnly[BodyState]("_body")
+    """Plant state at ``time_s``."""
+    mode = _ReadOnly[FlightMode]("_mode")
+    """Current flight mode."""
+    armed = _ReadOnly[bool]("_armed")
+    """Motors armed."""
+    config = _ReadOnly[AutopilotConfig]("_cfg")
+    """The configuration this autopilot runs."""
+    airframe = _ReadOnly[Airframe]("_af")
+    """The airframe this autopilot flies."""
+    intruder_behaviour = _ReadOnly[IntruderBehaviour | None]("_behaviour")
+    """The intruder's path and acceleration contract (None for the controlled role)."""
+    last_setpoint_time_s = _ReadOnly[float | None]("_last_setpoint_time_s")
+    """Sim time of the last :meth:`set_position_target`, s (None: never)."""
+    last_gcs_heartbeat_time_s = _ReadOnly[float | None]("_last_hb_time_s")
+    """Sim time of the last GCS heartbeat, s (None: never)."""
+    failsafe = _ReadOnly[str | None]("_failsafe")
+    """Reason of the active failsafe (``"gcs_heartbeat_lost"``, ``"setpoint_timeout"``)."""
+    battery_remaining_pct = _ReadOnly[float]("_battery_pct")
+    """Remaining battery, %, draining with total thrust."""
+    ignored_setpoints = _ReadOnly[int]("_ignored_setpoints")
+    """Setpoints the intruder received and ignored."""
 
     @property
     def role(self) -> str:
         """``"controlled"`` or ``"intruder"``."""
         return self._cfg.role
-
-    @property
-    def config(self) -> AutopilotConfig:
-        """The configuration this autopilot runs."""
-        return self._cfg
-
-    @property
-    def airframe(self) -> Airframe:
-        """The airframe this autopilot flies."""
-        return self._af
-
-    @property
-    def intruder_behaviour(self) -> IntruderBehaviour | None:
-        """The intruder's path and acceleration contract (None for the controlled role)."""
-        return self._behaviour
 
     @property
     def landed_state(self) -> LandedState:
@@ -368,35 +387,10 @@ class Autopilot:
         )
 
     @property
-    def last_setpoint_time_s(self) -> float | None:
-        """Sim time of the last :meth:`set_position_target`, s (None: never)."""
-        return self._last_setpoint_time_s
-
-    @property
-    def last_gcs_heartbeat_time_s(self) -> float | None:
-        """Sim time of the last GCS heartbeat, s (None: never)."""
-        return self._last_hb_time_s
-
-    @property
-    def failsafe(self) -> str | None:
-        """Reason of the active failsafe (``"gcs_heartbeat_lost"``, ``"setpoint_timeout"``)."""
-        return self._failsafe
-
-    @property
-    def battery_remaining_pct(self) -> float:
-        """Remaining battery, %, draining with total thrust."""
-        return self._battery_pct
-
-    @property
     def yaw_rad(self) -> float:
         """Current heading, rad (ZYX yaw of the attitude)."""
         qw, qx, qy, qz = self._body.quat_wxyz.tolist()
         return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-
-    @property
-    def ignored_setpoints(self) -> int:
-        """Setpoints the intruder received and ignored."""
-        return self._ignored_setpoints
 
     # -- commands --------------------------------------------------------------------------
 
@@ -622,6 +616,14 @@ class Autopilot:
         self._brake_stopped = False
         self._mode = FlightMode.BRAKE
 
+    def _enter_failsafe_hold(self, reason: str) -> None:
+        """HOLD where the vehicle is, with failsafe ``reason`` active from now."""
+        self._set_hold(self._pos_list())
+        self._mode = FlightMode.HOLD
+        self._streaming = False
+        self._failsafe = reason
+        self._failsafe_since_s = self._time_s
+
     def _enter_auto(self) -> None:
         if self._guidance is not None:
             self._guidance.reset(self._time_s)
@@ -695,11 +697,7 @@ class Autopilot:
             if self._failsafe != FAILSAFE_GCS_HEARTBEAT:
                 if airborne and self._mode in _FLYING_MODES:
                     logger.warning("GCS heartbeat lost at t=%.3f s: HOLD", t)
-                    self._set_hold(self._pos_list())
-                    self._mode = FlightMode.HOLD
-                    self._failsafe = FAILSAFE_GCS_HEARTBEAT
-                    self._failsafe_since_s = t
-                    self._streaming = False
+                    self._enter_failsafe_hold(FAILSAFE_GCS_HEARTBEAT)
             elif (
                 self._mode is FlightMode.HOLD
                 and self._failsafe_since_s is not None
@@ -714,11 +712,7 @@ class Autopilot:
             and t - self._last_setpoint_time_s >= self._cfg.setpoint_timeout_s - eps
         ):
             logger.warning("setpoints stopped at t=%.3f s: HOLD", t)
-            self._set_hold(self._pos_list())
-            self._mode = FlightMode.HOLD
-            self._streaming = False
-            self._failsafe = FAILSAFE_SETPOINT_TIMEOUT
-            self._failsafe_since_s = t
+            self._enter_failsafe_hold(FAILSAFE_SETPOINT_TIMEOUT)
 
     # -- controller ------------------------------------------------------------------------
 

@@ -46,6 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gcs.core.models import QuadrotorParams
 from gcs.validation import as_finite_array
 from vehicle_sim.airframe import Airframe
 
@@ -221,17 +222,13 @@ def step_body(
 class PlantConstants:
     """Per-(airframe, tick) constants of :func:`step_body`, computed once (the 400 Hz fast path)."""
 
+    params: QuadrotorParams
+    """The airframe's mass, inertias, motor thrust limit, rotor drag torque and gravity."""
     dt_s: float
-    tmax_n: float
     lag: float
     """Motor lag factor over a tick, 1 - exp(-dt / tau_m)."""
     ell_m: float
-    yaw_k_m: float
-    ixx: float
-    iyy: float
-    izz: float
-    mass_kg: float
-    gravity_m_s2: float
+    """Roll/pitch moment arm of a rotor in the X layout, arm length / sqrt(2), m."""
     decay: float
     """exp(-k_d dt), k_d = c / m."""
     cv_s: float
@@ -254,16 +251,10 @@ def plant_constants(airframe: Airframe, dt_s: float) -> PlantConstants:
     else:
         decay, cv, cf, vf = 1.0, dt_s, 0.5 * dt_s * dt_s, dt_s
     return PlantConstants(
+        params=p,
         dt_s=dt_s,
-        tmax_n=p.max_thrust_per_motor_n,
         lag=-math.expm1(-dt_s / tau_m) if tau_m > 0 else 1.0,
         ell_m=p.arm_length_m / math.sqrt(2.0),
-        yaw_k_m=p.yaw_torque_per_thrust_m,
-        ixx=p.ixx_kg_m2,
-        iyy=p.iyy_kg_m2,
-        izz=p.izz_kg_m2,
-        mass_kg=p.mass_kg,
-        gravity_m_s2=p.gravity_m_s2,
         decay=decay,
         cv_s=cv,
         cf_s2=cf,
@@ -280,7 +271,8 @@ def step_body_floats(
     k: PlantConstants,
 ) -> BodyState:
     """:func:`step_body` on four plain-float commands, without input checks (autopilot path)."""
-    tmax = k.tmax_n
+    p = k.params
+    tmax = p.max_thrust_per_motor_n
     c0 = 0.0 if c0 < 0.0 else (tmax if c0 > tmax else c0)
     c1 = 0.0 if c1 < 0.0 else (tmax if c1 > tmax else c1)
     c2 = 0.0 if c2 < 0.0 else (tmax if c2 > tmax else c2)
@@ -300,8 +292,8 @@ def step_body_floats(
     ell = k.ell_m
     tx = ell * (-t0 + t1 + t2 - t3)
     ty = ell * (t0 - t1 + t2 - t3)
-    tz = k.yaw_k_m * (t0 + t1 - t2 - t3)
-    ix, iy, iz = k.ixx, k.iyy, k.izz
+    tz = p.yaw_torque_per_thrust_m * (t0 + t1 - t2 - t3)
+    ix, iy, iz = p.ixx_kg_m2, p.iyy_kg_m2, p.izz_kg_m2
     wx, wy, wz = state.rates_frd_rad_s.tolist()
     hx, hy, hz = ix * wx, iy * wy, iz * wz
     wx += dt * (tx - (wy * hz - wz * hy)) / ix
@@ -328,8 +320,8 @@ def step_body_floats(
     r13 = 2.0 * (qx * qz + qw * qy)
     r23 = 2.0 * (qy * qz - qw * qx)
     r33 = 1.0 - 2.0 * (qx * qx + qy * qy)
-    tm = total / k.mass_kg
-    fn, fe, fd = -tm * r13, -tm * r23, -tm * r33 + k.gravity_m_s2
+    tm = total / p.mass_kg
+    fn, fe, fd = -tm * r13, -tm * r23, -tm * r33 + p.gravity_m_s2
     vn, ve, vd = state.vel_ned_m_s.tolist()
     pn0, pe0, pd = state.pos_ned_m.tolist()
     cv, cf, e, vf = k.cv_s, k.cf_s2, k.decay, k.vf_s

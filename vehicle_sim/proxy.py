@@ -102,14 +102,25 @@ class ProxyConfig:
 
 @dataclass(kw_only=True)
 class ProxyStats:
-    """Datagram counters per direction."""
+    """Datagram counters per direction (uplink GCS -> vehicle, downlink vehicle -> GCS).
+
+    Attributes
+    ----------
+    up_in, down_in : int
+        Datagrams received from a GCS and from the vehicle.
+    up_out : int
+        Uplink datagrams sent on to the vehicle once delayed.
+    down_out : int
+        Downlink datagrams sent on once delayed, one per GCS destination.
+    up_no_vehicle : int
+        Uplink datagrams released before any vehicle address was known (discarded).
+    """
 
     up_in: int = 0
     up_out: int = 0
     down_in: int = 0
     down_out: int = 0
     up_no_vehicle: int = 0
-    """Uplink datagrams released before any vehicle address was known (discarded)."""
 
 
 class SigningAudit:

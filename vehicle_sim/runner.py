@@ -56,10 +56,11 @@ from vehicle_sim.truth import TruthWriter, truth_record
 
 log = logging.getLogger(__name__)
 
+MAX_DATAGRAM_BYTES = 65507
+"""Largest UDP payload over IPv4, bytes (65535 less the 8-byte UDP and 20-byte IP headers)."""
+
 Addr = tuple[str, int]
 Role = Literal["controlled", "intruder"]
-
-MAX_DATAGRAM_BYTES = 65507
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -69,7 +70,7 @@ class VehicleSpec:
     Attributes
     ----------
     sysid : int
-        MAVLink system id.
+        MAVLink system id (1..255; unique in the run), its SYSID_THISMAV.
     role : {"controlled", "intruder"}
         Controlled vehicles follow the GCS; intruders fly their own path.
     kind : {"px4", "ardupilot"}

@@ -27,6 +27,26 @@ import numpy as np
 from gcs import thesis
 from vehicle_sim.intruder import IntruderBehaviour
 
+
+@dataclass(frozen=True, kw_only=True)
+class IntruderSpec:
+    """One intruder of an offline run: who it is, where it starts and what it flies.
+
+    Attributes
+    ----------
+    sysid : int
+        Its key in the mission (measurements, predicted sets).
+    start_pos_ned_m : tuple of 3 floats
+        Where it is when it starts flying (``intruder_head_start_s`` before step 0), NED m.
+    behaviour : vehicle_sim.intruder.IntruderBehaviour
+        Its path.
+    """
+
+    sysid: int
+    start_pos_ned_m: tuple[float, float, float]
+    behaviour: IntruderBehaviour
+
+
 TRACKING_BEHAVIOUR_WAYPOINTS: tuple[tuple[float, float, float], ...] = (
     (-20.0, 8.0, -thesis.ALTITUDE_M),
     (-35.0, -5.0, -thesis.ALTITUDE_M),
@@ -65,25 +85,6 @@ MULTI_INTRUDER_SPEED_M_S = 2.0
 
 MAX_BUILTIN_INTRUDERS = 3
 """Intruders :func:`multi_intruder_specs` can place."""
-
-
-@dataclass(frozen=True, kw_only=True)
-class IntruderSpec:
-    """One intruder of an offline run: who it is, where it starts and what it flies.
-
-    Attributes
-    ----------
-    sysid : int
-        Its key in the mission (measurements, predicted sets).
-    start_pos_ned_m : tuple of 3 floats
-        Where it is when it starts flying (``intruder_head_start_s`` before step 0), NED m.
-    behaviour : vehicle_sim.intruder.IntruderBehaviour
-        Its path.
-    """
-
-    sysid: int
-    start_pos_ned_m: tuple[float, float, float]
-    behaviour: IntruderBehaviour
 
 
 def _route_point(fraction: float, side_m: float) -> tuple[float, float, float]:

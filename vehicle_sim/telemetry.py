@@ -3,6 +3,7 @@
 :class:`TelemetryMessages` builds the pymavlink messages of the streams
 (:data:`vehicle_sim.endpoint.DEFAULT_RATES_HZ`) from the autopilot's state;
 :class:`vehicle_sim.endpoint.VehicleEndpoint` packs and schedules them.
+:func:`home_position_message` builds HOME_POSITION from a home alone.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs.geo import ned_to_global
+from gcs.geo import Home, ned_to_global
 from gcs.link.signing import SignatureVerifier
 from vehicle_sim.autopilot import Autopilot
 from vehicle_sim.modes import encode_mode, mav_autopilot
@@ -58,6 +59,35 @@ CAPABILITIES = (
     | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
 )
 """AUTOPILOT_VERSION.capabilities."""
+
+
+def home_position_message(home: Home, time_usec: int = 0) -> Any:
+    """HOME_POSITION of ``home``: the local NED origin, level, no approach vector.
+
+    Parameters
+    ----------
+    home : gcs.geo.Home
+        The geodetic origin of the local NED frame (deg, m AMSL).
+    time_usec : int
+        The message's timestamp, µs (0: none, the field's default).
+
+    Returns
+    -------
+    pymavlink.dialects.v20.common.MAVLink_home_position_message
+    """
+    return M.MAVLink_home_position_message(
+        round(home.lat_deg * 1e7),
+        round(home.lon_deg * 1e7),
+        round(home.alt_m * 1000),
+        0.0,
+        0.0,
+        0.0,
+        [1.0, 0.0, 0.0, 0.0],
+        0.0,
+        0.0,
+        0.0,
+        time_usec,
+    )
 
 
 def quat_to_euler(quat_wxyz: np.ndarray) -> tuple[float, float, float]:
@@ -256,20 +286,7 @@ class TelemetryMessages:
         )
 
     def _home_position(self, now_unix_s: float) -> Any:
-        h = self.config.home
-        return M.MAVLink_home_position_message(
-            round(h.lat_deg * 1e7),
-            round(h.lon_deg * 1e7),
-            round(h.alt_m * 1000),
-            0.0,
-            0.0,
-            0.0,
-            [1.0, 0.0, 0.0, 0.0],
-            0.0,
-            0.0,
-            0.0,
-            int(self.autopilot.time_s * 1e6),
-        )
+        return home_position_message(self.config.home, int(self.autopilot.time_s * 1e6))
 
     def _extended_sys_state(self, now_unix_s: float) -> Any:
         return M.MAVLink_extended_sys_state_message(

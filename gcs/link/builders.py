@@ -16,26 +16,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs.link.events import (
-    AdsbVehicle,
-    Attitude,
-    BatteryStatus,
-    CommandAck,
-    ExtendedSysState,
-    GlobalPositionInt,
-    Heartbeat,
-    HomePosition,
-    LocalPositionNed,
-    OtherMessage,
-    ParamValue,
-    PositionTargetLocalNed,
-    StatusText,
-    SysStatus,
-    SystemTime,
-    TelemetryEvent,
-    Timesync,
-    Vec3,
-)
+from gcs.link import events
+from gcs.link.events import TelemetryEvent, Vec3
 
 Header = tuple[int, int, int, float]
 """(sysid, compid, seq, rx_time_s) of a frame."""
@@ -48,7 +30,7 @@ _I16_MAX = 0x7FFF
 
 
 def _b_heartbeat(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return Heartbeat(
+    return events.Heartbeat(
         sysid=h[0],
         compid=h[1],
         seq=h[2],
@@ -63,7 +45,7 @@ def _b_heartbeat(v: Sequence[Any], h: Header) -> TelemetryEvent:
 
 
 def _b_local_position_ned(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return LocalPositionNed(
+    return events.LocalPositionNed(
         sysid=h[0],
         compid=h[1],
         seq=h[2],
@@ -75,7 +57,7 @@ def _b_local_position_ned(v: Sequence[Any], h: Header) -> TelemetryEvent:
 
 
 def _b_attitude(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return Attitude(
+    return events.Attitude(
         sysid=h[0],
         compid=h[1],
         seq=h[2],
@@ -88,7 +70,7 @@ def _b_attitude(v: Sequence[Any], h: Header) -> TelemetryEvent:
 
 def _b_global_position_int(v: Sequence[Any], h: Header) -> TelemetryEvent:
     # MAVLink GLOBAL_POSITION_INT: lat/lon degE7, alt mm, v cm/s, hdg cdeg (UINT16_MAX unknown)
-    return GlobalPositionInt(
+    return events.GlobalPositionInt(
         sysid=h[0],
         compid=h[1],
         seq=h[2],
@@ -104,7 +86,7 @@ def _b_global_position_int(v: Sequence[Any], h: Header) -> TelemetryEvent:
 
 
 def _b_home_position(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return HomePosition(
+    return events.HomePosition(
         sysid=h[0],
         compid=h[1],
         seq=h[2],
@@ -119,7 +101,7 @@ def _b_home_position(v: Sequence[Any], h: Header) -> TelemetryEvent:
 
 
 def _b_sys_status(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return SysStatus(
+    return events.SysStatus(
         sysid=h[0],
         compid=h[1],
         seq=h[2],
@@ -137,7 +119,7 @@ def _b_sys_status(v: Sequence[Any], h: Header) -> TelemetryEvent:
 
 
 def _b_extended_sys_state(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return ExtendedSysState(
+    return events.ExtendedSysState(
         sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3], vtol_state=v[0], landed_state=v[1]
     )
 
@@ -155,7 +137,7 @@ def _masked_group(values: Sequence[float], mask: int, bits: int) -> Vec3 | None:
 
 def _b_position_target_local_ned(v: Sequence[Any], h: Header) -> TelemetryEvent:
     mask = v[2]
-    return PositionTargetLocalNed(
+    return events.PositionTargetLocalNed(
         sysid=h[0],
         compid=h[1],
         seq=h[2],
@@ -172,17 +154,17 @@ def _b_position_target_local_ned(v: Sequence[Any], h: Header) -> TelemetryEvent:
 
 
 def _b_system_time(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return SystemTime(
+    return events.SystemTime(
         sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3], time_unix_usec=v[0], time_boot_ms=v[1]
     )
 
 
 def _b_timesync(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return Timesync(sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3], tc1=v[0], ts1=v[1])
+    return events.Timesync(sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3], tc1=v[0], ts1=v[1])
 
 
 def _b_command_ack(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return CommandAck(
+    return events.CommandAck(
         sysid=h[0],
         compid=h[1],
         seq=h[2],
@@ -203,7 +185,7 @@ def _text(x: Any) -> str:
 
 
 def _b_param_value(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return ParamValue(
+    return events.ParamValue(
         sysid=h[0],
         compid=h[1],
         seq=h[2],
@@ -218,7 +200,7 @@ def _b_param_value(v: Sequence[Any], h: Header) -> TelemetryEvent:
 
 def _b_adsb_vehicle(v: Sequence[Any], h: Header) -> TelemetryEvent:
     # ADSB_VEHICLE: degE7, altitude mm, heading cdeg, velocities cm/s
-    return AdsbVehicle(
+    return events.AdsbVehicle(
         sysid=h[0],
         compid=h[1],
         seq=h[2],
@@ -242,7 +224,7 @@ def _b_adsb_vehicle(v: Sequence[Any], h: Header) -> TelemetryEvent:
 def _b_battery_status(v: Sequence[Any], h: Header) -> TelemetryEvent:
     # BATTERY_STATUS: temperature cdegC (INT16_MAX unknown), voltages mV (UINT16_MAX unused),
     # current cA (-1 unknown), consumed mAh / hJ (-1 unknown)
-    return BatteryStatus(
+    return events.BatteryStatus(
         sysid=h[0],
         compid=h[1],
         seq=h[2],
@@ -260,7 +242,7 @@ def _b_battery_status(v: Sequence[Any], h: Header) -> TelemetryEvent:
 
 
 def _b_statustext(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return StatusText(
+    return events.StatusText(
         sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3], severity=v[0], text=_text(v[1])
     )
 
@@ -319,6 +301,6 @@ FAST_TYPES: dict[int, FastType] = {
 
 
 def build_other(v: Sequence[Any], h: Header) -> TelemetryEvent:
-    return OtherMessage(
+    return events.OtherMessage(
         sysid=h[0], compid=h[1], seq=h[2], rx_time_s=h[3], msgid=v[0], msg_type=v[1], fields=v[2]
     )

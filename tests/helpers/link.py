@@ -1,5 +1,6 @@
 """Link-layer test material shared by the codec and tracker tests: a fake clock's start, an
-event feed for the tracker, a sender's packing, and the codec's round-trip table."""
+event feed for the tracker, a sender's packing, the codec's round-trip table, and the senders
+a signed receiver refuses."""
 
 from __future__ import annotations
 
@@ -98,6 +99,9 @@ class Feed:
         self.tracker.ingest(ev.Timesync(**self._hdr(rx, None, None), tc1=tc1, ts1=ts1))
 
     def target(self, rx: float, boot_ms: int, pos: tuple[float, float, float]) -> None:
+        """The echo of a position-only setpoint (``type_mask`` 0x0DF8) at ``pos`` (m): its other
+        groups are ignored, so None."""
+        ignored = dict.fromkeys(("vel_ned_m_s", "acc_ned_m_s2", "yaw_rad", "yaw_rate_rad_s"))
         self.tracker.ingest(
             ev.PositionTargetLocalNed(
                 **self._hdr(rx, None, None),
@@ -105,10 +109,7 @@ class Feed:
                 coordinate_frame=1,
                 type_mask=0x0DF8,
                 pos_ned_m=pos,
-                vel_ned_m_s=None,
-                acc_ned_m_s2=None,
-                yaw_rad=None,
-                yaw_rate_rad_s=None,
+                **ignored,
             )
         )
 
@@ -182,3 +183,16 @@ EACH_ROUND_TRIP = pytest.mark.parametrize(
     ("name", "make", "cls", "check"), ROUND_TRIPS, ids=[r[0] for r in ROUND_TRIPS]
 )
 """A test's parameters: each row of :data:`ROUND_TRIPS`, named by its first column."""
+
+
+def each_unauthenticated_sender(
+    wrong_key: bytes, *, unsigned: str, bad_signature: str
+) -> pytest.MarkDecorator:
+    """A test's parameters ``sender_key, reason``: a sender that does not sign (``None``; its
+    frames counted as ``unsigned``) and one that signs with ``wrong_key`` (``bad_signature``),
+    with the ids ``unsigned`` and ``wrong_key``."""
+    return pytest.mark.parametrize(
+        ("sender_key", "reason"),
+        [(None, unsigned), (wrong_key, bad_signature)],
+        ids=["unsigned", "wrong_key"],
+    )

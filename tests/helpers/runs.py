@@ -1,4 +1,5 @@
-"""Command lines of ``delaygcs run``, ``sim`` and ``proxy`` as the live tests start them, the
+"""Command lines of ``delaygcs run``, ``sim`` and ``proxy`` as the live tests start them (and the
+in-process runner's :func:`runner_config`), a simulator joined to a peer (:func:`connect`), the
 flight those tests fly (:class:`LiveFlight`), and ``delaygcs`` commands run to their end."""
 
 from __future__ import annotations
@@ -12,7 +13,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from tests.conftest import LOCALHOST, REPO_ROOT, DelaygcsProcess, SimProcess, free_udp_port
+from gcs.live.config import RunnerConfig
+from tests.conftest import LOCALHOST, REPO_ROOT, DelaygcsProcess, MavPeer, SimProcess, free_udp_port
 
 Option = str | int | float | Path | None
 
@@ -60,6 +62,12 @@ def run_args(
     return ["run", mission, *options, *extra]
 
 
+def runner_config(gcs_port: int, **fields: Any) -> RunnerConfig:
+    """The in-process runner's :func:`run_args`: listening on 127.0.0.1:``gcs_port`` for sysid 1
+    against intruder 2; ``fields``: more :class:`~gcs.live.config.RunnerConfig` fields."""
+    return RunnerConfig(listen=(f"udpin:{local_addr(gcs_port)}",), intruder_sysids=(2,), **fields)
+
+
 def sim_args(
     gcs_port: int,
     *,
@@ -82,6 +90,18 @@ def sim_args(
         truth=truth,
     )
     return [*options, *extra]
+
+
+def connect(
+    start_sim: Callable[..., SimProcess], mav_peer: Callable[..., MavPeer], *args: str
+) -> tuple[SimProcess, MavPeer]:
+    """A sim (``args``: more of its options) sending to a fresh peer, once the peer heard a
+    heartbeat; the peer targets vehicle sysid 1 (or the first)."""
+    peer = mav_peer()
+    sim = start_sim(*cli_options(port=0, gcs=local_addr(peer.port)), *args)
+    peer.target = (LOCALHOST, sim.ports[min(sim.ports)])
+    assert peer.wait_for("HEARTBEAT", 10.0) is not None
+    return sim, peer
 
 
 def proxy_args(

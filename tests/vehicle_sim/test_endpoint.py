@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from gcs.geo import Home, global_to_ned, ned_to_global
 from gcs.link import signing
 from gcs.link.signing import SignatureVerifier
-from tests.helpers.link import pack_next
+from tests.helpers.link import each_unauthenticated_sender, pack_next
 from vehicle_sim.airframe import Airframe
 from vehicle_sim.autopilot import Autopilot, AutopilotConfig, FlightMode
 from vehicle_sim.endpoint import EndpointConfig, VehicleEndpoint
@@ -490,10 +490,8 @@ def test_signed_endpoint_accepts_key_holders_and_signs_everything() -> None:
     assert ep.counters["sign_ok"] == 1 and ep.signing_rejected_count == 0
 
 
-@pytest.mark.parametrize(
-    ("sender_key", "reason"),
-    [(None, "sign_unsigned"), (OTHER_KEY, "sign_bad_signature")],
-    ids=["unsigned", "wrong_key"],
+@each_unauthenticated_sender(
+    OTHER_KEY, unsigned="sign_unsigned", bad_signature="sign_bad_signature"
 )
 def test_signed_endpoint_refuses_unsigned_and_wrong_key(
     sender_key: bytes | None, reason: str

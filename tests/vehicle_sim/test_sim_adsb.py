@@ -14,7 +14,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.geo import Home, global_to_ned
-from tests.helpers.runs import cli_options, local_addr
+from tests.helpers.runs import cli_options, connect
 from vehicle_sim.adsb import (
     ADSB_OUT_FLAGS,
     AdsbOut,
@@ -106,18 +106,16 @@ def test_controlled_vehicle_reports_intruders_over_udp(
     start_sim: Callable[..., SimProcess], mav_peer: Callable[..., MavPeer], tmp_path: Path
 ) -> None:
     truth_path = tmp_path / "truth.jsonl"
-    peer = mav_peer()
-    sim = start_sim(
+    sim, peer = connect(
+        start_sim,
+        mav_peer,
         *cli_options(
-            port=0,
-            gcs=local_addr(peer.port),
             vehicles="controlled,intruder,intruder,intruder",
             param="SIM_ADSB_OUT=1",
             vehicle_param="4:SIM_TELEM_OFF=1",
             truth=truth_path,
-        )
+        ),
     )
-    assert peer.wait_for("HEARTBEAT", 10.0) is not None
     got: list[tuple[float, Any]] = []
     sources: set[int] = set()
     deadline = time.monotonic() + 2.5

@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.link import signing
 from gcs.link.framing import split_frames
+from tests.helpers.link import each_unauthenticated_sender
 from tests.helpers.runs import cli_options, local_addr, proxy_args, proxy_stats
 
 M = mavlink2
@@ -115,10 +116,8 @@ def test_keyed_gcs_commands_a_signed_sim_and_gets_signed_telemetry(
     assert c["sign_ok"] >= 1 and c.get("sign_unsigned", 0) == 0
 
 
-@pytest.mark.parametrize(
-    ("sender_key", "reason"),
-    [(None, "sign_unsigned"), (WRONG_KEY, "sign_bad_signature")],
-    ids=["unsigned", "wrong_key"],
+@each_unauthenticated_sender(
+    WRONG_KEY, unsigned="sign_unsigned", bad_signature="sign_bad_signature"
 )
 def test_unsigned_and_wrong_key_commands_are_refused_and_counted(
     start_sim: Callable[..., SimProcess],

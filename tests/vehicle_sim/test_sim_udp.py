@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from tests.helpers.runs import cli_options, local_addr
+from tests.helpers.runs import cli_options, connect
 
 M = mavlink2
 LOCALHOST = "127.0.0.1"
@@ -26,17 +26,6 @@ pytestmark = [pytest.mark.integration, pytest.mark.serial]
 PX4_OFFBOARD = 6 << 16
 PX4_LOITER = (4 << 16) | (3 << 24)
 PX4_LAND = (4 << 16) | (6 << 24)
-
-
-def connect(
-    start_sim: Callable[..., SimProcess], mav_peer: Callable[..., MavPeer], *args: str
-) -> tuple[SimProcess, MavPeer]:
-    """A sim sending to a fresh peer; the peer targets vehicle sysid 1 (or the first)."""
-    peer = mav_peer()
-    sim = start_sim("--port", "0", "--gcs", f"{LOCALHOST}:{peer.port}", *args)
-    peer.target = (LOCALHOST, sim.ports[min(sim.ports)])
-    assert peer.wait_for("HEARTBEAT", 10.0) is not None
-    return sim, peer
 
 
 def timesync_rtts_ms(
@@ -278,15 +267,8 @@ def test_two_vehicles_ports_sysids_truth_and_speedup(
     start_sim: Callable[..., SimProcess], mav_peer: Callable[..., MavPeer], tmp_path: Path
 ) -> None:
     truth = tmp_path / "truth.jsonl"
-    peer = mav_peer()
-    sim = start_sim(
-        *cli_options(
-            vehicles="controlled,intruder",
-            port=0,
-            gcs=local_addr(peer.port),
-            truth=truth,
-            speedup=2,
-        )
+    sim, peer = connect(
+        start_sim, mav_peer, *cli_options(vehicles="controlled,intruder", truth=truth, speedup=2)
     )
     assert sorted(sim.ports) == [1, 2] and sim.ports[1] != sim.ports[2]
     seen: dict[int, Any] = {}

@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs.link import events as ev
 from gcs.link.codec import MavlinkCodec
 from gcs.link.tracker import TrackerConfig, VehicleTracker
-from tests.helpers.link import APM, CAMERA, GCS_TYPE, INVALID, PX4, T0, Feed, event_header
+from tests.helpers.link import APM, CAMERA, GCS_TYPE, INVALID, PX4, T0, Feed, pack_next
 
 
 @pytest.fixture
@@ -252,27 +251,15 @@ def test_snapshot_is_immutable(tracker: VehicleTracker) -> None:
 
 
 def test_acks_params_and_statustext_are_kept(tracker: VehicleTracker) -> None:
-    tracker.ingest(
-        ev.CommandAck(
-            **event_header(),
-            command=400,
-            result=0,
-            progress=0,
-            result_param2=0,
-            target_system=255,
-            target_component=190,
-        )
-    )
-    tracker.ingest(
-        ev.ParamValue(
-            **event_header(seq=1),
-            param_id="SIM_LAT_UP_MS",
-            param_value=150.0,
-            param_type=9,
-            param_count=10,
-            param_index=0,
-        )
-    )
+    # as the codec decodes them: an ACK to a GCS (255, 190), a REAL32 parameter (first of 10)
+    vehicle = mavlink2.MAVLink(None, 1, 1)
+    replies = [
+        vehicle.command_ack_encode(400, 0, 0, 0, 255, 190),
+        vehicle.param_value_encode(b"SIM_LAT_UP_MS", 150.0, 9, 10, 0),
+    ]
+    data = b"".join(pack_next(vehicle, m) for m in replies)
+    for event in MavlinkCodec().decode_datagram(data, rx_time_s=T0, peer="vehicle").events:
+        tracker.ingest(event)
     ack = tracker.last_ack(1, 400)
     assert ack is not None and ack.result == 0
     p = tracker.param(1, "SIM_LAT_UP_MS")

@@ -38,8 +38,9 @@ from gcs.live.config import RunnerConfig
 from gcs.live.runner import MissionRunner
 from gcs.steplog import read_jsonl
 from tests.conftest import LOCALHOST
-from tests.helpers.runs import LiveFlight
+from tests.helpers.runs import LiveFlight, runner_config
 from vehicle_sim.adsb import SIM_ICAO_BASE, icao_of_sysid
+from vehicle_sim.telemetry import home_position_message
 
 # ---------------------------------------------------------------- batched sets
 
@@ -169,18 +170,7 @@ def test_adsb_datagrams_become_keyed_intruders_on_the_grid() -> None:
     # the runner takes the ground link's traffic while it flies; here it is fed directly
     runner.ingest_adsb(runner.ground.feed(_datagram(mav, adsb, t0)).events)  # no home: dropped
     assert runner.adsb.counters["no_home"] == 1
-    hp = mavlink2.MAVLink_home_position_message(
-        round(home.lat_deg * 1e7),
-        round(home.lon_deg * 1e7),
-        round(home.alt_m * 1e3),
-        0.0,
-        0.0,
-        0.0,
-        [1.0, 0.0, 0.0, 0.0],
-        0.0,
-        0.0,
-        0.0,
-    )
+    hp = home_position_message(home)
     runner.ingest_adsb(runner.ground.feed(_datagram(mav, hp, t0)).events)
     runner.ingest_adsb(runner.ground.feed(_datagram(mav, adsb, t0)).events)
     assert runner.adsb.counters["accepted"] == 1
@@ -298,13 +288,8 @@ async def _fly_with_delay_change(
 @pytest.mark.integration
 @pytest.mark.slow
 def test_downlink_100_to_400_ms_mid_mission_is_followed_and_stays_safe(flight: LiveFlight) -> None:
-    config = RunnerConfig(
-        listen=(f"udpin:{LOCALHOST}:{flight.gcs_port}",),
-        intruder_sysids=(2,),
-        uplink_ms=100.0,
-        downlink_ms=100.0,
-        timeout_s=100.0,
-        log_dir=flight.log_dir,
+    config = runner_config(
+        flight.gcs_port, uplink_ms=100.0, downlink_ms=100.0, timeout_s=100.0, log_dir=flight.log_dir
     )
     runner = MissionRunner(config)
     flight.sim(extra=("--param", "SIM_INTR_DELAY_S=9"))

@@ -24,11 +24,10 @@ from pymavlink.dialects.v20 import common as mavlink2
 from gcs.link import signing
 from gcs.link.signing import SignatureVerifier
 from gcs.link.transport import Datagram, LinkSet
-from gcs.live.config import RunnerConfig
 from gcs.live.runner import MissionRunner
 from tests.conftest import free_udp_port
-from tests.helpers.link import pack_next
-from tests.helpers.runs import LiveFlight, cli_options, local_addr
+from tests.helpers.link import each_unauthenticated_sender, pack_next
+from tests.helpers.runs import LiveFlight, cli_options, local_addr, runner_config
 
 pytestmark = pytest.mark.integration
 
@@ -92,28 +91,18 @@ class SignedVehicle:
 
 
 def _runner(port: int) -> MissionRunner:
-    cfg = RunnerConfig(
-        listen=(f"udpin:{HOST}:{port}",),
-        intruder_sysids=(2,),
-        heartbeat_wait_s=1.5,
-        ack_timeout_s=0.2,
-        timeout_s=20.0,
-    )
+    cfg = runner_config(port, heartbeat_wait_s=1.5, ack_timeout_s=0.2, timeout_s=20.0)
     return MissionRunner(cfg, signing_key=KEY)
 
 
-@pytest.mark.parametrize(
-    ("vehicle_key", "reason"),
-    [(None, "unsigned"), (OTHER, "bad_signature")],
-    ids=["unsigned", "wrong_key"],
-)
+@each_unauthenticated_sender(OTHER, unsigned="unsigned", bad_signature="bad_signature")
 def test_gcs_with_a_key_never_hears_an_unauthenticated_vehicle(
-    vehicle_key: bytes | None, reason: str
+    sender_key: bytes | None, reason: str
 ) -> None:
     async def main() -> None:
         port = free_udp_port()
         runner = _runner(port)
-        vehicle = SignedVehicle(vehicle_key, port)
+        vehicle = SignedVehicle(sender_key, port)
         task = asyncio.create_task(vehicle.run())
         try:
             summary = await asyncio.wait_for(runner.run(), 30.0)
