@@ -12,7 +12,8 @@ need of it is tested in ``tests/vehicle_sim/test_interop_*.py``):
 * streams (default rates in :data:`DEFAULT_RATES_HZ`, simulation time):
   HEARTBEAT, SYS_STATUS, SYSTEM_TIME, ATTITUDE, ATTITUDE_QUATERNION,
   LOCAL_POSITION_NED, GLOBAL_POSITION_INT, POSITION_TARGET_LOCAL_NED,
-  BATTERY_STATUS, HOME_POSITION, EXTENDED_SYS_STATE; rates set with
+  BATTERY_STATUS, HOME_POSITION, GPS_GLOBAL_ORIGIN (home: the local frame's origin),
+  EXTENDED_SYS_STATE; rates set with
   MAV_CMD_SET_MESSAGE_INTERVAL (param2 µs; -1 off; 0 default);
 * a COMMAND_ACK for every COMMAND_LONG / COMMAND_INT addressed to us
   (MAV_RESULT_UNSUPPORTED for commands we do not implement); NaN parameters
@@ -109,6 +110,7 @@ DEFAULT_RATES_HZ: Mapping[int, float] = {
     M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
     M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
     M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.5,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
 }
 """Default stream rates, Hz of simulation time (PX4 SITL's GCS link is similar)."""

@@ -132,6 +132,7 @@ class TelemetryMessages:
             M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: self._position_target,
             M.MAVLINK_MSG_ID_BATTERY_STATUS: self._battery_status,
             M.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
+            M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: self._gps_global_origin,
             M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
         }
 
@@ -287,6 +288,16 @@ class TelemetryMessages:
 
     def _home_position(self, now_unix_s: float) -> Any:
         return home_position_message(self.config.home, int(self.autopilot.time_s * 1e6))
+
+    def _gps_global_origin(self, now_unix_s: float) -> Any:
+        # the local NED frame's origin is home (HOME_POSITION's x, y, z are 0)
+        home = self.config.home
+        return M.MAVLink_gps_global_origin_message(
+            round(home.lat_deg * 1e7),
+            round(home.lon_deg * 1e7),
+            round(home.alt_m * 1000),
+            int(self.autopilot.time_s * 1e6),
+        )
 
     def _extended_sys_state(self, now_unix_s: float) -> Any:
         return M.MAVLink_extended_sys_state_message(

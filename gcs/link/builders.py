@@ -100,6 +100,20 @@ def _b_home_position(v: Sequence[Any], h: Header) -> TelemetryEvent:
     )
 
 
+def _b_gps_global_origin(v: Sequence[Any], h: Header) -> TelemetryEvent:
+    # degE7, degE7, mm AMSL; time_usec is an extension (0 when absent)
+    return events.GpsGlobalOrigin(
+        sysid=h[0],
+        compid=h[1],
+        seq=h[2],
+        rx_time_s=h[3],
+        lat_deg=v[0] * 1e-7,
+        lon_deg=v[1] * 1e-7,
+        alt_amsl_m=v[2] * 1e-3,
+        time_usec=v[3] if len(v) > 3 else 0,
+    )
+
+
 def _b_sys_status(v: Sequence[Any], h: Header) -> TelemetryEvent:
     return events.SysStatus(
         sysid=h[0],
@@ -253,6 +267,7 @@ BUILDERS: dict[int, Builder] = {
     mavlink2.MAVLINK_MSG_ID_ATTITUDE: _b_attitude,
     mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: _b_global_position_int,
     mavlink2.MAVLINK_MSG_ID_HOME_POSITION: _b_home_position,
+    mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: _b_gps_global_origin,
     mavlink2.MAVLINK_MSG_ID_SYS_STATUS: _b_sys_status,
     mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: _b_extended_sys_state,
     mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: _b_position_target_local_ned,

@@ -171,6 +171,21 @@ class HomePosition(TelemetryEvent):
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
+class GpsGlobalOrigin(TelemetryEvent):
+    """GPS_GLOBAL_ORIGIN (#49): the WGS84 origin (deg, m AMSL) of the vehicle's local NED frame
+    (its EKF origin); ``time_usec`` 0 when not sent."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    time_usec: int
+
+    def __post_init__(self) -> None:
+        TelemetryEvent.__post_init__(self)
+        _check_lat_lon(self.lat_deg, self.lon_deg)
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
 class SysStatus(TelemetryEvent):
     """SYS_STATUS (#1): sensor bitmaps, load and the battery summary (None = not sent)."""
 

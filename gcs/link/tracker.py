@@ -67,6 +67,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from gcs.geo import Home
 from gcs.link.events import (
     AdsbVehicle,
     Attitude,
@@ -75,6 +76,7 @@ from gcs.link.events import (
     CommandAck,
     ExtendedSysState,
     GlobalPositionInt,
+    GpsGlobalOrigin,
     Heartbeat,
     HomePosition,
     LocalPositionNed,
@@ -87,6 +89,7 @@ from gcs.link.events import (
     TelemetryEvent,
     Timesync,
 )
+from gcs.link.world import VehicleOrigin
 
 _MSG_NAMES: dict[type, str] = {
     Heartbeat: "HEARTBEAT",
@@ -94,6 +97,7 @@ _MSG_NAMES: dict[type, str] = {
     Attitude: "ATTITUDE",
     GlobalPositionInt: "GLOBAL_POSITION_INT",
     HomePosition: "HOME_POSITION",
+    GpsGlobalOrigin: "GPS_GLOBAL_ORIGIN",
     SysStatus: "SYS_STATUS",
     ExtendedSysState: "EXTENDED_SYS_STATE",
     PositionTargetLocalNed: "POSITION_TARGET_LOCAL_NED",
@@ -267,6 +271,7 @@ class _Vehicle:
         "last_heartbeat_rx_s",
         "last_setpoint",
         "markers",
+        "origin",
         "params",
         "position",
         "rates",
@@ -292,6 +297,7 @@ class _Vehicle:
         self.attitude: Attitude | None = None
         self.global_pos: GlobalPositionInt | None = None
         self.home: HomePosition | None = None
+        self.origin: GpsGlobalOrigin | None = None
         self.sys_status: SysStatus | None = None
         self.ext_state: ExtendedSysState | None = None
         self.battery: BatteryStatus | None = None
@@ -321,6 +327,8 @@ class _Vehicle:
         self.attitude = None
         self.global_pos = None
         self.system_time = None
+        self.origin = None  # a restarted EKF sets its origin anew
+        self.home = None
         self.boot_offsets.clear()
         self.timesync_offsets.clear()
         self.reboots += 1
@@ -352,6 +360,7 @@ class VehicleTracker:
             Attitude: self._on_attitude,
             GlobalPositionInt: self._on_global,
             HomePosition: self._on_home,
+            GpsGlobalOrigin: self._on_origin,
             SysStatus: self._on_sys_status,
             ExtendedSysState: self._on_ext_state,
             PositionTargetLocalNed: self._on_target,
@@ -495,6 +504,9 @@ class VehicleTracker:
     def _on_home(self, veh: _Vehicle, ev: HomePosition) -> None:
         veh.home = ev
 
+    def _on_origin(self, veh: _Vehicle, ev: GpsGlobalOrigin) -> None:
+        veh.origin = ev
+
     def _on_sys_status(self, veh: _Vehicle, ev: SysStatus) -> None:
         veh.sys_status = ev
 
@@ -596,6 +608,23 @@ class VehicleTracker:
         """The newest HOME_POSITION of ``sysid`` (the origin ADS-B traffic is placed against)."""
         veh = self._vehicles.get(sysid)
         return None if veh is None else veh.home
+
+    def origin(self, sysid: int) -> VehicleOrigin | None:
+        """Where ``sysid``'s local NED frame is anchored: its GPS_GLOBAL_ORIGIN, else the origin
+        its HOME_POSITION implies (home's WGS84 position and its local position); None while
+        it has sent neither (:mod:`gcs.link.world`)."""
+        veh = self._vehicles.get(sysid)
+        if veh is None:
+            return None
+        if veh.origin is not None:
+            o = veh.origin
+            home = Home(lat_deg=o.lat_deg, lon_deg=o.lon_deg, alt_m=o.alt_amsl_m)
+            return VehicleOrigin(sysid=sysid, origin=home, source="gps_global_origin")
+        if veh.home is not None:
+            h = veh.home
+            home = Home(lat_deg=h.lat_deg, lon_deg=h.lon_deg, alt_m=h.alt_amsl_m)
+            return VehicleOrigin.from_home_position(sysid, home, h.pos_ned_m)
+        return None
 
     def to_our_clock(self, sysid: int, time_boot_ms: int) -> float | None:
         """Map a vehicle boot time to our clock (Unix s); None without an offset yet."""

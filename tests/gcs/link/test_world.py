@@ -6,9 +6,13 @@ import math
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.geo import EARTH_RADIUS_M, Home, change_origin, ned_to_global, origin_from_home
+from gcs.link.codec import MavlinkCodec
+from gcs.link.tracker import VehicleTracker
 from gcs.link.world import MissionFrame, VehicleOrigin
+from tests.helpers.link import pack_next
 
 CANBERRA = Home(lat_deg=-35.363261, lon_deg=149.165230, alt_m=584.0)
 
@@ -59,3 +63,51 @@ def test_global_traffic_goes_straight_into_the_frame() -> None:
     lat, lon, alt = ned_to_global(np.array([20.0, -30.0, -12.0]), CANBERRA)
     np.testing.assert_allclose(frame.from_global(lat, lon, alt), [20.0, -30.0, -12.0], atol=1e-6)
     assert frame.as_json()["origin"]["lat_deg"] == CANBERRA.lat_deg
+
+
+def test_the_tracker_anchors_a_vehicle_by_its_origin_else_by_its_home() -> None:
+    """GPS_GLOBAL_ORIGIN wins; HOME_POSITION (home's WGS84 and local position) implies an
+    origin; a reboot forgets both (a restarted EKF sets its origin anew)."""
+    mav = mavlink2.MAVLink(None, 3, 1)
+    codec, tracker = MavlinkCodec(), VehicleTracker()
+
+    def feed(msg: object, t: float) -> None:
+        dec = codec.decode_datagram(pack_next(mav, msg), rx_time_s=t, peer=("127.0.0.1", 1))
+        tracker.ingest_all(dec.events)
+
+    feed(mav.local_position_ned_encode(50_000, 1.0, 2.0, -3.0, 0, 0, 0), 1.0)
+    assert tracker.origin(3) is None  # no anchor yet: not to be planned against
+    home = _shifted(CANBERRA, (3.0, -4.0, 0.5))
+    feed(
+        mav.home_position_encode(
+            round(home.lat_deg * 1e7),
+            round(home.lon_deg * 1e7),
+            round(home.alt_m * 1e3),
+            3.0,
+            -4.0,
+            0.5,
+            [1, 0, 0, 0],
+            0,
+            0,
+            0,
+        ),
+        2.0,
+    )
+    by_home = tracker.origin(3)
+    assert by_home is not None and by_home.source == "home_position"
+    np.testing.assert_allclose(change_origin(np.zeros(3), by_home.origin, CANBERRA), 0, atol=0.01)
+    feed(
+        mav.gps_global_origin_encode(
+            round(CANBERRA.lat_deg * 1e7), round(CANBERRA.lon_deg * 1e7), 584_000, 0
+        ),
+        3.0,
+    )
+    by_origin = tracker.origin(3)
+    assert by_origin is not None and by_origin.source == "gps_global_origin"
+    assert by_origin.origin == Home(
+        lat_deg=round(CANBERRA.lat_deg * 1e7) * 1e-7,
+        lon_deg=round(CANBERRA.lon_deg * 1e7) * 1e-7,
+        alt_m=584.0,
+    )
+    feed(mav.local_position_ned_encode(1_000, 0.0, 0.0, 0.0, 0, 0, 0), 4.0)  # booted again
+    assert tracker.origin(3) is None
