@@ -296,6 +296,21 @@ class HorizonStep(_Out):
     plan_pos_ned_m: list[float] | None = Field(description="our planned position then")
 
 
+class FrameOrigin(_Out):
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+
+
+class MissionFramePublic(_Out):
+    """The local NED frame every position of a prediction is in (:mod:`gcs.link.world`)."""
+
+    frame: str
+    origin: FrameOrigin
+    source: str
+    owner_sysid: int | None
+
+
 class PredictionsPublic(_Out):
     mission_id: str
     status: MissionState
@@ -310,3 +325,4 @@ class PredictionsPublic(_Out):
     solver_status: str | None
     solve_time_ms: float | None
     uplink_steps: int | None
+    frame: MissionFramePublic | None = None

@@ -885,6 +885,7 @@ def snapshot_public(
         solver_status=solver.get("status"),
         solve_time_ms=solver.get("solve_time_ms"),
         uplink_steps=(rec.get("delays") or {}).get("uplink_steps"),
+        frame=rec.get("frame"),
     )
 
 

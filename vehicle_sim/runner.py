@@ -570,7 +570,13 @@ class SimRunner:
             t_sim = v.autopilot.time_s
             t_unix = self._clock.unix_of(t_sim)
             self._truth.write(
-                truth_record(t_unix=t_unix, t_sim=t_sim, sysid=v.spec.sysid, body=v.autopilot.body),
+                truth_record(
+                    t_unix=t_unix,
+                    t_sim=t_sim,
+                    sysid=v.spec.sysid,
+                    body=v.autopilot.body,
+                    origin=self.config.home,
+                ),
                 now_unix_s=time.time(),
             )
 

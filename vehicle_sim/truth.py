@@ -4,7 +4,11 @@ One line per vehicle per sample::
 
     {"t_unix": 1765700000.123456, "t_sim": 12.345, "sysid": 2,
      "pos_ned_m": [n, e, d], "vel_ned_m_s": [...], "acc_ned_m_s2": [...],
-     "quat_wxyz": [w, x, y, z]}
+     "quat_wxyz": [w, x, y, z], "origin": {"lat_deg": ..., "lon_deg": ..., "alt_m": ...}}
+
+Positions are in the vehicle's own local NED frame, whose WGS84 origin is ``origin``
+(its home: what it reports in GPS_GLOBAL_ORIGIN), so vehicles of different homes can
+be compared in one frame (:meth:`gcs.experiments.evaluate.TruthTable.in_frame`).
 
 ``t_unix`` is the wall-clock time of the sample (s), ``t_sim`` the
 simulation time (s, the vehicle's ``time_boot_ms`` / 1000), so truth joins
@@ -18,10 +22,13 @@ import json
 from pathlib import Path
 from typing import Any, TextIO
 
+from gcs.geo import Home
 from vehicle_sim.physics import BodyState
 
 
-def truth_record(*, t_unix: float, t_sim: float, sysid: int, body: BodyState) -> dict[str, Any]:
+def truth_record(
+    *, t_unix: float, t_sim: float, sysid: int, body: BodyState, origin: Home
+) -> dict[str, Any]:
     """One ground-truth sample as a JSON-ready dict (keys in the module notes)."""
     return {
         "t_unix": round(float(t_unix), 6),
@@ -31,6 +38,7 @@ def truth_record(*, t_unix: float, t_sim: float, sysid: int, body: BodyState) ->
         "vel_ned_m_s": [float(v) for v in body.vel_ned_m_s],
         "acc_ned_m_s2": [float(v) for v in body.acc_ned_m_s2],
         "quat_wxyz": [float(v) for v in body.quat_wxyz],
+        "origin": {"lat_deg": origin.lat_deg, "lon_deg": origin.lon_deg, "alt_m": origin.alt_m},
     }
 
 

@@ -134,6 +134,9 @@ function onSnapshot(snap) {
   add(snap.own); snap.intruders.forEach(add);
   $("status").textContent = snap.status;
   $("step").textContent = String(snap.step);
+  const f = snap.frame;
+  $("frame").textContent = f ? f.origin.lat_deg.toFixed(7) + ", " + f.origin.lon_deg.toFixed(7) + ", " +
+    fmt(f.origin.alt_amsl_m) + " m (" + f.source + (f.owner_sysid ? " of " + f.owner_sysid : "") + ")" : "-";
   if (snap.intruders.length) {  // the nearest intruder
     const d = Math.min(...snap.intruders.map((i) => Math.hypot(...snap.own.pos_ned_m.map((x, k) => x - i.pos_ned_m[k]))));
     $("separation").textContent = fmt(d) + " / " + fmt(state.mission && state.mission.metrics.min_separation_m) + " m";

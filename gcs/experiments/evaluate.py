@@ -6,7 +6,9 @@ Inputs are the GCS's JSON Lines step log (:mod:`gcs.steplog`, written by
 vehicle is interpolated linearly in time at the instants the log names
 (sampled at 50 Hz, the interpolation error of a trajectory with acceleration
 :math:`\le a` is at most :math:`a\,h^2/8`, h = 0.02 s: below 0.1 mm for our
-airframes). Metrics:
+airframes). The truth is in each vehicle's own local frame; once the step log says
+which frame it is in (its ``frame``: the mission frame, :mod:`gcs.link.world`), every
+vehicle's truth is placed in that frame first (:meth:`TruthTable.in_frame`). Metrics:
 
 * ``containment_rate``: the fraction of predicted position sets
   (``predicted_sets[i]``, ellipsoids :math:`\{p : (p-c)^T Q^+ (p-c) \le 1\}`)
@@ -31,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from gcs.geo import Home, change_origin
+
 COLLISION_DISTANCE_M = 0.45
 """Centre-to-centre distance below which two of our airframes touch, m
 (as :data:`gcs.experiments.loop.COLLISION_DISTANCE_M`)."""
@@ -42,22 +46,50 @@ class TruthTable:
     Parameters
     ----------
     records : iterable of mapping
-        Truth lines with ``t_unix`` (s), ``sysid`` and ``pos_ned_m`` (3,).
+        Truth lines with ``t_unix`` (s), ``sysid`` and ``pos_ned_m`` (3,), each in its
+        vehicle's local frame, and that frame's ``origin`` when known
+        (:mod:`vehicle_sim.truth`).
     """
 
     def __init__(self, records: Iterable[Mapping[str, Any]]) -> None:
         rows: dict[int, list[tuple[float, float, float, float]]] = {}
+        self.origins: dict[int, Home] = {}
+        """Each vehicle's frame origin, where the truth says it."""
         for r in records:
             p = r["pos_ned_m"]
-            rows.setdefault(int(r["sysid"]), []).append(
+            sysid = int(r["sysid"])
+            rows.setdefault(sysid, []).append(
                 (float(r["t_unix"]), float(p[0]), float(p[1]), float(p[2]))
             )
+            if "origin" in r and sysid not in self.origins:
+                self.origins[sysid] = Home(**r["origin"])
         self._t: dict[int, np.ndarray] = {}
         self._p: dict[int, np.ndarray] = {}
         for sysid, lst in rows.items():
             arr = np.array(sorted(lst))
             self._t[sysid] = arr[:, 0]
             self._p[sysid] = arr[:, 1:]
+
+    def in_frame(self, origin: Home) -> TruthTable:
+        """The same truth with every vehicle of known origin placed in the local frame about
+        ``origin`` (a mission frame, :mod:`gcs.link.world`).
+
+        :func:`gcs.geo.change_origin` between two fixed origins is affine
+        (north and down shift, east shifts and scales by the ratio of the origins'
+        latitude cosines), so the whole track is mapped by the images of 0 and the
+        unit vectors.
+        """
+        out = TruthTable(())
+        out.origins = {s: origin for s in self.origins}
+        out._t = dict(self._t)
+        out._p = dict(self._p)
+        for sysid, src in self.origins.items():
+            shift = change_origin(np.zeros(3), src, origin)
+            linear = np.column_stack(
+                [change_origin(np.eye(3)[i], src, origin) - shift for i in range(3)]
+            )
+            out._p[sysid] = self._p[sysid] @ linear.T + shift
+        return out
 
     def sysids(self) -> list[int]:
         """Vehicles in the truth."""
@@ -107,7 +139,16 @@ def evaluate(
     pred_err: list[float] = []
     meas_err: list[float] = []
     downlink: list[float] = []
+    in_frame = False
     for rec in steps:
+        frame = rec.get("frame")
+        if frame is not None and not in_frame:
+            # the step log's positions are in the mission frame: so is the truth from here on
+            o = frame["origin"]
+            truth = truth.in_frame(
+                Home(lat_deg=o["lat_deg"], lon_deg=o["lon_deg"], alt_m=o["alt_amsl_m"])
+            )
+            in_frame = True
         t_steps.append(float(rec["t_unix"]))
         own = rec.get("own") or {}
         if "sysid" in own:

@@ -17,6 +17,7 @@ import numpy as np
 
 from gcs.core.mission import StepOutput
 from gcs.core.models import POS, VEL
+from gcs.link.world import MissionFrame
 
 CommandSource = Literal["mpc", "hold"]
 """Where a sent setpoint came from: the MPC's plan, or a hold at the measured position."""
@@ -140,6 +141,9 @@ class StepRecord:
     separation_m : float or None
         Smallest measured distance to an intruder at this step, each intruder carried
         at its measured velocity to the own measurement's grid step, m.
+    frame : MissionFrame or None
+        The local NED frame every position of the step is in (the mission frame:
+        :mod:`gcs.link.world`); None for a record made without one.
     """
 
     t_unix: float
@@ -152,6 +156,7 @@ class StepRecord:
     link: LinkState
     delays: PlanningDelays
     separation_m: float | None
+    frame: MissionFrame | None = None
 
     @property
     def step(self) -> int:
@@ -222,4 +227,5 @@ class StepRecord:
                 "solve_time_ms": self.solve_time_ms,
             },
             "delays": asdict(self.delays),
+            "frame": None if self.frame is None else self.frame.as_json(),
         }

@@ -103,10 +103,11 @@ from gcs.core.mission import (
     OwnMeasurement,
 )
 from gcs.core.models import ATT, POS, RATES, VEL
-from gcs.link.adsb import AdsbTable, AdsbTrack, home_from_event
+from gcs.link.adsb import AdsbTable, AdsbTrack
 from gcs.link.events import AdsbVehicle, encode_mode
 from gcs.link.tlog import TlogWriter
 from gcs.link.tracker import VehicleSnapshot
+from gcs.link.world import MissionFrame
 from gcs.live.config import MissionStatus, MissionSummary, RunnerConfig
 from gcs.live.grid import delay_steps, forward_filled, measurement_step
 from gcs.live.ground_link import GroundLink, OnGroundLink
@@ -133,9 +134,15 @@ _STREAMS_HZ: tuple[tuple[int, float], ...] = (
     (mavlink2.MAVLINK_MSG_ID_ATTITUDE, 50.0),
     (mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME, 2.0),
     (mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, 50.0),
+    (mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 1.0),
+    (mavlink2.MAVLINK_MSG_ID_HOME_POSITION, 0.5),
 )
 """Streams requested from every vehicle, Hz. The setpoint echo runs at 50 Hz: the
-tracker's uplink estimate is late by up to one echo period (gcs.link.tracker (c))."""
+tracker's uplink estimate is late by up to one echo period (gcs.link.tracker (c)).
+GPS_GLOBAL_ORIGIN and HOME_POSITION anchor each vehicle's local frame in the mission
+frame (:mod:`gcs.link.world`); ArduPilot sends them once unless asked for a rate."""
+_ORIGIN_WAIT_S = 10.0
+"""How long a vehicle that reports positions may take to say where its frame is, s."""
 
 
 class SetupError(RuntimeError):
@@ -192,6 +199,9 @@ class MissionRunner(OnGroundLink):
         self._on_record: RecordHandler | None = None
         self._stop = asyncio.Event()
         self._hold_sp: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.frame: MissionFrame | None = None
+        """The mission frame: the controlled vehicle's own local frame, once it is anchored
+        (setup); intruders are placed in it, setpoints need no conversion."""
         self._boot_t0 = clock()
         self._autopilot: int | None = None
         self._mode_set_rx_s = -math.inf
@@ -229,8 +239,8 @@ class MissionRunner(OnGroundLink):
     def ingest_adsb(self, events: Sequence[object]) -> None:
         """Feed the ADSB_VEHICLE events the controlled vehicle relays into :attr:`adsb`.
 
-        Placed against the controlled vehicle's HOME_POSITION
-        (:meth:`gcs.link.tracker.VehicleTracker.home`) with its downlink delay
+        Placed in the mission frame (:attr:`frame`, or the controlled vehicle's origin
+        before setup has fixed it) with its downlink delay
         estimate (the report's age at reception, :func:`gcs.link.adsb.decode_track`);
         before a home is known the report is counted (``no_home``) and dropped.
         While the mission flies it is subscribed to the ground link's traffic.
@@ -241,15 +251,16 @@ class MissionRunner(OnGroundLink):
         for ev in events:
             if not isinstance(ev, AdsbVehicle) or ev.sysid != ctrl:
                 continue
-            home_ev = self.tracker.home(ctrl)
-            if home_ev is None:
+            origin = self.tracker.origin(ctrl)
+            frame = self.frame or (None if origin is None else MissionFrame.of_vehicle(origin))
+            if frame is None:
                 self.adsb.counters["no_home"] += 1
                 continue
-            home, home_local = home_from_event(home_ev)
             snap = self._snap(ctrl)
             dl = snap.downlink_delay_s if snap is not None else None
             dl_s = max(0.0, dl if dl is not None else 1e-3 * self._floors_ms[1])
-            self.adsb.ingest(ev, home, home_local_ned_m=home_local, downlink_delay_s=dl_s)
+            # ADS-B is global: straight into the mission frame (its origin at local zero)
+            self.adsb.ingest(ev, frame.origin, home_local_ned_m=np.zeros(3), downlink_delay_s=dl_s)
 
     def _send(self, sysid: int, data: bytes) -> bool:
         return self.ground.send(sysid, data)
@@ -356,6 +367,12 @@ class MissionRunner(OnGroundLink):
             10.0,
             f"LOCAL_POSITION_NED of the {what}",
         )
+        # a vehicle whose frame is not anchored cannot be placed in the mission frame
+        await self._wait_for(
+            lambda: all(self.tracker.origin(s) is not None for s in sysids),
+            _ORIGIN_WAIT_S,
+            f"GPS_GLOBAL_ORIGIN or HOME_POSITION of the {what}",
+        )
 
     async def _setup(self) -> None:
         """Controlled vehicle to altitude in OFFBOARD/GUIDED, then the intruders heard.
@@ -366,6 +383,9 @@ class MissionRunner(OnGroundLink):
         cfg = self.config
         ctrl = cfg.controlled_sysid
         await self._bring_up((ctrl,), cfg.heartbeat_wait_s, "controlled vehicle")
+        origin = self.tracker.origin(ctrl)
+        assert origin is not None
+        self.frame = MissionFrame.of_vehicle(origin)
         snap = self._snap(ctrl)
         assert snap is not None and snap.autopilot is not None
         autopilot = snap.autopilot
@@ -449,19 +469,31 @@ class MissionRunner(OnGroundLink):
         """
         if snap.pos_ned_m is None or snap.vel_ned_m_s is None:
             return None
+        pos = self._in_frame(snap.sysid, np.array(snap.pos_ned_m, dtype=float))
+        if pos is None:
+            return None
         if snap.state_time_s is not None:
             t_meas = snap.state_time_s
         else:  # no vehicle clock yet: receive time minus the downlink bound
             assert snap.state_rx_time_s is not None
             t_meas = snap.state_rx_time_s - self._floors_ms[1] * 1e-3
         return self._grid_state(
-            np.array(snap.pos_ned_m, dtype=float),
+            pos,
             np.array(snap.vel_ned_m_s, dtype=float),
             t_meas,
             k,
             t_origin,
             min_age_s,
         )
+
+    def _in_frame(self, sysid: int, pos_ned_m: np.ndarray) -> np.ndarray | None:
+        """A vehicle's local position in the mission frame; None while the vehicle's (or the
+        mission's) frame is not anchored. Velocities need no conversion (gcs.geo.change_origin).
+        """
+        origin = self.tracker.origin(sysid)
+        if self.frame is None or origin is None:
+            return None
+        return self.frame.from_vehicle(pos_ned_m, origin)
 
     def _grid_state(
         self,
@@ -701,6 +733,7 @@ class MissionRunner(OnGroundLink):
                 rtt_ms=_ms(snap.rtt_s),
             ),
             separation_m=separation,
+            frame=self.frame,
         )
 
     async def _loop(self) -> MissionSummary:

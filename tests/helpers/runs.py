@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from gcs import thesis
 from gcs.live.config import RunnerConfig
 from tests.conftest import LOCALHOST, REPO_ROOT, DelaygcsProcess, MavPeer, SimProcess, free_udp_port
 
@@ -180,6 +181,15 @@ def evaluate(steps: Path, truths: list[Path], downlink_ms: float) -> dict[str, A
     )
     result: dict[str, Any] = json.loads(out.strip().splitlines()[-1])
     return result
+
+
+def assert_safe(metrics: dict[str, Any]) -> None:
+    """What the method guarantees of a flight, against the simulator's truth (:func:`evaluate`):
+    every predicted set held the intruder, no collision, separation >= the safety radius."""
+    assert metrics["steps_evaluated"] > 100
+    assert metrics["containment_rate"] == 1.0
+    assert metrics["collision"] is False
+    assert metrics["min_separation_m"] >= thesis.SAFETY_RADIUS_M
 
 
 @dataclasses.dataclass(frozen=True)

@@ -110,7 +110,9 @@ def test_the_step_log_line_keeps_its_keys() -> None:
         "link",
         "solver",
         "delays",
+        "frame",  # which local frame the positions are in (None: made without one)
     }
+    assert line["frame"] is None
     assert set(line["predicted_sets"][0]) == {
         "sysid",
         "t_unix",

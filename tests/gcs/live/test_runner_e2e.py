@@ -18,7 +18,6 @@ import subprocess
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
@@ -31,6 +30,7 @@ from gcs.steplog import read_jsonl
 from tests.conftest import SimProcess
 from tests.helpers.runs import (
     LiveFlight,
+    assert_safe,
     cli_options,
     evaluate,
     local_addr,
@@ -76,13 +76,6 @@ def following_from_intruder_start(truths: list[Path], window_s: float) -> dict[s
         "gap_m": float(np.mean(gaps[len(gaps) // 2 :])),
         "speed_from_common_start_m_s": (path_m - float(gaps[-1])) / window_s,
     }
-
-
-def assert_safe(metrics: dict[str, Any]) -> None:
-    assert metrics["steps_evaluated"] > 100
-    assert metrics["containment_rate"] == 1.0
-    assert metrics["collision"] is False
-    assert metrics["min_separation_m"] >= thesis.SAFETY_RADIUS_M
 
 
 def test_tracking_two_delays_safe_slower_with_more_delay_and_delays_measured(

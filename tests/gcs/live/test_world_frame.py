@@ -1,0 +1,54 @@
+"""Two vehicles whose local frames have different origins meet in one mission frame.
+
+The controlled vehicle and the intruder are two simulators with homes 10 m apart
+along the route (each reports LOCAL_POSITION_NED about its own home, and the home
+in GPS_GLOBAL_ORIGIN and HOME_POSITION, as autopilots do). The GCS places the
+intruder in the controlled vehicle's frame (:mod:`gcs.link.world`); its predicted
+sets must hold the intruder's true position, taken into the same frame
+(:meth:`gcs.experiments.evaluate.TruthTable.in_frame`). Before the mission frame,
+none of them did.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcs import thesis
+from gcs.geo import Home, ned_to_global
+from tests.helpers.runs import LiveFlight, assert_safe, evaluate, summary_of
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+HOME_C = Home()
+"""The controlled vehicle's home: the simulator's default."""
+
+
+def _home_along_route(metres: float) -> Home:
+    """A home ``metres`` from :data:`HOME_C` along the route start -> goal."""
+    route = np.array(thesis.GOAL_NED_M) - np.array(thesis.CONTROLLED_START_NED_M)
+    route[2] = 0.0
+    lat, lon, alt = ned_to_global(metres * route / np.linalg.norm(route), HOME_C)
+    return Home(lat_deg=lat, lon_deg=lon, alt_m=alt)
+
+
+def _home_arg(home: Home) -> str:
+    return f"--home={home.lat_deg:.9f},{home.lon_deg:.9f},{home.alt_m:.3f}"
+
+
+def test_intruder_of_another_home_is_predicted_in_the_mission_frame(flight: LiveFlight) -> None:
+    truth_c, truth_i = flight.truth, flight.dir / "truth_i.jsonl"
+    run = flight.run("avoidance", timeout_s=85, extra=("--json",))
+    flight.sim(vehicles=None, sysid=1, truth=truth_c, extra=("--role", "controlled"))
+    flight.sim(
+        vehicles=None,
+        sysid=2,
+        truth=truth_i,
+        extra=("--role", "intruder", _home_arg(_home_along_route(10.0))),
+    )
+    summary = summary_of(run, 95)
+    assert summary["status"] == "goal_reached", summary
+    lines = flight.steps.read_text().splitlines()
+    assert '"owner_sysid": 1' in lines[-1]  # the step log says its frame: vehicle 1's own
+    metrics = evaluate(flight.steps, [truth_c, truth_i], 100)
+    assert_safe(metrics)
