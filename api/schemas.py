@@ -7,6 +7,7 @@ MAVLink LOCAL_NED, metres; ``*_ms``: milliseconds; ``*_unix``: Unix time, s).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -14,7 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from gcs import thesis
 from gcs.core.mission import Estimator, MissionConfig, MissionKind, ModelName
 from gcs.link.address import parse_address
-from gcs.live.config import LIVE_MODEL, MAX_INTRUDERS
+from gcs.live.config import LIVE_MODEL, MAX_INTRUDERS, live_mission, short_horizon
 
 MissionState = Literal[
     "pending", "running", "completed", "stopped", "infeasible", "failed", "aborted"
@@ -176,7 +177,8 @@ class LinkPublic(_Out):
 
 # ---------------------------------------------------------------- missions
 class MissionCreate(_In):
-    """``POST /missions``. Defaults are the thesis' (Table 3.1 goal, horizon 9)."""
+    """``POST /missions``. Defaults are the thesis' (Table 3.1 goal), but for the live model and
+    a horizon of the stopping time (:func:`gcs.live.config.live_mission`)."""
 
     kind: MissionKind
     controlled_sysid: int = Sysid
@@ -192,7 +194,17 @@ class MissionCreate(_In):
     )
     goal_ned_m: tuple[float, float, float] = thesis.GOAL_NED_M
     dt_s: float = Field(default=thesis.DT_S, ge=0.02, le=1.0)
-    horizon_steps: int = Field(default=thesis.HORIZON_STEPS, ge=1, le=60)
+    horizon_steps: int | None = Field(
+        default=None,
+        ge=1,
+        le=60,
+        description="MPC horizon, steps; default the stopping time from the speed cap "
+        "(15 at dt 0.1 s); a shorter one needs allow_short_horizon",
+    )
+    allow_short_horizon: bool = Field(
+        default=False,
+        description="fly a horizon shorter than the stopping time (the thesis' 9 steps)",
+    )
     estimator: Estimator = "delayed_state"
     model: ModelName = LIVE_MODEL
     safety_radius_m: float = Field(default=thesis.SAFETY_RADIUS_M, gt=0, le=100)
@@ -234,20 +246,25 @@ class MissionCreate(_In):
             raise ValueError("the controlled vehicle cannot be its own intruder")
         if len(self.intruder_sysids) + self.adsb_intruders > MAX_INTRUDERS:
             raise ValueError(f"at most {MAX_INTRUDERS} intruders (telemetry + ADS-B slots)")
+        short = short_horizon(self.mission_config())
+        if short is not None and not self.allow_short_horizon:
+            raise ValueError(f"{short}; set allow_short_horizon to fly it anyway")
         return self
 
     def mission_config(self) -> MissionConfig:
         """What the mission is, as the core takes it (the delays and intruder count are the
-        runner's to set)."""
-        return MissionConfig(
+        runner's to set; the horizon, unless given, the stopping time)."""
+        mission = live_mission(
             kind=self.kind,
             model=self.model,
             estimator=self.estimator,
             dt_s=self.dt_s,
-            horizon_steps=self.horizon_steps,
             safety_radius_m=self.safety_radius_m,
             goal_ned_m=self.goal_ned_m,
         )
+        if self.horizon_steps is None:
+            return mission
+        return replace(mission, horizon_steps=self.horizon_steps)
 
 
 class MissionMetrics(_Out):

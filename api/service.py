@@ -585,6 +585,7 @@ class GcsService(OnGroundLink):
         runner = MissionRunner(
             RunnerConfig(
                 mission=req.mission_config(),
+                allow_short_horizon=req.allow_short_horizon,
                 listen=(self.settings.listen,),
                 controlled_sysid=req.controlled_sysid,
                 intruder_sysids=tuple(req.intruder_sysids),

@@ -118,6 +118,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="MPC model (default: the live model, gcs.live.config.LIVE_MODEL)",
     )
+    parser.add_argument(
+        "--horizon-steps",
+        type=int,
+        default=None,
+        metavar="N",
+        help="MPC horizon, steps (default: the stopping time from the speed cap, 15 at "
+        "0.1 s; a shorter one needs --allow-short-horizon)",
+    )
+    parser.add_argument(
+        "--allow-short-horizon",
+        action="store_true",
+        help="fly a horizon shorter than the stopping time (e.g. the thesis' 9 steps)",
+    )
     add_options(parser, _LIMIT_OPTIONS)
     parser.add_argument(
         "--signing-key-file",
@@ -141,13 +154,13 @@ def run(args: argparse.Namespace) -> int:
     """Fly the mission; exit 0 when it ended as planned (goal reached / tracking completed)."""
     import asyncio
     import sys
+    from dataclasses import replace
 
     from gcs import console
-    from gcs.core.mission import MissionConfig
     from gcs.link.address import DEFAULT_LISTEN
     from gcs.link.adsb import AdsbConfig
     from gcs.link.signing import key_from_environment, key_id
-    from gcs.live.config import LIVE_MODEL, MissionSummary, RunnerConfig
+    from gcs.live.config import LIVE_MODEL, MissionSummary, RunnerConfig, live_mission
     from gcs.live.runner import MissionRunner
 
     try:
@@ -157,11 +170,14 @@ def run(args: argparse.Namespace) -> int:
         return 2
 
     try:
-        mission = MissionConfig(
+        mission = live_mission(
             kind=args.mission, model=args.model or LIVE_MODEL, goal_ned_m=args.goal
         )
+        if args.horizon_steps is not None:
+            mission = replace(mission, horizon_steps=args.horizon_steps)
         config = RunnerConfig(
             mission=mission,
+            allow_short_horizon=args.allow_short_horizon,
             listen=tuple(args.listen or (DEFAULT_LISTEN,)),
             controlled_sysid=args.controlled,
             intruder_sysids=tuple(

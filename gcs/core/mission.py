@@ -162,6 +162,15 @@ class MissionConfig:
                     "MissionConfig.mpc disagrees with the mission: " + "; ".join(disagree)
                 )
 
+    @property
+    def stopping_steps(self) -> int:
+        """Steps the controlled drone needs to stop from its speed cap at its acceleration
+        bound, ``ceil(v_max / a_max / dt)`` (15 at 3 m/s, 2 m/s^2, 0.1 s): a horizon this long
+        holds a whole braking plan, so the MPC sees an encounter while it can still stop
+        short of it (the campaign's finding, :data:`gcs.experiments.campaign.HORIZON_STEPS`)."""
+        mpc = self.mpc_config()
+        return math.ceil(mpc.max_speed_m_s / mpc.max_acc_m_s2 / self.dt_s - 1e-9)
+
     def mpc_config(self) -> MPCConfig:
         """The MPC settings: ``mpc`` if given, else derived from this config."""
         if self.mpc is not None:

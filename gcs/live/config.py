@@ -7,7 +7,7 @@ link faults, the default stale limit) and :mod:`gcs.live.supervisor`.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -41,10 +41,14 @@ MAX_INTRUDERS = 10
 class RunnerConfig:
     """One live mission: its :class:`MissionConfig` and what only a live mission has."""
 
-    mission: MissionConfig = field(default_factory=lambda: MissionConfig(model=LIVE_MODEL))
+    mission: MissionConfig = field(default_factory=lambda: live_mission())
     """What the mission is: kind, MPC model, goal, control period, horizon, estimator,
-    safety radius (default the live model, :data:`LIVE_MODEL`). Its delay steps and
-    intruder count are set from the delays and intruders below."""
+    safety radius (default :func:`live_mission`). Its delay steps and intruder count are
+    set from the delays and intruders below."""
+    allow_short_horizon: bool = False
+    """Fly a horizon shorter than the stopping time (:attr:`MissionConfig.stopping_steps`);
+    refused otherwise: the MPC would see a head-on encounter only once it can no longer
+    stop short of it."""
     listen: tuple[str, ...] = (DEFAULT_LISTEN,)
     """Link addresses (``udpin:127.0.0.1:14550``, ``tcp:HOST:PORT`` ...)."""
     controlled_sysid: int = 1
@@ -142,6 +146,28 @@ class RunnerConfig:
         )
         if self.ack_retries < 1 or self.infeasible_hold_steps < 1:
             raise ValueError("RunnerConfig: ack_retries and infeasible_hold_steps must be >= 1")
+        short = short_horizon(self.mission)
+        if short is not None and not self.allow_short_horizon:
+            raise ValueError(f"RunnerConfig: {short} (allow_short_horizon to fly it anyway)")
+
+
+def live_mission(**fields: Any) -> MissionConfig:
+    """A live mission: the live MPC model (:data:`LIVE_MODEL`) and a horizon of the stopping
+    time (:attr:`MissionConfig.stopping_steps`) unless ``fields`` say otherwise."""
+    base = MissionConfig(**({"model": LIVE_MODEL} | fields))
+    if "horizon_steps" in fields:
+        return base
+    return replace(base, horizon_steps=base.stopping_steps)
+
+
+def short_horizon(mission: MissionConfig) -> str | None:
+    """Why ``mission``'s horizon is too short to stop within it, or None when it is not."""
+    if mission.horizon_steps >= mission.stopping_steps:
+        return None
+    return (
+        f"horizon {mission.horizon_steps} steps is shorter than the stopping time "
+        f"{mission.stopping_steps} steps (speed cap over acceleration bound)"
+    )
 
 
 @dataclass(frozen=True, kw_only=True)

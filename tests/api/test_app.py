@@ -62,6 +62,7 @@ def test_no_token_configured_means_open(live_server: Callable[..., LiveServer]) 
         ({**MISSION, "intruder_sysids": [1]}, "own intruder"),
         ({**MISSION, "intruder_sysids": list(range(2, 13))}, "intruder_sysids"),  # > 10
         ({**MISSION, "horizon_steps": 0}, "horizon_steps"),
+        ({**MISSION, "horizon_steps": 9}, "stopping time"),  # unless allow_short_horizon
         ({**MISSION, "dt_s": -0.1}, "dt_s"),
         ({**MISSION, "goal_ned_m": [1.0, 2.0]}, "goal_ned_m"),
         ({**MISSION, "estimator": "kalman"}, "estimator"),
