@@ -9,6 +9,15 @@ LOCK := requirements-lock.txt
 OUT ?= out
 PIP_INSTALL = -m pip install -q --disable-pip-version-check
 
+# The real ArduCopter SITL for tests/autopilot/ when its binary stands beside the checkout
+# (../shared/ardupilot/, see its README); a DELAYGCS_ARDUPILOT_SITL set by the user wins.
+# Without it those tests are skipped, saying so.
+ifeq ($(origin DELAYGCS_ARDUPILOT_SITL),undefined)
+ifneq ($(wildcard ../shared/ardupilot/arducopter),)
+export DELAYGCS_ARDUPILOT_SITL := $(abspath ../shared/ardupilot/arducopter)
+endif
+endif
+
 .PHONY: demo test test-latest lint lock bench compose-test fuzz campaign clean
 
 $(VENV)/bin/python:

@@ -22,8 +22,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 from bench.stack import LOCALHOST, free_port, popen_delaygcs, stop_process
 from bench.stack import REPO_ROOT as REPO_ROOT  # the tests import it from here
 
-pytest_plugins = ["tests.helpers.flight"]
-"""The live tests' ``flight`` fixture."""
+pytest_plugins = ["tests.helpers.flight", "tests.helpers.ardupilot"]
+"""The live tests' ``flight`` fixture and the ArduCopter SITL fixture ``arducopter``."""
 
 P = ParamSpec("P")
 T = TypeVar("T")

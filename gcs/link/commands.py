@@ -241,6 +241,11 @@ class CommandEncoder:
             )
         )
 
+    def timesync_reply(self, ts1_ns: int, now_s: float) -> bytes:
+        """TIMESYNC answering a peer's request: ``tc1`` our clock (ns), ``ts1`` echoed
+        (MAVLink's time synchronisation protocol, as QGroundControl answers)."""
+        return self.pack(self._tx.timesync_encode(round(now_s * 1e9), ts1_ns))
+
     def timesync_request(self, now_s: float) -> tuple[bytes, int]:
         """TIMESYNC request: ``tc1 = 0``, ``ts1 = now`` in ns; returns (bytes, ts1_ns).
 

@@ -29,17 +29,30 @@ Delay and clock estimates
     replies would be in its clock). Estimate: the median of the last
     ``window`` samples (robust to a late reply); the newest is kept too.
 (b) Vehicle boot clock -> our clock, ``t_ours = boot_offset_s + time_boot_ms / 1e3``.
-    From SYSTEM_TIME with a Unix time, when the vehicle's Unix clock is ours
-    (``shared_clock``: the same machine, or GPS/NTP-synchronised clocks):
-    ``boot_offset = time_unix_usec / 1e6 - time_boot_ms / 1e3`` exactly (the
-    newest sample is used, no median: a slipping vehicle clock is followed), and
-    the one-way downlink delay is ``t_rx - time_unix_usec / 1e6``. Otherwise
-    (no shared clock, or Unix time 0) the offset is
-    ``t_rx - time_boot_ms / 1e3 - rtt / 2``, i.e. a symmetric link is assumed;
-    and a TIMESYNC reply whose ``tc1`` is a boot-based clock (PX4, ArduPilot)
-    gives ``(ts1 + t_rx) / 2 - tc1``, the classic NTP midpoint. Medians of the
-    last ``window`` samples. With it the *age* of every measurement is known:
-    ``age = now - (boot_offset_s + time_boot_ms / 1e3)``.
+    One-way delays cannot be observed without a common clock (only their sum, the
+    round trip); so a vehicle's clock is mapped to ours as follows, best first:
+
+    1. SYSTEM_TIME's Unix time, only while it *agrees* with ours: its one-way delay
+       ``t_rx - time_unix_usec / 1e6`` lies in ``[-tol, rtt + tol]`` (``tol``:
+       ``unix_agree_tol_s``; a round trip must be known). Then
+       ``boot_offset = time_unix_usec / 1e6 - time_boot_ms / 1e3`` exactly (the newest
+       sample, no median: a slipping vehicle clock is followed). A Unix time that
+       disagrees (ArduPilot SITL's is its simulated GPS clock, seconds off ours) is
+       never used, and voids the mapping it gave (counted, ``unix_disagree``).
+    2. TIMESYNC, when ``tc1`` is a boot-based clock (PX4, ArduPilot): the vehicle
+       read ``tc1`` between our request's arrival and its reply's departure, i.e. at
+       some ``t`` in ``[ts1 + u_min, t_rx - d_min]`` with the configured delay floors
+       (:meth:`VehicleTracker.set_delay_floors`, default 0). The offset takes the
+       earliest, ``ts1 + u_min - tc1``: ages are then never below what the link can
+       have taken (with exact floors the offset is exact). Median of the last
+       ``window`` samples.
+    3. SYSTEM_TIME's receive time less the largest downlink the round trip and the
+       floors allow, ``max(d_min, rtt - u_min)`` (``d_min`` without a round trip).
+
+    With it the *age* of every measurement is known,
+    ``age = now - (boot_offset_s + time_boot_ms / 1e3)``, and the downlink delay is
+    measured on every LOCAL_POSITION_NED: ``t_rx - (boot_offset_s + time_boot_ms / 1e3)``
+    (median of the last ``window``).
 (c) Uplink from the echoed setpoint: the GCS registers each setpoint it sends
     (:meth:`VehicleTracker.setpoint_sent`); a setpoint whose values differ
     from the previous one is a *marker*. The first POSITION_TARGET_LOCAL_NED
@@ -133,8 +146,11 @@ class TrackerConfig:
     reboot_jump_ms : int
         A vehicle clock that goes back by more than this is a reboot (ms).
     shared_clock : bool
-        The vehicle's Unix time (SYSTEM_TIME) is our clock (same machine or
-        synchronised clocks), so it gives the one-way downlink delay.
+        The vehicle's Unix time (SYSTEM_TIME) may be our clock (same machine or
+        synchronised clocks); it is used only while it agrees with ours within the
+        round trip (module notes (b) 1). False: never.
+    unix_agree_tol_s : float
+        Slack of that agreement test, s (receive-time stamping and clock resolution).
     max_rtt_s : float
         TIMESYNC replies with a larger round trip are discarded (s).
     setpoint_memory : int
@@ -146,11 +162,12 @@ class TrackerConfig:
     rate_window_s: float = 1.0
     reboot_jump_ms: int = 10_000
     shared_clock: bool = True
+    unix_agree_tol_s: float = 0.005
     max_rtt_s: float = 10.0
     setpoint_memory: int = 256
 
     def __post_init__(self) -> None:
-        for name in ("stale_after_s", "rate_window_s", "max_rtt_s"):
+        for name in ("stale_after_s", "rate_window_s", "max_rtt_s", "unix_agree_tol_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be > 0, got {v}")
@@ -176,6 +193,8 @@ class LinkCounters:
     reboots: int
     timesync_unmatched: int
     uplink_samples: int
+    unix_disagree: int = 0
+    """SYSTEM_TIME Unix times that disagreed with our clock (not used, module notes (b))."""
 
     @property
     def loss_ratio(self) -> float:
@@ -278,12 +297,14 @@ class _Vehicle:
         "reboots",
         "rtt",
         "rtt_last",
+        "rx_offsets",
         "seq",
         "status_texts",
         "sys_status",
         "system_time",
-        "timesync_offsets",
+        "timesync_samples",
         "timesync_unmatched",
+        "unix_disagree",
         "uplink",
         "uplink_samples",
     )
@@ -309,8 +330,10 @@ class _Vehicle:
         self.rates: dict[str, list[float]] = {}  # name -> [window start, count, rate]
         self.rtt: deque[float] = deque(maxlen=w)
         self.rtt_last: float | None = None
-        self.boot_offsets: deque[float] = deque(maxlen=w)
-        self.timesync_offsets: deque[float] = deque(maxlen=w)
+        self.boot_offsets: deque[float] = deque(maxlen=w)  # trusted Unix time: newest only
+        self.timesync_samples: deque[tuple[float, float, float]] = deque(maxlen=w)
+        self.rx_offsets: deque[float] = deque(maxlen=w)
+        self.unix_disagree = 0
         self.downlink: deque[float] = deque(maxlen=w)
         self.uplink: deque[float] = deque(maxlen=w)
         self.markers: deque[tuple[float, tuple[Any, ...]]] = deque(maxlen=cfg.setpoint_memory)
@@ -330,14 +353,22 @@ class _Vehicle:
         self.origin = None  # a restarted EKF sets its origin anew
         self.home = None
         self.boot_offsets.clear()
-        self.timesync_offsets.clear()
+        self.timesync_samples.clear()
+        self.rx_offsets.clear()
         self.reboots += 1
 
-    def boot_offset(self) -> tuple[float | None, str | None]:
+    def boot_offset(self, uplink_floor_s: float) -> tuple[float | None, str | None]:
+        """The boot clock's offset to ours and its source (module notes (b))."""
         if self.boot_offsets:
-            return statistics.median(self.boot_offsets), "system_time"
-        if self.timesync_offsets:
-            return statistics.median(self.timesync_offsets), "timesync"
+            return self.boot_offsets[-1], "system_time"
+        if self.timesync_samples:
+            # the vehicle read tc1 no earlier than our request could have arrived
+            return statistics.median(
+                t_send + min(uplink_floor_s, t_rx - t_send) - tc1
+                for t_send, t_rx, tc1 in self.timesync_samples
+            ), "timesync"
+        if self.rx_offsets:
+            return statistics.median(self.rx_offsets), "receive_time"
         return None, None
 
 
@@ -354,6 +385,7 @@ class VehicleTracker:
         self._vehicles: dict[int, _Vehicle] = {}
         self._other_gcs: dict[int, float] = {}
         self._pending_timesync: dict[int, set[int]] = {}  # ts1 (ns) -> sysids that replied
+        self._floors_s = (0.0, 0.0)  # (uplink, downlink) delay floors, module notes (b)
         self._dispatch: dict[type, Callable[[_Vehicle, Any], None]] = {
             Heartbeat: self._on_heartbeat,
             LocalPositionNed: self._on_position,
@@ -425,6 +457,18 @@ class VehicleTracker:
         for e in events:
             self.ingest(e)
 
+    def set_delay_floors(self, uplink_s: float, downlink_s: float) -> None:
+        """The least the uplink and the downlink can take, s (a mission's configured delays):
+        how the round trip is split when no clock is shared (module notes (b))."""
+        if not (math.isfinite(uplink_s) and math.isfinite(downlink_s)):
+            raise ValueError("delay floors must be finite")
+        self._floors_s = (max(0.0, float(uplink_s)), max(0.0, float(downlink_s)))
+
+    @property
+    def delay_floors_s(self) -> tuple[float, float]:
+        """(uplink, downlink) delay floors in force, s."""
+        return self._floors_s
+
     def timesync_sent(self, ts1_ns: int) -> None:
         """Register a TIMESYNC request we sent (its ``ts1``, ns of our clock)."""
         self._pending_timesync[int(ts1_ns)] = set()
@@ -492,6 +536,9 @@ class VehicleTracker:
     def _on_position(self, veh: _Vehicle, ev: LocalPositionNed) -> None:
         if self._replaces(veh, veh.position, ev):
             veh.position = ev
+            offset, _ = veh.boot_offset(self._floors_s[0])
+            if offset is not None:  # this measurement's one-way downlink delay
+                veh.downlink.append(ev.rx_time_s - (offset + ev.time_boot_ms * 1e-3))
 
     def _on_attitude(self, veh: _Vehicle, ev: Attitude) -> None:
         if self._replaces(veh, veh.attitude, ev):
@@ -531,17 +578,23 @@ class VehicleTracker:
             return
         veh.system_time = ev
         boot_s = ev.time_boot_ms * 1e-3
-        if self.config.shared_clock and ev.time_unix_usec:
+        rtt = _median(veh.rtt)
+        if self.config.shared_clock and ev.time_unix_usec and rtt is not None:
             unix_s = ev.time_unix_usec * 1e-6
-            # exact (both stamps are the vehicle's): keep only the newest, so a boot
-            # clock that slips against Unix time (a SITL slowed down under load) is
-            # followed within one SYSTEM_TIME period rather than half a median window
-            veh.boot_offsets.clear()
-            veh.boot_offsets.append(unix_s - boot_s)
-            veh.downlink.append(ev.rx_time_s - unix_s)
-        else:
-            half_rtt = (_median(veh.rtt) or 0.0) / 2
-            veh.boot_offsets.append(ev.rx_time_s - boot_s - half_rtt)
+            one_way = ev.rx_time_s - unix_s
+            tol = self.config.unix_agree_tol_s
+            if -tol <= one_way <= rtt + tol:
+                # exact (both stamps are the vehicle's): keep only the newest, so a boot
+                # clock that slips against Unix time (a SITL slowed down under load) is
+                # followed within one SYSTEM_TIME period rather than half a median window
+                veh.boot_offsets.clear()
+                veh.boot_offsets.append(unix_s - boot_s)
+                return
+            veh.unix_disagree += 1
+            veh.boot_offsets.clear()  # a Unix time that disagrees is never ours
+        up_floor, down_floor = self._floors_s
+        down_max = down_floor if rtt is None else max(down_floor, rtt - up_floor)
+        veh.rx_offsets.append(ev.rx_time_s - boot_s - down_max)
 
     def _on_timesync(self, veh: _Vehicle, ev: Timesync) -> None:
         if ev.is_request:
@@ -559,13 +612,13 @@ class VehicleTracker:
         veh.rtt.append(rtt)
         veh.rtt_last = rtt
         tc1_s = ev.tc1 * 1e-9
-        if tc1_s < _UNIX_EPOCH_2001_S:  # a boot-based clock (PX4, ArduPilot): NTP midpoint
-            veh.timesync_offsets.append(0.5 * (t_send + ev.rx_time_s) - tc1_s)
+        if 0.0 < tc1_s < _UNIX_EPOCH_2001_S:  # a boot-based clock (PX4, ArduPilot)
+            veh.timesync_samples.append((t_send, ev.rx_time_s, tc1_s))
 
     def _on_target(self, veh: _Vehicle, ev: PositionTargetLocalNed) -> None:
         if not veh.markers:
             return
-        offset, _ = veh.boot_offset()
+        offset, _ = veh.boot_offset(self._floors_s[0])
         if offset is None:
             return
         t_echo = offset + ev.time_boot_ms * 1e-3
@@ -631,7 +684,7 @@ class VehicleTracker:
         veh = self._vehicles.get(sysid)
         if veh is None:
             return None
-        offset, _ = veh.boot_offset()
+        offset, _ = veh.boot_offset(self._floors_s[0])
         return None if offset is None else offset + time_boot_ms * 1e-3
 
     def snapshot(self, sysid: int, now_s: float) -> VehicleSnapshot:
@@ -640,7 +693,7 @@ class VehicleTracker:
         hb = veh.heartbeat
         pos = veh.position
         att = veh.attitude
-        offset, source = veh.boot_offset()
+        offset, source = veh.boot_offset(self._floors_s[0])
         state_time = None if pos is None or offset is None else offset + pos.time_boot_ms * 1e-3
         last_hb = veh.last_heartbeat_rx_s
         stale = last_hb is None or now_s - last_hb > self.config.stale_after_s
@@ -659,6 +712,7 @@ class VehicleTracker:
             reboots=veh.reboots,
             timesync_unmatched=veh.timesync_unmatched,
             uplink_samples=veh.uplink_samples,
+            unix_disagree=veh.unix_disagree,
         )
         return VehicleSnapshot(
             sysid=sysid,

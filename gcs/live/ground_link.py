@@ -19,6 +19,7 @@ import time
 from collections.abc import Callable, Sequence
 
 from gcs.link.codec import Decoded, MavlinkCodec
+from gcs.link.events import Timesync
 from gcs.link.tlog import TlogFanout
 from gcs.link.tracker import VehicleTracker
 from gcs.link.transport import Datagram, Link, LinkSet, open_link
@@ -27,6 +28,10 @@ logger = logging.getLogger(__name__)
 
 HEARTBEAT_PERIOD_S = 1.0
 """GCS HEARTBEAT (and TIMESYNC request) period, s: what autopilots' GCS failsafes expect."""
+
+TIMESYNC_ANSWER_MIN_S = 0.2
+"""Least time between two answers to one vehicle's TIMESYNC requests, s (ArduPilot asks every
+10 s; a flood of requests claiming a sysid gets no more than this)."""
 
 Subscriber = Callable[[Datagram, Decoded], None]
 """Called with every datagram received and what the codec decoded of it."""
@@ -67,6 +72,7 @@ class GroundLink:
             signing_key=signing_key,
         )
         self._subscribers: list[Subscriber] = []
+        self._timesync_answered: dict[int, float] = {}
         self._heartbeat: asyncio.Task[None] | None = None
 
     def _receive(self, dg: Datagram) -> None:
@@ -78,12 +84,27 @@ class GroundLink:
             dg.data, rx_time_s=dg.rx_time_s, peer=dg.addr, framing=dg.split()
         )
         self.tracker.ingest_all(dec.events)
+        for ev in dec.events:
+            if isinstance(ev, Timesync) and ev.is_request:
+                self._answer_timesync(ev)
         for fn in list(self._subscribers):
             try:
                 fn(dg, dec)
             except Exception:  # one consumer's bug must not stop the telemetry
                 logger.exception("datagram subscriber failed")
         return dec
+
+    def _answer_timesync(self, ev: Timesync) -> None:
+        """Answer a vehicle's TIMESYNC request with our clock, as QGroundControl does (its
+        time sync then works against us); at most one answer per vehicle per
+        :data:`TIMESYNC_ANSWER_MIN_S`, and none to another ground station."""
+        if ev.sysid in self.tracker.other_gcs():
+            return
+        last = self._timesync_answered.get(ev.sysid)
+        if last is not None and ev.rx_time_s - last < TIMESYNC_ANSWER_MIN_S:
+            return
+        self._timesync_answered[ev.sysid] = ev.rx_time_s
+        self.send(ev.sysid, self.codec.timesync_reply(ev.ts1, self.clock()))
 
     def subscribe(self, fn: Subscriber) -> Callable[[], None]:
         """Call ``fn`` for every datagram from now on; returns the unsubscribe function."""

@@ -134,13 +134,16 @@ _STREAMS_HZ: tuple[tuple[int, float], ...] = (
     (mavlink2.MAVLINK_MSG_ID_ATTITUDE, 50.0),
     (mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME, 2.0),
     (mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, 50.0),
+)
+"""Streams requested from every vehicle, Hz. The setpoint echo runs at 50 Hz: the
+tracker's uplink estimate is late by up to one echo period (gcs.link.tracker (c))."""
+_ORIGIN_STREAMS_HZ: tuple[tuple[int, float], ...] = (
     (mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 1.0),
     (mavlink2.MAVLINK_MSG_ID_HOME_POSITION, 0.5),
 )
-"""Streams requested from every vehicle, Hz. The setpoint echo runs at 50 Hz: the
-tracker's uplink estimate is late by up to one echo period (gcs.link.tracker (c)).
-GPS_GLOBAL_ORIGIN and HOME_POSITION anchor each vehicle's local frame in the mission
-frame (:mod:`gcs.link.world`); ArduPilot sends them once unless asked for a rate."""
+"""What anchors a vehicle's local frame in the mission frame (:mod:`gcs.link.world`), asked
+for as a stream and once now (MAV_CMD_REQUEST_MESSAGE), every second until it comes:
+ArduPilot sends them once, when its EKF sets its origin, unless asked for a rate."""
 _ORIGIN_WAIT_S = 10.0
 """How long a vehicle that reports positions may take to say where its frame is, s."""
 
@@ -235,6 +238,12 @@ class MissionRunner(OnGroundLink):
             up if uplink_ms is None else float(uplink_ms),
             down if downlink_ms is None else float(downlink_ms),
         )
+        self._tell_tracker_floors()
+
+    def _tell_tracker_floors(self) -> None:
+        """The tracker splits round trips by these floors (gcs.link.tracker (b))."""
+        up, down = self._floors_ms
+        self.tracker.set_delay_floors(1e-3 * up, 1e-3 * down)
 
     def ingest_adsb(self, events: Sequence[object]) -> None:
         """Feed the ADSB_VEHICLE events the controlled vehicle relays into :attr:`adsb`.
@@ -367,12 +376,32 @@ class MissionRunner(OnGroundLink):
             10.0,
             f"LOCAL_POSITION_NED of the {what}",
         )
-        # a vehicle whose frame is not anchored cannot be placed in the mission frame
-        await self._wait_for(
-            lambda: all(self.tracker.origin(s) is not None for s in sysids),
-            _ORIGIN_WAIT_S,
-            f"GPS_GLOBAL_ORIGIN or HOME_POSITION of the {what}",
-        )
+        await self._wait_for_origins(sysids, what)
+
+    async def _wait_for_origins(self, sysids: tuple[int, ...], what: str) -> None:
+        """A vehicle whose frame is not anchored cannot be placed in the mission frame: ask
+        for what anchors it (:data:`_ORIGIN_STREAMS_HZ`, not waiting for the ACKs) every
+        second, up to :data:`_ORIGIN_WAIT_S`."""
+        deadline = self._clock() + _ORIGIN_WAIT_S
+        while True:
+            missing = [s for s in sysids if self.tracker.origin(s) is None]
+            if not missing:
+                return
+            if self._stop.is_set():
+                raise SetupError(f"stopped while waiting for the origin of the {what}")
+            if self._clock() >= deadline:
+                raise SetupError(
+                    f"no GPS_GLOBAL_ORIGIN or HOME_POSITION from the {what} (sysids "
+                    f"{tuple(missing)}) within {_ORIGIN_WAIT_S:g} s: its frame is unknown"
+                )
+            for sysid in missing:
+                for msgid, hz in _ORIGIN_STREAMS_HZ:
+                    self._send(sysid, self.codec.set_message_interval(sysid, msgid, hz))
+                    self._send(sysid, self.codec.request_message(sysid, msgid))
+            with contextlib.suppress(SetupError):
+                await self._wait_for(
+                    lambda: all(self.tracker.origin(s) is not None for s in sysids), 1.0, what
+                )
 
     async def _setup(self) -> None:
         """Controlled vehicle to altitude in OFFBOARD/GUIDED, then the intruders heard.
@@ -657,7 +686,8 @@ class MissionRunner(OnGroundLink):
         """One control step: measure, plan, decide, send; the step's record."""
         cfg, dt, sup = self.config, self.dt_s, self.supervisor()
         ctrl = cfg.controlled_sysid
-        own_m = self._measure(snap, k, loop.t_origin)
+        # never younger than the downlink floor: the measurement crossed the downlink too
+        own_m = self._measure(snap, k, loop.t_origin, min_age_s=1e-3 * self._floors_ms[1])
         if own_m is None:
             return End(status="vehicle_lost", reason="no position of the controlled vehicle")
         own_pv, own_step, own_t, own_age = own_m
@@ -847,6 +877,7 @@ class MissionRunner(OnGroundLink):
         """
         self._steplog = steplog
         self._on_record = on_record
+        self._tell_tracker_floors()
         unsubscribe = self.ground.subscribe(lambda _dg, dec: self.ingest_adsb(dec.events))
         hold = asyncio.create_task(self._hold_loop())
         try:

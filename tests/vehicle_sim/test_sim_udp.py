@@ -303,6 +303,7 @@ def test_two_vehicles_ports_sysids_truth_and_speedup(
             "vel_ned_m_s",
             "acc_ned_m_s2",
             "quat_wxyz",
+            "origin",  # the vehicle's home: its local frame's WGS84 origin
         }
         dt = np.diff([r["t_sim"] for r in rs])
         assert np.allclose(dt, 0.02)  # 50 Hz of simulation time

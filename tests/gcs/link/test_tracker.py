@@ -113,10 +113,21 @@ def test_timesync_round_trip_from_a_fake_clock(tracker: VehicleTracker) -> None:
     assert tracker.snapshot(1, T0 + 21).rtt_s == pytest.approx(0.051, abs=1e-6)
 
 
-def test_downlink_delay_boot_offset_and_age_from_system_time(tracker: VehicleTracker) -> None:
+def _round_trip(tracker: VehicleTracker, f: Feed, t_send: float, rtt: float, tc1_ns: int) -> None:
+    """One TIMESYNC exchange of ours: sent at ``t_send``, answered with ``tc1_ns``."""
+    _, ts1 = MavlinkCodec().timesync_request(t_send)
+    tracker.timesync_sent(ts1)
+    f.timesync(t_send + rtt, tc1=tc1_ns, ts1=ts1)
+
+
+def test_downlink_delay_boot_offset_and_age_from_a_unix_time_that_agrees(
+    tracker: VehicleTracker,
+) -> None:
     f = Feed(tracker)
     boot_unix = T0 - 100.0  # the vehicle booted 100 s before T0, on our clock
     delay = 0.080
+    # a round trip of 160 ms; tc1 a Unix time (not a boot clock: no offset sample)
+    _round_trip(tracker, f, T0 - 1.0, 2 * delay, round((T0 - 1.0) * 1e9))
     for k in range(5):
         sent = T0 + k * 1.0
         f.system_time(
@@ -133,30 +144,84 @@ def test_downlink_delay_boot_offset_and_age_from_system_time(tracker: VehicleTra
     assert snap.state_age_s == pytest.approx(now - measured_at, abs=1e-5)
     assert snap.state_rx_time_s == pytest.approx(measured_at + delay)
     assert tracker.to_our_clock(1, 1000) == pytest.approx(boot_unix + 1.0, abs=1e-5)
+    assert snap.counters.unix_disagree == 0
 
 
-def test_boot_offset_without_shared_clock_assumes_a_symmetric_link() -> None:
+@pytest.mark.parametrize("unix_error_s", [-1.43, -0.5, 0.3])
+def test_a_unix_time_that_disagrees_with_ours_is_never_used(unix_error_s: float) -> None:
+    """ArduPilot SITL's Unix time is its simulated GPS clock (1.43 s behind ours, measured):
+    a one-way delay outside [0, rtt] is not ours; TIMESYNC maps the clock instead."""
+    tracker = VehicleTracker()
+    f = Feed(tracker)
+    boot_unix = T0 - 40.0
+    up, down = 0.002, 0.002
+    _round_trip(tracker, f, T0, up + down, round((T0 + up - boot_unix) * 1e9))
+    for k in range(3):
+        sent = T0 + 0.5 + k
+        f.system_time(
+            sent + down,
+            unix_usec=round((sent + unix_error_s) * 1e6),
+            boot_ms=round((sent - boot_unix) * 1e3),
+        )
+    snap = tracker.snapshot(1, T0 + 4)
+    assert snap.boot_offset_source == "timesync"
+    assert snap.counters.unix_disagree == 3
+    # the earliest the vehicle can have read its clock: ages never too small, off by <= rtt
+    assert boot_unix - (up + down) <= snap.boot_offset_s <= boot_unix
+
+
+def test_a_unix_time_that_starts_to_disagree_voids_the_mapping_it_gave() -> None:
+    tracker = VehicleTracker()
+    f = Feed(tracker)
+    boot_unix = T0 - 40.0
+    _round_trip(tracker, f, T0, 0.1, round((T0 + 0.05 - boot_unix) * 1e9))
+    sent = T0 + 1.0
+    f.system_time(sent + 0.05, unix_usec=round(sent * 1e6), boot_ms=round((sent - boot_unix) * 1e3))
+    assert tracker.snapshot(1, T0 + 2).boot_offset_source == "system_time"
+    sent = T0 + 2.0  # the vehicle's Unix clock jumped 2 s ahead (a GPS fix, a spoofer)
+    f.system_time(
+        sent + 0.05, unix_usec=round((sent + 2) * 1e6), boot_ms=round((sent - boot_unix) * 1e3)
+    )
+    assert tracker.snapshot(1, T0 + 3).boot_offset_source == "timesync"
+
+
+@pytest.mark.parametrize(("up", "down"), [(0.150, 0.300), (0.0, 0.2), (0.3, 0.0)])
+def test_without_a_shared_clock_the_floors_split_the_round_trip(up: float, down: float) -> None:
+    """One-way delays are not observable from a round trip alone: with the link's configured
+    floors the mapping is exact; without them every age is at least the true one."""
+    boot_unix = T0 - 50.0
+
+    def offset_and_downlink(floors: tuple[float, float] | None) -> tuple[float, float]:
+        tracker = VehicleTracker(TrackerConfig(shared_clock=False))
+        if floors is not None:
+            tracker.set_delay_floors(*floors)
+        f = Feed(tracker)
+        for k in range(3):  # the vehicle reads its clock when our request arrives
+            t = T0 + k
+            _round_trip(tracker, f, t, up + down, round((t + up - boot_unix) * 1e9))
+        measured_at = T0 + 3.5
+        f.position(measured_at + down, boot_ms=round((measured_at - boot_unix) * 1e3))
+        snap = tracker.snapshot(1, T0 + 4)
+        assert snap.boot_offset_source == "timesync" and snap.downlink_delay_s is not None
+        assert snap.boot_offset_s is not None
+        return snap.boot_offset_s, snap.downlink_delay_s
+
+    exact_offset, exact_down = offset_and_downlink((up, down))
+    assert exact_offset == pytest.approx(boot_unix, abs=1e-6)
+    assert exact_down == pytest.approx(down, abs=1e-6)
+    blind_offset, blind_down = offset_and_downlink(None)
+    assert blind_offset == pytest.approx(boot_unix - up, abs=1e-6)  # measurements look older
+    assert blind_down == pytest.approx(down + up, abs=1e-6)  # the whole round trip
+
+
+def test_without_a_round_trip_system_time_maps_the_clock_by_the_downlink_floor() -> None:
     tracker = VehicleTracker(TrackerConfig(shared_clock=False))
-    codec, f = MavlinkCodec(), Feed(tracker)
-    _, ts1 = codec.timesync_request(T0)
-    tracker.timesync_sent(ts1)
-    f.timesync(T0 + 0.2, tc1=1, ts1=ts1)  # rtt 0.2 s -> one way 0.1 s
+    tracker.set_delay_floors(0.05, 0.1)
+    f = Feed(tracker)
     boot_unix = T0 - 50.0
     f.system_time(T0 + 1.0 + 0.1, unix_usec=0, boot_ms=round((T0 + 1.0 - boot_unix) * 1e3))
     snap = tracker.snapshot(1, T0 + 2)
-    assert snap.boot_offset_s == pytest.approx(boot_unix, abs=1e-4)
-    assert snap.downlink_delay_s is None  # not measurable without a shared clock
-
-
-def test_boot_offset_from_timesync_midpoint(tracker: VehicleTracker) -> None:
-    codec, f = MavlinkCodec(), Feed(tracker)
-    boot_unix = T0 - 30.0
-    _, ts1 = codec.timesync_request(T0)
-    tracker.timesync_sent(ts1)
-    # vehicle answers at T0 + 0.05 (its boot clock reads 30.05 s); reply arrives at T0 + 0.1
-    f.timesync(T0 + 0.1, tc1=round(30.05e9), ts1=ts1)
-    snap = tracker.snapshot(1, T0 + 0.1)
-    assert snap.boot_offset_source == "timesync"
+    assert snap.boot_offset_source == "receive_time"
     assert snap.boot_offset_s == pytest.approx(boot_unix, abs=1e-4)
 
 

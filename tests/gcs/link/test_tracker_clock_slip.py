@@ -1,6 +1,7 @@
 """A vehicle boot clock that slips against Unix time (a SITL slowed down under load).
 
-With a shared clock SYSTEM_TIME gives the boot offset exactly, so the tracker
+With a shared clock (a Unix time that agrees with ours within the round trip)
+SYSTEM_TIME gives the boot offset exactly, so the tracker
 follows a slip from the next SYSTEM_TIME on (no median window to wait out):
 measurement times, hence ages, stay right.
 """
@@ -9,6 +10,7 @@ from __future__ import annotations
 
 import pytest
 
+from gcs.link.codec import MavlinkCodec
 from gcs.link.tracker import VehicleTracker
 from tests.helpers.link import T0, Feed
 
@@ -18,6 +20,9 @@ def test_boot_offset_follows_a_slip_at_the_next_system_time(slip_s: float) -> No
     tracker = VehicleTracker()
     f = Feed(tracker)
     boot_unix = T0 - 100.0
+    _, ts1 = MavlinkCodec().timesync_request(T0 - 1)  # a round trip of 200 ms
+    tracker.timesync_sent(ts1)
+    f.timesync(T0 - 0.8, tc1=round((T0 - 0.9) * 1e9), ts1=ts1)  # tc1 a Unix time
     for k in range(10):  # 2 Hz, steady
         sent = T0 + 0.5 * k
         f.system_time(

@@ -11,7 +11,9 @@ from __future__ import annotations
 import asyncio
 import socket
 import sys
+import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
@@ -77,3 +79,42 @@ def test_each_datagram_is_cut_once_for_routes_codec_and_every_tlog(
     assert events == 2 * len(datagrams)  # both frames of every datagram decoded
     assert 7 in ground.links.links[0].routes  # the route learned from the same cut
     assert cuts == [len(d) for d in datagrams]  # one cut per datagram, nothing else
+
+
+def test_a_vehicle_s_timesync_request_is_answered_with_our_clock() -> None:
+    """As QGroundControl does: tc1 our time (ns), ts1 echoed; a second request within
+    TIMESYNC_ANSWER_MIN_S of the first is not answered (a flood gets no more)."""
+    vehicle = mavlink2.MAVLink(None, 7, 1)
+
+    async def ask() -> list[Any]:
+        ground = GroundLink([f"udpin:{LOCALHOST}:0"])
+        await ground.links.start()
+        (link,) = ground.links.links
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind((LOCALHOST, 0))
+        sock.setblocking(False)
+        parser, replies = mavlink2.MAVLink(None), []  # our codec drops frames from sysid 255
+        try:
+            hb = pack_next(vehicle, vehicle.heartbeat_encode(2, 12, 1 | 128, 6 << 16, 4, 3))
+            for ts1 in (111, 222):
+                req = pack_next(vehicle, vehicle.timesync_encode(0, ts1))
+                sock.sendto(hb + req, link.local_address)
+                await asyncio.sleep(0.05)
+            for _ in range(50):
+                await asyncio.sleep(0.01)
+                try:
+                    data, _ = sock.recvfrom(4096)
+                except BlockingIOError:
+                    continue
+                msgs = parser.parse_buffer(data) or []
+                replies += [m for m in msgs if m.get_type() == "TIMESYNC"]
+        finally:
+            sock.close()
+            await ground.close()
+        return replies
+
+    t0 = time.time()
+    replies = asyncio.run(ask())
+    answers = [r for r in replies if r.tc1 != 0]  # our own requests go out too
+    assert [a.ts1 for a in answers] == [111]
+    assert t0 - 1 <= answers[0].tc1 * 1e-9 <= time.time()

@@ -21,6 +21,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
+from gcs.geo import Home
 from gcs.link import signing
 from gcs.link.signing import SignatureVerifier
 from gcs.link.transport import Datagram, LinkSet
@@ -28,6 +29,7 @@ from gcs.live.runner import MissionRunner
 from tests.conftest import free_udp_port
 from tests.helpers.link import each_unauthenticated_sender, pack_next
 from tests.helpers.runs import LiveFlight, cli_options, local_addr, runner_config
+from vehicle_sim.telemetry import home_position_message
 
 pytestmark = pytest.mark.integration
 
@@ -72,6 +74,7 @@ class SignedVehicle:
                 )
             )
             self._send(self.mav.local_position_ned_encode(t_ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+            self._send(home_position_message(Home()))  # where its local frame is, as vehicles say
             t_ms += 50
             with contextlib.suppress(TimeoutError):
                 data = await asyncio.wait_for(loop.sock_recv(self.sock, 65535), 0.05)
