@@ -7,7 +7,7 @@ works in any image with Python >= 3.11)::
 
 Steps: wait for ``GET /health``; wait until ``GET /vehicles`` shows both systems fresh with a
 position; ``POST /missions`` with ``kind=avoidance`` (every other field the API's thesis
-defaults: Table 3.1 goal, horizon 9, safety radius 0.6 m); poll ``GET /missions/{id}`` until the
+defaults: Table 3.1 goal, the live horizon of the stopping time, safety radius 0.6 m); poll ``GET /missions/{id}`` until the
 status leaves ``pending``/``running``. With ``--truth`` files it then joins the mission's step log
 with the simulators' ground truth (``delaygcs evaluate``) and judges collision on the truth.
 

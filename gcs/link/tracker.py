@@ -38,7 +38,8 @@ Delay and clock estimates
        ``boot_offset = time_unix_usec / 1e6 - time_boot_ms / 1e3`` exactly (the newest
        sample, no median: a slipping vehicle clock is followed). A Unix time that
        disagrees (ArduPilot SITL's is its simulated GPS clock, seconds off ours) is
-       never used, and voids the mapping it gave (counted, ``unix_disagree``).
+       never used (counted, ``unix_disagree``), and three in a row void the mapping an
+       earlier one gave.
     2. TIMESYNC, when ``tc1`` is a boot-based clock (PX4, ArduPilot): the vehicle
        read ``tc1`` between our request's arrival and its reply's departure, i.e. at
        some ``t`` in ``[ts1 + u_min, t_rx - d_min]`` with the configured delay floors
@@ -122,6 +123,9 @@ _MSG_NAMES: dict[type, str] = {
     BatteryStatus: "BATTERY_STATUS",
     StatusText: "STATUSTEXT",
 }
+_UNIX_DISAGREE_VOIDS = 3
+"""SYSTEM_TIMEs in a row whose Unix time disagrees with ours that void the mapping an earlier
+one gave (a single one is only not used: the round trip may lag a link that got slower)."""
 _UNIX_EPOCH_2001_S = 1e9  # a clock reading above this is a Unix time, not a time since boot
 
 
@@ -305,6 +309,7 @@ class _Vehicle:
         "timesync_samples",
         "timesync_unmatched",
         "unix_disagree",
+        "unix_disagree_run",
         "uplink",
         "uplink_samples",
     )
@@ -334,6 +339,7 @@ class _Vehicle:
         self.timesync_samples: deque[tuple[float, float, float]] = deque(maxlen=w)
         self.rx_offsets: deque[float] = deque(maxlen=w)
         self.unix_disagree = 0
+        self.unix_disagree_run = 0
         self.downlink: deque[float] = deque(maxlen=w)
         self.uplink: deque[float] = deque(maxlen=w)
         self.markers: deque[tuple[float, tuple[Any, ...]]] = deque(maxlen=cfg.setpoint_memory)
@@ -583,15 +589,22 @@ class VehicleTracker:
             unix_s = ev.time_unix_usec * 1e-6
             one_way = ev.rx_time_s - unix_s
             tol = self.config.unix_agree_tol_s
-            if -tol <= one_way <= rtt + tol:
+            # the newest round trip too: a link that just got slower is not a foreign clock
+            bound = max(rtt, veh.rtt_last or 0.0)
+            if -tol <= one_way <= bound + tol:
                 # exact (both stamps are the vehicle's): keep only the newest, so a boot
                 # clock that slips against Unix time (a SITL slowed down under load) is
                 # followed within one SYSTEM_TIME period rather than half a median window
                 veh.boot_offsets.clear()
                 veh.boot_offsets.append(unix_s - boot_s)
+                veh.unix_disagree_run = 0
                 return
-            veh.unix_disagree += 1
-            veh.boot_offsets.clear()  # a Unix time that disagrees is never ours
+            veh.unix_disagree += 1  # this sample is not used, whatever came before
+            veh.unix_disagree_run += 1
+            if veh.unix_disagree_run >= _UNIX_DISAGREE_VOIDS:
+                veh.boot_offsets.clear()  # a Unix time that keeps disagreeing is not ours
+            if veh.boot_offsets:
+                return
         up_floor, down_floor = self._floors_s
         down_max = down_floor if rtt is None else max(down_floor, rtt - up_floor)
         veh.rx_offsets.append(ev.rx_time_s - boot_s - down_max)

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
+from gcs.live.config import live_mission
 from tests.api.conftest import Stack, running_stack, wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -58,14 +59,13 @@ def test_put_link_sets_sim_params_and_planner_bounds(stack: Stack) -> None:
             assert a["params"]["SIM_JITTER_MS"] == 0.0
         assert body["planner"]["1"] == {"uplink_ms": UPLINK_MS, "downlink_ms": DOWNLINK_MS}
 
-        # the simulators really delay now: the tracker measures it
-        def slow_downlink() -> bool:
+        # the simulators really delay now: the tracker measures it (while its round trip
+        # catches up with the slower link it over-estimates, never under: gcs.link.tracker)
+        def downlink_measured() -> bool:
             d = _vehicle(c, 1)["downlink_ms"]
-            return d is not None and d > 0.8 * DOWNLINK_MS
+            return d is not None and 0.8 * DOWNLINK_MS < d < DOWNLINK_MS + 60
 
-        wait_until(slow_downlink, 15, "the measured downlink delay to reach the new value")
-        d = _vehicle(c, 1)["downlink_ms"]
-        assert d < DOWNLINK_MS + 60
+        wait_until(downlink_measured, 15, "the measured downlink delay to reach the new value")
 
 
 class SseReader(threading.Thread):
@@ -108,14 +108,17 @@ def test_avoidance_mission_over_http(stack: Stack) -> None:
         wait_until(lambda: _status(c, mid)["status"] == "running", 40, "running")
         wait_until(lambda: _status(c, mid)["metrics"]["step"] >= 5, 10, "a few steps")
         pred = c.get(f"/missions/{mid}/predictions").json()
-        assert len(pred["horizon"]) == 9  # thesis horizon
+        # one set per plan step of the live horizon (the stopping time, gcs.live.config)
+        assert len(pred["horizon"]) == live_mission().horizon_steps
         h = pred["horizon"][0]
         assert np.asarray(h["shape_m2"]).shape == (3, 3)
         assert np.linalg.eigvalsh(np.asarray(h["shape_m2"])).min() > 0
         assert abs(np.linalg.norm(h["halfspace_normal"]) - 1.0) < 1e-6
         assert pred["intruders"][0]["sysid"] == 2
         assert pred["intruders"][0]["age_s"] >= 0.8 * DOWNLINK_MS * 1e-3  # delayed telemetry
-        assert [s["plan_index"] for s in pred["horizon"]] == list(range(1, 10))
+        assert [s["plan_index"] for s in pred["horizon"]] == list(
+            range(1, live_mission().horizon_steps + 1)
+        )
         final = wait_until(
             lambda: (s := _status(c, mid))["status"] in TERMINAL and s, 100, "the end", 0.5
         )

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from gcs.live.config import live_mission
 from tests.api.conftest import Stack, running_stack, wait_until
 
 CHROMIUM = Path(os.environ.get("DELAYGCS_CHROMIUM", "/usr/bin/chromium"))
@@ -66,7 +67,7 @@ def test_viewer_follows_a_live_mission_and_stops_it(stack: Stack) -> None:
             assert step1 != step2
             # the page drew what the API predicted: sets were present in the snapshot
             n_sets = page.evaluate("state.snap.horizon.length")
-            assert n_sets == 9
+            assert n_sets == live_mission().horizon_steps  # one per step of the live horizon
             page.click("#stop")
             page.wait_for_function(
                 "document.getElementById('status').textContent === 'stopped'", timeout=20_000

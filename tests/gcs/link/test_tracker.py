@@ -170,7 +170,7 @@ def test_a_unix_time_that_disagrees_with_ours_is_never_used(unix_error_s: float)
     assert boot_unix - (up + down) <= snap.boot_offset_s <= boot_unix
 
 
-def test_a_unix_time_that_starts_to_disagree_voids_the_mapping_it_gave() -> None:
+def test_a_unix_time_that_keeps_disagreeing_voids_the_mapping_it_gave() -> None:
     tracker = VehicleTracker()
     f = Feed(tracker)
     boot_unix = T0 - 40.0
@@ -178,11 +178,14 @@ def test_a_unix_time_that_starts_to_disagree_voids_the_mapping_it_gave() -> None
     sent = T0 + 1.0
     f.system_time(sent + 0.05, unix_usec=round(sent * 1e6), boot_ms=round((sent - boot_unix) * 1e3))
     assert tracker.snapshot(1, T0 + 2).boot_offset_source == "system_time"
-    sent = T0 + 2.0  # the vehicle's Unix clock jumped 2 s ahead (a GPS fix, a spoofer)
-    f.system_time(
-        sent + 0.05, unix_usec=round((sent + 2) * 1e6), boot_ms=round((sent - boot_unix) * 1e3)
-    )
-    assert tracker.snapshot(1, T0 + 3).boot_offset_source == "timesync"
+    for k in range(3):  # the vehicle's Unix clock jumped 2 s ahead (a GPS fix, a spoofer)
+        assert tracker.snapshot(1, T0 + 2 + k).boot_offset_source == "system_time"
+        sent = T0 + 2.0 + k
+        f.system_time(
+            sent + 0.05, unix_usec=round((sent + 2) * 1e6), boot_ms=round((sent - boot_unix) * 1e3)
+        )
+    snap = tracker.snapshot(1, T0 + 5)
+    assert snap.boot_offset_source == "timesync" and snap.counters.unix_disagree == 3
 
 
 @pytest.mark.parametrize(("up", "down"), [(0.150, 0.300), (0.0, 0.2), (0.3, 0.0)])
