@@ -6,9 +6,9 @@ works in any image with Python >= 3.11)::
     python mission_client.py --api http://gcs:8000 --controlled-sysid 1 --intruder-sysid 2
 
 Steps: wait for ``GET /health``; wait until ``GET /vehicles`` shows both systems fresh with a
-position; ``POST /missions`` with ``kind=avoidance`` (every other field the API's thesis
-defaults: Table 3.1 goal, the live horizon of the stopping time, safety radius 0.6 m); poll ``GET /missions/{id}`` until the
-status leaves ``pending``/``running``. With ``--truth`` files it then joins the mission's step log
+position; ``POST /missions`` with ``kind=avoidance`` (every other field the API's
+defaults: Table 3.1 goal, the live horizon of the stopping time, safety radius 0.6 m); poll
+``GET /missions/{id}`` until the status leaves ``pending``/``running``. With ``--truth`` files it then joins the mission's step log
 with the simulators' ground truth (``delaygcs evaluate``) and judges collision on the truth.
 
 Exit status: 0 only if the mission is ``completed`` and there was no collision (the smallest
