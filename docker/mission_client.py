@@ -8,8 +8,9 @@ works in any image with Python >= 3.11)::
 Steps: wait for ``GET /health``; wait until ``GET /vehicles`` shows both systems fresh with a
 position; ``POST /missions`` with ``kind=avoidance`` (every other field the API's
 defaults: Table 3.1 goal, the live horizon of the stopping time, safety radius 0.6 m); poll
-``GET /missions/{id}`` until the status leaves ``pending``/``running``. With ``--truth`` files it then joins the mission's step log
-with the simulators' ground truth (``delaygcs evaluate``) and judges collision on the truth.
+``GET /missions/{id}`` until the status leaves ``pending``/``running``. With ``--truth`` files
+it then joins the mission's step log with the simulators' ground truth (``delaygcs
+evaluate``) and judges collision on the truth.
 
 Exit status: 0 only if the mission is ``completed`` and there was no collision (the smallest
 separation the GCS measured, and with ``--truth`` the true one, is at least ``--collision-m``);
