@@ -42,7 +42,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.geo import Home, global_to_ned
-from gcs.link.events import AdsbVehicle, HomePosition
+from gcs.link.events import AdsbVehicle
 
 ADSB_KEY_BASE = 1 << 24
 """Intruder keys of ADS-B traffic are ``ADSB_KEY_BASE + icao_address`` (> any sysid)."""
@@ -81,12 +81,6 @@ def icao_of_key(key: int) -> int | None:
     """The ICAO address behind an intruder key, or None for a MAVLink sysid."""
     icao = key - ADSB_KEY_BASE
     return icao if 0 <= icao <= ICAO_MAX else None
-
-
-def home_from_event(event: HomePosition) -> tuple[Home, np.ndarray]:
-    """Geodetic home and its LOCAL_NED position (shape (3,), m) from HOME_POSITION."""
-    home = Home(lat_deg=event.lat_deg, lon_deg=event.lon_deg, alt_m=event.alt_amsl_m)
-    return home, np.array(event.pos_ned_m, dtype=float)
 
 
 def velocity_ned(

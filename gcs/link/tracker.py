@@ -282,7 +282,6 @@ class _Vehicle:
         "ack",
         "attitude",
         "battery",
-        "boot_offsets",
         "downlink",
         "duplicates",
         "ext_state",
@@ -306,10 +305,12 @@ class _Vehicle:
         "status_texts",
         "sys_status",
         "system_time",
+        "timesync_offset",
         "timesync_samples",
         "timesync_unmatched",
         "unix_disagree",
         "unix_disagree_run",
+        "unix_offset",
         "uplink",
         "uplink_samples",
     )
@@ -335,8 +336,9 @@ class _Vehicle:
         self.rates: dict[str, list[float]] = {}  # name -> [window start, count, rate]
         self.rtt: deque[float] = deque(maxlen=w)
         self.rtt_last: float | None = None
-        self.boot_offsets: deque[float] = deque(maxlen=w)  # trusted Unix time: newest only
+        self.unix_offset: float | None = None  # from the newest Unix time that agreed
         self.timesync_samples: deque[tuple[float, float, float]] = deque(maxlen=w)
+        self.timesync_offset: tuple[float, float] | None = None  # (uplink floor, offset)
         self.rx_offsets: deque[float] = deque(maxlen=w)
         self.unix_disagree = 0
         self.unix_disagree_run = 0
@@ -358,21 +360,26 @@ class _Vehicle:
         self.system_time = None
         self.origin = None  # a restarted EKF sets its origin anew
         self.home = None
-        self.boot_offsets.clear()
+        self.unix_offset = None
         self.timesync_samples.clear()
+        self.timesync_offset = None
         self.rx_offsets.clear()
         self.reboots += 1
 
     def boot_offset(self, uplink_floor_s: float) -> tuple[float | None, str | None]:
         """The boot clock's offset to ours and its source (module notes (b))."""
-        if self.boot_offsets:
-            return self.boot_offsets[-1], "system_time"
+        if self.unix_offset is not None:
+            return self.unix_offset, "system_time"
         if self.timesync_samples:
-            # the vehicle read tc1 no earlier than our request could have arrived
-            return statistics.median(
-                t_send + min(uplink_floor_s, t_rx - t_send) - tc1
-                for t_send, t_rx, tc1 in self.timesync_samples
-            ), "timesync"
+            cached = self.timesync_offset
+            if cached is None or cached[0] != uplink_floor_s:  # a new sample or new floors
+                # the vehicle read tc1 no earlier than our request could have arrived
+                offset = statistics.median(
+                    t_send + min(uplink_floor_s, t_rx - t_send) - tc1
+                    for t_send, t_rx, tc1 in self.timesync_samples
+                )
+                cached = self.timesync_offset = (uplink_floor_s, offset)
+            return cached[1], "timesync"
         if self.rx_offsets:
             return statistics.median(self.rx_offsets), "receive_time"
         return None, None
@@ -469,11 +476,6 @@ class VehicleTracker:
         if not (math.isfinite(uplink_s) and math.isfinite(downlink_s)):
             raise ValueError("delay floors must be finite")
         self._floors_s = (max(0.0, float(uplink_s)), max(0.0, float(downlink_s)))
-
-    @property
-    def delay_floors_s(self) -> tuple[float, float]:
-        """(uplink, downlink) delay floors in force, s."""
-        return self._floors_s
 
     def timesync_sent(self, ts1_ns: int) -> None:
         """Register a TIMESYNC request we sent (its ``ts1``, ns of our clock)."""
@@ -595,15 +597,14 @@ class VehicleTracker:
                 # exact (both stamps are the vehicle's): keep only the newest, so a boot
                 # clock that slips against Unix time (a SITL slowed down under load) is
                 # followed within one SYSTEM_TIME period rather than half a median window
-                veh.boot_offsets.clear()
-                veh.boot_offsets.append(unix_s - boot_s)
+                veh.unix_offset = unix_s - boot_s
                 veh.unix_disagree_run = 0
                 return
             veh.unix_disagree += 1  # this sample is not used, whatever came before
             veh.unix_disagree_run += 1
             if veh.unix_disagree_run >= _UNIX_DISAGREE_VOIDS:
-                veh.boot_offsets.clear()  # a Unix time that keeps disagreeing is not ours
-            if veh.boot_offsets:
+                veh.unix_offset = None  # a Unix time that keeps disagreeing is not ours
+            if veh.unix_offset is not None:
                 return
         up_floor, down_floor = self._floors_s
         down_max = down_floor if rtt is None else max(down_floor, rtt - up_floor)
@@ -627,6 +628,7 @@ class VehicleTracker:
         tc1_s = ev.tc1 * 1e-9
         if 0.0 < tc1_s < _UNIX_EPOCH_2001_S:  # a boot-based clock (PX4, ArduPilot)
             veh.timesync_samples.append((t_send, ev.rx_time_s, tc1_s))
+            veh.timesync_offset = None
 
     def _on_target(self, veh: _Vehicle, ev: PositionTargetLocalNed) -> None:
         if not veh.markers:
@@ -669,11 +671,6 @@ class VehicleTracker:
         """The newest LOCAL_POSITION_NED event of ``sysid`` (by vehicle time)."""
         veh = self._vehicles.get(sysid)
         return None if veh is None else veh.position
-
-    def home(self, sysid: int) -> HomePosition | None:
-        """The newest HOME_POSITION of ``sysid`` (the origin ADS-B traffic is placed against)."""
-        veh = self._vehicles.get(sysid)
-        return None if veh is None else veh.home
 
     def origin(self, sysid: int) -> VehicleOrigin | None:
         """Where ``sysid``'s local NED frame is anchored: its GPS_GLOBAL_ORIGIN, else the origin

@@ -41,7 +41,7 @@ MAX_INTRUDERS = 10
 class RunnerConfig:
     """One live mission: its :class:`MissionConfig` and what only a live mission has."""
 
-    mission: MissionConfig = field(default_factory=lambda: live_mission())
+    mission: MissionConfig = field(default_factory=lambda: live_mission())  # defined below
     """What the mission is: kind, MPC model, goal, control period, horizon, estimator,
     safety radius (default :func:`live_mission`). Its delay steps and intruder count are
     set from the delays and intruders below."""

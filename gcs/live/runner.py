@@ -251,7 +251,8 @@ class MissionRunner(OnGroundLink):
         Placed in the mission frame (:attr:`frame`, or the controlled vehicle's origin
         before setup has fixed it) with its downlink delay
         estimate (the report's age at reception, :func:`gcs.link.adsb.decode_track`);
-        before a home is known the report is counted (``no_home``) and dropped.
+        before the controlled vehicle's origin is known the report is counted
+        (``no_home``) and dropped.
         While the mission flies it is subscribed to the ground link's traffic.
         """
         if self.config.adsb_intruders <= 0:
@@ -260,16 +261,18 @@ class MissionRunner(OnGroundLink):
         for ev in events:
             if not isinstance(ev, AdsbVehicle) or ev.sysid != ctrl:
                 continue
-            origin = self.tracker.origin(ctrl)
-            frame = self.frame or (None if origin is None else MissionFrame.of_vehicle(origin))
-            if frame is None:
-                self.adsb.counters["no_home"] += 1
-                continue
+            frame = self.frame
+            if frame is None:  # before setup fixed it: the controlled vehicle's frame
+                origin = self.tracker.origin(ctrl)
+                if origin is None:
+                    self.adsb.counters["no_home"] += 1
+                    continue
+                frame = MissionFrame.of_vehicle(origin)
             snap = self._snap(ctrl)
             dl = snap.downlink_delay_s if snap is not None else None
             dl_s = max(0.0, dl if dl is not None else 1e-3 * self._floors_ms[1])
-            # ADS-B is global: straight into the mission frame (its origin at local zero)
-            self.adsb.ingest(ev, frame.origin, home_local_ned_m=np.zeros(3), downlink_delay_s=dl_s)
+            # ADS-B is global: straight into the mission frame about its origin
+            self.adsb.ingest(ev, frame.origin, downlink_delay_s=dl_s)
 
     def _send(self, sysid: int, data: bytes) -> bool:
         return self.ground.send(sysid, data)
