@@ -176,6 +176,14 @@ class LinkPublic(_Out):
 
 
 # ---------------------------------------------------------------- missions
+class OriginCreate(_In):
+    """A mission frame's origin (WGS84)."""
+
+    lat_deg: float = Field(gt=-90, lt=90)
+    lon_deg: float = Field(ge=-180, le=180)
+    alt_amsl_m: float = Field(ge=-1000, le=20000)
+
+
 class MissionCreate(_In):
     """``POST /missions``. Defaults are the thesis' (Table 3.1 goal), but for the live model and
     a horizon of the stopping time (:func:`gcs.live.config.live_mission`)."""
@@ -207,6 +215,21 @@ class MissionCreate(_In):
     )
     estimator: Estimator = "delayed_state"
     model: ModelName = LIVE_MODEL
+    origin: OriginCreate | None = Field(
+        default=None,
+        description="the mission frame's origin; default the controlled vehicle's own EKF "
+        "origin (then its positions and setpoints need no conversion)",
+    )
+    setpoint: Literal["auto", "pos_vel_acc", "vel_acc"] = Field(
+        default="auto",
+        description="what the setpoints carry; auto: velocity + acceleration for ArduPilot, "
+        "position + velocity + acceleration otherwise",
+    )
+    guided_limits: bool = Field(
+        default=True,
+        description="set the autopilot's guided-mode speed and acceleration limits to the "
+        "plan's for the mission (ArduPilot's WPNAV_*), its own values put back after",
+    )
     safety_radius_m: float = Field(default=thesis.SAFETY_RADIUS_M, gt=0, le=100)
     uplink_ms: float | None = Field(
         default=None, ge=0, le=10000, description="uplink bound; default from /link"
@@ -274,6 +297,19 @@ class MissionMetrics(_Out):
     solve_ms_p99: float | None = None
     infeasible_steps: int = 0
     goal_reached: bool = False
+    setpoint: str | None = Field(
+        default=None, description="the setpoint content flown (pos_vel_acc or vel_acc)"
+    )
+    tracking: dict[str, float | int | None] = Field(
+        default_factory=dict,
+        description="how closely the vehicle flew its commands (speed against the plan's cap, "
+        "position and velocity errors); at the end",
+    )
+    autopilot_params: dict[str, dict[str, float | bool | None]] = Field(
+        default_factory=dict,
+        description="autopilot parameters set for the mission: vehicle's value before, the "
+        "mission's, whether it was put back",
+    )
 
 
 class MissionPublic(_Out):

@@ -43,6 +43,7 @@ import gcs
 from api import schemas
 from api.settings import Settings
 from api.store import MissionRecord, MissionStore
+from gcs.geo import Home
 from gcs.link.codec import Decoded
 from gcs.link.framing import verified_sysids
 from gcs.link.tlog import TlogWriter
@@ -596,6 +597,15 @@ class GcsService(OnGroundLink):
                 log_dir=log_dir,
                 adsb_intruders=req.adsb_intruders,
                 stale_limit_s=req.stale_limit_s,
+                origin=None
+                if req.origin is None
+                else Home(
+                    lat_deg=req.origin.lat_deg,
+                    lon_deg=req.origin.lon_deg,
+                    alt_m=req.origin.alt_amsl_m,
+                ),
+                setpoint=req.setpoint,
+                guided_limits=req.guided_limits,
             ),
             clock=self.clock,
             ground=self.ground,
@@ -701,6 +711,9 @@ class GcsService(OnGroundLink):
                     solve_ms_p99=summary.solve_ms_p99,
                     infeasible_steps=summary.infeasible_steps,
                     goal_reached=summary.goal_reached,
+                    setpoint=summary.setpoint,
+                    tracking=summary.tracking,
+                    autopilot_params=summary.autopilot_params,
                 )
             self.store.update(
                 run.id, status=status, reason=reason, ended_unix=self.clock(), metrics=metrics

@@ -13,8 +13,9 @@ Two kinds of parameters:
   cut of that many simulation seconds, both directions, see
   :class:`~vehicle_sim.latency.DelayLine`) and ``SIM_POS_NOISE`` (telemetry
   noise, applied from the next message), ``SIM_ADSB_OUT``/``SIM_ADSB_HZ``
-  (ADS-B traffic reports of the other vehicles, controlled vehicles only) and
-  ``SIM_TELEM_OFF`` (stream silence), read at every stream poll;
+  (ADS-B traffic reports of the other vehicles, controlled vehicles only),
+  ``SIM_TELEM_OFF`` (stream silence) and ``SIM_EKF_DELAY_S`` (no position before it),
+  read at every stream poll;
 * start-up: ``SYSID_THISMAV``, ``SIM_INTR_*`` (``SIM_INTR_DELAY_S`` holds the
   intruder at its start for that many simulation seconds, so one process can
   give a timed encounter after the controlled vehicle's take-off;
@@ -229,6 +230,16 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
         max_value=20,
         unit="m/s",
         description="intruder cruise speed",
+    ),
+    ParamSpec(
+        name="SIM_EKF_DELAY_S",
+        default=0,
+        min_value=0,
+        max_value=600,
+        unit="s",
+        description="no position (LOCAL_POSITION_NED, GLOBAL_POSITION_INT) and no origin "
+        "(GPS_GLOBAL_ORIGIN, HOME_POSITION) for this long after start (simulation s), as an "
+        "autopilot's EKF before it converges (ArduCopter SITL: about 42 s)",
     ),
     ParamSpec(
         name="SIM_SPEEDUP",

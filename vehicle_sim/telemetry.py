@@ -104,6 +104,17 @@ def quat_to_euler(quat_wxyz: np.ndarray) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
+_NEEDS_EKF = frozenset(
+    {
+        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+        M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+        M.MAVLINK_MSG_ID_HOME_POSITION,
+        M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+    }
+)
+"""Messages an autopilot sends only once its EKF has a position (``SIM_EKF_DELAY_S``)."""
+
+
 class TelemetryMessages:
     """Stream messages of one simulated vehicle, built from its autopilot (a mixin of
     :class:`vehicle_sim.endpoint.VehicleEndpoint`, which sets these attributes)."""
@@ -139,6 +150,8 @@ class TelemetryMessages:
     def _build(self, msg_id: int, now_unix_s: float) -> Any | None:
         if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return self._autopilot_version()
+        if msg_id in _NEEDS_EKF and self.autopilot.time_s < self.params.get("SIM_EKF_DELAY_S"):
+            return None  # no position yet, as an autopilot before its EKF has one
         builder = self._builder_map.get(msg_id)
         return None if builder is None else builder(now_unix_s)
 

@@ -31,6 +31,15 @@ def parse_value(text: str, kind: Callable[[str], _V], error: str) -> _V:
         raise argparse.ArgumentTypeError(error) from None
 
 
+def parse_lat_lon_alt(text: str) -> tuple[float, float, float]:
+    """``LAT,LON,ALT`` (deg, deg, m AMSL), e.g. a ``--home`` or an ``--origin``."""
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected LAT,LON,ALT, got {text!r}")
+    lat, lon, alt = (parse_value(p, float, f"expected numbers in {text!r}") for p in parts)
+    return lat, lon, alt
+
+
 def parse_addr(text: str) -> tuple[str, int]:
     """``HOST:PORT`` -> (host, port); raises ``argparse.ArgumentTypeError``."""
     host, sep, port = text.rpartition(":")

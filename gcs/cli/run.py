@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from gcs.cli.common import Option, add_options, on_stop_signals
+from gcs.cli.common import Option, add_options, on_stop_signals, parse_lat_lon_alt
+
+if TYPE_CHECKING:
+    from gcs.geo import Home
 
 
 def _goal(text: str) -> tuple[float, float, float]:
@@ -131,6 +135,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="fly a horizon shorter than the stopping time (e.g. the thesis' 9 steps)",
     )
+    parser.add_argument(
+        "--origin",
+        type=parse_lat_lon_alt,
+        default=None,
+        metavar="LAT,LON,ALT",
+        help="the mission frame's origin (deg, deg, m AMSL; write --origin=-35.3,... when it "
+        "starts with '-'); default the controlled vehicle's own EKF origin",
+    )
+    parser.add_argument(
+        "--setpoint",
+        choices=("auto", "pos_vel_acc", "vel_acc"),
+        default="auto",
+        help="what the setpoints carry (default auto: velocity + acceleration for "
+        "ArduPilot, position + velocity + acceleration otherwise)",
+    )
+    parser.add_argument(
+        "--no-guided-limits",
+        action="store_true",
+        help="leave the autopilot's guided-mode speed and acceleration limits alone "
+        "(default: set to the plan's for the mission, its own put back after)",
+    )
     add_options(parser, _LIMIT_OPTIONS)
     parser.add_argument(
         "--signing-key-file",
@@ -197,6 +222,9 @@ def run(args: argparse.Namespace) -> int:
             stale_limit_s=args.stale_limit_s,
             max_resumes=args.max_resumes,
             log_dir=args.log_dir,
+            origin=None if args.origin is None else _origin(*args.origin),
+            setpoint=args.setpoint,
+            guided_limits=not args.no_guided_limits,
         )
     except ValueError as exc:
         console.emit(f"run: error: {exc}")
@@ -221,7 +249,31 @@ def run(args: argparse.Namespace) -> int:
         console.emit_json(summary.as_dict())
     else:
         row = summary.as_dict()
-        row.pop("measured_delays_ms")
+        for nested in ("measured_delays_ms", "tracking", "autopilot_params"):
+            row.pop(nested)
         console.emit_table([row], title="mission summary")
         console.emit(f"run: measured delays (ms): {summary.measured_delays_ms}")
+        t = summary.tracking
+        if t.get("max_speed_h_m_s") is not None:
+            console.emit(
+                f"run: tracking ({summary.setpoint}): max horizontal speed "
+                f"{t['max_speed_h_m_s']:.2f} m/s (cap {t['cap_h_m_s']:.2f}, "
+                f"{t['over_cap_steps']} steps over by >10 %); position error max "
+                f"{_or_dash(t['max_pos_error_m'])} m, rms {_or_dash(t['rms_pos_error_m'])} m"
+            )
+        for name, p in summary.autopilot_params.items():
+            console.emit(
+                f"run: {name} {p['vehicle']:g} -> {p['mission']:g} for the mission"
+                f"{'' if p['restored'] else ' (NOT put back)'}"
+            )
     return 0 if summary.status in ("goal_reached", "completed") else 1
+
+
+def _or_dash(v: object) -> str:
+    return "-" if not isinstance(v, float) else f"{v:.2f}"
+
+
+def _origin(lat_deg: float, lon_deg: float, alt_m: float) -> Home:
+    from gcs.geo import Home
+
+    return Home(lat_deg=lat_deg, lon_deg=lon_deg, alt_m=alt_m)

@@ -47,6 +47,7 @@ from gcs.cli.common import (
     add_options,
     add_signing_argument,
     parse_addr,
+    parse_lat_lon_alt,
     parse_value,
     run_service,
     signing_key,
@@ -55,14 +56,6 @@ from gcs.cli.common import (
 
 def _gcs_addr(text: str) -> tuple[str, int] | None:
     return None if text.lower() == "none" else parse_addr(text)
-
-
-def _home(text: str) -> tuple[float, float, float]:
-    parts = text.split(",")
-    if len(parts) != 3:
-        raise argparse.ArgumentTypeError(f"expected LAT,LON,ALT, got {text!r}")
-    lat, lon, alt = (parse_value(p, float, f"expected numbers in {text!r}") for p in parts)
-    return lat, lon, alt
 
 
 def _param(text: str) -> tuple[str, float]:
@@ -126,7 +119,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--home",
-        type=_home,
+        type=parse_lat_lon_alt,
         default=None,
         metavar="LAT,LON,ALT",
         help="home position (deg, deg, m AMSL)",

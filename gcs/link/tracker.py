@@ -123,6 +123,9 @@ _MSG_NAMES: dict[type, str] = {
     BatteryStatus: "BATTERY_STATUS",
     StatusText: "STATUSTEXT",
 }
+_ACKS_KEPT = 8
+"""COMMAND_ACKs kept per command and vehicle, other ground stations' among them
+(:meth:`VehicleTracker.last_ack`)."""
 _UNIX_DISAGREE_VOIDS = 3
 """SYSTEM_TIMEs in a row whose Unix time disagrees with ours that void the mapping an earlier
 one gave (a single one is only not used: the round trip may lag a link that got slower)."""
@@ -329,7 +332,7 @@ class _Vehicle:
         self.ext_state: ExtendedSysState | None = None
         self.battery: BatteryStatus | None = None
         self.system_time: SystemTime | None = None
-        self.ack: dict[int, CommandAck] = {}
+        self.ack: dict[int, deque[CommandAck]] = {}
         self.params: dict[str, ParamValue] = {}
         self.status_texts: deque[StatusText] = deque(maxlen=32)
         self.seq: dict[int, list[int]] = {}  # compid -> [last, received, lost, reordered]
@@ -572,7 +575,10 @@ class VehicleTracker:
         veh.battery = ev
 
     def _on_ack(self, veh: _Vehicle, ev: CommandAck) -> None:
-        veh.ack[ev.command] = ev
+        acks = veh.ack.get(ev.command)
+        if acks is None:
+            acks = veh.ack[ev.command] = deque(maxlen=_ACKS_KEPT)
+        acks.append(ev)
 
     def _on_param(self, veh: _Vehicle, ev: ParamValue) -> None:
         veh.params[ev.param_id] = ev
@@ -657,10 +663,24 @@ class VehicleTracker:
         """Other ground stations heard (sysid -> last heartbeat receive time)."""
         return MappingProxyType(dict(self._other_gcs))
 
-    def last_ack(self, sysid: int, command: int) -> CommandAck | None:
-        """The newest COMMAND_ACK of ``command`` from ``sysid``."""
+    def last_ack(
+        self, sysid: int, command: int, *, to: tuple[int, int] | None = None
+    ) -> CommandAck | None:
+        """The newest COMMAND_ACK of ``command`` from ``sysid``; with ``to`` (our sysid,
+        compid), the newest one addressed to us: its target_system/target_component are
+        ours, or 0 (a sender that does not fill them, MAVLink 1). An ACK to another ground
+        station's command is then never taken for ours."""
         veh = self._vehicles.get(sysid)
-        return None if veh is None else veh.ack.get(command)
+        acks = None if veh is None else veh.ack.get(command)
+        if not acks:
+            return None
+        if to is None:
+            return acks[-1]
+        for ack in reversed(acks):
+            target = (ack.target_system, ack.target_component)
+            if target == to or ack.target_system == 0:
+                return ack
+        return None
 
     def param(self, sysid: int, name: str) -> ParamValue | None:
         """The newest PARAM_VALUE of parameter ``name`` from ``sysid``."""

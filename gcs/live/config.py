@@ -13,8 +13,10 @@ from typing import Any, Literal
 
 from gcs import thesis
 from gcs.core.mission import MissionConfig, ModelName
+from gcs.geo import Home
 from gcs.link.address import DEFAULT_LISTEN
 from gcs.link.adsb import AdsbConfig
+from gcs.live.guided import SetpointChoice
 from gcs.validation import require_positive
 
 MissionStatus = Literal[
@@ -74,6 +76,10 @@ class RunnerConfig:
     """How long to wait for the controlled vehicle's heartbeat, s."""
     intruder_wait_s: float = 30.0
     """How long to wait for the intruders once the controlled vehicle is at the start, s."""
+    position_wait_s: float = 90.0
+    """How long a vehicle that is heard may take to report its first LOCAL_POSITION_NED, s:
+    an autopilot sends one only once its EKF has a position (ArduCopter SITL: about 42 s
+    after start)."""
     ack_retries: int = 3
     """Tries of each command that wants a COMMAND_ACK."""
     infeasible_hold_steps: int = 30
@@ -103,6 +109,16 @@ class RunnerConfig:
     max_resumes: int = 5
     """How many times a mission switches a holding vehicle back to OFFBOARD/GUIDED after a
     link loss; 0 never does (a hold then ends the mission ``vehicle_failsafe``)."""
+    origin: Home | None = None
+    """The mission frame's origin (WGS84); None: the controlled vehicle's own EKF origin
+    (:mod:`gcs.link.world`). Configured, the controlled vehicle's positions are converted
+    into it too and its setpoints back into its own frame."""
+    setpoint: SetpointChoice = "auto"
+    """What the plan's setpoints carry: ``pos_vel_acc``, ``vel_acc``, or ``auto`` (by
+    autopilot, :func:`gcs.live.guided.setpoint_content`)."""
+    guided_limits: bool = True
+    """Set the autopilot's own guided-mode limits to the plan's for the mission (ArduPilot:
+    :func:`gcs.live.guided.arducopter_limits`) and put its values back after."""
     measured_delay_slack_ms: float = 20.0
     """A *measured* delay raises the planning delay past a step boundary only when it
     exceeds the boundary by more than this, ms: the echo-based uplink estimate is an
@@ -141,6 +157,7 @@ class RunnerConfig:
                 "ack_timeout_s",
                 "heartbeat_wait_s",
                 "intruder_wait_s",
+                "position_wait_s",
                 "link_gap_s",
             ),
         )
@@ -194,6 +211,13 @@ class MissionSummary:
     with retries, :meth:`MissionRunner._command`)."""
     longest_silence_s: float = 0.0
     """Longest the controlled vehicle went without a heartbeat during the loop, s."""
+    setpoint: str | None = None
+    """The setpoint content flown (:data:`gcs.live.guided.SetpointContent`)."""
+    tracking: dict[str, float | int | None] = field(default_factory=dict)
+    """How closely the vehicle flew its commands (:class:`gcs.live.tracking.TrackingSummary`)."""
+    autopilot_params: dict[str, dict[str, float | bool | None]] = field(default_factory=dict)
+    """Parameters set for the mission: ``{name: {"vehicle": its value before, "mission":
+    the value flown, "restored": whether its value was put back}}``."""
 
     def as_dict(self) -> dict[str, Any]:
         """The summary as a JSON-ready dict (the fields by name, in their order)."""

@@ -18,6 +18,7 @@ import numpy as np
 from gcs.core.mission import StepOutput
 from gcs.core.models import POS, VEL
 from gcs.link.world import MissionFrame
+from gcs.live.guided import SetpointContent
 
 CommandSource = Literal["mpc", "hold"]
 """Where a sent setpoint came from: the MPC's plan, or a hold at the measured position."""
@@ -86,6 +87,8 @@ class CommandSent:
     acc_ned_m_s2: np.ndarray
     u: np.ndarray
     source: CommandSource
+    content: SetpointContent = "pos_vel_acc"
+    """What the SET_POSITION_TARGET_LOCAL_NED carried (``vel_acc``: position masked out)."""
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -220,6 +223,7 @@ class StepRecord:
                 "u": cmd.u,
                 "effect_step": out.effect_step,
                 "source": cmd.source,
+                "content": cmd.content,
             },
             "link": asdict(self.link),
             "solver": {

@@ -104,13 +104,14 @@ from gcs.core.mission import (
 )
 from gcs.core.models import ATT, POS, RATES, VEL
 from gcs.link.adsb import AdsbTable, AdsbTrack
-from gcs.link.events import AdsbVehicle, encode_mode
+from gcs.link.events import AdsbVehicle
 from gcs.link.tlog import TlogWriter
 from gcs.link.tracker import VehicleSnapshot
 from gcs.link.world import MissionFrame
 from gcs.live.config import MissionStatus, MissionSummary, RunnerConfig
 from gcs.live.grid import delay_steps, forward_filled, measurement_step
-from gcs.live.ground_link import GroundLink, OnGroundLink
+from gcs.live.ground_link import GroundLink
+from gcs.live.guided import SetpointContent, setpoint_content
 from gcs.live.records import (
     CommandSent,
     LinkState,
@@ -120,6 +121,8 @@ from gcs.live.records import (
     measured_separation,
 )
 from gcs.live.supervisor import End, Supervisor, SupervisorConfig, Watch
+from gcs.live.tracking import TrackingMonitor
+from gcs.live.vehicle_requests import SetupError, VehicleRequests
 from gcs.steplog import StepLogWriter, jsonable
 
 logger = logging.getLogger(__name__)
@@ -129,30 +132,9 @@ RecordHandler = Callable[[StepRecord, dict[str, Any]], None]
 
 _SILENT_AFTER_S = 1.0
 """An intruder whose newest measurement is older than this is reported silent, s."""
-_STREAMS_HZ: tuple[tuple[int, float], ...] = (
-    (mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50.0),
-    (mavlink2.MAVLINK_MSG_ID_ATTITUDE, 50.0),
-    (mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME, 2.0),
-    (mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, 50.0),
-)
-"""Streams requested from every vehicle, Hz. The setpoint echo runs at 50 Hz: the
-tracker's uplink estimate is late by up to one echo period (gcs.link.tracker (c))."""
-_ORIGIN_STREAMS_HZ: tuple[tuple[int, float], ...] = (
-    (mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 1.0),
-    (mavlink2.MAVLINK_MSG_ID_HOME_POSITION, 0.5),
-)
-"""What anchors a vehicle's local frame in the mission frame (:mod:`gcs.link.world`), asked
-for as a stream and once now (MAV_CMD_REQUEST_MESSAGE), every second until it comes:
-ArduPilot sends them once, when its EKF sets its origin, unless asked for a rate."""
-_ORIGIN_WAIT_S = 10.0
-"""How long a vehicle that reports positions may take to say where its frame is, s."""
 
 
-class SetupError(RuntimeError):
-    """The vehicle could not be brought to the mission start (with the reason)."""
-
-
-class MissionRunner(OnGroundLink):
+class MissionRunner(VehicleRequests):
     """Fly one mission (see the module docstring). ``await runner.run()`` returns the summary.
 
     Parameters
@@ -211,6 +193,13 @@ class MissionRunner(OnGroundLink):
         """When the last mission-mode change was acknowledged (our clock)."""
         self._resume_task: asyncio.Task[None] | None = None
         self._supervisor: Supervisor | None = None
+        self._speed_cap_m_s = self.mission_config.mpc_config().max_speed_m_s
+        """The plan's per-axis speed cap, m/s."""
+        self._content: SetpointContent = "pos_vel_acc"
+        """What the plan's setpoints carry (chosen at setup, :mod:`gcs.live.guided`)."""
+        self._params: dict[str, dict[str, float | bool | None]] = {}
+        """Autopilot parameters set for the mission (:attr:`MissionSummary.autopilot_params`)."""
+        self._param_types: dict[str, int] = {}
 
     # ------------------------------------------------------------------ I/O plumbing
     def stop(self) -> None:
@@ -274,15 +263,6 @@ class MissionRunner(OnGroundLink):
             # ADS-B is global: straight into the mission frame about its origin
             self.adsb.ingest(ev, frame.origin, downlink_delay_s=dl_s)
 
-    def _send(self, sysid: int, data: bytes) -> bool:
-        return self.ground.send(sysid, data)
-
-    def _snap(self, sysid: int) -> VehicleSnapshot | None:
-        try:
-            return self.tracker.snapshot(sysid, self._clock())
-        except KeyError:
-            return None
-
     async def _hold_loop(self) -> None:
         """Stream the hold setpoint at 10 Hz whenever one is set (PX4 OFFBOARD needs it)."""
         while True:
@@ -290,11 +270,27 @@ class MissionRunner(OnGroundLink):
                 self._send_setpoint(*self._hold_sp)
             await asyncio.sleep(self.dt_s)
 
-    def _send_setpoint(self, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray) -> None:
+    def _send_setpoint(
+        self,
+        pos: np.ndarray,
+        vel: np.ndarray,
+        acc: np.ndarray,
+        content: SetpointContent = "pos_vel_acc",
+    ) -> None:
+        """One SET_POSITION_TARGET_LOCAL_NED of a mission-frame position; ``vel_acc`` masks
+        the position out. The position goes out in the vehicle's own local frame
+        (:meth:`gcs.link.world.MissionFrame.to_vehicle`; the same when the mission frame is
+        the vehicle's)."""
         sysid = self.config.controlled_sysid
         now = self._clock()
         t_ms = int((now - self._boot_t0) * 1e3) & 0xFFFFFFFF
-        p, v, a = (tuple(float(x) for x in g) for g in (pos, vel, acc))
+        v, a = (tuple(float(x) for x in g) for g in (vel, acc))
+        p = None
+        if content == "pos_vel_acc":
+            origin = self.tracker.origin(sysid)
+            if self.frame is not None and origin is not None:
+                pos = self.frame.to_vehicle(np.asarray(pos, dtype=float), origin)
+            p = tuple(float(x) for x in pos)
         data = self.codec.set_position_target_local_ned(
             sysid, time_boot_ms=t_ms, pos_ned_m=p, vel_ned_m_s=v, acc_ned_m_s2=a
         )
@@ -302,109 +298,6 @@ class MissionRunner(OnGroundLink):
         self.tracker.setpoint_sent(
             sysid, send_time_s=now, pos_ned_m=p, vel_ned_m_s=v, acc_ned_m_s2=a
         )
-
-    async def _command(self, sysid: int, command: int, make: Callable[[], bytes], what: str) -> int:
-        """Send a command until a COMMAND_ACK newer than the send arrives; its MAV_RESULT.
-
-        Raises :class:`SetupError` after ``ack_retries`` unanswered tries.
-        """
-        cfg = self.config
-        wait_s = cfg.ack_timeout_s + 2e-3 * (cfg.uplink_ms + cfg.downlink_ms)
-        for attempt in range(cfg.ack_retries):
-            sent_at = self._clock()
-            self._send(sysid, make())
-            deadline = sent_at + wait_s
-            while self._clock() < deadline:
-                ack = self.tracker.last_ack(sysid, command)
-                if ack is not None and ack.rx_time_s >= sent_at:
-                    if ack.result == mavlink2.MAV_RESULT_IN_PROGRESS:
-                        deadline = self._clock() + wait_s
-                    else:
-                        return int(ack.result)
-                await asyncio.sleep(0.01)
-            logger.info("%s: no COMMAND_ACK (try %d)", what, attempt + 1)
-        raise SetupError(f"{what}: no COMMAND_ACK from sysid {sysid} after {cfg.ack_retries} tries")
-
-    async def _accepted(
-        self, sysid: int, command: int, make: Callable[[], bytes], what: str
-    ) -> None:
-        result = await self._command(sysid, command, make, what)
-        if result != mavlink2.MAV_RESULT_ACCEPTED:
-            raise SetupError(f"{what}: refused by sysid {sysid} (MAV_RESULT {result})")
-
-    async def _wait_for(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
-        deadline = self._clock() + timeout_s
-        while not cond():
-            if self._clock() > deadline:
-                raise SetupError(f"timed out waiting for {what}")
-            if self._stop.is_set():
-                raise SetupError(f"stopped while waiting for {what}")
-            await asyncio.sleep(0.02)
-
-    async def _set_mode(self, sysid: int, autopilot: int, name: str) -> None:
-        base, custom = encode_mode(autopilot, name)
-        await self._accepted(
-            sysid,
-            mavlink2.MAV_CMD_DO_SET_MODE,
-            lambda: self.codec.do_set_mode(sysid, base, custom),
-            f"mode {name}",
-        )
-
-    # ------------------------------------------------------------------ setup
-    async def _bring_up(self, sysids: tuple[int, ...], wait_s: float, what: str) -> None:
-        """Wait for the heartbeats of ``sysids``, ask for their streams, wait for positions."""
-        routes = self.links.routes
-
-        def heard() -> bool:
-            known = routes()
-            return all(
-                s in known and (snap := self._snap(s)) is not None and snap.autopilot is not None
-                for s in sysids
-            )
-
-        await self._wait_for(heard, wait_s, f"heartbeats of the {what} (sysids {sysids})")
-        for sysid in sysids:
-            for msgid, hz in _STREAMS_HZ:
-                try:
-                    await self._command(
-                        sysid,
-                        mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
-                        _bind(self.codec.set_message_interval, sysid, msgid, hz),
-                        f"message interval {msgid}",
-                    )
-                except SetupError as exc:  # some peers only stream what they stream
-                    logger.warning("%s", exc)
-        await self._wait_for(
-            lambda: all(self.tracker.latest_position(s) is not None for s in sysids),
-            10.0,
-            f"LOCAL_POSITION_NED of the {what}",
-        )
-        await self._wait_for_origins(sysids, what)
-
-    async def _wait_for_origins(self, sysids: tuple[int, ...], what: str) -> None:
-        """A vehicle whose frame is not anchored cannot be placed in the mission frame: ask
-        for what anchors it (:data:`_ORIGIN_STREAMS_HZ`, not waiting for the ACKs) every
-        second, up to :data:`_ORIGIN_WAIT_S`."""
-        deadline = self._clock() + _ORIGIN_WAIT_S
-        while True:
-            missing = [s for s in sysids if self.tracker.origin(s) is None]
-            if not missing:
-                return
-            if self._stop.is_set():
-                raise SetupError(f"stopped while waiting for the origin of the {what}")
-            if self._clock() >= deadline:
-                raise SetupError(
-                    f"no GPS_GLOBAL_ORIGIN or HOME_POSITION from the {what} (sysids "
-                    f"{tuple(missing)}) within {_ORIGIN_WAIT_S:g} s: its frame is unknown"
-                )
-            for sysid in missing:
-                for msgid, hz in _ORIGIN_STREAMS_HZ:
-                    self._send(sysid, self.codec.set_message_interval(sysid, msgid, hz))
-                    self._send(sysid, self.codec.request_message(sysid, msgid))
-            with contextlib.suppress(SetupError):
-                await self._wait_for(
-                    lambda: all(self.tracker.origin(s) is not None for s in sysids), 1.0, what
-                )
 
     async def _setup(self) -> None:
         """Controlled vehicle to altitude in OFFBOARD/GUIDED, then the intruders heard.
@@ -417,11 +310,17 @@ class MissionRunner(OnGroundLink):
         await self._bring_up((ctrl,), cfg.heartbeat_wait_s, "controlled vehicle")
         origin = self.tracker.origin(ctrl)
         assert origin is not None
-        self.frame = MissionFrame.of_vehicle(origin)
+        if cfg.origin is None:
+            self.frame = MissionFrame.of_vehicle(origin)
+        else:  # positions and setpoints of the controlled vehicle are converted too
+            self.frame = MissionFrame(origin=cfg.origin, source="configured")
         snap = self._snap(ctrl)
         assert snap is not None and snap.autopilot is not None
         autopilot = snap.autopilot
         px4 = autopilot == mavlink2.MAV_AUTOPILOT_PX4
+        self._content = setpoint_content(autopilot, cfg.setpoint)
+        if cfg.guided_limits:  # before GUIDED starts its controllers, which read them
+            await self._apply_guided_limits(ctrl, autopilot)
         pos = snap.pos_ned_m
         at_alt = pos is not None and -pos[2] >= cfg.altitude_m - cfg.altitude_tolerance_m
         if not (snap.armed and at_alt):
@@ -460,8 +359,10 @@ class MissionRunner(OnGroundLink):
         latest = self.tracker.latest_position(ctrl)
         assert latest is not None
         hold = np.array(latest.pos_ned_m, dtype=float)
-        hold[2] = -cfg.altitude_m
-        self._hold_sp = (hold, np.zeros(3), np.zeros(3))
+        hold[2] = -cfg.altitude_m  # in the vehicle's own frame: the take-off altitude
+        hold_m = self._in_frame(ctrl, hold)
+        assert hold_m is not None  # the frame and the origin are known by now
+        self._hold_sp = (hold_m, np.zeros(3), np.zeros(3))
         await asyncio.sleep(0.5)  # PX4: the setpoint stream must run before OFFBOARD
         await self._set_mode(ctrl, autopilot, "OFFBOARD" if px4 else "GUIDED")
         self._mode_set_rx_s = self._clock()
@@ -472,6 +373,9 @@ class MissionRunner(OnGroundLink):
     async def _leave_holding(self, status: MissionStatus) -> None:
         """Stream a hold-position setpoint for a second; PX4 then goes to AUTO.LOITER.
 
+        The hold is at the goal when it was reached (the mission ends at the first step
+        within the goal tolerance, possibly still moving: held where it was measured, the
+        vehicle would brake past the goal), else at the newest measured position.
         Not after ``vehicle_failsafe``/``mode_changed`` (someone else flies it now) nor
         ``vehicle_lost`` (unheard: it may be landing on its failsafe by now; a hold
         command arriving late would override that).
@@ -482,7 +386,14 @@ class MissionRunner(OnGroundLink):
         latest = self.tracker.latest_position(ctrl)
         if latest is None:
             return
-        self._hold_sp = (np.array(latest.pos_ned_m, dtype=float), np.zeros(3), np.zeros(3))
+        hold: np.ndarray | None
+        if status == "goal_reached":
+            hold = np.array(self.mission_config.goal_ned_m, dtype=float)
+        else:
+            hold = self._in_frame(ctrl, np.array(latest.pos_ned_m, dtype=float))
+        if hold is None:
+            return
+        self._hold_sp = (hold, np.zeros(3), np.zeros(3))
         await asyncio.sleep(1.0)
         autopilot = self._autopilot
         if autopilot is not None and autopilot == mavlink2.MAV_AUTOPILOT_PX4:
@@ -715,11 +626,14 @@ class MissionRunner(OnGroundLink):
         if decision.resume:
             self._resume_task = asyncio.create_task(self._resume())
         if decision.hold:
-            # hold where last measured; the vehicle holds by itself without setpoints
+            # hold where last measured (own_m exists: the frame and the origin are known);
+            # the vehicle holds by itself without setpoints
             assert snap.pos_ned_m is not None
+            held = self._in_frame(ctrl, np.array(snap.pos_ned_m, dtype=float))
+            assert held is not None
             zero = np.zeros(3)
             command = CommandSent(
-                pos_ned_m=np.array(snap.pos_ned_m),
+                pos_ned_m=held,
                 vel_ned_m_s=zero,
                 acc_ned_m_s2=zero,
                 u=np.zeros_like(out.u),
@@ -727,18 +641,29 @@ class MissionRunner(OnGroundLink):
             )
         else:
             sp = out.setpoint
+            vel = sp.vel_ned_m_s
+            if self._content == "vel_acc":
+                # the velocity is the whole command then: never beyond the plan's box (x_0 is
+                # a prediction from the measured state, which may be over it; x_1.. are not)
+                vel = np.clip(vel, -self._speed_cap_m_s, self._speed_cap_m_s)
             command = CommandSent(
                 pos_ned_m=sp.pos_ned_m,
-                vel_ned_m_s=sp.vel_ned_m_s,
+                vel_ned_m_s=vel,
                 acc_ned_m_s2=sp.acc_ned_m_s2,
                 u=out.u,
                 source="mpc",
+                content=self._content,
             )
         loop.history = loop.history.append(SentCommand(send_step=k, u=command.u)).prune(
             own_step, tau_u
         )
-        self._send_setpoint(command.pos_ned_m, command.vel_ned_m_s, command.acc_ned_m_s2)
+        self._send_setpoint(
+            command.pos_ned_m, command.vel_ned_m_s, command.acc_ned_m_s2, command.content
+        )
         loop.tau_u_max = max(loop.tau_u_max, tau_u)
+        if loop.tracking is not None:
+            loop.tracking.measured(own_step, own_pv[:3], own_pv[3:6])
+            loop.tracking.commanded(out.effect_step, command.pos_ned_m, command.vel_ned_m_s)
         return StepRecord(
             t_unix=now,
             t_origin=loop.t_origin,
@@ -778,6 +703,7 @@ class MissionRunner(OnGroundLink):
         k0 = 50  # grid steps before the first one, so measurement steps stay >= 0
         t_start = self._clock()
         loop = _LoopState(t_origin=t_start - k0 * dt, dt_s=dt)
+        loop.tracking = TrackingMonitor(math.sqrt(2.0) * self._speed_cap_m_s)
         end = End(status="timeout", reason="mission timeout")
         goal = False
         k = k0
@@ -863,6 +789,9 @@ class MissionRunner(OnGroundLink):
             hold_steps=sup.hold_steps,
             resumes=sup.resumes,
             longest_silence_s=sup.longest_silence_s,
+            setpoint=self._content,
+            tracking={} if loop.tracking is None else loop.tracking.summary().as_dict(),
+            autopilot_params=self._params,
         )
 
     async def fly(
@@ -889,6 +818,7 @@ class MissionRunner(OnGroundLink):
                 await asyncio.wait_for(self._setup(), self.config.timeout_s)
             except (SetupError, TimeoutError) as exc:
                 reason = str(exc) or "setup timed out"
+                await self._restore_guided_limits()
                 return MissionSummary(
                     status="setup_failed",
                     reason=reason,
@@ -900,10 +830,14 @@ class MissionRunner(OnGroundLink):
                     solve_ms_median=None,
                     solve_ms_p99=None,
                     uplink_steps_max=0,
+                    autopilot_params=self._params,
                 )
             self._progress(f"at altitude, mission starts ({self._clock() - t0:.1f} s of setup)")
             summary = await self._loop()
             await self._leave_holding(summary.status)
+            # the vehicle's own limits back: they take effect when it next starts a guided
+            # controller (it holds on the mission's until then)
+            await self._restore_guided_limits()
             return summary
         finally:
             unsubscribe()
@@ -936,10 +870,6 @@ class MissionRunner(OnGroundLink):
                 steplog.close()
 
 
-def _bind(fn: Callable[[int, int, float], bytes], a: int, b: int, c: float) -> Callable[[], bytes]:
-    return lambda: fn(a, b, c)
-
-
 @dataclass
 class _LoopState:
     """What the loop carries from step to step."""
@@ -951,6 +881,7 @@ class _LoopState:
     min_separation_m: float | None = None
     solve_ms: list[float] = field(default_factory=list)
     tau_u_max: int = 0
+    tracking: TrackingMonitor | None = None
 
     def record(
         self, sysid: int, pv: np.ndarray, step: int, t_meas: float, age: float, stale: bool

@@ -1,5 +1,6 @@
 """Issue 16 on a real autopilot: ``delaygcs run avoidance`` flying ArduCopter SITL (sysid 1)
-past our simulated intruder (sysid 2), directly and through ``delaygcs proxy``.
+past our simulated intruder (sysid 2), directly, through ``delaygcs proxy``, and through
+the HTTP API (``delaygcs serve``).
 
 The truth of the ArduCopter is SITL's SIM_STATE (:mod:`tests.helpers.ardupilot`), placed in
 the frame the step log says it is in (its ``frame``: the controlled vehicle's own local
@@ -24,29 +25,33 @@ acceptance as it is written (points 2 and 3):
   first entering it;
 * true closest pass >= the safety radius.
 
-All checks are evaluated and the failed ones are listed together. The speed and the
-goal checks (the vehicle flies the plan: ArduPilot's own guided-mode limits set for the
-mission) are not built yet: while they fail the test is an expected failure that names
-their figures (:data:`PENDING`); every other check must hold.
+All checks are evaluated and the failed ones are listed together. The vehicle flies the
+plan because the GCS sets ArduCopter's own guided-mode limits to the plan's and sends
+velocity + acceleration setpoints (:mod:`gcs.live.guided`); the summary's ``tracking``
+(:mod:`gcs.live.tracking`) is printed beside the truth's figures.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import httpx
 import numpy as np
 import pytest
 
+from api.schemas import ACTIVE_STATES
+from bench.stack import LOCALHOST, free_port, serve_args, wait_until
 from gcs import thesis
 from gcs.geo import Home, change_origin
 from gcs.live.config import RunnerConfig
 from gcs.steplog import read_jsonl
-from tests.conftest import DelaygcsProcess, SimProcess
+from tests.conftest import DelaygcsProcess, SimProcess, _start_delaygcs
 from tests.helpers.ardupilot import (
     SITL_HOME,
     ArduCopterSitl,
@@ -134,7 +139,6 @@ def fly(
     ``floors_ms``: the GCS's ``--uplink-ms``/``--downlink-ms`` (default: its defaults).
     """
     log_dir = out_dir / "log"
-    truth_i = out_dir / "truth_intruder.jsonl"
     listen = [a for address in more_listen for a in ("--listen", address)]
     run = delaygcs(
         *run_args(
@@ -147,22 +151,113 @@ def fly(
             extra=(*listen, "--json"),
         )
     )
-    intruder = start_sim(
+    intruder = start_intruder(start_sim, gcs_port, out_dir)
+    summary = summary_of(run, RUN_TIMEOUT_S + 30.0)
+    return collect(
+        sitl,
+        summary,
+        log_dir / "steps.jsonl",
+        intruder,
+        out_dir,
+        injected_ms=(uplink_ms, downlink_ms),
+        gcs_output=list(run.lines),
+    )
+
+
+def fly_api(
+    sitl: ArduCopterSitl, gcs_port: int, out_dir: Path, start_sim: Callable[..., SimProcess]
+) -> Flight:
+    """The same mission through the HTTP API: ``delaygcs serve`` listening on udp
+    127.0.0.1:``gcs_port``, ``POST /vehicles`` SITL's TCP SERIAL0, ``POST /missions``, polled
+    to its end; the summary is the mission's ``metrics``."""
+    http_port = free_port(socket.SOCK_STREAM)
+    data_dir = out_dir / "serve"
+    serve = _start_delaygcs(serve_args(gcs_port, http_port, data_dir), "serve: ready", 30.0)
+    try:
+        with httpx.Client(base_url=f"http://{LOCALHOST}:{http_port}", timeout=30.0) as c:
+            r = c.post("/vehicles", json={"address": sitl.serial0_address})
+            assert r.status_code in (200, 201), r.text
+            intruder = start_intruder(start_sim, gcs_port, out_dir)
+            # serve asks for no streams before a mission: heard is enough (no position yet)
+            wait_until(lambda: listed(c, (1, 2)), 30, "both vehicles on /vehicles")
+            r = c.post(
+                "/missions",
+                json={
+                    "kind": "avoidance",
+                    "controlled_sysid": 1,
+                    "intruder_sysids": [2],
+                    "timeout_s": RUN_TIMEOUT_S,
+                },
+            )
+            assert r.status_code == 201, r.text
+            mission_id = r.json()["id"]
+
+            def ended() -> bool:
+                return c.get(f"/missions/{mission_id}").json()["status"] not in ACTIVE_STATES
+
+            wait_until(ended, RUN_TIMEOUT_S + 30.0, "the mission's end")
+            m = c.get(f"/missions/{mission_id}").json()
+    finally:
+        serve.stop()
+    metrics = m["metrics"]
+    summary = {
+        "status": "goal_reached" if metrics["goal_reached"] else m["status"],
+        "reason": m["reason"],
+        "steps": metrics["step"],
+        "mission_time_s": (m["ended_unix"] or 0.0) - (m["started_unix"] or 0.0),
+        "min_separation_m": metrics["min_separation_m"],
+        "setpoint": metrics["setpoint"],
+        "tracking": metrics["tracking"],
+        "autopilot_params": metrics["autopilot_params"],
+    }
+    return collect(
+        sitl,
+        summary,
+        data_dir / "missions" / mission_id / "steps.jsonl",
+        intruder,
+        out_dir,
+        injected_ms=(0.0, 0.0),
+        gcs_output=list(serve.lines),
+    )
+
+
+def listed(client: httpx.Client, sysids: tuple[int, ...]) -> bool:
+    """Whether ``GET /vehicles`` lists every one of ``sysids``."""
+    return set(sysids) <= {v["sysid"] for v in client.get("/vehicles").json()}
+
+
+def start_intruder(
+    start_sim: Callable[..., SimProcess], gcs_port: int, out_dir: Path
+) -> SimProcess:
+    """Our simulator as the intruder (sysid 2), sending to 127.0.0.1:``gcs_port``, its truth
+    in ``out_dir / "truth_intruder.jsonl"``."""
+    return start_sim(
         *cli_options(
             role="intruder",
             sysid=2,
             port=0,
             gcs=local_addr(gcs_port),
-            truth=truth_i,
+            truth=out_dir / "truth_intruder.jsonl",
         ),
         f"--home={home_arg(SITL_HOME)}",  # "=": a home south of the equator starts with "-"
         "--param",
         f"SIM_INTR_DELAY_S={INTRUDER_DELAY_S:g}",
     )
-    summary = summary_of(run, RUN_TIMEOUT_S + 30.0)
+
+
+def collect(
+    sitl: ArduCopterSitl,
+    summary: dict[str, Any],
+    steps_path: Path,
+    intruder: SimProcess,
+    out_dir: Path,
+    *,
+    injected_ms: tuple[float, float],
+    gcs_output: list[str],
+) -> Flight:
+    """The truths (SITL's kept :data:`TRUTH_AFTER_S` past the end) and the GCS's steps."""
     sitl.truth.wait_until(time.time() + TRUTH_AFTER_S, TRUTH_AFTER_S + 5.0)
     intruder.stop()
-    steps_path = log_dir / "steps.jsonl"
     steps = list(read_jsonl(steps_path)) if steps_path.exists() else []
     # the truth in the frame the GCS logs in: the step log's mission frame where it says
     # one (it is the controlled vehicle's own frame), else SITL's EKF origin
@@ -170,7 +265,7 @@ def fly(
     frame = mission_frame_origin(steps)
     if frame is not None:
         truth = dataclasses.replace(truth, origin=frame)
-    recs = [r for r in read_jsonl(truth_i) if r.get("sysid") == 2]
+    recs = [r for r in read_jsonl(out_dir / "truth_intruder.jsonl") if r.get("sysid") == 2]
     return Flight(
         summary=summary,
         steps=steps,
@@ -184,9 +279,9 @@ def fly(
         link_own_ms=sitl.truth.link_delay_ms(),
         sitl=sitl.describe(),
         ekf_origin=sitl.truth.track().origin,
-        injected_uplink_ms=uplink_ms,
-        injected_downlink_ms=downlink_ms,
-        gcs_output=list(run.lines),
+        injected_uplink_ms=injected_ms[0],
+        injected_downlink_ms=injected_ms[1],
+        gcs_output=gcs_output,
     )
 
 
@@ -321,6 +416,8 @@ def evaluate_flight(title: str, fl: Flight) -> list[Check]:
         f"summary delays {s.get('measured_delays_ms')}, "
         f"measured min separation {_f(s['min_separation_m'])} m"
     )
+    print(f"GCS setpoints {s.get('setpoint')}; tracking {s.get('tracking')}")
+    print(f"autopilot parameters set for the mission: {s.get('autopilot_params')}")
     if not fl.steps:
         print("\n".join(fl.gcs_output[-30:]))
         return [Check("mission flown", "no steps", ">= 1 step", False)]
@@ -397,19 +494,10 @@ def evaluate_flight(title: str, fl: Flight) -> list[Check]:
     return checks
 
 
-PENDING = ("max horizontal speed", "goal:")
-"""Checks of issue 16 point 3 (the vehicle flies the plan: ArduPilot's own guided-mode
-limits set for the mission), not built yet: reported as an expected failure with the
-figures while they fail, never hidden."""
-
-
 def assert_checks(checks: list[Check]) -> None:
-    """Every check but the :data:`PENDING` ones must hold; those xfail with their figures."""
+    """Every check must hold; the failed ones are listed together with their figures."""
     failed = [f"{c.name}: {c.measured} (limit {c.limit})" for c in checks if not c.ok]
-    done = [f for f in failed if not f.startswith(PENDING)]
-    assert not done, "issue 16 acceptance not met:\n" + "\n".join(done)
-    if failed:
-        pytest.xfail("issue 16 point 3 not built yet: " + "; ".join(failed))
+    assert not failed, "issue 16 acceptance not met:\n" + "\n".join(failed)
 
 
 # -------------------------------------------------------------------------------- tests
@@ -461,3 +549,18 @@ def test_through_proxy(
         floors_ms=(up_ms, down_ms),
     )
     assert_checks(evaluate_flight("ArduCopter SITL through delaygcs proxy 150/300 ms", fl))
+
+
+def test_through_api(
+    tmp_path: Path,
+    arducopter: Callable[..., ArduCopterSitl],
+    udp_port: Callable[[], int],
+    start_sim: Callable[..., SimProcess],
+) -> None:
+    """``delaygcs serve``: SITL's SERIAL0 connected by ``POST /vehicles`` (TCP), the mission
+    by ``POST /missions`` with the API's defaults; nothing injected."""
+    sitl = arducopter()
+    fl = fly_api(sitl, udp_port(), tmp_path, start_sim)
+    assert_checks(
+        evaluate_flight("ArduCopter SITL through the HTTP API (tcp), nothing injected", fl)
+    )

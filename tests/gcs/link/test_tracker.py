@@ -335,6 +335,29 @@ def test_acks_params_and_statustext_are_kept(tracker: VehicleTracker) -> None:
     assert tracker.last_ack(1, 22) is None and tracker.param(2, "X") is None
 
 
+def test_ack_to_another_ground_station_is_not_ours(tracker: VehicleTracker) -> None:
+    """Only ACKs addressed to us (or to nobody: target 0) answer our commands."""
+    vehicle = mavlink2.MAVLink(None, 1, 1)
+    ours, other = (255, 190), (255, 191)
+
+    def ack(target: tuple[int, int], result: int, t: float) -> None:
+        data = pack_next(vehicle, vehicle.command_ack_encode(400, result, 0, 0, *target))
+        for event in MavlinkCodec().decode_datagram(data, rx_time_s=t, peer="v").events:
+            tracker.ingest(event)
+
+    ack(ours, 0, T0)
+    ack(other, 4, T0 + 1.0)
+    got = tracker.last_ack(1, 400, to=ours)
+    assert got is not None and got.result == 0 and got.rx_time_s == T0
+    assert tracker.last_ack(1, 400) is not None and tracker.last_ack(1, 400).result == 4
+    ack((0, 0), 2, T0 + 2.0)  # a sender that does not fill the target
+    got = tracker.last_ack(1, 400, to=ours)
+    assert got is not None and got.result == 2
+    assert tracker.last_ack(1, 400, to=(250, 1)) is not None  # unaddressed: anyone's
+    ack(other, 4, T0 + 3.0)
+    assert tracker.last_ack(1, 400, to=(250, 1)).result == 2  # type: ignore[union-attr]
+
+
 def test_config_validation() -> None:
     with pytest.raises(ValueError, match="stale_after_s"):
         TrackerConfig(stale_after_s=0.0)

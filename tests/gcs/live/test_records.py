@@ -128,6 +128,7 @@ def test_the_step_log_line_keeps_its_keys() -> None:
         "u",
         "effect_step",
         "source",
+        "content",  # what the SET_POSITION_TARGET_LOCAL_NED carried (gcs.live.guided)
     }
     assert set(line["link"]) == {
         "silence_s",

@@ -20,7 +20,7 @@ from gcs.experiments.evaluate import COLLISION_DISTANCE_M
 from gcs.live.grid import delay_steps, measurement_step
 from gcs.steplog import read_jsonl
 from tests.conftest import DelaygcsProcess
-from tests.helpers.runs import LiveFlight, evaluate, run_args
+from tests.helpers.runs import LiveFlight, evaluate, run_args, summary_of
 
 
 @pytest.mark.parametrize(
@@ -123,3 +123,15 @@ def test_run_json_without_vehicles_reports_setup_failed(
     assert summary["status"] == "setup_failed" and summary["goal_reached"] is False
     assert {"status", "reason", "goal_reached", "min_separation_m", "steps"} <= set(summary)
     assert summary["steps"] == 0
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_a_vehicle_without_a_position_yet_is_waited_for(flight: LiveFlight) -> None:
+    """Started with the vehicles, before their EKF has a position (``SIM_EKF_DELAY_S`` 12 s,
+    past the 10 s the runner used to allow), the GCS waits, says so, and flies."""
+    run = flight.run("tracking", timeout_s=60, extra=("--duration-s", "2", "--json"))
+    flight.sim(extra=("--param", "SIM_EKF_DELAY_S=12"))
+    summary = summary_of(run, 70)
+    assert summary["status"] == "completed", "\n".join(run.lines)
+    assert any("waiting for a position of the controlled vehicle" in ln for ln in run.lines)

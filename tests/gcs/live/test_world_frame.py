@@ -11,6 +11,8 @@ none of them did.
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -36,19 +38,30 @@ def _home_arg(home: Home) -> str:
     return f"--home={home.lat_deg:.9f},{home.lon_deg:.9f},{home.alt_m:.3f}"
 
 
-def test_intruder_of_another_home_is_predicted_in_the_mission_frame(flight: LiveFlight) -> None:
+@pytest.mark.parametrize("configured", [False, True], ids=["controlled_frame", "configured"])
+def test_intruder_of_another_home_is_predicted_in_the_mission_frame(
+    flight: LiveFlight, configured: bool
+) -> None:
+    """In the controlled vehicle's own frame (the default), and in a configured frame (here
+    the intruder's home as the origin): then the controlled vehicle's positions are
+    converted too and its setpoints back into its own frame, or it would not reach the goal
+    of the mission frame."""
     truth_c, truth_i = flight.truth, flight.dir / "truth_i.jsonl"
-    run = flight.run("avoidance", timeout_s=85, extra=("--json",))
+    home_i = _home_along_route(10.0)
+    origin = (f"--origin={home_i.lat_deg:.9f},{home_i.lon_deg:.9f},{home_i.alt_m:.3f}",)
+    run = flight.run("avoidance", timeout_s=85, extra=("--json", *(origin if configured else ())))
     flight.sim(vehicles=None, sysid=1, truth=truth_c, extra=("--role", "controlled"))
     flight.sim(
-        vehicles=None,
-        sysid=2,
-        truth=truth_i,
-        extra=("--role", "intruder", _home_arg(_home_along_route(10.0))),
+        vehicles=None, sysid=2, truth=truth_i, extra=("--role", "intruder", _home_arg(home_i))
     )
     summary = summary_of(run, 95)
     assert summary["status"] == "goal_reached", summary
-    lines = flight.steps.read_text().splitlines()
-    assert '"owner_sysid": 1' in lines[-1]  # the step log says its frame: vehicle 1's own
+    last = json.loads(flight.steps.read_text().splitlines()[-1])
+    # the step log says its frame: vehicle 1's own, or the configured one
+    assert last["frame"]["owner_sysid"] == (None if configured else 1)
+    assert last["frame"]["source"] == ("configured" if configured else "gps_global_origin")
     metrics = evaluate(flight.steps, [truth_c, truth_i], 100)
     assert_safe(metrics)
+    # where the GCS says its own vehicle was is where it was, in the mission frame: the
+    # controlled vehicle's conversion (configured frame) is right, so is "goal reached"
+    assert metrics["own_measurement_error_m_max"] < 0.5, metrics
