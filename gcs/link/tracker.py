@@ -663,6 +663,11 @@ class VehicleTracker:
         """Other ground stations heard (sysid -> last heartbeat receive time)."""
         return MappingProxyType(dict(self._other_gcs))
 
+    def reboots(self, sysid: int) -> int:
+        """Restarts of ``sysid`` seen so far (its boot time went back); 0 if never heard."""
+        veh = self._vehicles.get(sysid)
+        return 0 if veh is None else veh.reboots
+
     def last_ack(
         self, sysid: int, command: int, *, to: tuple[int, int] | None = None
     ) -> CommandAck | None:

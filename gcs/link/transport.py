@@ -79,6 +79,8 @@ class LinkStats:
     tx_bytes: int
     tx_unroutable: int
     tx_errors: int
+    reconnects: int = 0
+    """TCP client links: connections re-established after the server dropped one."""
 
 
 class _Link:
@@ -121,6 +123,7 @@ class _Link:
         self._tx_bytes = 0
         self._tx_unroutable = 0
         self._tx_errors = 0
+        self._reconnects = 0
         self._init_socket_state()
 
     def _init_socket_state(self) -> None:
@@ -143,6 +146,7 @@ class _Link:
             tx_bytes=self._tx_bytes,
             tx_unroutable=self._tx_unroutable,
             tx_errors=self._tx_errors,
+            reconnects=self._reconnects,
         )
 
     async def recv(self) -> Datagram:
@@ -293,23 +297,54 @@ class TcpLink(_Link):
     The byte stream of each connection is cut into frames; each frame (or a
     run of garbage bytes) is delivered as one :class:`Datagram`, with the
     connection's peer address as ``addr``. Parameters as :class:`UdpLink`.
+
+    A ``tcp`` client whose connection the server drops (an autopilot that restarts,
+    a serial bridge that resets) connects again by itself, after
+    :data:`RECONNECT_BACKOFF_S` doubling from its first value up to its last, until
+    :meth:`close`; the first connection of :meth:`start` is not retried (a wrong
+    address is an error to report). Routes learned on the old connection are
+    dropped with it, so nothing is sent into a dead socket meanwhile.
     """
 
     _UDP = False
+    RECONNECT_BACKOFF_S: ClassVar[tuple[float, float]] = (0.25, 4.0)
+    """First and largest wait between reconnection attempts, s."""
 
     def _init_socket_state(self) -> None:
         self._server: asyncio.Server | None = None
         self._writers: dict[Addr, asyncio.StreamWriter] = {}
         self._tasks: set[asyncio.Task[None]] = set()
+        self._closed = False
 
     async def start(self) -> None:
         """Connect (``tcp``) or start listening (``tcpin``)."""
         a = self.address
+        self._closed = False
         if a.listening:
             self._server = await asyncio.start_server(self._serve, a.host, a.port)
         else:
             reader, writer = await asyncio.open_connection(a.host, a.port)
             self._spawn(reader, writer)
+
+    async def _reconnect(self) -> None:
+        """Connect again to a ``tcp`` server that dropped us, with backoff, until closed."""
+        a = self.address
+        wait_s, most_s = self.RECONNECT_BACKOFF_S
+        while not self._closed:
+            await asyncio.sleep(wait_s)
+            try:
+                reader, writer = await asyncio.open_connection(a.host, a.port)
+            except (ConnectionError, OSError) as exc:
+                logger.debug("tcp %s: reconnect failed: %s", self._name, exc)
+                wait_s = min(2.0 * wait_s, most_s)
+                continue
+            if self._closed:
+                writer.close()
+                return
+            self._reconnects += 1
+            logger.info("tcp %s: connected again", self._name)
+            self._spawn(reader, writer)
+            return
 
     @property
     def local_address(self) -> Addr:
@@ -354,6 +389,10 @@ class TcpLink(_Link):
             for sysid in [s for s, a in self._routes.items() if a == addr]:
                 del self._routes[sysid]
             writer.close()
+            if not self.address.listening and not self._closed:
+                task = asyncio.get_running_loop().create_task(self._reconnect())
+                self._tasks.add(task)
+                task.add_done_callback(self._tasks.discard)
 
     def send(self, sysid: int, data: bytes) -> bool:
         """Write ``data`` to the connection ``sysid`` was heard on; False if unknown."""
@@ -383,7 +422,8 @@ class TcpLink(_Link):
         self._sent(data)
 
     def close(self) -> None:
-        """Close the server and every connection (idempotent)."""
+        """Close the server and every connection, stop reconnecting (idempotent)."""
+        self._closed = True
         if self._server is not None:
             self._server.close()
             self._server = None

@@ -74,6 +74,11 @@ class GroundLink:
         self._subscribers: list[Subscriber] = []
         self._timesync_answered: dict[int, float] = {}
         self._heartbeat: asyncio.Task[None] | None = None
+        self._streams: dict[int, dict[int, float]] = {}
+        """Stream rates asked of each vehicle (msgid -> Hz), asked again after it restarts."""
+        self._reboots_seen: dict[int, int] = {}
+        self.streams_renewed = 0
+        """Times the streams of a restarted vehicle were asked for again."""
 
     def _receive(self, dg: Datagram) -> None:
         self.feed(dg)
@@ -136,7 +141,31 @@ class GroundLink:
             data, ts1 = self.codec.timesync_request(self.clock())
             self.tracker.timesync_sent(ts1)
             self.links.broadcast(data)
+            self.renew_streams()
             await asyncio.sleep(HEARTBEAT_PERIOD_S)
+
+    def keep_streams(self, sysid: int, streams: Sequence[tuple[int, float]]) -> None:
+        """Remember that ``sysid`` was asked for ``streams`` ((msgid, Hz), by
+        SET_MESSAGE_INTERVAL): they are asked for again whenever it restarts."""
+        self._streams.setdefault(sysid, {}).update(dict(streams))
+        self._reboots_seen.setdefault(sysid, self.tracker.reboots(sysid))
+
+    def renew_streams(self) -> int:
+        """Ask every vehicle that restarted since (the tracker saw its boot time go back) for
+        its kept streams again; an autopilot forgets the rates it was asked for when it boots.
+        Unacknowledged (the next restart asks again); returns how many vehicles were asked."""
+        asked = 0
+        for sysid, streams in self._streams.items():
+            reboots = self.tracker.reboots(sysid)
+            if reboots <= self._reboots_seen.get(sysid, 0):
+                continue
+            self._reboots_seen[sysid] = reboots
+            for msgid, hz in streams.items():
+                self.send(sysid, self.codec.set_message_interval(sysid, msgid, hz))
+            logger.info("sysid %d restarted: its %d streams asked for again", sysid, len(streams))
+            self.streams_renewed += 1
+            asked += 1
+        return asked
 
     def open(self, address: str) -> Link:
         """A new link to ``address`` on this ground link's codec, clock, tlog and key (not

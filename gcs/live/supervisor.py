@@ -7,6 +7,7 @@ socket or a clock (the runner, :mod:`gcs.live.runner`, does the I/O). The rules
 (the runner's module docstring, "Link faults"):
 
 * no heartbeat for longer than ``stale_limit_s``: end ``vehicle_lost``;
+* the vehicle restarted (the tracker saw its boot time go back): end ``vehicle_lost``;
 * the vehicle landing, returning or disarmed: end ``vehicle_failsafe``; in a
   mode that is neither the mission mode nor a hold mode: end ``mode_changed``;
   holding with no resumes left (or resumes refused): end ``vehicle_failsafe``;
@@ -105,6 +106,8 @@ class Supervisor:
         self._last_gap_s = -math.inf
         self._mode_set_s = -math.inf
         self._refusals: list[str] = []
+        self._reboots: int | None = None
+        """The tracker's reboot count at the first watch (the mission's start)."""
 
     def mode_set(self, rx_time_s: float) -> None:
         """Our mission-mode change was acknowledged at ``rx_time_s`` (our clock)."""
@@ -141,6 +144,16 @@ class Supervisor:
                 ),
             )
         self.longest_silence_s = max(self.longest_silence_s, silence)
+        reboots = snap.counters.reboots
+        if self._reboots is None:
+            self._reboots = reboots
+        elif reboots > self._reboots:
+            # its boot clock went back: whatever it was told (mode, streams, setpoints) is
+            # gone; it is on the ground or holding by itself
+            return End(
+                status="vehicle_lost",
+                reason=f"sysid {ctrl} restarted during the mission (its boot time went back)",
+            )
         state = self.vehicle_state(snap)
         if state == "failsafe":
             what = "disarmed" if not snap.armed else f"in {snap.mode_name}"

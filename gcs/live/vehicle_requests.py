@@ -229,6 +229,7 @@ class VehicleRequests(OnGroundLink):
                     )
                 except SetupError as exc:  # some peers only stream what they stream
                     logger.warning("%s", exc)
+            self.ground.keep_streams(sysid, (*_STREAMS_HZ, *_ORIGIN_STREAMS_HZ))
         await self._wait_for_positions(sysids, what)
         await self._wait_for_origins(sysids, what)
 

@@ -212,6 +212,46 @@ def test_tcp_client_splits_the_stream_into_frames() -> None:
     asyncio.run(main())
 
 
+def test_tcp_client_connects_again_after_the_server_dropped_it() -> None:
+    """An autopilot that restarts closes our connection: the link connects again by itself
+    (with backoff, counted), the route of the dead connection is gone meanwhile, and a
+    closed link stops trying."""
+
+    async def main() -> None:
+        veh = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        connections = asyncio.Queue[asyncio.StreamWriter]()
+
+        async def serve(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+            connections.put_nowait(writer)
+
+        server = await asyncio.start_server(serve, HOST, 0)
+        port = server.sockets[0].getsockname()[1]
+        link = open_link(f"tcp:{HOST}:{port}")
+        assert isinstance(link, TcpLink)
+        await link.start()
+        try:
+            first = await _wait(connections.get())
+            first.write(pack_next(veh, veh.heartbeat_encode(2, 3, 0, 0, 4)))
+            await _wait(link.recv())
+            assert 1 in link.routes
+            first.close()  # the autopilot restarts
+            second = await _wait(connections.get())
+            assert link.stats().reconnects == 1
+            assert 1 not in link.routes  # learned again from the new connection's traffic
+            second.write(pack_next(veh, veh.heartbeat_encode(2, 3, 0, 0, 4)))
+            await _wait(link.recv())
+            assert link.routes[1] == link.connected[0]
+        finally:
+            link.close()
+        second.close()  # after close(): no new connection comes
+        await asyncio.sleep(2 * TcpLink.RECONNECT_BACKOFF_S[0])
+        assert connections.empty() and link.stats().reconnects == 1
+        server.close()
+        await server.wait_closed()
+
+    asyncio.run(main())
+
+
 def test_tcpin_accepts_a_client_and_answers_it() -> None:
     async def main() -> None:
         link = open_link(f"tcpin:{HOST}:0")

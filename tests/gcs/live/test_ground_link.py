@@ -118,3 +118,48 @@ def test_a_vehicle_s_timesync_request_is_answered_with_our_clock() -> None:
     answers = [r for r in replies if r.tc1 != 0]  # our own requests go out too
     assert [a.ts1 for a in answers] == [111]
     assert t0 - 1 <= answers[0].tc1 * 1e-9 <= time.time()
+
+
+def test_a_restarted_vehicle_is_asked_for_its_streams_again() -> None:
+    """An autopilot forgets the stream rates it was asked for when it boots: once the tracker
+    sees its boot time go back, the ground link asks for the kept streams again (real UDP)."""
+    vehicle = mavlink2.MAVLink(None, 7, 1)
+    streams = ((mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50.0), (2, 2.0))
+
+    def telemetry(time_boot_ms: int) -> bytes:
+        return pack_next(vehicle, vehicle.heartbeat_encode(2, 3, 1, 4, 4, 3)) + pack_next(
+            vehicle, vehicle.local_position_ned_encode(time_boot_ms, 0.0, 0.0, -10.0, 0, 0, 0)
+        )
+
+    async def fly() -> list[tuple[int, float]]:
+        ground = GroundLink([f"udpin:{LOCALHOST}:0"])
+        await ground.links.start()
+        (link,) = ground.links.links
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind((LOCALHOST, 0))
+        sock.settimeout(2.0)
+        asked: list[tuple[int, float]] = []
+        try:
+            for t_ms in (500_000, 500_100):
+                sock.sendto(telemetry(t_ms), link.local_address)
+            await asyncio.sleep(0.1)
+            ground.keep_streams(7, streams)
+            assert ground.renew_streams() == 0  # not restarted
+            sock.sendto(telemetry(1_000), link.local_address)  # booted again
+            await asyncio.sleep(0.1)
+            assert ground.tracker.reboots(7) == 1
+            assert ground.renew_streams() == 1
+            assert ground.renew_streams() == 0  # once per restart
+            parser = mavlink2.MAVLink(None)
+            while len(asked) < len(streams):
+                data = await asyncio.get_running_loop().run_in_executor(None, sock.recv, 4096)
+                for msg in parser.parse_buffer(data) or []:
+                    if msg.get_type() == "COMMAND_LONG" and msg.command == 511:
+                        asked.append((int(msg.param1), 1e6 / msg.param2))
+        finally:
+            sock.close()
+            await ground.close()
+        return asked
+
+    asked = asyncio.run(fly())
+    assert sorted(asked) == sorted((m, pytest.approx(hz)) for m, hz in streams)

@@ -231,3 +231,28 @@ def test_silent_intruders_are_named_in_the_infeasible_end() -> None:
         _decide(sup, v, w, 1000.0, plan_ok=False)
     end = sup.infeasible_end("INFEASIBLE", ["intruder sysid 2 silent for 3.0 s"])
     assert end is not None and "intruder sysid 2 silent for 3.0 s" in end.reason
+
+
+def test_a_vehicle_that_restarted_ends_the_mission() -> None:
+    """Its boot time going back (the tracker counts a reboot) ends the mission
+    ``vehicle_lost``: whatever it was told is gone."""
+    veh = Vehicle(APM)
+    sup = _supervisor(APM)
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def position(time_boot_ms: int, rx_s: float) -> None:
+        msg = mav.local_position_ned_encode(time_boot_ms, 0.0, 0.0, -10.0, 0.0, 0.0, 0.0)
+        data = bytes(msg.pack(mav))
+        mav.seq = (mav.seq + 1) % 256
+        veh.tracker.ingest_all(veh.codec.decode_datagram(data, rx_time_s=rx_s, peer=PEER).events)
+
+    veh.beat("GUIDED", 999.5)
+    position(600_000, 999.6)
+    assert isinstance(sup.watch(1000.0, veh.snap(1000.0), resuming=False), Watch)
+    position(600_100, 1000.05)
+    assert isinstance(sup.watch(1000.1, veh.snap(1000.1), resuming=False), Watch)
+    position(1_500, 1000.2)  # booted again
+    assert veh.snap(1000.2).counters.reboots == 1
+    end = sup.watch(1000.2, veh.snap(1000.2), resuming=False)
+    assert isinstance(end, End) and end.status == "vehicle_lost"
+    assert "restarted" in end.reason
