@@ -14,8 +14,8 @@ Two kinds of parameters:
   :class:`~vehicle_sim.latency.DelayLine`) and ``SIM_POS_NOISE`` (telemetry
   noise, applied from the next message), ``SIM_ADSB_OUT``/``SIM_ADSB_HZ``
   (ADS-B traffic reports of the other vehicles, controlled vehicles only),
-  ``SIM_TELEM_OFF`` (stream silence) and ``SIM_EKF_DELAY_S`` (no position before it),
-  read at every stream poll;
+  ``SIM_TELEM_OFF`` (stream silence), ``SIM_EKF_DELAY_S`` (no position before it) and
+  ``SIM_NO_LOCAL`` (global positions only), read at every stream poll;
 * start-up: ``SYSID_THISMAV``, ``SIM_INTR_*`` (``SIM_INTR_DELAY_S`` holds the
   intruder at its start for that many simulation seconds, so one process can
   give a timed encounter after the controlled vehicle's take-off;
@@ -240,6 +240,15 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
         description="no position (LOCAL_POSITION_NED, GLOBAL_POSITION_INT) and no origin "
         "(GPS_GLOBAL_ORIGIN, HOME_POSITION) for this long after start (simulation s), as an "
         "autopilot's EKF before it converges (ArduCopter SITL: about 42 s)",
+    ),
+    ParamSpec(
+        name="SIM_NO_LOCAL",
+        default=0,
+        min_value=0,
+        max_value=1,
+        unit="",
+        description="1: a vehicle without a local frame: no LOCAL_POSITION_NED, "
+        "GPS_GLOBAL_ORIGIN or HOME_POSITION, its position only in GLOBAL_POSITION_INT",
     ),
     ParamSpec(
         name="SIM_SPEEDUP",

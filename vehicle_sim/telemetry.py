@@ -113,6 +113,14 @@ _NEEDS_EKF = frozenset(
     }
 )
 """Messages an autopilot sends only once its EKF has a position (``SIM_EKF_DELAY_S``)."""
+_LOCAL_FRAME = frozenset(
+    {
+        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+        M.MAVLINK_MSG_ID_HOME_POSITION,
+        M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+    }
+)
+"""What a vehicle without a local frame does not send (``SIM_NO_LOCAL``)."""
 
 
 class TelemetryMessages:
@@ -152,6 +160,8 @@ class TelemetryMessages:
             return self._autopilot_version()
         if msg_id in _NEEDS_EKF and self.autopilot.time_s < self.params.get("SIM_EKF_DELAY_S"):
             return None  # no position yet, as an autopilot before its EKF has one
+        if msg_id in _LOCAL_FRAME and self.params.get("SIM_NO_LOCAL") >= 1:
+            return None  # a vehicle that reports only WGS84 positions
         builder = self._builder_map.get(msg_id)
         return None if builder is None else builder(now_unix_s)
 

@@ -697,6 +697,11 @@ class VehicleTracker:
         veh = self._vehicles.get(sysid)
         return None if veh is None else veh.position
 
+    def latest_global(self, sysid: int) -> GlobalPositionInt | None:
+        """The newest GLOBAL_POSITION_INT event of ``sysid`` (by vehicle time)."""
+        veh = self._vehicles.get(sysid)
+        return None if veh is None else veh.global_pos
+
     def origin(self, sysid: int) -> VehicleOrigin | None:
         """Where ``sysid``'s local NED frame is anchored: its GPS_GLOBAL_ORIGIN, else the origin
         its HOME_POSITION implies (home's WGS84 position and its local position); None while

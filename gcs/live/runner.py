@@ -368,7 +368,7 @@ class MissionRunner(VehicleRequests):
         self._mode_set_rx_s = self._clock()
         self._autopilot = autopilot
         self._progress(f"holding at {cfg.altitude_m:g} m; waiting for intruders")
-        await self._bring_up(cfg.intruder_sysids, cfg.intruder_wait_s, "intruders")
+        await self._bring_up(cfg.intruder_sysids, cfg.intruder_wait_s, "intruders", global_ok=True)
 
     async def _leave_holding(self, status: MissionStatus) -> None:
         """Stream a hold-position setpoint for a second; PX4 then goes to AUTO.LOITER.
@@ -407,9 +407,24 @@ class MissionRunner(VehicleRequests):
     ) -> tuple[np.ndarray, int, float, float] | None:
         """(state pos+vel (6,), grid step, measurement time, age) of a snapshot, or None.
 
+        The vehicle's LOCAL_POSITION_NED in the mission frame where its frame is anchored,
+        else (an intruder without a local frame or an origin) its GLOBAL_POSITION_INT.
         ``min_age_s`` is a floor on the age used for the grid step (the downlink
         floor, for intruders): the set then grows over at least that long.
         """
+        got = self._local_measurement(snap)
+        if got is None:
+            got = self._global_measurement(snap)
+        if got is None:
+            return None
+        pos, vel, t_meas = got
+        return self._grid_state(pos, vel, t_meas, k, t_origin, min_age_s)
+
+    def _local_measurement(
+        self, snap: VehicleSnapshot
+    ) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """(position in the mission frame m, velocity m/s, time on our clock) of the newest
+        LOCAL_POSITION_NED; None without one or without the vehicle's origin."""
         if snap.pos_ned_m is None or snap.vel_ned_m_s is None:
             return None
         pos = self._in_frame(snap.sysid, np.array(snap.pos_ned_m, dtype=float))
@@ -420,14 +435,28 @@ class MissionRunner(VehicleRequests):
         else:  # no vehicle clock yet: receive time minus the downlink bound
             assert snap.state_rx_time_s is not None
             t_meas = snap.state_rx_time_s - self._floors_ms[1] * 1e-3
-        return self._grid_state(
-            pos,
-            np.array(snap.vel_ned_m_s, dtype=float),
-            t_meas,
-            k,
-            t_origin,
-            min_age_s,
-        )
+        return pos, np.array(snap.vel_ned_m_s, dtype=float), t_meas
+
+    def _global_measurement(
+        self, snap: VehicleSnapshot
+    ) -> tuple[np.ndarray, np.ndarray, float] | None:
+        r"""As :meth:`_local_measurement`, from the newest GLOBAL_POSITION_INT, for an intruder
+        that has no local frame (the controlled vehicle needs its own: its setpoints).
+
+        WGS84 straight into the mission frame (:meth:`gcs.link.world.MissionFrame.from_global`);
+        the message's resolution (1e-7 deg, 1 mm, 1 cm/s) adds at most 0.6 cm and 0.5 cm/s,
+        far inside a step of set growth.
+        """
+        if snap.sysid == self.config.controlled_sysid or self.frame is None:
+            return None
+        g = self.tracker.latest_global(snap.sysid)
+        if g is None:
+            return None
+        pos = self.frame.from_global(g.lat_deg, g.lon_deg, g.alt_amsl_m)
+        t_meas = self.tracker.to_our_clock(snap.sysid, g.time_boot_ms)
+        if t_meas is None:
+            t_meas = g.rx_time_s - self._floors_ms[1] * 1e-3
+        return pos, np.array(g.vel_ned_m_s, dtype=float), t_meas
 
     def _in_frame(self, sysid: int, pos_ned_m: np.ndarray) -> np.ndarray | None:
         """A vehicle's local position in the mission frame; None while the vehicle's (or the

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 from collections.abc import Callable
 
@@ -43,6 +44,8 @@ _ORIGIN_STREAMS_HZ: tuple[tuple[int, float], ...] = (
 """What anchors a vehicle's local frame in the mission frame (:mod:`gcs.link.world`), asked
 for as a stream and once now (MAV_CMD_REQUEST_MESSAGE), every second until it comes:
 ArduPilot sends them once, when its EKF sets its origin, unless asked for a rate."""
+_GLOBAL_HZ = 10.0
+"""GLOBAL_POSITION_INT rate asked of an intruder that sends no LOCAL_POSITION_NED, Hz."""
 _ORIGIN_WAIT_S = 10.0
 """How long a vehicle that reports positions may take to say where its frame is, s."""
 
@@ -206,7 +209,9 @@ class VehicleRequests(OnGroundLink):
         )
 
     # ------------------------------------------------------------------ setup
-    async def _bring_up(self, sysids: tuple[int, ...], wait_s: float, what: str) -> None:
+    async def _bring_up(
+        self, sysids: tuple[int, ...], wait_s: float, what: str, *, global_ok: bool = False
+    ) -> None:
         """Wait for the heartbeats of ``sysids``, ask for their streams, wait for positions."""
         routes = self.links.routes
 
@@ -230,21 +235,32 @@ class VehicleRequests(OnGroundLink):
                 except SetupError as exc:  # some peers only stream what they stream
                     logger.warning("%s", exc)
             self.ground.keep_streams(sysid, (*_STREAMS_HZ, *_ORIGIN_STREAMS_HZ))
-        await self._wait_for_positions(sysids, what)
-        await self._wait_for_origins(sysids, what)
+        await self._wait_for_positions(sysids, what, global_ok=global_ok)
+        await self._wait_for_origins(sysids, what, global_ok=global_ok)
 
-    async def _wait_for_positions(self, sysids: tuple[int, ...], what: str) -> None:
-        """Wait up to ``position_wait_s`` for a LOCAL_POSITION_NED of each of ``sysids``: an
-        autopilot reports one only once its EKF has a position (ArduCopter about 42 s after
-        boot), so a GCS started with it waits, saying so every 5 s."""
+    async def _wait_for_positions(
+        self, sysids: tuple[int, ...], what: str, *, global_ok: bool = False
+    ) -> None:
+        """Wait up to ``position_wait_s`` for a LOCAL_POSITION_NED of each of ``sysids`` (or,
+        ``global_ok``, a GLOBAL_POSITION_INT, asked for at :data:`_GLOBAL_HZ` after a
+        second without a position: a vehicle without a local frame): an autopilot reports
+        one only once its EKF has a position (ArduCopter about 42 s after boot), so a GCS
+        started with it waits, saying so every 5 s."""
         t0 = self._clock()
         wait_s = self.config.position_wait_s
         said = 0
+        asked_global: set[int] = set()
         while True:
-            missing = [s for s in sysids if self.tracker.latest_position(s) is None]
+            missing = [s for s in sysids if not self._has_position(s, global_ok=global_ok)]
             if not missing:
                 return
             waited = self._clock() - t0
+            if global_ok and waited >= 1.0:
+                for sysid in set(missing) - asked_global:
+                    msgid = mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+                    self._send(sysid, self.codec.set_message_interval(sysid, msgid, _GLOBAL_HZ))
+                    self.ground.keep_streams(sysid, ((msgid, _GLOBAL_HZ),))
+                    asked_global.add(sysid)
             if waited >= wait_s:
                 raise SetupError(
                     f"timed out waiting for LOCAL_POSITION_NED of the {what} (sysids "
@@ -260,13 +276,29 @@ class VehicleRequests(OnGroundLink):
                 )
             await asyncio.sleep(0.05)
 
-    async def _wait_for_origins(self, sysids: tuple[int, ...], what: str) -> None:
+    def _anchored(self, sysids: tuple[int, ...]) -> bool:
+        return all(self.tracker.origin(s) is not None for s in sysids)
+
+    def _has_position(self, sysid: int, *, global_ok: bool) -> bool:
+        if self.tracker.latest_position(sysid) is not None:
+            return True
+        return global_ok and self.tracker.latest_global(sysid) is not None
+
+    async def _wait_for_origins(
+        self, sysids: tuple[int, ...], what: str, *, global_ok: bool = False
+    ) -> None:
         """A vehicle whose frame is not anchored cannot be placed in the mission frame: ask
         for what anchors it (:data:`_ORIGIN_STREAMS_HZ`, not waiting for the ACKs) every
-        second, up to :data:`_ORIGIN_WAIT_S`."""
+        second, up to :data:`_ORIGIN_WAIT_S`. With ``global_ok`` a vehicle that reports
+        GLOBAL_POSITION_INT needs none (the runner places it from WGS84)."""
         deadline = self._clock() + _ORIGIN_WAIT_S
         while True:
-            missing = [s for s in sysids if self.tracker.origin(s) is None]
+            missing = [
+                s
+                for s in sysids
+                if self.tracker.origin(s) is None
+                and not (global_ok and self.tracker.latest_global(s) is not None)
+            ]
             if not missing:
                 return
             if self._stop.is_set():
@@ -281,9 +313,7 @@ class VehicleRequests(OnGroundLink):
                     self._send(sysid, self.codec.set_message_interval(sysid, msgid, hz))
                     self._send(sysid, self.codec.request_message(sysid, msgid))
             with contextlib.suppress(SetupError):
-                await self._wait_for(
-                    lambda: all(self.tracker.origin(s) is not None for s in sysids), 1.0, what
-                )
+                await self._wait_for(functools.partial(self._anchored, tuple(missing)), 1.0, what)
 
 
 def _bind(fn: Callable[[int, int, float], bytes], a: int, b: int, c: float) -> Callable[[], bytes]:

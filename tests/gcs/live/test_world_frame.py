@@ -38,21 +38,31 @@ def _home_arg(home: Home) -> str:
     return f"--home={home.lat_deg:.9f},{home.lon_deg:.9f},{home.alt_m:.3f}"
 
 
-@pytest.mark.parametrize("configured", [False, True], ids=["controlled_frame", "configured"])
+@pytest.mark.parametrize(
+    ("configured", "global_only"),
+    [(False, False), (True, False), (False, True)],
+    ids=["controlled_frame", "configured", "intruder_global_only"],
+)
 def test_intruder_of_another_home_is_predicted_in_the_mission_frame(
-    flight: LiveFlight, configured: bool
+    flight: LiveFlight, configured: bool, global_only: bool
 ) -> None:
     """In the controlled vehicle's own frame (the default), and in a configured frame (here
     the intruder's home as the origin): then the controlled vehicle's positions are
     converted too and its setpoints back into its own frame, or it would not reach the goal
-    of the mission frame."""
+    of the mission frame. ``intruder_global_only``: the intruder has no local frame (no
+    LOCAL_POSITION_NED, no origin; ``SIM_NO_LOCAL``) and is placed from its
+    GLOBAL_POSITION_INT."""
     truth_c, truth_i = flight.truth, flight.dir / "truth_i.jsonl"
     home_i = _home_along_route(10.0)
     origin = (f"--origin={home_i.lat_deg:.9f},{home_i.lon_deg:.9f},{home_i.alt_m:.3f}",)
     run = flight.run("avoidance", timeout_s=85, extra=("--json", *(origin if configured else ())))
     flight.sim(vehicles=None, sysid=1, truth=truth_c, extra=("--role", "controlled"))
+    no_local = ("--param", "SIM_NO_LOCAL=1") if global_only else ()
     flight.sim(
-        vehicles=None, sysid=2, truth=truth_i, extra=("--role", "intruder", _home_arg(home_i))
+        vehicles=None,
+        sysid=2,
+        truth=truth_i,
+        extra=("--role", "intruder", _home_arg(home_i), *no_local),
     )
     summary = summary_of(run, 95)
     assert summary["status"] == "goal_reached", summary
