@@ -220,9 +220,9 @@ class MissionCreate(_In):
         description="the mission frame's origin; default the controlled vehicle's own EKF "
         "origin (then its positions and setpoints need no conversion)",
     )
-    setpoint: Literal["auto", "pos_vel_acc", "vel_acc"] = Field(
+    setpoint: Literal["auto", "pos_vel_acc", "vel_acc", "vel"] = Field(
         default="auto",
-        description="what the setpoints carry; auto: velocity + acceleration for ArduPilot, "
+        description="what the setpoints carry; auto: velocity for ArduPilot, "
         "position + velocity + acceleration otherwise",
     )
     guided_limits: bool = Field(
@@ -298,7 +298,7 @@ class MissionMetrics(_Out):
     infeasible_steps: int = 0
     goal_reached: bool = False
     setpoint: str | None = Field(
-        default=None, description="the setpoint content flown (pos_vel_acc or vel_acc)"
+        default=None, description="the setpoint content flown (pos_vel_acc, vel_acc, vel)"
     )
     tracking: dict[str, float | int | None] = Field(
         default_factory=dict,

@@ -145,10 +145,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--setpoint",
-        choices=("auto", "pos_vel_acc", "vel_acc"),
+        choices=("auto", "pos_vel_acc", "vel_acc", "vel"),
         default="auto",
-        help="what the setpoints carry (default auto: velocity + acceleration for "
-        "ArduPilot, position + velocity + acceleration otherwise)",
+        help="what the setpoints carry (default auto: velocity for ArduPilot, position + "
+        "velocity + acceleration otherwise)",
     )
     parser.add_argument(
         "--no-guided-limits",

@@ -114,7 +114,7 @@ class RunnerConfig:
     (:mod:`gcs.link.world`). Configured, the controlled vehicle's positions are converted
     into it too and its setpoints back into its own frame."""
     setpoint: SetpointChoice = "auto"
-    """What the plan's setpoints carry: ``pos_vel_acc``, ``vel_acc``, or ``auto`` (by
+    """What the plan's setpoints carry: ``pos_vel_acc``, ``vel_acc``, ``vel``, or ``auto`` (by
     autopilot, :func:`gcs.live.guided.setpoint_content`)."""
     guided_limits: bool = True
     """Set the autopilot's own guided-mode limits to the plan's for the mission (ArduPilot:

@@ -26,29 +26,36 @@ Setpoint content
 With a position in the setpoint ArduCopter adds its own position correction to the
 velocity it is sent, bounded only by ``WPNAV_SPEED`` (the correction, not the sum): a plan
 point ahead of the vehicle (the uplink bound is rounded up to a whole step) then adds to
-the plan's velocity, and every measurement error becomes a speed-up. Velocity +
-acceleration (``vel_acc``) leaves the position loop to the MPC, which closes it from the
-measured state through the commands in flight at every step (the double integrator,
-:data:`gcs.live.config.LIVE_MODEL`); the velocity sent is then held to the plan's box. That
-is what :func:`setpoint_content` picks for ArduPilot; PX4 and the simulator keep position +
-velocity + acceleration (``pos_vel_acc``), which they track without such a correction.
+the plan's velocity, and every measurement error becomes a speed-up (moving the position
+back to the expected arrival time did not help: 5.04 m/s below). Without a position the
+MPC closes the position loop itself, from the measured state through the commands in
+flight at every step (the double integrator, :data:`gcs.live.config.LIVE_MODEL`), and the
+velocity sent is held to the plan's box. With the plan's acceleration as feed-forward
+(``vel_acc``) ArduCopter follows the plan's bang-bang accelerations and its velocity loop
+overshoots where one ends (up to 4.77 m/s in seven runs); with the velocity alone
+(``vel``) its own jerk-limited shaping approaches each velocity without overshoot, a few
+tenths of a second later than the plan. That is what :func:`setpoint_content` picks for
+ArduPilot; PX4 and the simulator keep position + velocity + acceleration
+(``pos_vel_acc``), which they track without such a correction.
 
 Measured on ArduCopter 4.7 SITL, the avoidance mission flown directly over TCP (largest
 true horizontal speed against the plan's 4.24 m/s cap; the acceptance of
 ``tests/autopilot/test_arducopter.py`` is 4.67 m/s, 10 % over):
 
-=====================================  ========
-setpoints, limits                      max m/s
-=====================================  ========
-``pos_vel_acc``, the vehicle's own      5.25
-``pos_vel_acc``, these limits           5.02
-``vel_acc``, limits without the jerk    4.87
-``vel_acc``, these limits               4.61
-=====================================  ========
+==========================================  ========
+setpoints, limits                           max m/s
+==========================================  ========
+``pos_vel_acc``, the vehicle's own           5.25
+``pos_vel_acc``, these limits                5.02
+``pos_vel_acc`` at the arrival time, these   5.04
+``vel_acc``, limits without the jerk         4.87
+``vel_acc``, these limits                    4.61
+``vel``, these limits                        4.31
+==========================================  ========
 
-The rest of the overshoot is the vehicle's own velocity loop ending the plan's
-acceleration (a jerk twice as high, 37.8 m/s³, gave 4.62: not the limit any more).
-Through ``delaygcs proxy`` at 150/300 ms: 4.52; through the HTTP API: 4.62.
+``vel`` with these limits: 4.33 through ``delaygcs proxy`` at 150/300 ms, 4.37 through the
+HTTP API (``vel_acc``: 4.52, and 4.62 and 4.77; a jerk twice as high, 37.8 m/s³, gave
+4.62 directly).
 """
 
 from __future__ import annotations
@@ -61,9 +68,9 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.core.mpc.config import MPCConfig
 
-SetpointContent = Literal["pos_vel_acc", "vel_acc"]
+SetpointContent = Literal["pos_vel_acc", "vel_acc", "vel"]
 """What a SET_POSITION_TARGET_LOCAL_NED of the plan carries (the rest is masked out)."""
-SetpointChoice = Literal["auto", "pos_vel_acc", "vel_acc"]
+SetpointChoice = Literal["auto", "pos_vel_acc", "vel_acc", "vel"]
 """A user's choice; ``auto``: :func:`setpoint_content` by autopilot."""
 
 
@@ -164,9 +171,9 @@ def guided_limits(autopilot: int, mpc: MPCConfig) -> tuple[ParamSetting, ...]:
 
 def setpoint_content(autopilot: int, choice: SetpointChoice = "auto") -> SetpointContent:
     """The setpoint content for ``autopilot``: ``choice`` unless ``auto``; then
-    ``vel_acc`` for ArduPilot, ``pos_vel_acc`` otherwise (module docstring)."""
+    ``vel`` for ArduPilot, ``pos_vel_acc`` otherwise (module docstring)."""
     if choice != "auto":
         return choice
     if autopilot == mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA:
-        return "vel_acc"
+        return "vel"
     return "pos_vel_acc"

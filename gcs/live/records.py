@@ -88,7 +88,8 @@ class CommandSent:
     u: np.ndarray
     source: CommandSource
     content: SetpointContent = "pos_vel_acc"
-    """What the SET_POSITION_TARGET_LOCAL_NED carried (``vel_acc``: position masked out)."""
+    """What the SET_POSITION_TARGET_LOCAL_NED carried (``vel_acc``: position masked out,
+    ``vel``: acceleration too)."""
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)

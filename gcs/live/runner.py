@@ -278,13 +278,14 @@ class MissionRunner(VehicleRequests):
         content: SetpointContent = "pos_vel_acc",
     ) -> None:
         """One SET_POSITION_TARGET_LOCAL_NED of a mission-frame position; ``vel_acc`` masks
-        the position out. The position goes out in the vehicle's own local frame
-        (:meth:`gcs.link.world.MissionFrame.to_vehicle`; the same when the mission frame is
-        the vehicle's)."""
+        the position out, ``vel`` the acceleration too. The position goes out in the
+        vehicle's own local frame (:meth:`gcs.link.world.MissionFrame.to_vehicle`; the
+        same when the mission frame is the vehicle's)."""
         sysid = self.config.controlled_sysid
         now = self._clock()
         t_ms = int((now - self._boot_t0) * 1e3) & 0xFFFFFFFF
-        v, a = (tuple(float(x) for x in g) for g in (vel, acc))
+        v = tuple(float(x) for x in vel)
+        a = None if content == "vel" else tuple(float(x) for x in acc)
         p = None
         if content == "pos_vel_acc":
             origin = self.tracker.origin(sysid)
@@ -671,7 +672,7 @@ class MissionRunner(VehicleRequests):
         else:
             sp = out.setpoint
             vel = sp.vel_ned_m_s
-            if self._content == "vel_acc":
+            if self._content != "pos_vel_acc":
                 # the velocity is the whole command then: never beyond the plan's box (x_0 is
                 # a prediction from the measured state, which may be over it; x_1.. are not)
                 vel = np.clip(vel, -self._speed_cap_m_s, self._speed_cap_m_s)

@@ -27,7 +27,7 @@ acceptance as it is written (points 2 and 3):
 
 All checks are evaluated and the failed ones are listed together. The vehicle flies the
 plan because the GCS sets ArduCopter's own guided-mode limits to the plan's and sends
-velocity + acceleration setpoints (:mod:`gcs.live.guided`); the summary's ``tracking``
+velocity setpoints (:mod:`gcs.live.guided`); the summary's ``tracking``
 (:mod:`gcs.live.tracking`) is printed beside the truth's figures.
 """
 

@@ -48,7 +48,7 @@ def test_limits_only_for_ardupilot() -> None:
 @pytest.mark.parametrize(
     ("autopilot", "choice", "content"),
     [
-        (ARDUPILOT, "auto", "vel_acc"),
+        (ARDUPILOT, "auto", "vel"),
         (PX4, "auto", "pos_vel_acc"),
         (ARDUPILOT, "pos_vel_acc", "pos_vel_acc"),
         (PX4, "vel_acc", "vel_acc"),
