@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
 
 from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
@@ -25,19 +28,23 @@ AUTH_ERRORS: dict[int | str, dict[str, Any]] = {
 }
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
+def create_app(settings: Settings | None = None, *, defer_abort: bool = False) -> FastAPI:
     """The app: the GCS service (link, tracker, missions) starts and stops with it.
 
     Parameters
     ----------
     settings : Settings, optional
         Default: :func:`api.settings.load_settings` (the ``DELAYGCS_*`` environment).
+    defer_abort : bool
+        Leave the missions a previous process left flying alone at start-up (the caller
+        marks them ``aborted`` once it owns the data dir and has bound its ports:
+        ``delaygcs serve``, :mod:`gcs.cli.serve`); default: mark them at start-up.
     """
     cfg = settings if settings is not None else load_settings()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        store = MissionStore(cfg.database)
+        store = MissionStore(cfg.database, abort_running=not defer_abort)
         if store.aborted_on_open:
             logger.warning("%d mission(s) marked aborted after a restart", store.aborted_on_open)
         service = GcsService(cfg, store)
@@ -65,8 +72,27 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             return JSONResponse(status_code=422, content={"detail": detail})
         return JSONResponse(status_code=exc.status_code, content={"detail": exc.message})
 
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        # FastAPI's own handler echoes the input, and JSON has no NaN or Infinity: a body
+        # with NaN, Infinity or 1e400 would make the 422 itself fail (a 500)
+        return JSONResponse(
+            status_code=422, content={"detail": _finite(jsonable_encoder(exc.errors()))}
+        )
+
     for module in (health, vehicles, link, missions):
         app.include_router(module.router, responses=AUTH_ERRORS)
     app.include_router(viewer.router)
     app.mount("/static", StaticFiles(directory=viewer.STATIC_DIR), name="static")
     return app
+
+
+def _finite(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by its name (``"nan"``, ``"inf"``)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value

@@ -41,13 +41,13 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 import gcs
 from api import schemas
+from api.forwarding import Forwarder, ForwardPolicy
 from api.settings import Settings
 from api.store import MissionRecord, MissionStore
 from gcs.geo import Home
 from gcs.link.codec import Decoded
-from gcs.link.framing import verified_sysids
 from gcs.link.tlog import TlogWriter
-from gcs.link.transport import Addr, Datagram
+from gcs.link.transport import Datagram
 from gcs.live.config import MissionSummary, RunnerConfig
 from gcs.live.ground_link import GroundLink, OnGroundLink
 from gcs.live.records import StepRecord
@@ -95,10 +95,6 @@ class ServiceError(Exception):
         self.message = message
         self.loc = loc
         """Where in the request the problem is (422 only, FastAPI's ``loc``)."""
-
-
-_GROUND_PEER_TIMEOUT_S = 10.0
-"""A ground station not heard for this long gets no more forwarded telemetry, s."""
 
 
 @dataclasses.dataclass
@@ -219,10 +215,16 @@ class GcsService(OnGroundLink):
         self.ground = GroundLink((settings.listen,), clock=clock, signing_key=self.signing_key)
         """The links, codec, tracker and heartbeat every mission flies on."""
         self.ground.subscribe(self._on_traffic)
-        self._ground_peers: dict[tuple[str, Addr], float] = {}
-        """(link, address) of other ground stations -> when last heard (for routing)."""
-        self.forward_dropped = 0
-        """Frames not forwarded because their signature did not check out (signing on)."""
+        self.forwarder = Forwarder(
+            ForwardPolicy(
+                named=tuple(settings.forward_addresses()),
+                learn=settings.forward_learn,
+                max_learnt=settings.forward_max_learnt,
+            ),
+            signing=self.signing_key is not None,
+        )
+        """MAVLink forwarding to other ground stations (:mod:`api.forwarding`)."""
+        self._forward_task: asyncio.Task[None] | None = None
         self.roles: dict[int, schemas.Role] = {}
         self.link_config: dict[str, float] = dict.fromkeys(LINK_FIELDS, 0.0)
         self.link_per_sysid: dict[int, dict[str, float]] = {}
@@ -259,6 +261,7 @@ class GcsService(OnGroundLink):
 
     async def _start(self) -> None:
         await self.ground.start()
+        self._forward_task = asyncio.create_task(self.forwarder.run())
 
     def _stop_link(self) -> None:
         if self._link is not None:
@@ -284,6 +287,10 @@ class GcsService(OnGroundLink):
             for t in late:
                 with contextlib.suppress(BaseException):
                     await t
+        if self._forward_task is not None:
+            self._forward_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._forward_task
         await self.ground.close()
 
     def listen_addresses(self) -> list[str]:
@@ -301,49 +308,9 @@ class GcsService(OnGroundLink):
 
     def _on_traffic(self, dg: Datagram, dec: Decoded) -> None:
         if self.settings.forward_mavlink:
-            self._forward(dg, dec.verified_frames)
-
-    def _forward(self, dg: Datagram, verified_frames: tuple[bytes, ...] = ()) -> None:
-        """Route between vehicles and other ground stations on the link it arrived on.
-
-        A vehicle's datagram goes to every ground peer heard on that link in the last
-        :data:`_GROUND_PEER_TIMEOUT_S`; a ground peer's (QGroundControl, MAVProxy:
-        any sender that is not a vehicle) goes to every vehicle on it. Only frames
-        whose CRC checks out are forwarded (ground stations use sysid 255 like us,
-        which our own codec does not accept as telemetry). Only UDP links route
-        (TCP links are one vehicle each).
-
-        With signing on only the frames whose signature checked out with our key
-        (``verified_frames``, from the codec) are forwarded, untouched (a MAVProxy
-        with the key signs its own); the rest are dropped and counted in
-        :attr:`forward_dropped`, and a sender with nothing verified is not taken
-        as a ground peer -- the service port is no open relay to the vehicles.
-        """
-        link = next((lk for lk in self.links.links if str(lk.address) == dg.link), None)
-        send_to = getattr(link, "send_to", None)
-        if link is None or send_to is None:
-            return
-        data = dg.data
-        if self.signing_key is not None:
-            data = b"".join(verified_frames)
-            self.forward_dropped += dg.split().n_frames - len(verified_frames)
-            if not data:
-                return
-        ground_sysids = self.tracker.other_gcs()
-        vehicles = {a for sysid, a in link.routes.items() if sysid not in ground_sysids}
-        if dg.addr in vehicles:
-            cutoff = dg.rx_time_s - _GROUND_PEER_TIMEOUT_S
-            for key, seen in list(self._ground_peers.items()):
-                if seen < cutoff:
-                    del self._ground_peers[key]
-                elif key[0] == dg.link:
-                    send_to(key[1], data)
-        elif self.signing_key is not None or verified_sysids(
-            data, own_sysid=-1, framing=dg.split()
-        ):
-            self._ground_peers[(dg.link, dg.addr)] = dg.rx_time_s
-            for addr in vehicles:
-                send_to(addr, data)
+            self.forwarder.offer(
+                dg, dec.verified_frames, self.links.links, self.tracker.other_gcs()
+            )
 
     # ------------------------------------------------------------ vehicles
     def vehicles(self) -> list[schemas.VehiclePublic]:

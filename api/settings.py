@@ -8,6 +8,7 @@ as an overridable dependency.
 
 from __future__ import annotations
 
+import socket
 from pathlib import Path
 from typing import Any
 
@@ -45,9 +46,21 @@ class Settings(BaseSettings):
     )
     forward_mavlink: bool = Field(
         default=True,
-        description="route MAVLink between the vehicles and other ground stations on the "
-        "same link (QGroundControl, MAVProxy), as mavlink-router does",
+        description="route MAVLink between the vehicles and the ground stations named in "
+        "'forward' (and, with forward_learn, those that announce themselves)",
     )
+    forward: list[str] = Field(
+        default_factory=list,
+        description="ground stations to forward the vehicles' MAVLink to, as udpout:HOST:PORT "
+        "(or HOST:PORT); what they send goes to the vehicles",
+    )
+    forward_learn: bool = Field(
+        default=False,
+        description="also forward to senders of a ground station HEARTBEAT (QGroundControl, "
+        "MAVProxy) on the GCS's port, at most forward_max_learnt, sharing the vehicles' bytes",
+    )
+    forward_max_learnt: int = Field(default=4, ge=0, le=64)
+
     param_timeout_s: float = Field(
         default=1.0, gt=0, le=30, description="PARAM_SET read-back wait per try, s (+ delays)"
     )
@@ -67,6 +80,31 @@ class Settings(BaseSettings):
         default=None,
         description="the signing passphrase itself (DELAYGCS_SIGNING_KEY), if no key file",
     )
+
+    @field_validator("forward")
+    @classmethod
+    def _forward(cls, v: list[str]) -> list[str]:
+        for text in v:
+            _forward_addr(text)
+        return v
+
+    def forward_addresses(self) -> list[tuple[str, int]]:
+        """(IP, port) of every named ground station, host names resolved once (now).
+
+        Raises
+        ------
+        ValueError
+            A host that does not resolve (the message names it).
+        """
+        out = []
+        for text in self.forward:
+            host, port = _forward_addr(text)
+            try:
+                info = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)
+            except OSError as exc:
+                raise ValueError(f"forward: cannot resolve {host!r}: {exc}") from None
+            out.append((str(info[0][4][0]), port))
+        return out
 
     @field_validator("signing_key_file", "signing_key", mode="before")
     @classmethod
@@ -103,3 +141,14 @@ def load_settings(**overrides: Any) -> Settings:
     """Settings from the environment, with ``overrides`` (None values ignored) on top."""
     given = {k: v for k, v in overrides.items() if v is not None}
     return Settings(**given)
+
+
+def _forward_addr(text: str) -> tuple[str, int]:
+    """``udpout:HOST:PORT`` or ``HOST:PORT`` -> (HOST, PORT); ValueError with the reason."""
+    body = text[len("udpout:") :] if text.startswith("udpout:") else text
+    host, sep, port = body.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"forward: expected udpout:HOST:PORT, got {text!r}")
+    if any(ord(c) < 33 or ord(c) == 127 for c in host):
+        raise ValueError(f"forward: control character or space in host {text!r}")
+    return host, int(port)

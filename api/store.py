@@ -1,14 +1,17 @@
 """The mission store: one embedded SQLite database, so the mission list survives a restart.
 
 Each mission is one row: its request (JSON), status, reason, times, metrics
-(JSON) and the folder its logs went to. Opening the store marks every mission
-that was ``pending``/``running`` when the previous process died as
-``aborted``: nothing is flying it any more. Every write commits at once.
+(JSON) and the folder its logs went to. The instance that owns the store (it holds the
+data dir's :class:`DataDirLock`) marks every mission that was ``pending``/``running`` when
+the previous process died as ``aborted`` (:meth:`MissionStore.abort_running`): nothing is
+flying it any more. Every write commits at once.
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
+import os
 import sqlite3
 import threading
 from dataclasses import dataclass, field
@@ -77,6 +80,49 @@ class MissionRecord:
     log_dir: str = ""
 
 
+class DataDirLockedError(RuntimeError):
+    """Another process holds the data dir (the message names it and that process)."""
+
+
+class DataDirLock:
+    """An exclusive lock on a data dir (``flock`` of ``DIR/.serve.lock``, holding our pid),
+    held from before the store is opened until the process ends or :meth:`release`: one
+    ``delaygcs serve`` per data dir, so a second one can neither take the first one's
+    mission numbers nor mark its flying missions ``aborted``. The kernel drops the lock
+    when the holder dies (also by ``kill -9``), so a stale file locks nothing.
+
+    Raises
+    ------
+    DataDirLockedError
+        When another process holds it.
+    """
+
+    FILE = ".serve.lock"
+
+    def __init__(self, data_dir: Path) -> None:
+        data_dir.mkdir(parents=True, exist_ok=True)
+        self.path = data_dir / self.FILE
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise DataDirLockedError(
+                f"data dir {data_dir} is in use by another delaygcs serve (pid {holder})"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self._fd: int | None = fd
+
+    def release(self) -> None:
+        """Give the lock up (idempotent)."""
+        if self._fd is not None:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = None
+
+
 class MissionStore:
     """Missions in SQLite at ``path`` (created with its folder).
 
@@ -84,9 +130,13 @@ class MissionStore:
     ----------
     path : Path
         The database file; ``":memory:"`` for a throw-away store.
+    abort_running : bool
+        Mark the missions a previous process left ``pending``/``running`` as ``aborted``
+        now (default); False: the owner calls :meth:`abort_running` once it is sure it is
+        the one instance (``delaygcs serve``: after its ports are bound).
     """
 
-    def __init__(self, path: Path | str) -> None:
+    def __init__(self, path: Path | str, *, abort_running: bool = True) -> None:
         if str(path) != ":memory:":
             Path(path).parent.mkdir(parents=True, exist_ok=True)
         self.path = path
@@ -94,9 +144,10 @@ class MissionStore:
         self._db = sqlite3.connect(str(path), check_same_thread=False, isolation_level=None)
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute(_SCHEMA)
-        self.aborted_on_open = self._abort_running()
+        self.aborted_on_open = self.abort_running() if abort_running else 0
 
-    def _abort_running(self) -> int:
+    def abort_running(self) -> int:
+        """Mark every ``pending``/``running`` mission ``aborted``; how many."""
         with self._lock:
             cur = self._db.execute(
                 "UPDATE missions SET status = 'aborted', reason = ?, "

@@ -41,8 +41,10 @@ x-delaygcs: &delaygcs
 services:
   gcs:
     <<: *delaygcs
+    # --forward-learn: a QGroundControl/MAVProxy on the host (the MAVLink port is published
+    # on the host's loopback only) that sends its heartbeat sees the vehicles through it
     command: [serve, --listen, "udpin:0.0.0.0:14550", --host, 0.0.0.0, --port, "8000",
-              --data-dir, /data]
+              --data-dir, /data, --forward-learn]
     environment:
       - DELAYGCS_API_TOKEN
     ports:

@@ -20,7 +20,9 @@ need of it is tested in ``tests/vehicle_sim/test_interop_*.py``):
   mean "default";
 * parameter protocol over :class:`~vehicle_sim.params.ParamStore`;
 * TIMESYNC and PING replies; HEARTBEATs of type GCS feed the autopilot's
-  GCS failsafe;
+  GCS failsafe -- as ArduPilot, only those of ``SYSID_MYGCS`` (default 255) for the
+  ArduPilot kind; PX4 takes any ground station's. ``SYSID_ENFORCE`` 1 drops commands,
+  setpoints, mode changes and parameter writes of any other sysid (ArduPilot's);
 * MAVLink 2 message signing (optional, :mod:`gcs.link.signing`): with a key,
   every frame is checked *before* it is parsed or handled and everything
   outgoing is signed. Rejected frames are counted as ``sign_unsigned``,
@@ -41,7 +43,9 @@ need of it is tested in ``tests/vehicle_sim/test_interop_*.py``):
   is accepted unsigned, which is how MAVProxy's ``signing setup PASSPHRASE``
   provisions a fresh vehicle; when signing is on it must be signed with the
   current key like everything else. An all-zero key with a non-zero timestamp
-  (which ArduPilot would take as a real key everyone knows) is refused.
+  (which ArduPilot would take as a real key everyone knows) is refused, and so is a
+  SETUP_SIGNING from any sysid but ``SYSID_MYGCS`` (a stranger cannot install its key
+  and lock the operator out).
 
 Anything that cannot be used -- bad CRC, garbage, unknown message ids,
 packets for another system, handler errors -- is counted in
@@ -153,6 +157,19 @@ _RELATIVE_ALT_FRAMES = (
     M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
 )
 _AMSL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT)
+
+
+_ENFORCED = frozenset(
+    {
+        "COMMAND_LONG",
+        "COMMAND_INT",
+        "SET_MODE",
+        "SET_POSITION_TARGET_LOCAL_NED",
+        "PARAM_SET",
+        "SETUP_SIGNING",
+    }
+)
+"""What ``SYSID_ENFORCE`` takes only from ``SYSID_MYGCS``."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -419,7 +436,17 @@ class VehicleEndpoint(TelemetryMessages):
         if not self._for_us(msg):
             self.counters["wrong_target"] += 1
             return []
+        if (
+            mtype in _ENFORCED
+            and self.params.get("SYSID_ENFORCE") >= 1
+            and msg.get_srcSystem() != self._my_gcs()
+        ):
+            self.counters["sysid_enforced"] += 1
+            return []
         return handler(msg, now_unix_s)
+
+    def _my_gcs(self) -> int:
+        return round(self.params.get("SYSID_MYGCS"))
 
     def _for_us(self, msg: Any) -> bool:
         ts = getattr(msg, "target_system", 0)
@@ -445,8 +472,12 @@ class VehicleEndpoint(TelemetryMessages):
     # --------------------------------------------------------------- handlers
 
     def _on_heartbeat(self, msg: Any, now_unix_s: float) -> list[bytes]:
-        if msg.type == M.MAV_TYPE_GCS:
-            self.autopilot.gcs_heartbeat()
+        if msg.type != M.MAV_TYPE_GCS:
+            return []
+        if self.config.kind == "ardupilot" and msg.get_srcSystem() != self._my_gcs():
+            self.counters["gcs_heartbeat_not_mygcs"] += 1
+            return []
+        self.autopilot.gcs_heartbeat()
         return []
 
     def _on_setup_signing(self, msg: Any, now_unix_s: float) -> list[bytes]:
@@ -457,6 +488,14 @@ class VehicleEndpoint(TelemetryMessages):
         """
         if msg.target_system != self.config.sysid:  # never a broadcast key change
             self.counters["wrong_target"] += 1
+            return []
+        if msg.get_srcSystem() != self._my_gcs():
+            self.counters["setup_signing_refused"] += 1
+            log.warning(
+                "sysid %d: SETUP_SIGNING from sysid %d (not SYSID_MYGCS) refused",
+                self.config.sysid,
+                msg.get_srcSystem(),
+            )
             return []
         key = bytes(bytearray(msg.secret_key))
         timestamp = int(msg.initial_timestamp)

@@ -259,6 +259,24 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
         description="simulation speed-up factor (read-only at run time)",
     ),
     ParamSpec(
+        name="SYSID_MYGCS",
+        default=255,
+        min_value=1,
+        max_value=255,
+        unit="",
+        description="the ground station's sysid: ArduPilot kind, only its heartbeats feed the "
+        "GCS failsafe; SETUP_SIGNING only from it (both kinds)",
+    ),
+    ParamSpec(
+        name="SYSID_ENFORCE",
+        default=0,
+        min_value=0,
+        max_value=1,
+        unit="",
+        description="1: commands, setpoints and parameter writes only from SYSID_MYGCS "
+        "(ArduPilot's SYSID_ENFORCE)",
+    ),
+    ParamSpec(
         name="FS_GCS_TIMEOUT",
         default=3,
         min_value=0.1,

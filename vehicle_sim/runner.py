@@ -42,6 +42,7 @@ import numpy as np
 
 from gcs import thesis
 from gcs.geo import Home
+from gcs.link.framing import Framing, is_gcs_heartbeat
 from gcs.link.signing import KEY_LEN
 from vehicle_sim.adsb import Traffic
 from vehicle_sim.airframe import Airframe
@@ -61,6 +62,10 @@ MAX_DATAGRAM_BYTES = 65507
 
 Addr = tuple[str, int]
 Role = Literal["controlled", "intruder"]
+
+
+MAX_PEERS = 8
+"""Ground stations a simulated vehicle streams to besides its configured GCS."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -331,6 +336,9 @@ class SimVehicle:
         self._gcs_addr = config.gcs_addr
         self._peer_timeout_s = config.peer_timeout_s
         self.peers: dict[Addr, float] = {}
+        """Ground stations heard (their GCS HEARTBEAT) -> when, loop clock; at most
+        :data:`MAX_PEERS`."""
+        self.peers_refused = 0
         """Address -> loop time of its last datagram."""
         self.uplink: DelayLine[tuple[bytes, Addr]] = DelayLine(self.params.uplink_config(), rng)
         self.downlink: DelayLine[tuple[bytes, tuple[Addr, ...]]] = DelayLine(
@@ -407,10 +415,16 @@ class SimVehicle:
         ep = self.endpoint
         signed, before = ep.signing_enabled, ep.counters["sign_ok"]
         replies = ep.receive(data, time.time())
-        if not signed or ep.counters["sign_ok"] > before:
-            self.peers[addr] = self._loop.time()
-        for pkt in replies:
-            self.send(pkt)
+        # a peer (sent every stream) only by a ground station's HEARTBEAT, as an autopilot's
+        # telemetry goes to its GCS; capped, and signed when signing is on
+        verified = not signed or ep.counters["sign_ok"] > before
+        if verified and any(is_gcs_heartbeat(f) for f in Framing.of(data).frames(data)):
+            if addr in self.peers or len(self.peers) < MAX_PEERS:
+                self.peers[addr] = self._loop.time()
+            else:
+                self.peers_refused += 1
+        for pkt in replies:  # answers go to whoever asked too (one reply per request)
+            self.send(pkt, also=addr)
         if self.params.version != self._params_version:
             self._params_version = self.params.version
             self.uplink.set_config(self.params.uplink_config())
@@ -429,10 +443,14 @@ class SimVehicle:
             self._gcs_addr, self.peers, self._loop.time(), self._peer_timeout_s
         )
 
-    def send(self, pkt: bytes) -> None:
-        """Queue one packet into the downlink delay line, for every destination."""
+    def send(self, pkt: bytes, also: Addr | None = None) -> None:
+        """Queue one packet into the downlink delay line, for every destination (and
+        ``also``, the sender of the request it answers)."""
         if self._down is not None:
-            self._down.push((pkt, self.destinations()))
+            dests = self.destinations()
+            if also is not None and also not in dests:
+                dests = (*dests, also)
+            self._down.push((pkt, dests))
 
     def _on_downlink(self, item: tuple[bytes, tuple[Addr, ...]]) -> None:
         pkt, dests = item
@@ -456,6 +474,8 @@ class SimVehicle:
             "sysid": self.spec.sysid,
             "rx_datagrams": self.rx_datagrams,
             "tx_datagrams": self.tx_datagrams,
+            "peers": len(self.peers),
+            "peers_refused": self.peers_refused,
             "uplink": dataclasses.asdict(self.uplink.stats),
             "downlink": dataclasses.asdict(self.downlink.stats),
             "endpoint": dict(self.endpoint.counters),

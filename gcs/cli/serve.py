@@ -3,6 +3,11 @@
 Settings come from ``DELAYGCS_*`` environment variables (:mod:`api.settings`);
 the flags below override them. Prints ``serve: ready http://HOST:PORT/ listen=...``
 once the link is open and the server accepts connections.
+
+One instance per data dir: ``serve`` locks it (:class:`api.store.DataDirLock`) before
+anything else and exits 2 when another instance holds it; only then, once its HTTP port
+is bound, it marks the missions a previous process left flying ``aborted``. A port it
+cannot bind is one ``serve: error: ...`` line and exit 2.
 """
 
 from __future__ import annotations
@@ -35,6 +40,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="SQLite file (default DATA_DIR/missions.sqlite3)",
     )
     parser.add_argument(
+        "--forward",
+        action="append",
+        default=None,
+        metavar="udpout:HOST:PORT",
+        help="forward the vehicles' MAVLink to this ground station (QGroundControl, MAVProxy) "
+        "and what it sends to the vehicles; repeatable (default: $DELAYGCS_FORWARD, none)",
+    )
+    parser.add_argument(
+        "--forward-learn",
+        action="store_true",
+        default=None,
+        help="also forward to ground stations that send their HEARTBEAT to the GCS's port "
+        "(at most 4; they share the vehicles' bytes)",
+    )
+    parser.add_argument(
         "--signing-key-file",
         type=Path,
         default=None,
@@ -55,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
 
     from api.main import create_app
     from api.settings import load_settings
+    from api.store import DataDirLock, DataDirLockedError
     from gcs import console
     from gcs.link.signing import key_id
 
@@ -66,32 +87,75 @@ def run(args: argparse.Namespace) -> int:
             data_dir=args.data_dir,
             db_path=args.db_path,
             signing_key_file=getattr(args, "signing_key_file", None),
+            forward=getattr(args, "forward", None),
+            forward_learn=getattr(args, "forward_learn", None),
         )
         signing_key = settings.signing_secret()
+        settings.forward_addresses()  # host names resolve, or a clear error now
     except ValidationError as exc:
         console.emit(f"serve: error: {exc}")
         return 2
     except ValueError as exc:  # names the key file or variable, never the key
         console.emit(f"serve: error: {exc}")
         return 2
-    app = create_app(settings)
-    config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning")
-    server = uvicorn.Server(config)
-
-    async def main() -> None:
-        task = asyncio.create_task(server.serve())
-        while not server.started and not task.done():
-            await asyncio.sleep(0.05)
-        if server.started:
-            listen = " ".join(app.state.service.listen_addresses())
-            if signing_key is not None:
-                console.emit(f"serve: MAVLink signing on (key id {key_id(signing_key)})")
-            console.emit(f"serve: ready http://{settings.host}:{settings.port}/ listen={listen}")
-        await task
-
     try:
-        asyncio.run(main())
-    except OSError as exc:
+        lock = DataDirLock(settings.data_dir)
+    except (DataDirLockedError, OSError) as exc:
         console.emit(f"serve: error: {exc}")
-        return 1
-    return 0 if server.started else 1
+        return 2
+    try:
+        bind_error = _cannot_bind(settings.host, settings.port)
+        if bind_error is not None:
+            console.emit(f"serve: error: HTTP {settings.host}:{settings.port}: {bind_error}")
+            return 2
+        app = create_app(settings, defer_abort=True)
+        config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning")
+        server = uvicorn.Server(config)
+
+        async def main() -> None:
+            task = asyncio.create_task(server.serve())
+            while not server.started and not task.done():
+                await asyncio.sleep(0.05)
+            if server.started:
+                aborted = app.state.service.store.abort_running()
+                if aborted:
+                    console.emit(f"serve: {aborted} mission(s) of a previous run marked aborted")
+                listen = " ".join(app.state.service.listen_addresses())
+                if signing_key is not None:
+                    console.emit(f"serve: MAVLink signing on (key id {key_id(signing_key)})")
+                console.emit(
+                    f"serve: ready http://{settings.host}:{settings.port}/ listen={listen}"
+                )
+            await task
+
+        try:
+            asyncio.run(main())
+        except OSError as exc:
+            console.emit(f"serve: error: {exc}")
+            return 2
+        except SystemExit:  # uvicorn exits when it cannot start (it logged why)
+            console.emit(f"serve: error: HTTP server on {settings.host}:{settings.port} failed")
+            return 2
+        return 0 if server.started else 2
+    finally:
+        lock.release()
+
+
+def _cannot_bind(host: str, port: int) -> str | None:
+    """Why an HTTP server could not bind ``host:port`` now (None: it can; port 0 always can)."""
+    import socket
+
+    if port == 0:
+        return None
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except OSError as exc:
+        return str(exc)
+    family, _, _, _, addr = infos[0]
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as uvicorn binds
+        try:
+            s.bind(addr)
+        except OSError as exc:
+            return exc.strerror or str(exc)
+    return None

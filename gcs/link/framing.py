@@ -209,3 +209,19 @@ def verified_sysids(
         if verifier is None or verifier.check(frame, now_unix_s) == "ok":
             out.add(sysid)
     return out
+
+
+def is_gcs_heartbeat(frame: bytes | bytearray) -> bool:
+    """Whether a complete frame is a CRC-valid HEARTBEAT of type MAV_TYPE_GCS (a ground
+    station announcing itself: QGroundControl, MAVProxy)."""
+    _, _, _, msgid = frame_header(frame)
+    if msgid != mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
+        return False
+    cls = mavlink2.mavlink_map[msgid]
+    if not crc_ok(frame, cls.crc_extra):
+        return False
+    start = 10 if frame[0] == MAGIC_V2 else 6
+    payload_len = frame[1]
+    # HEARTBEAT payload: custom_mode (uint32), then type (uint8); MAVLink 2 drops trailing
+    # zero bytes, so a short payload has type 0 (MAV_TYPE_GENERIC)
+    return payload_len > 4 and frame[start + 4] == mavlink2.MAV_TYPE_GCS

@@ -188,10 +188,10 @@ class _Link:
         except (OSError, ValueError):
             logger.exception("tlog write failed on %s", self._name)
 
-    def _sent(self, data: bytes) -> None:
+    def _sent(self, data: bytes, log: bool = True) -> None:
         self._tx_datagrams += 1
         self._tx_bytes += len(data)
-        if self._tlog is not None:
+        if log and self._tlog is not None:
             self._log(data, self._clock())
 
 
@@ -262,9 +262,10 @@ class UdpLink(_Link, asyncio.DatagramProtocol):
         self._sendto(data, addr)
         return True
 
-    def send_to(self, addr: Addr, data: bytes) -> None:
-        """Send ``data`` to an explicit address (e.g. before any packet was received)."""
-        self._sendto(data, addr)
+    def send_to(self, addr: Addr, data: bytes, *, log: bool = True) -> None:
+        """Send ``data`` to an explicit address (e.g. before any packet was received);
+        ``log=False`` keeps it out of the tlog (forwarded traffic)."""
+        self._sendto(data, addr, log=log)
 
     def broadcast(self, data: bytes) -> int:
         """Send ``data`` once to every distinct known address; return how many."""
@@ -275,14 +276,14 @@ class UdpLink(_Link, asyncio.DatagramProtocol):
             self._sendto(data, addr)
         return len(targets)
 
-    def _sendto(self, data: bytes, addr: Addr) -> None:
+    def _sendto(self, data: bytes, addr: Addr, *, log: bool = True) -> None:
         if self._transport is None:
             raise RuntimeError("link not started")
         if self._remote is not None:
             self._transport.sendto(data)  # connected socket: the kernel knows the peer
         else:
             self._transport.sendto(data, addr)
-        self._sent(data)
+        self._sent(data, log)
 
     def close(self) -> None:
         """Close the socket (idempotent)."""
@@ -394,8 +395,9 @@ class TcpLink(_Link):
                 self._tasks.add(task)
                 task.add_done_callback(self._tasks.discard)
 
-    def send(self, sysid: int, data: bytes) -> bool:
-        """Write ``data`` to the connection ``sysid`` was heard on; False if unknown."""
+    def send(self, sysid: int, data: bytes, *, log: bool = True) -> bool:
+        """Write ``data`` to the connection ``sysid`` was heard on; False if unknown
+        (``log=False``: not into the tlog)."""
         addr = self._routes.get(sysid)
         if addr is None and len(self._writers) == 1 and not self.address.listening:
             addr = next(iter(self._writers))  # a client link has one peer: the server
@@ -403,7 +405,7 @@ class TcpLink(_Link):
         if writer is None:
             self._tx_unroutable += 1
             return False
-        self._write(writer, data)
+        self._write(writer, data, log)
         return True
 
     def broadcast(self, data: bytes) -> int:
@@ -413,13 +415,13 @@ class TcpLink(_Link):
             self._write(w, data)
         return len(writers)
 
-    def _write(self, writer: asyncio.StreamWriter, data: bytes) -> None:
+    def _write(self, writer: asyncio.StreamWriter, data: bytes, log: bool = True) -> None:
         try:
             writer.write(data)
         except (ConnectionError, OSError, RuntimeError):
             self._tx_errors += 1
             return
-        self._sent(data)
+        self._sent(data, log)
 
     def close(self) -> None:
         """Close the server and every connection, stop reconnecting (idempotent)."""

@@ -1,7 +1,7 @@
-"""MAVLink routing in the service: a ground station on the GCS's port sees the vehicles.
+"""MAVLink forwarding in the service, as a router (api/forwarding.py, issue 17 point 1).
 
-Real sockets on 127.0.0.1: a simulated vehicle (plain pymavlink over UDP) and a
-"QGroundControl" peer (sysid 255, type GCS) both talk to the service's link.
+Real sockets on 127.0.0.1: a simulated vehicle (plain pymavlink over UDP), ground stations
+(sysid 255, type GCS) and strangers talking to the service's link.
 """
 
 from __future__ import annotations
@@ -9,7 +9,9 @@ from __future__ import annotations
 import asyncio
 import socket
 import time
+from collections.abc import Awaitable, Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
@@ -17,74 +19,203 @@ from pymavlink.dialects.v20 import common as mavlink2
 from api.service import GcsService
 from api.settings import Settings
 from api.store import MissionStore
+from gcs.link.tlog import TlogWriter
 
 pytestmark = pytest.mark.integration
+HOST = "127.0.0.1"
 
 
 def _free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
+        s.bind((HOST, 0))
         return int(s.getsockname()[1])
 
 
 def _sock() -> socket.socket:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
+    s.bind((HOST, 0))
     s.setblocking(False)
     return s
 
 
-def _heartbeat(sysid: int, mav_type: int) -> bytes:
+def _frame(sysid: int, build: Callable[[mavlink2.MAVLink], Any]) -> bytes:
     mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1 if sysid != 255 else 190)
+    return bytes(build(mav).pack(mav))
+
+
+def _heartbeat(sysid: int, mav_type: int) -> bytes:
     autopilot = (
         mavlink2.MAV_AUTOPILOT_INVALID
         if mav_type == mavlink2.MAV_TYPE_GCS
         else mavlink2.MAV_AUTOPILOT_PX4
     )
-    return bytes(mav.heartbeat_encode(mav_type, autopilot, 0, 0, 0).pack(mav))
+    return _frame(sysid, lambda m: m.heartbeat_encode(mav_type, autopilot, 0, 0, 0))
 
 
-def _received_sysids(sock: socket.socket) -> set[int]:
-    mav = mavlink2.MAVLink(None)
-    mav.robust_parsing = True
-    seen: set[int] = set()
+def _drain(sock: socket.socket) -> list[bytes]:
+    out = []
     while True:
         try:
-            data = sock.recv(65535)
+            out.append(sock.recv(65535))
         except BlockingIOError:
-            return seen
-        for msg in mav.parse_buffer(data) or []:
-            if msg.get_type() == "HEARTBEAT":
-                seen.add(msg.get_srcSystem())
+            return out
 
 
-@pytest.mark.parametrize("forward", [True, False])
-def test_ground_station_sees_vehicle_heartbeats_through_the_gcs_port(
-    tmp_path: Path, forward: bool
-) -> None:
-    async def main() -> tuple[set[int], set[int]]:
+def _types(datagrams: list[bytes]) -> list[tuple[int, str]]:
+    mav = mavlink2.MAVLink(None)
+    mav.robust_parsing = True
+    return [(m.get_srcSystem(), m.get_type()) for d in datagrams for m in mav.parse_buffer(d) or []]
+
+
+Scenario = Callable[[GcsService, int], Awaitable[Any]]
+
+
+def _with_service(tmp_path: Path, scenario: Scenario, **settings: Any) -> Any:
+    async def main() -> Any:
         port = _free_udp_port()
-        settings = Settings(
-            listen=f"udpin:127.0.0.1:{port}", data_dir=tmp_path, forward_mavlink=forward
-        )
-        service = GcsService(settings, MissionStore(tmp_path / "m.sqlite3"), clock=time.time)
+        cfg = Settings(listen=f"udpin:{HOST}:{port}", data_dir=tmp_path, **settings)
+        service = GcsService(cfg, MissionStore(tmp_path / "m.sqlite3"), clock=time.time)
         await service.start()
+        try:
+            return await scenario(service, port)
+        finally:
+            await service.close()
+
+    return asyncio.run(main())
+
+
+async def _vehicle_beats(vehicle: socket.socket, port: int, n: int = 10) -> None:
+    for _ in range(n):
+        vehicle.sendto(_heartbeat(1, mavlink2.MAV_TYPE_QUADROTOR), (HOST, port))
+        await asyncio.sleep(0.03)
+    await asyncio.sleep(0.2)
+
+
+@pytest.mark.parametrize(
+    ("learn", "forward_mavlink", "reaches"),
+    [(True, True, True), (False, True, False), (True, False, False)],
+    ids=["learn", "default", "off"],
+)
+def test_a_ground_station_announcing_itself_is_forwarded_to_only_when_learning(
+    tmp_path: Path, learn: bool, forward_mavlink: bool, reaches: bool
+) -> None:
+    async def scenario(service: GcsService, port: int) -> tuple[list[bytes], list[bytes]]:
         vehicle, qgc = _sock(), _sock()
         try:
-            for _ in range(10):
-                vehicle.sendto(_heartbeat(1, mavlink2.MAV_TYPE_QUADROTOR), ("127.0.0.1", port))
-                qgc.sendto(_heartbeat(255, mavlink2.MAV_TYPE_GCS), ("127.0.0.1", port))
-                await asyncio.sleep(0.05)
-            await asyncio.sleep(0.2)
-            return _received_sysids(qgc), _received_sysids(vehicle)
+            qgc.sendto(_heartbeat(255, mavlink2.MAV_TYPE_GCS), (HOST, port))
+            await asyncio.sleep(0.1)
+            await _vehicle_beats(vehicle, port)
+            return _drain(qgc), _drain(vehicle)
         finally:
             vehicle.close()
             qgc.close()
-            await service.close()
 
-    at_qgc, at_vehicle = asyncio.run(main())
-    if forward:
-        assert 1 in at_qgc  # the vehicle's heartbeat reached the other ground station
-    else:
-        assert 1 not in at_qgc
-    assert 1 not in at_vehicle  # a vehicle never gets its own traffic back
+    at_qgc, at_vehicle = _with_service(
+        tmp_path, scenario, forward_learn=learn, forward_mavlink=forward_mavlink
+    )
+    assert ((1, "HEARTBEAT") in _types(at_qgc)) is reaches
+    assert (1, "HEARTBEAT") not in _types(at_vehicle)  # never its own traffic back
+
+
+def test_a_stranger_gets_nothing_back(tmp_path: Path) -> None:
+    """One CRC-valid frame that is not a GCS HEARTBEAT (and garbage) from a stranger: not a
+    single datagram comes back, even with learning on."""
+
+    async def scenario(service: GcsService, port: int) -> tuple[list[bytes], list[bytes], int]:
+        vehicle, stranger, claimer = _sock(), _sock(), _sock()
+        try:
+            stranger.sendto(b"\x00garbage", (HOST, port))
+            stranger.sendto(_frame(255, lambda m: m.ping_encode(0, 0, 0, 0)), (HOST, port))
+            # a heartbeat of a vehicle type claims a vehicle: it is sent no vehicle's traffic
+            claimer.sendto(_heartbeat(200, mavlink2.MAV_TYPE_QUADROTOR), (HOST, port))
+            await _vehicle_beats(vehicle, port)
+            return _drain(stranger), _drain(claimer), service.forwarder.counters.ignored
+        finally:
+            for s in (vehicle, stranger, claimer):
+                s.close()
+
+    got, claimed, ignored = _with_service(tmp_path, scenario, forward_learn=True)
+    assert got == []
+    assert ignored == 2
+    # the claimer gets only what the GCS itself sends a vehicle (its heartbeat, TIMESYNC)
+    assert [t for t in _types(claimed) if t[0] != 255] == []
+
+
+def test_a_named_ground_station_gets_every_datagram_and_commands_the_vehicle(
+    tmp_path: Path,
+) -> None:
+    qgc = _sock()
+    named = f"udpout:{HOST}:{qgc.getsockname()[1]}"
+
+    async def scenario(service: GcsService, port: int) -> tuple[list[bytes], list[bytes]]:
+        vehicle = _sock()
+        tlog = TlogWriter(tmp_path / "mission.tlog")
+        service.ground.tlog.attach(tlog)
+        try:
+            await _vehicle_beats(vehicle, port)  # the station said nothing: it is named
+            at_qgc = _drain(qgc)
+            arm = _frame(255, lambda m: m.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+            qgc.sendto(arm, (HOST, port))
+            await asyncio.sleep(0.3)
+            at_vehicle = _drain(vehicle)
+        finally:
+            service.ground.tlog.detach(tlog)
+            tlog.close()
+            vehicle.close()
+        return at_qgc, at_vehicle
+
+    try:
+        at_qgc, at_vehicle = _with_service(tmp_path, scenario, forward=[named])
+    finally:
+        qgc.close()
+    assert _types(at_qgc).count((1, "HEARTBEAT")) == 10
+    assert (255, "COMMAND_LONG") in _types(at_vehicle)
+    # the mission's tlog holds what the GCS itself sent and received, not the forwarded copies
+    sent = [
+        m.get_type()
+        for m in iter(mavlink2_tlog(tmp_path / "mission.tlog"))
+        if m.get_srcSystem() == 255 and m.get_type() == "COMMAND_LONG"
+    ]
+    assert sent == ["COMMAND_LONG"]  # received once from the station; the copy not logged
+
+
+def mavlink2_tlog(path: Path) -> list[Any]:
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(path))
+    out = []
+    while (m := log.recv_match()) is not None:
+        out.append(m)
+    log.close()
+    return out
+
+
+def test_learnt_peers_are_capped_and_share_the_vehicles_bytes(tmp_path: Path) -> None:
+    """Six ground stations announce themselves: four are learnt (the cap), two refused;
+    together the learnt ones receive no more vehicle bytes than the vehicle sent."""
+
+    async def scenario(service: GcsService, port: int) -> tuple[list[list[bytes]], int, int]:
+        vehicle = _sock()
+        peers = [_sock() for _ in range(6)]
+        try:
+            for p in peers:
+                p.sendto(_heartbeat(255, mavlink2.MAV_TYPE_GCS), (HOST, port))
+            await asyncio.sleep(0.1)
+            sent = 0
+            for _ in range(20):
+                data = _heartbeat(1, mavlink2.MAV_TYPE_QUADROTOR)
+                vehicle.sendto(data, (HOST, port))
+                sent += len(data)
+                await asyncio.sleep(0.02)
+            await asyncio.sleep(0.2)
+            return [_drain(p) for p in peers], sent, service.forwarder.counters.refused_learn
+        finally:
+            vehicle.close()
+            for p in peers:
+                p.close()
+
+    got, sent, refused = _with_service(tmp_path, scenario, forward_learn=True)
+    vehicle_bytes = [sum(len(d) for d in ds if (1, "HEARTBEAT") in _types([d])) for ds in got]
+    assert refused == 2
+    assert sum(1 for b in vehicle_bytes if b > 0) == 4
+    assert sum(vehicle_bytes) <= sent

@@ -190,7 +190,10 @@ def test_forwarding_with_signing_relays_only_verified_frames(tmp_path: Path) -> 
     async def main() -> None:
         port = free_udp_port()
         settings = Settings(
-            listen=f"udpin:{HOST}:{port}", data_dir=tmp_path, signing_key_file=_key_file(tmp_path)
+            listen=f"udpin:{HOST}:{port}",
+            data_dir=tmp_path,
+            signing_key_file=_key_file(tmp_path),
+            forward_learn=True,
         )
         service = GcsService(settings, MissionStore(tmp_path / "m.sqlite3"))
         await service.start()
@@ -232,7 +235,7 @@ def test_forwarding_with_signing_relays_only_verified_frames(tmp_path: Path) -> 
                 "the vehicle's heartbeats at MAVProxy",
             )
             assert foreign.drain() == [] and forged.drain() == []  # nothing at all for them
-            assert service.forward_dropped == 4
+            assert service.forwarder.counters.dropped_unverified == 4
             assert service.codec.peer_stats(foreign.sock.getsockname()).rejected == {"unsigned": 2}
             assert service.codec.peer_stats(forged.sock.getsockname()).rejected == {
                 "bad_signature": 2

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
-from api.store import ABORT_REASON, MissionStore
+from api.store import ABORT_REASON, DataDirLock, DataDirLockedError, MissionStore
 from bench.bench_api import stored_mission
 
 
@@ -59,3 +60,25 @@ def test_restart_aborts_only_flying_missions(
     else:
         assert again.aborted_on_open == 0
     again.close()
+
+
+def test_the_owner_aborts_when_it_says_so(tmp_path: Path) -> None:
+    """``abort_running=False``: opening leaves the flying missions alone (a second instance
+    must not touch them); the owner calls :meth:`MissionStore.abort_running` itself."""
+    path = tmp_path / "m.sqlite3"
+    store = MissionStore(path)
+    store.add(stored_mission(1, "running"))
+    store.close()
+    again = MissionStore(path, abort_running=False)
+    assert again.aborted_on_open == 0 and again.list()[0].status == "running"
+    assert again.abort_running() == 1
+    assert again.list()[0].status == "aborted"
+    again.close()
+
+
+def test_the_data_dir_lock_admits_one_holder(tmp_path: Path) -> None:
+    lock = DataDirLock(tmp_path)
+    with pytest.raises(DataDirLockedError, match=rf"pid {os.getpid()}"):
+        DataDirLock(tmp_path)
+    lock.release()
+    DataDirLock(tmp_path).release()  # free again
