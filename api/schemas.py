@@ -88,6 +88,14 @@ class VehiclePublic(_Out):
     loss_pct: float = Field(description="downlink loss from sequence gaps, %")
     in_mission: str | None = Field(description="id of the active mission using it")
     signing: SigningPublic
+    spoof_suspected: bool = Field(
+        default=False,
+        description="a position report it could not have reached was rejected in the last "
+        "5 s (forged, or a corrupt report; gcs.link.tracker notes (e))",
+    )
+    implausible_reports: int = Field(
+        default=0, description="position reports rejected by the reachability gate"
+    )
 
 
 class VehicleConnect(_In):

@@ -343,6 +343,8 @@ class GcsService(OnGroundLink):
                     loss_pct=100.0 * snap.counters.loss_ratio,
                     in_mission=users.get(snap.sysid),
                     signing=self._signing_public(snap.sysid),
+                    spoof_suspected=snap.spoof_suspected,
+                    implausible_reports=snap.counters.implausible,
                 )
             )
         return out

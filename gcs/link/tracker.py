@@ -66,6 +66,26 @@ Delay and clock estimates
     it needs a firmware that echoes the raw setpoint (ArduCopter GUIDED and
     PX4 OFFBOARD stream POSITION_TARGET_LOCAL_NED; a controller that rewrites
     the target defeats the matching, which then just yields no sample).
+(d) Stamps: a vehicle time further ahead of the last one than the time between the two
+    receptions allows (at up to ``_MAX_CLOCK_RATE`` times our clock, plus
+    ``reboot_jump_ms``) is ignored. The margin is wide on purpose: a link whose delay
+    shrinks (a modem's buffer draining) makes genuine stamps run ahead of the reception
+    times by the delay it sheds, and a tighter rule would then reject every later
+    report. A forged stamp ahead of the genuine stream is kept out by the reachability
+    gate (e) when its position is not the vehicle's; a clock that went back (a reboot)
+    is believed only after ``confirm_samples`` samples of the new clock with none of the
+    old one between them, so one forged frame cannot fake a reboot.
+(e) Reachability gate: a LOCAL_POSITION_NED outside the set the track can reach since
+    its newest accepted report (bounded acceleration ``plausible_acc_m_s2``, each report
+    within its noise bound) is physically impossible: it is rejected and counted
+    (``implausible``; ``spoof_suspected`` in the snapshot for
+    :data:`SPOOF_FLAG_S`), and the track goes on from accepted reports. A run of
+    ``confirm_samples`` rejected reports consistent with each other and with nothing of
+    the old track between them is a new track (an EKF reset), counted in
+    ``track_resets``. The bound is physical, not the intruder model's: a real vehicle
+    that out-accelerates the model is not thrown away (the method's sets would then be
+    wrong, which the gate must not hide). Without signing this is what stands between a
+    forged report and the planner; signing rejects forged frames before any of this.
 """
 
 from __future__ import annotations
@@ -123,6 +143,8 @@ _MSG_NAMES: dict[type, str] = {
     BatteryStatus: "BATTERY_STATUS",
     StatusText: "STATUSTEXT",
 }
+SPOOF_FLAG_S = 5.0
+"""A vehicle is shown ``spoof_suspected`` this long after a rejected report, s."""
 _ACKS_KEPT = 8
 """COMMAND_ACKs kept per command and vehicle, other ground stations' among them
 (:meth:`VehicleTracker.last_ack`)."""
@@ -162,6 +184,14 @@ class TrackerConfig:
         TIMESYNC replies with a larger round trip are discarded (s).
     setpoint_memory : int
         Setpoint markers remembered per vehicle for the uplink estimate.
+    confirm_samples : int
+        A vehicle clock that went back (a reboot) or a position track that jumped (an EKF
+        reset) is believed only after this many self-consistent samples in a row with no
+        sample of the old stream between them: one forged frame can neither fake a reboot
+        nor move a track.
+    plausible_acc_m_s2, position_noise_m, velocity_noise_m_s : float
+        The reachability gate on LOCAL_POSITION_NED (module notes (e)): the largest
+        acceleration a vehicle's reports may imply, and the noise bound of each report.
     """
 
     stale_after_s: float = 3.0
@@ -172,8 +202,18 @@ class TrackerConfig:
     unix_agree_tol_s: float = 0.005
     max_rtt_s: float = 10.0
     setpoint_memory: int = 256
+    confirm_samples: int = 5
+    plausible_acc_m_s2: float = 20.0
+    position_noise_m: float = 0.5
+    velocity_noise_m_s: float = 0.5
 
     def __post_init__(self) -> None:
+        if self.confirm_samples < 1:
+            raise ValueError("confirm_samples must be >= 1")
+        for name in ("plausible_acc_m_s2", "position_noise_m", "velocity_noise_m_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be >= 0, got {v}")
         for name in ("stale_after_s", "rate_window_s", "max_rtt_s", "unix_agree_tol_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -202,6 +242,12 @@ class LinkCounters:
     uplink_samples: int
     unix_disagree: int = 0
     """SYSTEM_TIME Unix times that disagreed with our clock (not used, module notes (b))."""
+    implausible: int = 0
+    """Positions outside the reachable set of the track (rejected, module notes (e))."""
+    track_resets: int = 0
+    """Times a run of self-consistent rejected positions replaced the track (EKF reset)."""
+    unconfirmed_reboots: int = 0
+    """Samples of a clock that went back, not (yet) confirmed as a reboot."""
 
     @property
     def loss_ratio(self) -> float:
@@ -261,6 +307,8 @@ class VehicleSnapshot:
     uplink_delay_s: float | None
     rates_hz: Mapping[str, float]
     counters: LinkCounters
+    spoof_suspected: bool = False
+    """A report was rejected by the reachability gate within :data:`SPOOF_FLAG_S`."""
 
     def __post_init__(self) -> None:
         for name in ("pos_ned_m", "vel_ned_m_s", "rpy_rad"):
@@ -271,6 +319,26 @@ class VehicleSnapshot:
 
 def _median(samples: deque[float]) -> float | None:
     return statistics.median(samples) if samples else None
+
+
+def _plausible(old: LocalPositionNed, new: LocalPositionNed, cfg: TrackerConfig) -> bool:
+    r"""Whether ``new`` lies in the reachable set of ``old`` (module notes (e)).
+
+    Over :math:`\Delta t` (vehicle clock) under :math:`\lVert a \rVert \le a_{max}`
+    (Eq. 2.4's double integrator, every acceleration bounded):
+    :math:`\lVert p_1 - p_0 - v_0 \Delta t \rVert \le \tfrac12 a_{max} \Delta t^2 + 2 r_p`
+    and :math:`\lVert v_1 - v_0 \rVert \le a_{max} \Delta t + 2 r_v`, each report within
+    its noise bound :math:`r_p`, :math:`r_v` of the truth.
+    """
+    dt = max(0.0, (new.time_boot_ms - old.time_boot_ms) * 1e-3)
+    a = cfg.plausible_acc_m_s2
+    p0, v0, p1, v1 = old.pos_ned_m, old.vel_ned_m_s, new.pos_ned_m, new.vel_ned_m_s
+    dp = math.dist(p1, tuple(p + v * dt for p, v in zip(p0, v0, strict=True)))
+    dv = math.dist(v1, v0)
+    return (
+        dp <= 0.5 * a * dt * dt + 2.0 * cfg.position_noise_m
+        and dv <= a * dt + 2.0 * cfg.velocity_noise_m_s
+    )
 
 
 def _close(a: tuple[float, ...] | None, b: tuple[float, ...] | None) -> bool:
@@ -292,6 +360,8 @@ class _Vehicle:
         "heartbeat",
         "home",
         "ignored_old",
+        "implausible",
+        "implausible_rx_s",
         "last_any_rx_s",
         "last_heartbeat_rx_s",
         "last_setpoint",
@@ -299,7 +369,9 @@ class _Vehicle:
         "origin",
         "params",
         "position",
+        "position_run",
         "rates",
+        "reboot_run",
         "reboots",
         "rtt",
         "rtt_last",
@@ -311,6 +383,8 @@ class _Vehicle:
         "timesync_offset",
         "timesync_samples",
         "timesync_unmatched",
+        "track_resets",
+        "unconfirmed_reboots",
         "unix_disagree",
         "unix_disagree_run",
         "unix_offset",
@@ -352,6 +426,12 @@ class _Vehicle:
         self.duplicates = 0
         self.ignored_old = 0
         self.reboots = 0
+        self.reboot_run: list[int] = []  # boot ms of the samples of a clock that went back
+        self.unconfirmed_reboots = 0
+        self.position_run: list[LocalPositionNed] = []  # rejected, self-consistent so far
+        self.implausible = 0
+        self.implausible_rx_s: float | None = None
+        self.track_resets = 0
         self.timesync_unmatched = 0
         self.uplink_samples = 0
 
@@ -518,15 +598,25 @@ class VehicleTracker:
         stamp: it is ignored and counted, so it can neither replace the state nor
         make the next genuine message look like a reboot.
         """
+        cfg = self.config
         if old_ms is None:
             return True
         if new_ms > old_ms:
-            allowed_ms = max(rx_gap_s, 0.0) * 1e3 * _MAX_CLOCK_RATE + self.config.reboot_jump_ms
+            allowed_ms = max(rx_gap_s, 0.0) * 1e3 * _MAX_CLOCK_RATE + cfg.reboot_jump_ms
             if new_ms - old_ms > allowed_ms:
                 veh.ignored_old += 1
                 return False
+            veh.reboot_run.clear()  # the old clock goes on: no reboot
             return True
-        if old_ms - new_ms > self.config.reboot_jump_ms:
+        if old_ms - new_ms > cfg.reboot_jump_ms:
+            run = veh.reboot_run
+            if run and not run[-1] - 100 <= new_ms <= run[-1] + 2000:
+                run.clear()  # not the same new clock
+            run.append(new_ms)
+            if len(run) < cfg.confirm_samples:
+                veh.unconfirmed_reboots += 1
+                return False
+            run.clear()
             veh.reset_clock()
             return True
         veh.ignored_old += 1
@@ -545,11 +635,29 @@ class VehicleTracker:
         veh.last_heartbeat_rx_s = ev.rx_time_s
 
     def _on_position(self, veh: _Vehicle, ev: LocalPositionNed) -> None:
-        if self._replaces(veh, veh.position, ev):
+        if self._replaces(veh, veh.position, ev) and self._reachable(veh, ev):
             veh.position = ev
             offset, _ = veh.boot_offset(self._floors_s[0])
             if offset is not None:  # this measurement's one-way downlink delay
                 veh.downlink.append(ev.rx_time_s - (offset + ev.time_boot_ms * 1e-3))
+
+    def _reachable(self, veh: _Vehicle, ev: LocalPositionNed) -> bool:
+        """The reachability gate (module notes (e)): whether ``ev`` may follow the track."""
+        old = veh.position
+        if old is None or _plausible(old, ev, self.config):
+            veh.position_run.clear()
+            return True
+        veh.implausible += 1
+        veh.implausible_rx_s = ev.rx_time_s
+        run = veh.position_run
+        if run and not _plausible(run[-1], ev, self.config):
+            run.clear()
+        run.append(ev)
+        if len(run) < self.config.confirm_samples:
+            return False
+        run.clear()  # a new, self-consistent track and nothing of the old one: an EKF reset
+        veh.track_resets += 1
+        return True
 
     def _on_attitude(self, veh: _Vehicle, ev: Attitude) -> None:
         if self._replaces(veh, veh.attitude, ev):
@@ -753,6 +861,9 @@ class VehicleTracker:
             timesync_unmatched=veh.timesync_unmatched,
             uplink_samples=veh.uplink_samples,
             unix_disagree=veh.unix_disagree,
+            implausible=veh.implausible,
+            track_resets=veh.track_resets,
+            unconfirmed_reboots=veh.unconfirmed_reboots,
         )
         return VehicleSnapshot(
             sysid=sysid,
@@ -783,6 +894,8 @@ class VehicleTracker:
             uplink_delay_s=_median(veh.uplink),
             rates_hz=MappingProxyType(rates),
             counters=counters,
+            spoof_suspected=veh.implausible_rx_s is not None
+            and now_s - veh.implausible_rx_s <= SPOOF_FLAG_S,
         )
 
     def snapshots(self, now_s: float) -> tuple[VehicleSnapshot, ...]:

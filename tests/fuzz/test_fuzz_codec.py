@@ -163,9 +163,13 @@ def _position_stream(draw: st.DrawFn) -> list[tuple[int, tuple[float, float, flo
 def test_tracker_keeps_the_newest_finite_state(
     stream: list[tuple[int, tuple[float, float, float]]], v1: bool
 ) -> None:
-    """After any stream the snapshot holds the newest-stamped finite position (reference model)."""
+    """After any stream the snapshot holds the newest-stamped finite position (reference model).
+
+    The time rules alone: the reachability gate off (a bound no stream reaches) and a
+    reboot believed at once (``confirm_samples`` 1); both have their own tests in
+    tests/gcs/link/test_tracker.py."""
     codec = MavlinkCodec()
-    tracker = VehicleTracker()
+    tracker = VehicleTracker(TrackerConfig(plausible_acc_m_s2=1e30, confirm_samples=1))
     newest: tuple[int, tuple[float, float, float]] | None = None
     for i, (t_ms, pos) in enumerate(stream):
         d = _decode_checked(codec, _position(1, t_ms, pos, v1), T0_UNIX + 0.01 * i)

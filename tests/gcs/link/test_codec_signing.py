@@ -158,7 +158,9 @@ def test_replay_is_rejected_and_does_not_move_the_state() -> None:
         return snap.pos_ned_m.tolist(), reasons
 
     assert run(_codec()) == ([7.0, 7.0, -10.0], ["replay"])
-    assert run(MavlinkCodec()) == ([1.0, 1.0, -10.0], [])  # without signing it gets through
+    # without signing one replayed frame is no reboot either: a clock that goes back is
+    # believed only after a run of samples of it (gcs.link.tracker (d))
+    assert run(MavlinkCodec()) == ([7.0, 7.0, -10.0], [])
     codec = _codec()
     run(codec)
     assert codec.signing_status(1).rejected["replay"] == 1

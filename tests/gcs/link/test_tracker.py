@@ -7,6 +7,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.link.codec import MavlinkCodec
+from gcs.link.events import LocalPositionNed
 from gcs.link.tracker import TrackerConfig, VehicleTracker
 from tests.helpers.link import APM, CAMERA, GCS_TYPE, INVALID, PX4, T0, Feed, pack_next
 
@@ -250,10 +251,14 @@ def test_reboot_resets_instead_of_freezing(tracker: VehicleTracker) -> None:
     f = Feed(tracker)
     f.system_time(T0, unix_usec=round(T0 * 1e6), boot_ms=600_000)
     f.position(T0, boot_ms=600_000, pos=(5.0, 0.0, 0.0))
-    f.position(T0 + 20, boot_ms=1_000, pos=(0.0, 0.0, 0.0))  # clock went back 10 min: reboot
-    snap = tracker.snapshot(1, T0 + 20)
+    n = tracker.config.confirm_samples
+    for i in range(n):  # clock went back 10 min: a reboot, once a run of the new clock came
+        assert tracker.snapshot(1, T0 + 20).counters.reboots == 0
+        f.position(T0 + 20 + 0.02 * i, boot_ms=1_000 + 20 * i, pos=(0.0, 0.0, 0.0))
+    snap = tracker.snapshot(1, T0 + 21)
     np.testing.assert_array_equal(snap.pos_ned_m, [0.0, 0.0, 0.0])
     assert snap.counters.reboots == 1 and snap.boot_offset_s is None
+    assert snap.counters.unconfirmed_reboots == n - 1
 
 
 @pytest.mark.parametrize(
@@ -363,3 +368,69 @@ def test_config_validation() -> None:
         TrackerConfig(stale_after_s=0.0)
     with pytest.raises(ValueError):
         TrackerConfig(window=0)
+
+
+def test_a_report_the_vehicle_cannot_have_reached_is_rejected(tracker: VehicleTracker) -> None:
+    """A forged LOCAL_POSITION_NED 10 m off the track, stamped ahead of the genuine stream:
+    rejected (not reachable in 20 ms at any plausible acceleration), counted, flagged; the
+    genuine stream goes on (the forged stamp did not advance the track's time)."""
+    f = Feed(tracker)
+    for k in range(5):
+        f.position(T0 + 0.02 * k, boot_ms=1_000 + 20 * k, pos=(0.0, 0.0, -10.0))
+    f.position(T0 + 0.085, boot_ms=1_380, pos=(10.0, 0.0, -10.0))  # forged, 300 ms ahead
+    snap = tracker.snapshot(1, T0 + 0.09)
+    np.testing.assert_array_equal(snap.pos_ned_m, [0.0, 0.0, -10.0])
+    assert snap.counters.implausible == 1 and snap.spoof_suspected
+    f.position(T0 + 0.10, boot_ms=1_100, pos=(0.0, 0.0, -10.0))  # genuine: accepted
+    assert tracker.snapshot(1, T0 + 0.1).state_time_boot_ms == 1_100
+    assert not tracker.snapshot(1, T0 + 0.1 + 5.1).spoof_suspected  # the flag times out
+
+
+def test_a_forged_track_interleaved_with_the_genuine_one_never_takes_over(
+    tracker: VehicleTracker,
+) -> None:
+    """A spoofer's own self-consistent stream 10 m off: as long as the genuine stream goes
+    on between its reports, none is accepted however many it sends."""
+    f = Feed(tracker)
+    for k in range(40):
+        f.position(T0 + 0.02 * k, boot_ms=1_000 + 20 * k, pos=(0.0, 0.0, -10.0))
+        f.position(T0 + 0.02 * k + 0.01, boot_ms=1_010 + 20 * k, pos=(10.0, 0.0, -10.0))
+    snap = tracker.snapshot(1, T0 + 1.0)
+    np.testing.assert_array_equal(snap.pos_ned_m, [0.0, 0.0, -10.0])
+    assert snap.counters.implausible == 40 and snap.counters.track_resets == 0
+
+
+def test_a_jump_that_stays_is_a_new_track(tracker: VehicleTracker) -> None:
+    """An EKF reset: the reports jump and stay consistent with each other, nothing of the
+    old track comes any more; after ``confirm_samples`` of them they are the track."""
+    f = Feed(tracker)
+    f.position(T0, boot_ms=1_000, pos=(0.0, 0.0, -10.0))
+    n = tracker.config.confirm_samples
+    for k in range(1, n + 1):
+        f.position(T0 + 0.02 * k, boot_ms=1_000 + 20 * k, pos=(5.0, 0.0, -10.0))
+        expected = [5.0, 0.0, -10.0] if k == n else [0.0, 0.0, -10.0]
+        np.testing.assert_array_equal(tracker.snapshot(1, T0 + 0.2).pos_ned_m, expected)
+    snap = tracker.snapshot(1, T0 + 0.2)
+    assert snap.counters.track_resets == 1 and snap.counters.implausible == n
+
+
+@pytest.mark.parametrize("acc_m_s2", [5.0, 15.0])
+def test_a_hard_but_possible_manoeuvre_passes_the_gate(acc_m_s2: float) -> None:
+    """Reports of a vehicle accelerating at up to the gate's bound are all accepted."""
+    tracker = VehicleTracker()
+    dt = 0.02
+    for k in range(50):
+        t = k * dt
+        x, v = 0.5 * acc_m_s2 * t * t, acc_m_s2 * t
+        tracker.ingest(
+            LocalPositionNed(
+                sysid=1,
+                compid=1,
+                seq=k % 256,
+                rx_time_s=T0 + t,
+                time_boot_ms=1_000 + round(1e3 * t),
+                pos_ned_m=(x, 0.0, -10.0),
+                vel_ned_m_s=(v, 0.0, 0.0),
+            )
+        )
+    assert tracker.snapshot(1, T0 + 1.0).counters.implausible == 0

@@ -10,7 +10,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.geo import EARTH_RADIUS_M, Home, change_origin, ned_to_global, origin_from_home
 from gcs.link.codec import MavlinkCodec
-from gcs.link.tracker import VehicleTracker
+from gcs.link.tracker import TrackerConfig, VehicleTracker
 from gcs.link.world import MissionFrame, VehicleOrigin
 from tests.helpers.link import pack_next
 
@@ -109,5 +109,7 @@ def test_the_tracker_anchors_a_vehicle_by_its_origin_else_by_its_home() -> None:
         lon_deg=round(CANBERRA.lon_deg * 1e7) * 1e-7,
         alt_m=584.0,
     )
-    feed(mav.local_position_ned_encode(1_000, 0.0, 0.0, 0.0, 0, 0, 0), 4.0)  # booted again
+    for i in range(TrackerConfig().confirm_samples):  # booted again (a run of the new clock)
+        assert tracker.origin(3) is not None
+        feed(mav.local_position_ned_encode(1_000 + 20 * i, 0.0, 0.0, 0.0, 0, 0, 0), 4.0 + i)
     assert tracker.origin(3) is None

@@ -145,7 +145,8 @@ def test_a_restarted_vehicle_is_asked_for_its_streams_again() -> None:
             await asyncio.sleep(0.1)
             ground.keep_streams(7, streams)
             assert ground.renew_streams() == 0  # not restarted
-            sock.sendto(telemetry(1_000), link.local_address)  # booted again
+            for i in range(ground.tracker.config.confirm_samples):  # booted again
+                sock.sendto(telemetry(1_000 + 20 * i), link.local_address)
             await asyncio.sleep(0.1)
             assert ground.tracker.reboots(7) == 1
             assert ground.renew_streams() == 1

@@ -251,7 +251,9 @@ def test_a_vehicle_that_restarted_ends_the_mission() -> None:
     assert isinstance(sup.watch(1000.0, veh.snap(1000.0), resuming=False), Watch)
     position(600_100, 1000.05)
     assert isinstance(sup.watch(1000.1, veh.snap(1000.1), resuming=False), Watch)
-    position(1_500, 1000.2)  # booted again
+    for i in range(veh.tracker.config.confirm_samples):  # booted again: a run of its clock
+        assert isinstance(sup.watch(1000.2, veh.snap(1000.2), resuming=False), Watch)
+        position(1_500 + 20 * i, 1000.2)
     assert veh.snap(1000.2).counters.reboots == 1
     end = sup.watch(1000.2, veh.snap(1000.2), resuming=False)
     assert isinstance(end, End) and end.status == "vehicle_lost"
