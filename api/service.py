@@ -52,6 +52,7 @@ from gcs.live.config import MissionSummary, RunnerConfig
 from gcs.live.ground_link import GroundLink, OnGroundLink
 from gcs.live.records import StepRecord
 from gcs.live.runner import MissionRunner
+from gcs.live.vehicle_requests import request_until_answered
 from gcs.steplog import StepLogWriter
 
 logger = logging.getLogger(__name__)
@@ -472,20 +473,22 @@ class GcsService(OnGroundLink):
         wait_s = self.settings.param_timeout_s + 1e-3 * worst_ms
         want = {SIM_PARAMS[f]: new[f] for f in LINK_FIELDS}
         got: dict[str, float] = {}
-        for _attempt in range(3):
-            missing = {n: v for n, v in want.items() if n not in got}
-            if not missing:
-                break
-            sent_at = self.clock()
-            for name, value in missing.items():
-                self.links.send(sysid, self.codec.param_set(sysid, name, value))
-            deadline = sent_at + wait_s
-            while self.clock() < deadline and len(got) < len(want):
-                for name in missing:
-                    pv = self.tracker.param(sysid, name)
-                    if pv is not None and pv.rx_time_s >= sent_at:
-                        got[name] = float(pv.param_value)
-                await asyncio.sleep(0.02)
+
+        def send_missing() -> None:  # every try re-sends only what is not read back yet
+            for name, value in want.items():
+                if name not in got:
+                    self.links.send(sysid, self.codec.param_set(sysid, name, value))
+
+        def read_back(sent_at: float) -> bool | None:
+            for name in want:
+                pv = self.tracker.param(sysid, name)
+                if name not in got and pv is not None and pv.rx_time_s >= sent_at:
+                    got[name] = float(pv.param_value)
+            return True if len(got) == len(want) else None
+
+        await request_until_answered(
+            send_missing, read_back, clock=self.clock, wait_s=wait_s, tries=3, poll_s=0.02
+        )
         if not got:
             return schemas.LinkApplied(
                 sysid=sysid,

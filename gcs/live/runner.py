@@ -185,8 +185,9 @@ class MissionRunner(VehicleRequests):
         self._stop = asyncio.Event()
         self._hold_sp: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.frame: MissionFrame | None = None
-        """The mission frame: the controlled vehicle's own local frame, once it is anchored
-        (setup); intruders are placed in it, setpoints need no conversion."""
+        """The mission frame, fixed at setup: the controlled vehicle's own local frame (its
+        positions and setpoints then pass unchanged), or the configured origin's
+        (:attr:`RunnerConfig.origin`); every vehicle is placed in it."""
         self._boot_t0 = clock()
         self._autopilot: int | None = None
         self._mode_set_rx_s = -math.inf
@@ -691,9 +692,8 @@ class MissionRunner(VehicleRequests):
             command.pos_ned_m, command.vel_ned_m_s, command.acc_ned_m_s2, command.content
         )
         loop.tau_u_max = max(loop.tau_u_max, tau_u)
-        if loop.tracking is not None:
-            loop.tracking.measured(own_step, own_pv[:3], own_pv[3:6])
-            loop.tracking.commanded(out.effect_step, command.pos_ned_m, command.vel_ned_m_s)
+        loop.tracking.measured(own_step, own_pv[:3], own_pv[3:6])
+        loop.tracking.commanded(out.effect_step, command.pos_ned_m, command.vel_ned_m_s)
         return StepRecord(
             t_unix=now,
             t_origin=loop.t_origin,
@@ -732,8 +732,11 @@ class MissionRunner(VehicleRequests):
         sup = self.supervisor()
         k0 = 50  # grid steps before the first one, so measurement steps stay >= 0
         t_start = self._clock()
-        loop = _LoopState(t_origin=t_start - k0 * dt, dt_s=dt)
-        loop.tracking = TrackingMonitor(math.sqrt(2.0) * self._speed_cap_m_s)
+        loop = _LoopState(
+            t_origin=t_start - k0 * dt,
+            dt_s=dt,
+            tracking=TrackingMonitor(math.sqrt(2.0) * self._speed_cap_m_s),
+        )
         end = End(status="timeout", reason="mission timeout")
         goal = False
         k = k0
@@ -820,7 +823,7 @@ class MissionRunner(VehicleRequests):
             resumes=sup.resumes,
             longest_silence_s=sup.longest_silence_s,
             setpoint=self._content,
-            tracking={} if loop.tracking is None else loop.tracking.summary().as_dict(),
+            tracking=loop.tracking.summary().as_dict(),
             autopilot_params=self._params,
         )
 
@@ -906,12 +909,13 @@ class _LoopState:
 
     t_origin: float
     dt_s: float
+    tracking: TrackingMonitor
+    """Flown against commanded (:mod:`gcs.live.tracking`)."""
     history: CommandHistory = field(default_factory=CommandHistory)
     intruder_history: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)
     min_separation_m: float | None = None
     solve_ms: list[float] = field(default_factory=list)
     tau_u_max: int = 0
-    tracking: TrackingMonitor | None = None
 
     def record(
         self, sysid: int, pv: np.ndarray, step: int, t_meas: float, age: float, stale: bool

@@ -16,7 +16,8 @@ import asyncio
 import contextlib
 import functools
 import logging
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
+from typing import TypeVar
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -50,8 +51,41 @@ _ORIGIN_WAIT_S = 10.0
 """How long a vehicle that reports positions may take to say where its frame is, s."""
 
 
+_T = TypeVar("_T")
+
+
 class SetupError(RuntimeError):
     """The vehicle could not be brought to the mission start (with the reason)."""
+
+
+async def request_until_answered(
+    send: Callable[[], object],
+    answer: Callable[[float], _T | None],
+    *,
+    clock: Callable[[], float],
+    wait_s: float,
+    tries: int,
+    poll_s: float = 0.01,
+    sleep: Callable[[float], Awaitable[object]] = asyncio.sleep,
+) -> _T | None:
+    """Send a request and poll for its answer, ``tries`` times: the first non-None
+    ``answer(sent_at)`` (``sent_at``: our clock at the try's send; an answer must have
+    arrived after it), or None when no try was answered within ``wait_s``."""
+    for _attempt in range(tries):
+        sent_at = clock()
+        send()
+        deadline = sent_at + wait_s
+        while clock() < deadline:
+            got = answer(sent_at)
+            if got is not None:
+                return got
+            await sleep(poll_s)
+    return None
+
+
+def same_param_value(a: float, b: float) -> bool:
+    """Whether two PARAM_VALUE values are the same setting (float32 on the wire)."""
+    return abs(a - b) <= 1e-6 * max(1.0, abs(b))
 
 
 class VehicleRequests(OnGroundLink):
@@ -86,7 +120,7 @@ class VehicleRequests(OnGroundLink):
         Raises :class:`SetupError` after ``ack_retries`` unanswered tries.
         """
         cfg = self.config
-        wait_s = cfg.ack_timeout_s + 2e-3 * (cfg.uplink_ms + cfg.downlink_ms)
+        wait_s = self._reply_wait_s
         own = (self.codec.own_sysid, self.codec.own_compid)
         for attempt in range(cfg.ack_retries):
             sent_at = self._clock()
@@ -119,42 +153,50 @@ class VehicleRequests(OnGroundLink):
                 raise SetupError(f"stopped while waiting for {what}")
             await asyncio.sleep(0.02)
 
+    @property
+    def _reply_wait_s(self) -> float:
+        """How long one try of a request waits for its answer, s: the configured wait plus
+        twice the delay bounds (there and back, with room)."""
+        cfg = self.config
+        return cfg.ack_timeout_s + 2e-3 * (cfg.uplink_ms + cfg.downlink_ms)
+
     async def _read_param(self, sysid: int, name: str) -> float | None:
         """The vehicle's value of parameter ``name`` (PARAM_REQUEST_READ, retried), or None
         when it does not answer (it has no such parameter)."""
-        cfg = self.config
-        wait_s = cfg.ack_timeout_s + 2e-3 * (cfg.uplink_ms + cfg.downlink_ms)
-        for _attempt in range(cfg.ack_retries):
-            sent_at = self._clock()
-            self._send(sysid, self.codec.param_request_read(sysid, name))
-            deadline = sent_at + wait_s
-            while self._clock() < deadline:
-                pv = self.tracker.param(sysid, name)
-                if pv is not None and pv.rx_time_s >= sent_at:
-                    self._param_types[name] = pv.param_type
-                    return pv.param_value
-                await asyncio.sleep(0.01)
-        return None
+
+        def answer(sent_at: float) -> float | None:
+            pv = self.tracker.param(sysid, name)
+            if pv is None or pv.rx_time_s < sent_at:
+                return None
+            self._param_types[name] = pv.param_type
+            return pv.param_value
+
+        return await request_until_answered(
+            lambda: self._send(sysid, self.codec.param_request_read(sysid, name)),
+            answer,
+            clock=self._clock,
+            wait_s=self._reply_wait_s,
+            tries=self.config.ack_retries,
+        )
 
     async def _set_param(self, sysid: int, name: str, value: float) -> bool:
         """PARAM_SET until the vehicle's PARAM_VALUE says ``value`` (retried); whether it did."""
-        cfg = self.config
-        wait_s = cfg.ack_timeout_s + 2e-3 * (cfg.uplink_ms + cfg.downlink_ms)
         ptype = self._param_types.get(name, mavlink2.MAV_PARAM_TYPE_REAL32)
-        for _attempt in range(cfg.ack_retries):
-            sent_at = self._clock()
-            self._send(sysid, self.codec.param_set(sysid, name, value, param_type=ptype))
-            deadline = sent_at + wait_s
-            while self._clock() < deadline:
-                pv = self.tracker.param(sysid, name)
-                if (
-                    pv is not None
-                    and pv.rx_time_s >= sent_at
-                    and abs(pv.param_value - value) <= 1e-6 * max(1.0, abs(value))
-                ):
-                    return True
-                await asyncio.sleep(0.01)
-        return False
+
+        def answer(sent_at: float) -> bool | None:
+            pv = self.tracker.param(sysid, name)
+            if pv is None or pv.rx_time_s < sent_at:
+                return None
+            return True if same_param_value(pv.param_value, value) else None
+
+        done = await request_until_answered(
+            lambda: self._send(sysid, self.codec.param_set(sysid, name, value, param_type=ptype)),
+            answer,
+            clock=self._clock,
+            wait_s=self._reply_wait_s,
+            tries=self.config.ack_retries,
+        )
+        return done is not None
 
     async def _apply_guided_limits(self, sysid: int, autopilot: int) -> None:
         """Set the autopilot's guided-mode limits to the plan's (:mod:`gcs.live.guided`),
@@ -177,7 +219,7 @@ class VehicleRequests(OnGroundLink):
                 "restored": False,
             }
             self._params[ps.name] = entry
-            if abs(old - ps.value) <= 1e-6 * max(1.0, abs(ps.value)):
+            if same_param_value(old, ps.value):
                 entry["restored"] = True  # nothing to put back
                 continue
             if not await self._set_param(sysid, ps.name, ps.value):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import socket
-from collections.abc import Awaitable
+from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -166,6 +166,19 @@ def test_udpout_sends_to_its_peer_before_hearing_from_it() -> None:
     asyncio.run(main())
 
 
+async def _served_client(
+    serve: Callable[[asyncio.StreamReader, asyncio.StreamWriter], Awaitable[None]],
+) -> tuple[asyncio.Server, TcpLink]:
+    """A local asyncio TCP server running ``serve`` (standing in for ArduPilot SITL's
+    tcp:5760) and a started ``tcp`` client link connected to it."""
+    server = await asyncio.start_server(serve, HOST, 0)
+    port = server.sockets[0].getsockname()[1]
+    link = open_link(f"tcp:{HOST}:{port}")
+    assert isinstance(link, TcpLink)
+    await link.start()
+    return server, link
+
+
 def test_tcp_client_splits_the_stream_into_frames() -> None:
     """Against a local asyncio TCP server standing in for ArduPilot SITL's tcp:5760."""
 
@@ -186,11 +199,7 @@ def test_tcp_client_splits_the_stream_into_frames() -> None:
             received.put_nowait(await reader.read(1024))
             writer.close()
 
-        server = await asyncio.start_server(serve, HOST, 0)
-        port = server.sockets[0].getsockname()[1]
-        link = open_link(f"tcp:{HOST}:{port}")
-        assert isinstance(link, TcpLink)
-        await link.start()
+        server, link = await _served_client(serve)
         try:
             got = [await _wait(link.recv()) for _ in frames]
             assert [dg.data for dg in got] == frames
@@ -224,11 +233,7 @@ def test_tcp_client_connects_again_after_the_server_dropped_it() -> None:
         async def serve(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
             connections.put_nowait(writer)
 
-        server = await asyncio.start_server(serve, HOST, 0)
-        port = server.sockets[0].getsockname()[1]
-        link = open_link(f"tcp:{HOST}:{port}")
-        assert isinstance(link, TcpLink)
-        await link.start()
+        server, link = await _served_client(serve)
         try:
             first = await _wait(connections.get())
             first.write(pack_next(veh, veh.heartbeat_encode(2, 3, 0, 0, 4)))
