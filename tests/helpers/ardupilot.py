@@ -16,7 +16,9 @@ What it relies on (measured on this SITL build, ArduCopter at upstream commit 90
   test). Its ``lat``/``lon`` float fields hold degE7 as float32 (0.57 m steps in east),
   so the int32 extensions ``lat_int``/``lon_int`` are used.
 * The EKF has an origin (GPS_GLOBAL_ORIGIN) about 20 s after start and a local position
-  (LOCAL_POSITION_NED) about 42 s after start (speedup 1); :class:`ArduCopterSitl` waits
+  (LOCAL_POSITION_NED) about 42 s after start in simulated time; SITL starts
+  :data:`START_SPEEDUP` times faster than real time (about 5 s of ours) and is set back to
+  real time (``SIM_SPEEDUP`` 1) before the GCS under test connects; :class:`ArduCopterSitl` waits
   for both and for SYS_STATUS's pre-arm bit (bounded), so that the GCS under test does not
   wait inside its own setup timeouts (it gives LOCAL_POSITION_NED 10 s after the heartbeat)
   and its arming is not refused.
@@ -30,6 +32,7 @@ import contextlib
 import functools
 import math
 import os
+import queue
 import socket
 import subprocess
 import threading
@@ -64,7 +67,16 @@ SERIAL0_OFFSET, SERIAL1_OFFSET, SERIAL2_OFFSET = 0, 2, 3
 """TCP ports of SERIAL0/1/2 from ``5760 + 10 N``."""
 
 EKF_WAIT_S = 90.0
-"""Bound on the wait for the EKF's local position (measured: about 42 s after start)."""
+"""Bound on the wait for the EKF's local position (measured: about 42 s after start at
+speedup 1, about 5 s at :data:`START_SPEEDUP`)."""
+
+START_SPEEDUP = 10
+"""SITL runs this many times faster than real time until the EKF is ready (``--speedup``),
+then at real time (``SIM_SPEEDUP`` 1, set on SERIAL1 and read back) before the GCS under
+test connects: the EKF's 42 s of simulated start-up take about 5 s of the suite."""
+
+PARAM_WAIT_S = 5.0
+"""Bound on the wait for a PARAM_VALUE answering the recorder's PARAM_SET, s."""
 
 _PREARM_BIT = mavlink2.MAV_SYS_STATUS_PREARM_CHECK
 """SYS_STATUS health bit that ArduPilot sets while its pre-arm checks pass."""
@@ -268,6 +280,9 @@ class TruthRecorder:
         self.rtt_s: list[float] = []
         """TIMESYNC round trips on SERIAL1, s."""
         self.error: BaseException | None = None
+        self._outbox: queue.SimpleQueue[mavlink2.MAVLink_message] = queue.SimpleQueue()
+        self._params: dict[str, float] = {}
+        self._param_seen = threading.Condition(self._lock)
         self._thread = threading.Thread(target=self._run, name="sitl-truth", daemon=True)
 
     def start(self) -> None:
@@ -300,6 +315,24 @@ class TruthRecorder:
     def samples(self) -> int:
         with self._lock:
             return len(self._rows)
+
+    def set_param(self, name: str, value: float, timeout_s: float = PARAM_WAIT_S) -> None:
+        """PARAM_SET ``name`` to ``value`` (sent from the recorder's thread, once a second)
+        until a PARAM_VALUE reads it back; RuntimeError after ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        msg = mavlink2.MAVLink_param_set_message(
+            1, 1, name.encode(), value, mavlink2.MAV_PARAM_TYPE_REAL32
+        )
+        with self._lock:
+            self._params.pop(name, None)
+            while self._params.get(name) != value:
+                left = deadline - time.monotonic()
+                if left <= 0 or self.error is not None:
+                    raise RuntimeError(
+                        f"SITL did not confirm {name} = {value:g}: {self._params.get(name)}"
+                    )
+                self._outbox.put(msg)
+                self._param_seen.wait(min(1.0, left))
 
     def link_delay_ms(self) -> float | None:
         """The loopback link's own one-way delay: half the median TIMESYNC round trip, ms."""
@@ -386,6 +419,8 @@ class TruthRecorder:
             if now >= next_request and self.samples() == 0:
                 next_request = now + 5.0
                 self._request_streams()
+            while not self._outbox.empty():
+                self._send(self._outbox.get())
             try:
                 data = self._sock.recv(65536)
             except TimeoutError:
@@ -431,6 +466,10 @@ class TruthRecorder:
         elif kind == "SYS_STATUS":
             if msg.onboard_control_sensors_health & _PREARM_BIT:
                 self._seen("prearm", self.prearm_ok, t_rx)
+        elif kind == "PARAM_VALUE":
+            with self._lock:
+                self._params[msg.param_id] = float(msg.param_value)
+                self._param_seen.notify_all()
         elif kind == "TIMESYNC" and msg.tc1 != 0 and msg.ts1 in pending:
             with self._lock:
                 self.rtt_s.append(t_mono - pending.pop(msg.ts1))
@@ -445,7 +484,8 @@ class ArduCopterSitl:
     connected, and waits again if that client leaves during start-up: a plain connection
     is held until the vehicle is heard on SERIAL1, then closed; the GCS under test connects
     later), and wait until the EKF has a local position and an origin and the pre-arm
-    checks pass (bounded by ``ekf_wait_s``). On exit (always): the recorder stops, SITL is
+    checks pass (bounded by ``ekf_wait_s``), SITL running :data:`START_SPEEDUP` times faster
+    than real time until then and at real time after. On exit (always): the recorder stops, SITL is
     stopped by its PID (SIGTERM, then kill).
 
     Parameters
@@ -500,7 +540,7 @@ class ArduCopterSitl:
             "--model",
             "+",
             "--speedup",
-            "1",
+            str(START_SPEEDUP),
             "--defaults",
             str(self.paths.defaults),
             "--home",
@@ -547,6 +587,7 @@ class ArduCopterSitl:
         else:
             raise RuntimeError(f"SITL did not start on instances {sorted(tried)}:\n{self.output()}")
         self._wait_ekf()
+        self.truth.set_param("SIM_SPEEDUP", 1.0)
 
     def _launch(self, instance: int) -> bool:
         """Start SITL as ``-I instance``; False if it exits at once (ports taken)."""
