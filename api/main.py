@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import logging
 import math
+import sqlite3
+import time
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
@@ -14,6 +16,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
+from api.links import FD_EXHAUSTED
 from api.routes import health, link, missions, vehicles, viewer
 from api.schemas import ErrorPublic
 from api.service import VERSION, GcsService, ServiceError
@@ -41,6 +44,7 @@ def create_app(settings: Settings | None = None, *, defer_abort: bool = False) -
         ``delaygcs serve``, :mod:`gcs.cli.serve`); default: mark them at start-up.
     """
     cfg = settings if settings is not None else load_settings()
+    limit_resource_logs()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -80,11 +84,66 @@ def create_app(settings: Settings | None = None, *, defer_abort: bool = False) -
             status_code=422, content={"detail": _finite(jsonable_encoder(exc.errors()))}
         )
 
+    @app.exception_handler(OSError)
+    async def _os_error(_request: Request, exc: OSError) -> JSONResponse:
+        # the machine, not the request: out of file descriptors, a full disk ... (503)
+        logger.warning("request failed on the server's resources: %r", exc)
+        what = "out of file descriptors" if exc.errno in FD_EXHAUSTED else "server resources"
+        return JSONResponse(status_code=503, content={"detail": f"{what}: try again later"})
+
+    @app.exception_handler(sqlite3.OperationalError)
+    async def _store_error(_request: Request, exc: sqlite3.OperationalError) -> JSONResponse:
+        logger.warning("mission store unavailable: %s", exc)
+        return JSONResponse(
+            status_code=503, content={"detail": "mission store unavailable: try again later"}
+        )
+
     for module in (health, vehicles, link, missions):
         app.include_router(module.router, responses=AUTH_ERRORS)
     app.include_router(viewer.router)
     app.mount("/static", StaticFiles(directory=viewer.STATIC_DIR), name="static")
     return app
+
+
+class _OncePer(logging.Filter):
+    """Pass a record whose message contains ``text`` at most once per ``period_s`` (with the
+    count held back since), every other record as it is.
+
+    asyncio logs "socket.accept() out of system resource" with a traceback for every
+    connection the listening socket cannot accept while the process is out of file
+    descriptors: in one measured run 220 921 lines in a few seconds, a flood that fills the
+    log (and blocks the server on a pipe nobody reads)."""
+
+    def __init__(self, text: str, period_s: float) -> None:
+        super().__init__()
+        self.text, self.period_s = text, period_s
+        self._last = -math.inf
+        self.held_back = 0
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if self.text not in record.getMessage():
+            return True
+        now = time.monotonic()
+        if now - self._last < self.period_s:
+            self.held_back += 1
+            return False
+        self._last = now
+        if self.held_back:
+            record.msg = f"{record.msg} ({self.held_back} such messages held back)"
+            self.held_back = 0
+        record.exc_info = None  # the traceback says nothing the message does not
+        return True
+
+
+def limit_resource_logs() -> None:
+    """Install :class:`_OncePer` on the ``asyncio`` logger for what it logs while the process
+    is out of file descriptors (once per process)."""
+    log = logging.getLogger("asyncio")
+    if not any(isinstance(f, _OncePer) for f in log.filters):
+        log.addFilter(_OncePer("out of system resource", period_s=10.0))
+        # each of those failed accepts has scheduled a retry: after the server closed its
+        # socket, every one of them fails again, logged as an exception in _start_serving
+        log.addFilter(_OncePer("_start_serving", period_s=10.0))
 
 
 def _finite(value: Any) -> Any:

@@ -96,6 +96,16 @@ class VehiclePublic(_Out):
     implausible_reports: int = Field(
         default=0, description="position reports rejected by the reachability gate"
     )
+    off_route_heartbeats: int = Field(
+        default=0,
+        description="heartbeats claiming this sysid from a sender other than the one its "
+        "telemetry comes from (not believed)",
+    )
+    unconfirmed_modes: int = Field(
+        default=0,
+        description="heartbeats of a mode or armed state the next one did not repeat (not "
+        "believed: a change counts once repeated)",
+    )
 
 
 class VehicleConnect(_In):
@@ -123,6 +133,13 @@ class VehicleConnect(_In):
         if (self.role is None) != (self.sysid is None):
             raise ValueError("sysid and role go together")
         return self
+
+
+class VehicleRemovedPublic(_Out):
+    sysid: int
+    closed_links: list[str] = Field(
+        description="links opened by POST /vehicles that only this vehicle used, now closed"
+    )
 
 
 class VehicleConnectPublic(_Out):
@@ -318,6 +335,11 @@ class MissionMetrics(_Out):
         description="autopilot parameters set for the mission: vehicle's value before, the "
         "mission's, whether it was put back",
     )
+    spoof_suspected: dict[int, int] = Field(
+        default_factory=dict,
+        description="position reports rejected by the reachability gate during the mission, "
+        "by sysid (physically impossible: forged or broken)",
+    )
 
 
 class MissionPublic(_Out):
@@ -387,3 +409,7 @@ class PredictionsPublic(_Out):
     solve_time_ms: float | None
     uplink_steps: int | None
     frame: MissionFramePublic | None = None
+    spoof_suspected: list[int] = Field(
+        default_factory=list,
+        description="sysids whose position reports were rejected at this step (impossible)",
+    )

@@ -42,6 +42,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 import gcs
 from api import schemas
 from api.forwarding import Forwarder, ForwardPolicy
+from api.links import ApiLinks, LinkRefused
 from api.settings import Settings
 from api.store import MissionRecord, MissionStore
 from gcs.geo import Home
@@ -227,6 +228,8 @@ class GcsService(OnGroundLink):
         """MAVLink forwarding to other ground stations (:mod:`api.forwarding`)."""
         self._forward_task: asyncio.Task[None] | None = None
         self.roles: dict[int, schemas.Role] = {}
+        self.api_links = ApiLinks(self.ground, settings.connect_policy())
+        """Links opened through ``POST /vehicles`` (:mod:`api.links`)."""
         self.link_config: dict[str, float] = dict.fromkeys(LINK_FIELDS, 0.0)
         self.link_per_sysid: dict[int, dict[str, float]] = {}
         self.last_applied: list[schemas.LinkApplied] = []
@@ -346,6 +349,8 @@ class GcsService(OnGroundLink):
                     signing=self._signing_public(snap.sysid),
                     spoof_suspected=snap.spoof_suspected,
                     implausible_reports=snap.counters.implausible,
+                    off_route_heartbeats=snap.counters.off_route,
+                    unconfirmed_modes=snap.counters.unconfirmed_modes,
                 )
             )
         return out
@@ -362,31 +367,33 @@ class GcsService(OnGroundLink):
         )
 
     async def connect(self, address: str) -> str:
-        """Open one more link (``tcp:127.0.0.1:5760``, ``udpout:...``) and keep it."""
+        """Open one more link (``tcp:127.0.0.1:5760``, ``udpout:...``) by the connect policy
+        (:mod:`api.links`) and keep it."""
         return await self.on_link(self._connect(address))
 
     async def _connect(self, address: str) -> str:
         try:
-            link = self.ground.open(address)
+            return await self.api_links.open(address)
         except ValueError as exc:
             raise ServiceError(422, str(exc), loc=("body", "address")) from exc
-        allowed = self.settings.connect_hosts
-        if allowed is not None and link.address.host not in allowed:
-            raise ServiceError(
-                422,
-                f"host {link.address.host!r} is not in DELAYGCS_CONNECT_HOSTS",
-                loc=("body", "address"),
-            )
-        if link.address.port != 0 and any(
-            str(existing.address) == str(link.address) for existing in self.links.links
-        ):
-            raise ServiceError(409, f"already connected to {link.address}")
-        try:
-            await asyncio.wait_for(link.start(), 5.0)
-        except (OSError, TimeoutError) as exc:
-            raise ServiceError(409, f"cannot open {link.address}: {exc or 'timeout'}") from exc
-        self.ground.add(link)
-        return str(link.address)
+        except LinkRefused as exc:
+            loc = ("body", "address") if exc.status_code == 422 else ()
+            raise ServiceError(exc.status_code, exc.message, loc=loc) from exc
+
+    async def remove_vehicle(self, sysid: int) -> schemas.VehicleRemovedPublic:
+        """Forget ``sysid`` (routes, tracker, role) and close the API links only it used."""
+        return await self.on_link(self._remove_vehicle(sysid))
+
+    async def _remove_vehicle(self, sysid: int) -> schemas.VehicleRemovedPublic:
+        for run in self.active.values():
+            if sysid in (run.request.controlled_sysid, *run.request.intruder_sysids):
+                raise ServiceError(409, f"sysid {sysid} is in mission {run.id}: stop it first")
+        if sysid not in self.tracker.sysids() and self.links.route_of(sysid) is None:
+            raise ServiceError(404, f"no vehicle with sysid {sysid}")
+        closed = self.api_links.remove(sysid)
+        self.tracker.forget(sysid)
+        self.roles.pop(sysid, None)
+        return schemas.VehicleRemovedPublic(sysid=sysid, closed_links=closed)
 
     # ------------------------------------------------------------ link settings
     def effective_link(self, sysid: int) -> dict[str, float]:
@@ -686,6 +693,7 @@ class GcsService(OnGroundLink):
                     setpoint=summary.setpoint,
                     tracking=summary.tracking,
                     autopilot_params=summary.autopilot_params,
+                    spoof_suspected=summary.spoof_suspected,
                 )
             self.store.update(
                 run.id, status=status, reason=reason, ended_unix=self.clock(), metrics=metrics
@@ -872,6 +880,7 @@ def snapshot_public(
         solve_time_ms=solver.get("solve_time_ms"),
         uplink_steps=(rec.get("delays") or {}).get("uplink_steps"),
         frame=rec.get("frame"),
+        spoof_suspected=rec.get("spoof_suspected") or [],
     )
 
 

@@ -15,6 +15,7 @@ from typing import Any
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from api.links import ConnectPolicy
 from gcs.link import signing
 from gcs.link.address import DEFAULT_LISTEN
 
@@ -40,9 +41,13 @@ class Settings(BaseSettings):
     protect_reads: bool = Field(
         default=False, description="with a token, reading routes need it too"
     )
-    connect_hosts: list[str] | None = Field(
-        default=None,
-        description="hosts POST /vehicles may open links to (None: any)",
+    allow_connect: list[str] = Field(
+        default_factory=list,
+        description="hosts (names as written) and networks (IP or CIDR) POST /vehicles may "
+        "open links to or listen on, besides loopback (api.links)",
+    )
+    max_links: int = Field(
+        default=16, ge=0, le=256, description="links POST /vehicles may have open at once"
     )
     forward_mavlink: bool = Field(
         default=True,
@@ -80,6 +85,16 @@ class Settings(BaseSettings):
         default=None,
         description="the signing passphrase itself (DELAYGCS_SIGNING_KEY), if no key file",
     )
+
+    @field_validator("allow_connect")
+    @classmethod
+    def _allow_connect(cls, v: list[str]) -> list[str]:
+        ConnectPolicy.of(v, 1)  # ValueError names a bad entry
+        return v
+
+    def connect_policy(self) -> ConnectPolicy:
+        """Where ``POST /vehicles`` may open links (:mod:`api.links`)."""
+        return ConnectPolicy.of(self.allow_connect, self.max_links)
 
     @field_validator("forward")
     @classmethod

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -72,7 +73,9 @@ async def predictions(mission_id: str, service: ServiceDep) -> Response:
     responses={**_404, 200: {"content": {"text/event-stream": {}}}},
 )
 async def events(mission_id: str, service: ServiceDep) -> StreamingResponse:
-    """Server-Sent Events: ``snapshot`` (one per control step), ``heartbeat``, ``end``."""
+    """Server-Sent Events: ``snapshot`` (one per control step), ``spoof_suspected`` (before
+    the snapshot of a step at which a vehicle's position reports were rejected as impossible:
+    ``{"step", "t_unix", "sysids"}``), ``heartbeat``, ``end``."""
     service.get(mission_id)  # 404 before the stream starts
 
     async def stream() -> AsyncIterator[str | bytes]:
@@ -85,6 +88,13 @@ async def events(mission_id: str, service: ServiceDep) -> StreamingResponse:
             if not item:
                 yield "event: heartbeat\ndata: {}\n\n"
                 continue
+            if item.get("spoof_suspected"):
+                spoof = {
+                    "step": item["step"],
+                    "t_unix": item["t_unix"],
+                    "sysids": item["spoof_suspected"],
+                }
+                yield f"event: spoof_suspected\ndata: {json.dumps(spoof)}\n\n"
             yield service.snapshot_event(mission_id, item)  # pre-encoded, once per step
 
     headers = {"Cache-Control": "no-cache", "X-Accel-Buffering": "no"}

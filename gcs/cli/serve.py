@@ -55,6 +55,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(at most 4; they share the vehicles' bytes)",
     )
     parser.add_argument(
+        "--allow-connect",
+        action="append",
+        default=None,
+        metavar="HOST|NETWORK",
+        help="POST /vehicles may open links to (or listen on) this host name, IP or CIDR "
+        "network too; repeatable (default: $DELAYGCS_ALLOW_CONNECT; loopback only)",
+    )
+    parser.add_argument(
+        "--max-links",
+        type=int,
+        default=None,
+        metavar="N",
+        help="links POST /vehicles may have open at once (default 16)",
+    )
+    parser.add_argument(
         "--signing-key-file",
         type=Path,
         default=None,
@@ -89,6 +104,8 @@ def run(args: argparse.Namespace) -> int:
             signing_key_file=getattr(args, "signing_key_file", None),
             forward=getattr(args, "forward", None),
             forward_learn=getattr(args, "forward_learn", None),
+            allow_connect=getattr(args, "allow_connect", None),
+            max_links=getattr(args, "max_links", None),
         )
         signing_key = settings.signing_secret()
         settings.forward_addresses()  # host names resolve, or a clear error now

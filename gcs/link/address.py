@@ -47,8 +47,7 @@ class LinkAddress:
     def __post_init__(self) -> None:
         if self.kind not in _KINDS.values():
             raise ValueError(f"unknown link kind {self.kind!r}")
-        if not self.host or any(c.isspace() for c in self.host):
-            raise ValueError(f"bad host {self.host!r}")
+        _check_host(self.host)
         if not 0 <= self.port <= 65535:
             raise ValueError(f"port must be in 0..65535, got {self.port}")
         if self.port == 0 and not self.listening:
@@ -67,6 +66,23 @@ class LinkAddress:
     def __str__(self) -> str:
         host = f"[{self.host}]" if ":" in self.host else self.host
         return f"{self.kind}:{host}:{self.port}"
+
+
+def _check_host(host: str) -> None:
+    """A host name or IP address as DNS and the socket calls take it, else ValueError: no
+    blank, control character or empty label, labels of at most 63 characters, at most
+    253 in all (RFC 1035 section 2.3.4)."""
+    if not host or any(c.isspace() or ord(c) < 0x20 or ord(c) == 0x7F for c in host):
+        raise ValueError(f"bad host {host!r}: empty, blank or a control character")
+    if ":" in host:  # an IPv6 address (brackets already taken off)
+        return
+    try:
+        ascii_host = host.encode("idna").decode("ascii")
+    except UnicodeError as exc:
+        raise ValueError(f"bad host name {host!r}: {exc}") from None
+    labels = ascii_host.rstrip(".").split(".")
+    if len(ascii_host) > 253 or any(not 1 <= len(label) <= 63 for label in labels):
+        raise ValueError(f"bad host name {host!r}: labels of 1-63 characters, 253 in all")
 
 
 def parse_address(text: str) -> LinkAddress:

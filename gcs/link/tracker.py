@@ -11,6 +11,11 @@ What is tracked, per system id
   name (:func:`gcs.link.events.decode_mode`), armed; the vehicle is *stale*
   when its last such heartbeat is older than ``stale_after_s`` (3 s).
   Heartbeats of other ground stations (``MAV_TYPE_GCS``) are not vehicles.
+  A change of mode or armed state is believed only when the next heartbeat repeats it
+  (one forged heartbeat between genuine ones changes nothing; counted,
+  ``unconfirmed_modes``); the ground link feeds only heartbeats from the sysid's route
+  (:meth:`gcs.link.transport.LinkSet.route_of`) and counts the others here
+  (:meth:`VehicleTracker.off_route`).
 - Newest LOCAL_POSITION_NED and ATTITUDE with vehicle time and receive time.
   An older packet (reordered on the link) never replaces a newer one: the
   vehicle timestamps are compared (``time_boot_ms``), except for a jump back
@@ -248,6 +253,10 @@ class LinkCounters:
     """Times a run of self-consistent rejected positions replaced the track (EKF reset)."""
     unconfirmed_reboots: int = 0
     """Samples of a clock that went back, not (yet) confirmed as a reboot."""
+    unconfirmed_modes: int = 0
+    """Heartbeats with a mode or armed state that the next one did not repeat (yet)."""
+    off_route: int = 0
+    """Heartbeats claiming this sysid from a sender other than its route (not believed)."""
 
     @property
     def loss_ratio(self) -> float:
@@ -290,6 +299,9 @@ class VehicleSnapshot:
     system_status: int | None
     last_heartbeat_rx_s: float | None
     stale: bool
+    mode_rx_s: float | None
+    """Receive time of the newest heartbeat that showed the believed mode and armed state
+    (older than ``last_heartbeat_rx_s`` while a change waits for its repeat)."""
     pos_ned_m: np.ndarray | None
     vel_ned_m_s: np.ndarray | None
     state_time_boot_ms: int | None
@@ -341,6 +353,11 @@ def _plausible(old: LocalPositionNed, new: LocalPositionNed, cfg: TrackerConfig)
     )
 
 
+def _mode_key(hb: Heartbeat) -> tuple[int, int, int, bool]:
+    """What a change of needs a repeat: autopilot, vehicle type, custom mode, armed."""
+    return (hb.autopilot, hb.mav_type, hb.custom_mode, hb.armed)
+
+
 def _close(a: tuple[float, ...] | None, b: tuple[float, ...] | None) -> bool:
     # float32 round trip on the wire: relative 6e-8; allow 1e-6 relative + 1e-4 absolute
     if a is None or b is None:
@@ -366,6 +383,8 @@ class _Vehicle:
         "last_heartbeat_rx_s",
         "last_setpoint",
         "markers",
+        "mode_pending",
+        "off_route",
         "origin",
         "params",
         "position",
@@ -384,6 +403,7 @@ class _Vehicle:
         "timesync_samples",
         "timesync_unmatched",
         "track_resets",
+        "unconfirmed_modes",
         "unconfirmed_reboots",
         "unix_disagree",
         "unix_disagree_run",
@@ -395,6 +415,11 @@ class _Vehicle:
     def __init__(self, cfg: TrackerConfig) -> None:
         w = cfg.window
         self.heartbeat: Heartbeat | None = None
+        """The newest heartbeat of the believed mode and armed state."""
+        self.mode_pending: Heartbeat | None = None
+        """A heartbeat of another mode or armed state, waiting for its repeat."""
+        self.unconfirmed_modes = 0
+        self.off_route = 0
         self.last_heartbeat_rx_s: float | None = None
         self.last_any_rx_s: float | None = None
         self.position: LocalPositionNed | None = None
@@ -631,8 +656,25 @@ class VehicleTracker:
     def _on_heartbeat(self, veh: _Vehicle, ev: Heartbeat) -> None:
         if ev.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
             return  # a camera, gimbal ...: not the autopilot
-        veh.heartbeat = ev
         veh.last_heartbeat_rx_s = ev.rx_time_s
+        believed, pending = veh.heartbeat, veh.mode_pending
+        key = _mode_key(ev)
+        if pending is not None and key == _mode_key(pending):
+            veh.heartbeat, veh.mode_pending = ev, None  # repeated: the vehicle changed
+            return
+        if pending is not None:
+            veh.unconfirmed_modes += 1  # the change before was not repeated
+        if believed is None or key == _mode_key(believed):
+            veh.heartbeat, veh.mode_pending = ev, None
+        else:
+            veh.mode_pending = ev
+
+    def off_route(self, event: Heartbeat) -> None:
+        """A heartbeat claiming ``event.sysid`` came from a sender that is not its route: not
+        believed, counted (``off_route``) once the sysid is known."""
+        veh = self._vehicles.get(event.sysid)
+        if veh is not None:
+            veh.off_route += 1
 
     def _on_position(self, veh: _Vehicle, ev: LocalPositionNed) -> None:
         if self._replaces(veh, veh.position, ev) and self._reachable(veh, ev):
@@ -795,6 +837,15 @@ class VehicleTracker:
                 return ack
         return None
 
+    def forget(self, sysid: int) -> None:
+        """Drop everything known of ``sysid`` (it is new when heard again)."""
+        self._vehicles.pop(sysid, None)
+
+    def implausible(self, sysid: int) -> int:
+        """Reports of ``sysid`` the reachability gate rejected so far (0: unknown sysid)."""
+        veh = self._vehicles.get(sysid)
+        return 0 if veh is None else veh.implausible
+
     def param(self, sysid: int, name: str) -> ParamValue | None:
         """The newest PARAM_VALUE of parameter ``name`` from ``sysid``."""
         veh = self._vehicles.get(sysid)
@@ -864,6 +915,8 @@ class VehicleTracker:
             implausible=veh.implausible,
             track_resets=veh.track_resets,
             unconfirmed_reboots=veh.unconfirmed_reboots,
+            unconfirmed_modes=veh.unconfirmed_modes,
+            off_route=veh.off_route,
         )
         return VehicleSnapshot(
             sysid=sysid,
@@ -877,6 +930,7 @@ class VehicleTracker:
             system_status=None if hb is None else hb.system_status,
             last_heartbeat_rx_s=last_hb,
             stale=stale,
+            mode_rx_s=None if hb is None else hb.rx_time_s,
             pos_ned_m=None if pos is None else _readonly(pos.pos_ned_m),
             vel_ned_m_s=None if pos is None else _readonly(pos.vel_ned_m_s),
             state_time_boot_ms=None if pos is None else pos.time_boot_ms,

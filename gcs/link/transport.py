@@ -6,7 +6,11 @@ sends bytes to a vehicle by system id. Several vehicles share one socket
 (the GCS listens on 0.0.0.0:14550 by default): the sysid -> address map is
 learned from received frames whose CRC checks out
 (:func:`gcs.link.framing.verified_sysids`), so each vehicle is answered at its
-own source address and a garbage datagram cannot steal a route. A TCP link
+own source address and a garbage datagram cannot steal a route. A route is sticky:
+it moves to another sender only once its own has been silent for :data:`ROUTE_HOLD_S`
+(a second process claiming a vehicle's sysid does not take its traffic while the
+vehicle talks), and it is forgotten after :data:`ROUTE_EXPIRY_S` of silence (no more
+heartbeats to an address that once claimed a sysid). A TCP link
 splits its byte stream into frames (:class:`gcs.link.framing.FrameSplitter`)
 and delivers each frame as one :class:`Datagram`, so the rest of the GCS
 treats both the same. :class:`LinkSet` runs several links at once (one GCS
@@ -34,6 +38,12 @@ from gcs.link.tlog import TlogSink
 logger = logging.getLogger(__name__)
 
 Addr = tuple[str, int]
+
+ROUTE_HOLD_S = 2.0
+"""A route moves to a new sender of its sysid only after this long without a frame from
+its current one, s (a vehicle's telemetry comes at 1-50 Hz; a restart takes longer)."""
+ROUTE_EXPIRY_S = 30.0
+"""A route is forgotten after this long without a frame of its sysid, s."""
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -81,6 +91,11 @@ class LinkStats:
     tx_errors: int
     reconnects: int = 0
     """TCP client links: connections re-established after the server dropped one."""
+    route_holds: int = 0
+    """Frames of a sysid from a sender other than its route while the route was alive
+    (the route stayed: :data:`ROUTE_HOLD_S`)."""
+    routes_expired: int = 0
+    """Routes forgotten after :data:`ROUTE_EXPIRY_S` of silence."""
 
 
 class _Link:
@@ -116,6 +131,9 @@ class _Link:
         self._on_datagram = on_datagram
         self._queue: asyncio.Queue[Datagram] = asyncio.Queue(maxsize=queue_size)
         self._routes: dict[int, Addr] = {}
+        self._route_heard: dict[int, float] = {}  # sysid -> newest frame from its route
+        self._route_holds = 0
+        self._routes_expired = 0
         self._rx_datagrams = 0
         self._rx_bytes = 0
         self._rx_dropped = 0
@@ -133,8 +151,43 @@ class _Link:
     # routes
     @property
     def routes(self) -> dict[int, Addr]:
-        """A copy of the learned sysid -> source address map."""
+        """A copy of the learned sysid -> source address map (expired routes dropped)."""
+        self._expire_routes()
         return dict(self._routes)
+
+    def route(self, sysid: int) -> Addr | None:
+        """Where ``sysid`` is heard (None: no route)."""
+        return self._routes.get(sysid)
+
+    def route_alive(self, sysid: int) -> bool:
+        """``sysid``'s route carried a frame within :data:`ROUTE_HOLD_S`."""
+        heard = self._route_heard.get(sysid)
+        return heard is not None and self._clock() - heard <= ROUTE_HOLD_S
+
+    def _learn_route(self, sysid: int, addr: Addr, rx_time_s: float) -> None:
+        """A verified frame of ``sysid`` from ``addr``: the route, unless another sender
+        holds it and was heard within :data:`ROUTE_HOLD_S`."""
+        current = self._routes.get(sysid)
+        if current is not None and current != addr:
+            if rx_time_s - self._route_heard[sysid] <= ROUTE_HOLD_S:
+                self._route_holds += 1
+                return
+        self._routes[sysid] = addr
+        self._route_heard[sysid] = rx_time_s
+
+    def _expire_routes(self) -> None:
+        now = self._clock()
+        for sysid in [s for s, t in self._route_heard.items() if now - t > ROUTE_EXPIRY_S]:
+            self._drop_route(sysid)
+            self._routes_expired += 1
+
+    def forget_route(self, sysid: int) -> None:
+        """Drop ``sysid``'s route (learnt again from its next frame)."""
+        self._drop_route(sysid)
+
+    def _drop_route(self, sysid: int) -> None:
+        self._routes.pop(sysid, None)
+        self._route_heard.pop(sysid, None)
 
     def stats(self) -> LinkStats:
         """A snapshot of the counters."""
@@ -147,6 +200,8 @@ class _Link:
             tx_unroutable=self._tx_unroutable,
             tx_errors=self._tx_errors,
             reconnects=self._reconnects,
+            route_holds=self._route_holds,
+            routes_expired=self._routes_expired,
         )
 
     async def recv(self) -> Datagram:
@@ -166,7 +221,7 @@ class _Link:
                 framing=framing,
             )
             for sysid in sysids:
-                self._routes[sysid] = addr
+                self._learn_route(sysid, addr, rx_time_s)
         if self._tlog is not None:
             self._log(data, rx_time_s, framing)
         dg = Datagram(data=data, addr=addr, rx_time_s=rx_time_s, link=self._name, framing=framing)
@@ -269,6 +324,7 @@ class UdpLink(_Link, asyncio.DatagramProtocol):
 
     def broadcast(self, data: bytes) -> int:
         """Send ``data`` once to every distinct known address; return how many."""
+        self._expire_routes()
         targets = set(self._routes.values())
         if self._remote is not None:
             targets.add(self._remote)
@@ -388,7 +444,7 @@ class TcpLink(_Link):
         finally:
             self._writers.pop(addr, None)
             for sysid in [s for s, a in self._routes.items() if a == addr]:
-                del self._routes[sysid]
+                self._drop_route(sysid)
             writer.close()
             if not self.address.listening and not self._closed:
                 task = asyncio.get_running_loop().create_task(self._reconnect())
@@ -529,11 +585,29 @@ class LinkSet:
         return await self._queue.get()
 
     def send(self, sysid: int, data: bytes) -> bool:
-        """Send to ``sysid`` on the first link that has a route to it."""
+        """Send to ``sysid`` on its route (:meth:`route_of`)."""
+        found = self._route_link(sysid)
+        return found is not None and found.send(sysid, data)
+
+    def _route_link(self, sysid: int) -> Link | None:
+        """The first link whose route to ``sysid`` is alive, else the first with one."""
+        fallback: Link | None = None
         for link in self.links:
-            if sysid in link.routes:
-                return link.send(sysid, data)
-        return False
+            if link.route(sysid) is None:
+                continue
+            if link.route_alive(sysid):
+                return link
+            if fallback is None:
+                fallback = link
+        return fallback
+
+    def route_of(self, sysid: int) -> tuple[str, Addr] | None:
+        """(link address, peer address) that ``sysid`` is sent to and believed from: the
+        first link whose route to it carried a frame within :data:`ROUTE_HOLD_S`, else
+        the first that has one; None without a route."""
+        link = self._route_link(sysid)
+        addr = None if link is None else link.route(sysid)
+        return None if link is None or addr is None else (str(link.address), addr)
 
     def broadcast(self, data: bytes) -> int:
         """Send on every link to every known peer; return how many sends."""

@@ -218,6 +218,9 @@ class MissionSummary:
     autopilot_params: dict[str, dict[str, float | bool | None]] = field(default_factory=dict)
     """Parameters set for the mission: ``{name: {"vehicle": its value before, "mission":
     the value flown, "restored": whether its value was put back}}``."""
+    spoof_suspected: dict[int, int] = field(default_factory=dict)
+    """Position reports rejected by the reachability gate during the loop, by sysid (only
+    the sysids with any): physically impossible reports, forged or broken."""
 
     def as_dict(self) -> dict[str, Any]:
         """The summary as a JSON-ready dict (the fields by name, in their order)."""

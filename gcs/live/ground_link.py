@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable, Sequence
 
 from gcs.link.codec import Decoded, MavlinkCodec
-from gcs.link.events import Timesync
+from gcs.link.events import Heartbeat, TelemetryEvent, Timesync
 from gcs.link.tlog import TlogFanout
 from gcs.link.tracker import VehicleTracker
 from gcs.link.transport import Datagram, Link, LinkSet, open_link
@@ -88,8 +88,9 @@ class GroundLink:
         dec = self.codec.decode_datagram(
             dg.data, rx_time_s=dg.rx_time_s, peer=dg.addr, framing=dg.split()
         )
-        self.tracker.ingest_all(dec.events)
         for ev in dec.events:
+            if self._believed(ev, dg):
+                self.tracker.ingest(ev)
             if isinstance(ev, Timesync) and ev.is_request:
                 self._answer_timesync(ev)
         for fn in list(self._subscribers):
@@ -98,6 +99,20 @@ class GroundLink:
             except Exception:  # one consumer's bug must not stop the telemetry
                 logger.exception("datagram subscriber failed")
         return dec
+
+    def _believed(self, ev: TelemetryEvent, dg: Datagram) -> bool:
+        """Whether the tracker takes ``ev``: a vehicle's heartbeat (its mode and armed
+        state) only from the sysid's route (:meth:`gcs.link.transport.LinkSet.route_of`),
+        which a second sender of that sysid cannot take while the vehicle talks; the
+        others are counted (:meth:`gcs.link.tracker.VehicleTracker.off_route`).
+        Everything else goes in: positions pass the tracker's reachability gate."""
+        if not isinstance(ev, Heartbeat) or ev.is_gcs:
+            return True
+        route = self.links.route_of(ev.sysid)
+        if route is None or route == (dg.link, dg.addr):
+            return True
+        self.tracker.off_route(ev)
+        return False
 
     def _answer_timesync(self, ev: Timesync) -> None:
         """Answer a vehicle's TIMESYNC request with our clock, as QGroundControl does (its
@@ -183,6 +198,10 @@ class GroundLink:
         # LinkSet has no add(): its links tuple is the one place the sends look at
         self.links.links = (*self.links.links, link)
         link.broadcast(self.codec.heartbeat())
+
+    def remove(self, link: Link) -> None:
+        """Stop using ``link`` (its owner closes it)."""
+        self.links.links = tuple(lk for lk in self.links.links if lk is not link)
 
     def send(self, sysid: int, data: bytes) -> bool:
         """Send to ``sysid`` where it was heard."""

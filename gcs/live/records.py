@@ -148,6 +148,10 @@ class StepRecord:
     frame : MissionFrame or None
         The local NED frame every position of the step is in (the mission frame:
         :mod:`gcs.link.world`); None for a record made without one.
+    spoof_suspected : tuple of int
+        Sysids whose position reports the reachability gate rejected since the step
+        before (:mod:`gcs.link.tracker` notes (e)): the step planned on their accepted
+        reports only.
     """
 
     t_unix: float
@@ -161,6 +165,7 @@ class StepRecord:
     delays: PlanningDelays
     separation_m: float | None
     frame: MissionFrame | None = None
+    spoof_suspected: tuple[int, ...] = ()
 
     @property
     def step(self) -> int:
@@ -233,4 +238,5 @@ class StepRecord:
             },
             "delays": asdict(self.delays),
             "frame": None if self.frame is None else self.frame.as_json(),
+            "spoof_suspected": list(self.spoof_suspected),
         }

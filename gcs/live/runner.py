@@ -89,14 +89,14 @@ import logging
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs.core.compensation import CommandHistory, SentCommand
+from gcs.core.compensation import SentCommand
 from gcs.core.mission import (
     IntruderMeasurement,
     MissionCore,
@@ -112,6 +112,7 @@ from gcs.live.config import MissionStatus, MissionSummary, RunnerConfig
 from gcs.live.grid import delay_steps, forward_filled, measurement_step
 from gcs.live.ground_link import GroundLink
 from gcs.live.guided import SetpointContent, setpoint_content
+from gcs.live.loop_state import LoopState
 from gcs.live.records import (
     CommandSent,
     LinkState,
@@ -586,7 +587,7 @@ class MissionRunner(VehicleRequests):
         return None
 
     def _intruder_measurements(
-        self, loop: _LoopState, k: int, now: float, own: MeasurementRecord
+        self, loop: LoopState, k: int, now: float, own: MeasurementRecord
     ) -> tuple[list[IntruderMeasurement], list[MeasurementRecord]]:
         """Every intruder's newest measurement on the grid (telemetry and ADS-B)."""
         floor_age_s = 1e-3 * self._floors_ms[1]
@@ -622,7 +623,7 @@ class MissionRunner(VehicleRequests):
     def _step(
         self,
         core: MissionCore,
-        loop: _LoopState,
+        loop: LoopState,
         k: int,
         now: float,
         snap: VehicleSnapshot,
@@ -722,7 +723,23 @@ class MissionRunner(VehicleRequests):
             ),
             separation_m=separation,
             frame=self.frame,
+            spoof_suspected=self._spoof_check(loop),
         )
+
+    def _spoof_check(self, loop: LoopState) -> tuple[int, ...]:
+        """The sysids with reports rejected by the reachability gate since the last step
+        (the first time for each: a warning)."""
+        flagged = loop.rejected_since_last(self.tracker)
+        for sysid in flagged:
+            if sysid not in loop.warned:
+                loop.warned.add(sysid)
+                logger.warning(
+                    "sysid %d: position reports it cannot have flown (spoof suspected); "
+                    "planning on its accepted reports",
+                    sysid,
+                )
+                self._progress(f"sysid {sysid}: spoof suspected (impossible position reports)")
+        return flagged
 
     async def _loop(self) -> MissionSummary:
         cfg = self.config
@@ -732,10 +749,13 @@ class MissionRunner(VehicleRequests):
         sup = self.supervisor()
         k0 = 50  # grid steps before the first one, so measurement steps stay >= 0
         t_start = self._clock()
-        loop = _LoopState(
+        loop = LoopState(
             t_origin=t_start - k0 * dt,
             dt_s=dt,
             tracking=TrackingMonitor(math.sqrt(2.0) * self._speed_cap_m_s),
+            implausible_at_start={
+                s: self.tracker.implausible(s) for s in (cfg.controlled_sysid, *cfg.intruder_sysids)
+            },
         )
         end = End(status="timeout", reason="mission timeout")
         goal = False
@@ -795,7 +815,7 @@ class MissionRunner(VehicleRequests):
                 logger.exception("step record handler failed")
 
     def _summary(
-        self, end: End, goal: bool, steps: int, loop: _LoopState, elapsed_s: float
+        self, end: End, goal: bool, steps: int, loop: LoopState, elapsed_s: float
     ) -> MissionSummary:
         sup = self.supervisor()
         solve = np.array(loop.solve_ms) if loop.solve_ms else None
@@ -825,6 +845,7 @@ class MissionRunner(VehicleRequests):
             setpoint=self._content,
             tracking=loop.tracking.summary().as_dict(),
             autopilot_params=self._params,
+            spoof_suspected=dict(loop.rejected),
         )
 
     async def fly(
@@ -901,45 +922,6 @@ class MissionRunner(VehicleRequests):
                 tlog.close()
             if steplog is not None:
                 steplog.close()
-
-
-@dataclass
-class _LoopState:
-    """What the loop carries from step to step."""
-
-    t_origin: float
-    dt_s: float
-    tracking: TrackingMonitor
-    """Flown against commanded (:mod:`gcs.live.tracking`)."""
-    history: CommandHistory = field(default_factory=CommandHistory)
-    intruder_history: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)
-    min_separation_m: float | None = None
-    solve_ms: list[float] = field(default_factory=list)
-    tau_u_max: int = 0
-
-    def record(
-        self, sysid: int, pv: np.ndarray, step: int, t_meas: float, age: float, stale: bool
-    ) -> MeasurementRecord:
-        """A measurement placed on this loop's grid."""
-        return MeasurementRecord(
-            sysid=sysid,
-            pos_ned_m=pv[:3],
-            vel_ned_m_s=pv[3:],
-            t_unix=t_meas,
-            age_s=age,
-            meas_step=step,
-            meas_step_t_unix=self.t_origin + step * self.dt_s,
-            stale=stale,
-        )
-
-    def add(self, rec: StepRecord) -> None:
-        """Count a logged step in the mission's figures."""
-        self.solve_ms.append(rec.solve_time_ms)
-        if rec.separation_m is not None:
-            sep = rec.separation_m
-            self.min_separation_m = (
-                sep if self.min_separation_m is None else min(self.min_separation_m, sep)
-            )
 
 
 def _progress_line(step: int, rec: StepRecord) -> str:

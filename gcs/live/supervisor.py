@@ -20,7 +20,9 @@ socket or a clock (the runner, :mod:`gcs.live.runner`, does the I/O). The rules
   ``infeasible_hold``.
 
 A heartbeat received within ``mode_settle_s`` of our own mode change may
-predate it, so the vehicle counts as engaged then.
+predate it, so the vehicle counts as engaged then. The mode and armed state are the
+tracker's believed ones (a change counts from the heartbeat that repeats it, from the
+vehicle's route: :mod:`gcs.link.tracker`), timed by ``mode_rx_s``.
 """
 
 from __future__ import annotations
@@ -119,7 +121,7 @@ class Supervisor:
 
     def vehicle_state(self, snap: VehicleSnapshot) -> VehicleState:
         """What the newest heartbeat says about the mission (module docstring)."""
-        hb = snap.last_heartbeat_rx_s
+        hb = snap.mode_rx_s  # a change waiting for its repeat is not believed yet
         if hb is None or hb < self._mode_set_s + self.config.mode_settle_s:
             return "engaged"
         if not snap.armed or snap.mode_name in FAILSAFE_MODES:
@@ -201,10 +203,10 @@ class Supervisor:
         gap = own_age_s > downlink_bound_s + cfg.link_gap_s
         if gap:
             self._last_gap_s = now_s
-        last_hb = snap.last_heartbeat_rx_s
+        mode_hb = snap.mode_rx_s
         # a heartbeat from before the gap ended says nothing of the mode after it (the
         # setpoint timeout may have switched it): hold until the vehicle is heard again
-        mode_unknown = last_hb is not None and last_hb < self._last_gap_s
+        mode_unknown = mode_hb is not None and mode_hb < self._last_gap_s
         holding = watch.vehicle == "hold"
         hold = gap or mode_unknown or holding
         resume = (

@@ -90,7 +90,11 @@ def test_mission_validation_is_422_with_the_field(
         ("PUT", "/link", {"per_sysid": {"x": {}}}, 422),
         ("POST", "/vehicles", {}, 422),
         ("POST", "/vehicles", {"address": "carrier-pigeon:1.2.3.4"}, 422),
-        ("POST", "/vehicles", {"address": "tcp:10.1.2.3:5760"}, 422),  # not an allowed host
+        ("POST", "/vehicles", {"address": "tcp:10.1.2.3:5760"}, 403),  # not loopback
+        ("POST", "/vehicles", {"address": "udpin:0.0.0.0:0"}, 403),  # a listener on every NIC
+        ("POST", "/vehicles", {"address": "tcp:a\u0000b:5760"}, 422),  # NUL in the host
+        ("POST", "/vehicles", {"address": "tcp:" + "a" * 64 + ".example:5760"}, 422),
+        ("DELETE", "/vehicles/77", None, 404),
         ("POST", "/vehicles", {"address": "udpin:127.0.0.1:0"}, 201),
         ("GET", "/missions/nope", None, 404),
         ("GET", "/missions/nope/predictions", None, 404),
@@ -103,7 +107,7 @@ def test_mission_validation_is_422_with_the_field(
 def test_errors(
     live_server: Callable[..., LiveServer], method: str, path: str, body: Any, status: int
 ) -> None:
-    srv = live_server(connect_hosts=["127.0.0.1"])
+    srv = live_server()
     with srv.client() as c:
         r = c.request(method, path, json=body)
     assert r.status_code == status, r.text

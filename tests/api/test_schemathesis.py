@@ -24,7 +24,7 @@ TOKEN = "fuzz-token"
 @pytest.fixture(scope="module")
 def fuzz_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     tmp: Path = tmp_path_factory.mktemp("fuzz")
-    srv = start_server(tmp, api_token=TOKEN, protect_reads=True, connect_hosts=["127.0.0.1"])
+    srv = start_server(tmp, api_token=TOKEN, protect_reads=True)
     yield srv
     srv.stop()
 
@@ -67,4 +67,4 @@ def test_api_conforms(api_schema: Any, fuzz_server: LiveServer) -> None:
             )
 
         run()
-    assert len(labels) == 13, labels  # every operation of the 10 paths
+    assert len(labels) == 14, labels  # every operation of the 11 paths

@@ -416,8 +416,11 @@ def test_cut_longer_than_the_vehicle_failsafe_ends_the_mission_without_overridin
     lines = list(read_jsonl(steps))
     ph = _cut_phases(lines, t_cut)
     assert all(ln["command"]["source"] == "hold" for ln in lines if ln["t_unix"] >= ph["t_gap0"])
-    # the GCS ended the mission within a step or two of hearing the vehicle again
-    assert lines[-1]["t_unix"] - ph["t_back"] < 1.5, (lines[-1]["t_unix"], ph["t_back"])
+    # the GCS ended the mission within a step or two of the heartbeat that repeats the LAND
+    # (a change of mode is believed once repeated, gcs.link.tracker: one heartbeat period,
+    # 1 s, after it first heard the vehicle again)
+    repeat_s = 1.0
+    assert lines[-1]["t_unix"] - ph["t_back"] < 1.5 + repeat_s, (lines[-1]["t_unix"], ph["t_back"])
     # and the vehicle went on landing: no mode command or hold from the GCS stopped it
     own = [r for r in read_jsonl(truth) if r["sysid"] == 1]
     z_end = own[-1]["pos_ned_m"][2]

@@ -9,7 +9,17 @@ from pymavlink.dialects.v20 import common as mavlink2
 from gcs.link.codec import MavlinkCodec
 from gcs.link.events import LocalPositionNed
 from gcs.link.tracker import TrackerConfig, VehicleTracker
-from tests.helpers.link import APM, CAMERA, GCS_TYPE, INVALID, PX4, T0, Feed, pack_next
+from tests.helpers.link import (
+    APM,
+    CAMERA,
+    GCS_TYPE,
+    INVALID,
+    PX4,
+    T0,
+    Feed,
+    heartbeat_event,
+    pack_next,
+)
 
 
 @pytest.fixture
@@ -40,12 +50,46 @@ def test_mode_decoding_both_firmwares(
     assert (snap.mode_name, snap.autopilot, snap.custom_mode) == (name, autopilot, custom)
 
 
-def test_armed_flag_follows_heartbeats(tracker: VehicleTracker) -> None:
+def test_armed_flag_follows_heartbeats_once_repeated(tracker: VehicleTracker) -> None:
     f = Feed(tracker)
     f.heartbeat(T0, base=1 | mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
     assert tracker.snapshot(1, T0).armed
     f.heartbeat(T0 + 1, base=1)
-    assert not tracker.snapshot(1, T0 + 1).armed
+    snap = tracker.snapshot(1, T0 + 1)
+    assert snap.armed, "a change is believed only when the next heartbeat repeats it"
+    assert snap.last_heartbeat_rx_s == T0 + 1 and snap.mode_rx_s == T0  # alive, mode older
+    f.heartbeat(T0 + 2, base=1)
+    snap = tracker.snapshot(1, T0 + 2)
+    assert not snap.armed and snap.mode_rx_s == T0 + 2
+
+
+def test_one_forged_heartbeat_between_genuine_ones_changes_nothing(
+    tracker: VehicleTracker,
+) -> None:
+    """A forged AUTO.LAND (ArduPilot LAND, custom mode 9) heartbeat between GUIDED ones
+    (mode 4) is never believed, however often it comes, while the genuine ones keep coming
+    between them; it is counted each time it is not repeated."""
+    f = Feed(tracker)
+    armed = 1 | mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+    for i in range(5):
+        f.heartbeat(T0 + i, autopilot=APM, custom=4, base=armed)
+        f.heartbeat(T0 + i + 0.5, autopilot=APM, custom=9, base=armed)
+        snap = tracker.snapshot(1, T0 + i + 0.5)
+        assert (snap.mode_name, snap.armed) == ("GUIDED", True)
+    f.heartbeat(T0 + 5, autopilot=APM, custom=4, base=armed)
+    assert tracker.snapshot(1, T0 + 5).counters.unconfirmed_modes == 5
+    # the vehicle itself changes: believed at the repeat
+    f.heartbeat(T0 + 6, autopilot=APM, custom=9, base=armed)
+    f.heartbeat(T0 + 7, autopilot=APM, custom=9, base=armed)
+    assert tracker.snapshot(1, T0 + 7).mode_name == "LAND"
+
+
+def test_off_route_heartbeats_are_counted(tracker: VehicleTracker) -> None:
+    f = Feed(tracker)
+    f.heartbeat(T0, autopilot=APM, custom=4)
+    tracker.off_route(heartbeat_event(f._hdr(T0 + 0.5, None, None), autopilot=APM, custom=9))
+    snap = tracker.snapshot(1, T0 + 0.5)
+    assert snap.counters.off_route == 1 and snap.mode_name == "GUIDED"
 
 
 def test_camera_and_other_gcs_heartbeats_do_not_count(tracker: VehicleTracker) -> None:

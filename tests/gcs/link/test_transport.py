@@ -14,7 +14,15 @@ from pymavlink.dialects.v20 import common as mavlink2
 from gcs.link.address import LinkAddress, parse_address
 from gcs.link.codec import MavlinkCodec
 from gcs.link.tlog import TlogWriter
-from gcs.link.transport import Datagram, LinkSet, TcpLink, UdpLink, open_link
+from gcs.link.transport import (
+    ROUTE_EXPIRY_S,
+    ROUTE_HOLD_S,
+    Datagram,
+    LinkSet,
+    TcpLink,
+    UdpLink,
+    open_link,
+)
 from tests.helpers.link import pack_next
 
 pytestmark = pytest.mark.integration
@@ -114,6 +122,69 @@ def test_two_udp_vehicles_on_one_socket_are_answered_at_their_own_addresses(
             tlog.close()
         # both directions are in the tlog: 3 frames in (one corrupt, still a frame), 4 out
         assert tlog.records == 7
+
+    asyncio.run(main())
+
+
+def test_a_route_stays_while_its_vehicle_talks_and_expires_when_it_is_silent() -> None:
+    """A second, CRC-valid sender of sysid 1 does not take its route while the vehicle was
+    heard within ROUTE_HOLD_S (counted); it does once the vehicle has been silent that long;
+    a route silent for ROUTE_EXPIRY_S is forgotten and gets no more heartbeats."""
+
+    async def main() -> None:
+        now = [1000.0]
+        link = UdpLink(parse_address(f"udpin:{HOST}:0"), clock=lambda: now[0])
+        await link.start()
+        gcs_addr = link.local_address
+        vehicle, forger = UdpVehicle(1), UdpVehicle(1)
+        try:
+            vehicle.sock.sendto(vehicle.heartbeat(), gcs_addr)
+            await _wait(link.recv())
+            now[0] += ROUTE_HOLD_S - 0.1
+            forger.sock.sendto(forger.heartbeat(), gcs_addr)
+            await _wait(link.recv())
+            assert link.routes == {1: vehicle.addr} and link.stats().route_holds == 1
+            assert link.route_alive(1)
+            now[0] += 0.2  # the vehicle silent for longer than the hold: the route may move
+            assert not link.route_alive(1)
+            forger.sock.sendto(forger.heartbeat(), gcs_addr)
+            await _wait(link.recv())
+            assert link.routes == {1: forger.addr}
+            now[0] += ROUTE_EXPIRY_S + 0.1
+            assert link.broadcast(b"x") == 0
+            assert link.routes == {} and link.stats().routes_expired == 1
+        finally:
+            vehicle.close()
+            forger.close()
+            link.close()
+
+    asyncio.run(main())
+
+
+def test_linkset_sends_on_the_link_whose_route_is_alive() -> None:
+    """A vehicle heard on two links is sent to (and believed from, ``route_of``) on the
+    one that carried it within ROUTE_HOLD_S: the other may have gone quiet."""
+
+    async def main() -> None:
+        now = [1000.0]
+        links = LinkSet((f"udpin:{HOST}:0", f"udpin:{HOST}:0"), clock=lambda: now[0])
+        await links.start()
+        first, second = links.links
+        assert isinstance(first, UdpLink) and isinstance(second, UdpLink)
+        v = UdpVehicle(1)
+        try:
+            v.sock.sendto(v.heartbeat(), first.local_address)
+            await _wait(links.recv())
+            assert links.route_of(1) == (str(first.address), v.addr)
+            now[0] += ROUTE_HOLD_S + 1.0  # quiet on the first, then heard on the second
+            v.sock.sendto(v.heartbeat(), second.local_address)
+            await _wait(links.recv())
+            assert links.route_of(1) == (str(second.address), v.addr)
+            assert links.send(1, b"y") and second.stats().tx_datagrams == 1
+            assert first.stats().tx_datagrams == 0
+        finally:
+            v.close()
+            links.close()
 
     asyncio.run(main())
 

@@ -111,8 +111,9 @@ def test_the_step_log_line_keeps_its_keys() -> None:
         "solver",
         "delays",
         "frame",  # which local frame the positions are in (None: made without one)
+        "spoof_suspected",  # sysids whose reports the reachability gate rejected at the step
     }
-    assert line["frame"] is None
+    assert line["frame"] is None and line["spoof_suspected"] == []
     assert set(line["predicted_sets"][0]) == {
         "sysid",
         "t_unix",

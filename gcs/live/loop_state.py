@@ -1,0 +1,71 @@
+"""What a live mission's control loop carries from step to step (:mod:`gcs.live.runner`).
+
+The grid (``t_origin``, ``dt_s``), the commands in flight, each intruder's recent positions,
+the figures of the summary (smallest measured separation, solve times, the largest uplink in
+steps), the tracking monitor and the reachability gate's rejections during the loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gcs.core.compensation import CommandHistory
+from gcs.link.tracker import VehicleTracker
+from gcs.live.records import MeasurementRecord, StepRecord
+from gcs.live.tracking import TrackingMonitor
+
+
+@dataclass
+class LoopState:
+    """What the loop carries from step to step."""
+
+    t_origin: float
+    dt_s: float
+    tracking: TrackingMonitor
+    """Flown against commanded (:mod:`gcs.live.tracking`)."""
+    history: CommandHistory = field(default_factory=CommandHistory)
+    intruder_history: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)
+    min_separation_m: float | None = None
+    solve_ms: list[float] = field(default_factory=list)
+    tau_u_max: int = 0
+    implausible_at_start: dict[int, int] = field(default_factory=dict)
+    """The tracker's rejected-report count of each mission vehicle when the loop began."""
+    rejected: dict[int, int] = field(default_factory=dict)
+    """Reports rejected during the loop so far, by sysid."""
+    warned: set[int] = field(default_factory=set)
+
+    def rejected_since_last(self, tracker: VehicleTracker) -> tuple[int, ...]:
+        """Count the reports the tracker rejected since the last call; the sysids with any."""
+        flagged = []
+        for sysid, start in self.implausible_at_start.items():
+            n = tracker.implausible(sysid) - start
+            if n > self.rejected.get(sysid, 0):
+                flagged.append(sysid)
+                self.rejected[sysid] = n
+        return tuple(flagged)
+
+    def record(
+        self, sysid: int, pv: np.ndarray, step: int, t_meas: float, age: float, stale: bool
+    ) -> MeasurementRecord:
+        """A measurement placed on this loop's grid."""
+        return MeasurementRecord(
+            sysid=sysid,
+            pos_ned_m=pv[:3],
+            vel_ned_m_s=pv[3:],
+            t_unix=t_meas,
+            age_s=age,
+            meas_step=step,
+            meas_step_t_unix=self.t_origin + step * self.dt_s,
+            stale=stale,
+        )
+
+    def add(self, rec: StepRecord) -> None:
+        """Count a logged step in the mission's figures."""
+        self.solve_ms.append(rec.solve_time_ms)
+        if rec.separation_m is not None:
+            sep = rec.separation_m
+            self.min_separation_m = (
+                sep if self.min_separation_m is None else min(self.min_separation_m, sep)
+            )
