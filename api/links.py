@@ -39,6 +39,7 @@ CONNECT_TIMEOUT_S = 5.0
 RESOLVE_TIMEOUT_S = 5.0
 FD_EXHAUSTED = frozenset({errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM})
 """``OSError`` numbers of a process (or system) out of descriptors or buffers: 503."""
+FD_EXHAUSTED_MESSAGE = "out of file descriptors: try again later"
 
 IpNetwork = ipaddress.IPv4Network | ipaddress.IPv6Network
 
@@ -133,7 +134,7 @@ class ApiLinks:
             link.close()
             logger.info("POST /vehicles: cannot open %s: %r", address, exc)
             if isinstance(exc, OSError) and exc.errno in FD_EXHAUSTED:
-                raise LinkRefused(503, "out of file descriptors: try again later") from None
+                raise LinkRefused(503, FD_EXHAUSTED_MESSAGE) from None
             raise LinkRefused(
                 409, f"cannot open {wanted}: no connection (refused, unreachable or timed out)"
             ) from None
@@ -152,7 +153,7 @@ class ApiLinks:
             )
         except OSError as exc:
             if exc.errno in FD_EXHAUSTED:
-                raise LinkRefused(503, "out of file descriptors: try again later") from None
+                raise LinkRefused(503, FD_EXHAUSTED_MESSAGE) from None
             raise LinkRefused(422, f"cannot resolve host {host!r}") from None
         except (TimeoutError, UnicodeError, ValueError):
             raise LinkRefused(422, f"cannot resolve host {host!r}") from None

@@ -16,7 +16,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
-from api.links import FD_EXHAUSTED
+from api.links import FD_EXHAUSTED, FD_EXHAUSTED_MESSAGE
 from api.routes import health, link, missions, vehicles, viewer
 from api.schemas import ErrorPublic
 from api.service import VERSION, GcsService, ServiceError
@@ -88,8 +88,12 @@ def create_app(settings: Settings | None = None, *, defer_abort: bool = False) -
     async def _os_error(_request: Request, exc: OSError) -> JSONResponse:
         # the machine, not the request: out of file descriptors, a full disk ... (503)
         logger.warning("request failed on the server's resources: %r", exc)
-        what = "out of file descriptors" if exc.errno in FD_EXHAUSTED else "server resources"
-        return JSONResponse(status_code=503, content={"detail": f"{what}: try again later"})
+        detail = (
+            FD_EXHAUSTED_MESSAGE
+            if exc.errno in FD_EXHAUSTED
+            else "server resources exhausted: try again later"
+        )
+        return JSONResponse(status_code=503, content={"detail": detail})
 
     @app.exception_handler(sqlite3.OperationalError)
     async def _store_error(_request: Request, exc: sqlite3.OperationalError) -> JSONResponse:

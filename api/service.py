@@ -321,11 +321,7 @@ class GcsService(OnGroundLink):
         """Every system seen on the link, newest state."""
         now = self.clock()
         routes = self.links.routes()
-        users = {
-            s: run.id
-            for run in self.active.values()
-            for s in (run.request.controlled_sysid, *run.request.intruder_sysids)
-        }
+        users = self._mission_of_sysid()
         out = []
         for snap in self.tracker.snapshots(now):
             route = routes.get(snap.sysid)
@@ -354,6 +350,14 @@ class GcsService(OnGroundLink):
                 )
             )
         return out
+
+    def _mission_of_sysid(self) -> dict[int, str]:
+        """sysid -> id of the flying mission that uses it (controlled or intruder)."""
+        return {
+            s: run.id
+            for run in self.active.values()
+            for s in (run.request.controlled_sysid, *run.request.intruder_sysids)
+        }
 
     def _signing_public(self, sysid: int) -> schemas.SigningPublic:
         st = self.codec.signing_status(sysid)
@@ -385,9 +389,9 @@ class GcsService(OnGroundLink):
         return await self.on_link(self._remove_vehicle(sysid))
 
     async def _remove_vehicle(self, sysid: int) -> schemas.VehicleRemovedPublic:
-        for run in self.active.values():
-            if sysid in (run.request.controlled_sysid, *run.request.intruder_sysids):
-                raise ServiceError(409, f"sysid {sysid} is in mission {run.id}: stop it first")
+        mission = self._mission_of_sysid().get(sysid)
+        if mission is not None:
+            raise ServiceError(409, f"sysid {sysid} is in mission {mission}: stop it first")
         if sysid not in self.tracker.sysids() and self.links.route_of(sysid) is None:
             raise ServiceError(404, f"no vehicle with sysid {sysid}")
         closed = self.api_links.remove(sysid)

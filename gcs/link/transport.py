@@ -151,8 +151,8 @@ class _Link:
     # routes
     @property
     def routes(self) -> dict[int, Addr]:
-        """A copy of the learned sysid -> source address map (expired routes dropped)."""
-        self._expire_routes()
+        """A copy of the learned sysid -> source address map (routes expire at the
+        heartbeat's :meth:`broadcast`, not here: this is read per forwarded datagram)."""
         return dict(self._routes)
 
     def route(self, sysid: int) -> Addr | None:
@@ -466,6 +466,7 @@ class TcpLink(_Link):
 
     def broadcast(self, data: bytes) -> int:
         """Write ``data`` to every open connection; return how many."""
+        self._expire_routes()
         writers = list(self._writers.values())
         for w in writers:
             self._write(w, data)

@@ -33,8 +33,7 @@ class LoopState:
     implausible_at_start: dict[int, int] = field(default_factory=dict)
     """The tracker's rejected-report count of each mission vehicle when the loop began."""
     rejected: dict[int, int] = field(default_factory=dict)
-    """Reports rejected during the loop so far, by sysid."""
-    warned: set[int] = field(default_factory=set)
+    """Reports rejected during the loop so far, by sysid (only those with any)."""
 
     def rejected_since_last(self, tracker: VehicleTracker) -> tuple[int, ...]:
         """Count the reports the tracker rejected since the last call; the sysids with any."""

@@ -729,10 +729,10 @@ class MissionRunner(VehicleRequests):
     def _spoof_check(self, loop: LoopState) -> tuple[int, ...]:
         """The sysids with reports rejected by the reachability gate since the last step
         (the first time for each: a warning)."""
+        flagged_before = set(loop.rejected)
         flagged = loop.rejected_since_last(self.tracker)
         for sysid in flagged:
-            if sysid not in loop.warned:
-                loop.warned.add(sysid)
+            if sysid not in flagged_before:
                 logger.warning(
                     "sysid %d: position reports it cannot have flown (spoof suspected); "
                     "planning on its accepted reports",
