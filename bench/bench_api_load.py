@@ -24,14 +24,11 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import contextlib
 import json
 import os
 import socket
-import subprocess
 import tempfile
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -167,22 +164,6 @@ async def run_load(
     }
 
 
-@contextlib.contextmanager
-def _proc(args: list[str], ready: str, timeout_s: float = 30.0) -> Iterator[subprocess.Popen[str]]:
-    p = stack.popen_delaygcs(args)
-    try:
-        deadline = time.monotonic() + timeout_s
-        assert p.stdout is not None
-        for line in p.stdout:
-            if ready in line:
-                break
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"{args[0]} did not start")
-        yield p
-    finally:
-        stack.stop_process(p)
-
-
 def _cpu_s(pid: int) -> float:
     """User + system CPU time of a process so far, s (Linux ``/proc/PID/stat``)."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -229,8 +210,8 @@ def measure(
     # the intruder hovers: a steady mission
     sim_args = stack.two_vehicle_sim_args(udp, "--param", "SIM_INTR_DELAY_S=3600")
     with (
-        _proc(sim_args, "sim: ready"),
-        _proc(stack.serve_args(udp, http, data), "serve: ready") as serve,
+        stack.running(sim_args, "sim: ready"),
+        stack.running(stack.serve_args(udp, http, data), "serve: ready") as serve,
         httpx.Client(base_url=url, timeout=30.0) as c,
     ):
         stack.wait_until(lambda: stack.vehicles_heard(c), 20, "both vehicles")
@@ -258,7 +239,7 @@ def measure(
             / max(1.0, load["requests"] + load["events"])
         )
         status = c.get(f"/missions/{mid}").json()["status"]
-        c.post(f"/missions/{mid}/stop")
+        c.post(f"/missions/{mid}/stop", json={})
         time.sleep(0.5)
     mdir = data / "missions" / mid
     timing = step_timing(mdir / "steps.jsonl", mdir / "mission.tlog")

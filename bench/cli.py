@@ -30,6 +30,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "gcs_cycle": ("bench.bench_gcs_cycle", "rows_gcs_cycle"),
     "multi": ("bench.bench_multi", "rows_multi"),
     "api_load": ("bench.bench_api_load", "rows_api_load"),
+    "strangers": ("bench.bench_strangers", "rows_strangers"),
 }
 
 

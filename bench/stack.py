@@ -12,13 +12,14 @@ Everything binds to 127.0.0.1 only.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -53,6 +54,28 @@ def popen_delaygcs(args: Sequence[str]) -> subprocess.Popen[str]:
         stderr=subprocess.STDOUT,
         text=True,
     )
+
+
+@contextlib.contextmanager
+def running(
+    args: Sequence[str], ready: str, timeout_s: float = 30.0
+) -> Iterator[subprocess.Popen[str]]:
+    """``delaygcs ARGS`` started, once it printed a line containing ``ready``; stopped on
+    exit (:func:`stop_process`). RuntimeError when it did not get ready in ``timeout_s``."""
+    p = popen_delaygcs(args)
+    try:
+        deadline = time.monotonic() + timeout_s
+        assert p.stdout is not None
+        for line in p.stdout:
+            if ready in line:
+                break
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"{args[0]} did not start")
+        else:
+            raise RuntimeError(f"{args[0]} exited before it was ready")
+        yield p
+    finally:
+        stop_process(p)
 
 
 def stop_process(proc: subprocess.Popen[str], timeout_s: float = 10.0) -> int:

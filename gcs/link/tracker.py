@@ -837,6 +837,11 @@ class VehicleTracker:
                 return ack
         return None
 
+    def vehicles(self) -> list[int]:
+        """Sysids that sent an autopilot HEARTBEAT (vehicles, not other ground stations nor
+        senders of other frames only)."""
+        return [s for s, v in self._vehicles.items() if v.heartbeat is not None]
+
     def forget(self, sysid: int) -> None:
         """Drop everything known of ``sysid`` (it is new when heard again)."""
         self._vehicles.pop(sysid, None)

@@ -26,7 +26,7 @@ import asyncio
 import contextlib
 import logging
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -322,10 +322,14 @@ class UdpLink(_Link, asyncio.DatagramProtocol):
         ``log=False`` keeps it out of the tlog (forwarded traffic)."""
         self._sendto(data, addr, log=log)
 
-    def broadcast(self, data: bytes) -> int:
-        """Send ``data`` once to every distinct known address; return how many."""
+    def broadcast(self, data: bytes, sysids: Collection[int] | None = None) -> int:
+        """Send ``data`` once to every distinct known address (``sysids``: the routes of
+        those only) and to the ``udpout`` peer; return how many."""
         self._expire_routes()
-        targets = set(self._routes.values())
+        if sysids is None:
+            targets = set(self._routes.values())
+        else:
+            targets = {a for s in sysids if (a := self._routes.get(s)) is not None}
         if self._remote is not None:
             targets.add(self._remote)
         for addr in targets:
@@ -464,8 +468,9 @@ class TcpLink(_Link):
         self._write(writer, data, log)
         return True
 
-    def broadcast(self, data: bytes) -> int:
-        """Write ``data`` to every open connection; return how many."""
+    def broadcast(self, data: bytes, sysids: Collection[int] | None = None) -> int:
+        """Write ``data`` to every open connection (a connection is a peer that dialled
+        or was dialled: ``sysids`` does not narrow it); return how many."""
         self._expire_routes()
         writers = list(self._writers.values())
         for w in writers:
@@ -610,9 +615,10 @@ class LinkSet:
         addr = None if link is None else link.route(sysid)
         return None if link is None or addr is None else (str(link.address), addr)
 
-    def broadcast(self, data: bytes) -> int:
-        """Send on every link to every known peer; return how many sends."""
-        return sum(link.broadcast(data) for link in self.links)
+    def broadcast(self, data: bytes, sysids: Collection[int] | None = None) -> int:
+        """Send on every link to every known peer (``sysids``: of those only, on UDP);
+        return how many sends."""
+        return sum(link.broadcast(data, sysids) for link in self.links)
 
     def routes(self) -> dict[int, tuple[str, Addr]]:
         """sysid -> (link address, peer address) over all links."""

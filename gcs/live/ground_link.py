@@ -2,12 +2,12 @@
 
 :class:`GroundLink` holds the links (:class:`gcs.link.transport.LinkSet`), one codec
 and one vehicle tracker fed by every datagram, and the GCS heartbeat with a TIMESYNC
-request at 1 Hz (vehicles fail safe without our heartbeat). ``delaygcs run`` makes one
-for its mission (:meth:`gcs.live.runner.MissionRunner.run`); ``delaygcs serve`` makes
-one for the process and flies every mission on it (``api.service``). Whoever else
-needs the decoded traffic -- a mission's ADS-B table, the service's forwarding --
-subscribes to it; a mission's ``mission.tlog`` is attached to the links' tlog for as
-long as the mission flies.
+request at 1 Hz to every vehicle heard (vehicles fail safe without our heartbeat).
+``delaygcs run`` makes one for its mission (:meth:`gcs.live.runner.MissionRunner.run`);
+``delaygcs serve`` makes one for the process and flies every mission on it
+(``api.service``). Whoever else needs the decoded traffic -- a mission's ADS-B table,
+the service's forwarding -- subscribes to it; a mission's ``mission.tlog`` is attached
+to the links' tlog for as long as the mission flies.
 """
 
 from __future__ import annotations
@@ -152,10 +152,13 @@ class GroundLink:
 
     async def _heartbeat_loop(self) -> None:
         while True:
-            self.links.broadcast(self.codec.heartbeat())
+            # to the vehicles (and udpout/TCP peers) only: a stranger that sent one frame
+            # claiming some sysid, or another ground station, gets nothing back
+            vehicles = self.tracker.vehicles()
+            self.links.broadcast(self.codec.heartbeat(), vehicles)
             data, ts1 = self.codec.timesync_request(self.clock())
             self.tracker.timesync_sent(ts1)
-            self.links.broadcast(data)
+            self.links.broadcast(data, vehicles)
             self.renew_streams()
             await asyncio.sleep(HEARTBEAT_PERIOD_S)
 

@@ -141,6 +141,31 @@ def test_a_stranger_gets_nothing_back(tmp_path: Path) -> None:
     assert [t for t in _types(claimed) if t[0] != 255] == []
 
 
+def test_strangers_get_not_even_the_gcs_heartbeat(tmp_path: Path) -> None:
+    """Issue 17's first acceptance point, over two GCS heartbeat periods: a stranger's GCS
+    HEARTBEAT (any sysid) or other CRC-valid frame makes it no heartbeat target; the vehicle
+    gets the heartbeat and the TIMESYNC request each period."""
+
+    async def scenario(service: GcsService, port: int) -> tuple[list[bytes], list[bytes]]:
+        vehicle, strangers = _sock(), [_sock() for _ in range(3)]
+        try:
+            strangers[0].sendto(_heartbeat(77, mavlink2.MAV_TYPE_GCS), (HOST, port))
+            strangers[1].sendto(_frame(66, lambda m: m.ping_encode(0, 0, 0, 0)), (HOST, port))
+            strangers[2].sendto(_heartbeat(254, mavlink2.MAV_TYPE_GCS), (HOST, port))
+            for _ in range(5):
+                await _vehicle_beats(vehicle, port, n=1)
+                await asyncio.sleep(0.3)
+            return [d for s in strangers for d in _drain(s)], _drain(vehicle)
+        finally:
+            for s in (vehicle, *strangers):
+                s.close()
+
+    at_strangers, at_vehicle = _with_service(tmp_path, scenario)
+    assert at_strangers == []
+    got = _types(at_vehicle)
+    assert got.count((255, "HEARTBEAT")) >= 2 and (255, "TIMESYNC") in got
+
+
 def test_a_named_ground_station_gets_every_datagram_and_commands_the_vehicle(
     tmp_path: Path,
 ) -> None:
