@@ -8,11 +8,12 @@ loop runs on; these do no I/O, so they run inline.
 from __future__ import annotations
 
 import secrets
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
+from api.schemas import ErrorPublic
 from api.service import GcsService
 from api.settings import Settings
 
@@ -55,10 +56,14 @@ async def require_token(settings: SettingsDep, creds: Credentials) -> None:
 
 
 async def require_read(settings: SettingsDep, creds: Credentials) -> None:
-    """Reading routes: the token only if ``protect_reads`` is set."""
-    if settings.protect_reads:
+    """Reading routes: the token, when one is configured, unless ``public_reads``."""
+    if not settings.public_reads:
         _check(settings, creds)
 
 
 Writer = Depends(require_token)
+JSON_ONLY: dict[int | str, dict[str, Any]] = {
+    415: {"model": ErrorPublic, "description": "not Content-Type: application/json (api.guards)"}
+}
+"""The status a state-changing route's guard answers (:class:`api.guards.RequestGuards`)."""
 Reader = Depends(require_read)

@@ -16,6 +16,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
+from api.guards import RequestGuards
 from api.links import FD_EXHAUSTED, FD_EXHAUSTED_MESSAGE
 from api.routes import health, link, missions, vehicles, viewer
 from api.schemas import ErrorPublic
@@ -25,6 +26,9 @@ from api.store import MissionStore
 
 logger = logging.getLogger(__name__)
 
+HOST_ERROR: dict[int | str, dict[str, Any]] = {
+    400: {"model": ErrorPublic, "description": "Host header not served (api.guards)"},
+}
 AUTH_ERRORS: dict[int | str, dict[str, Any]] = {
     401: {"model": ErrorPublic, "description": "token required (DELAYGCS_API_TOKEN is set)"},
     403: {"model": ErrorPublic, "description": "wrong token"},
@@ -102,8 +106,9 @@ def create_app(settings: Settings | None = None, *, defer_abort: bool = False) -
             status_code=503, content={"detail": "mission store unavailable: try again later"}
         )
 
+    app.add_middleware(RequestGuards, hosts=cfg.accepted_hosts())
     for module in (health, vehicles, link, missions):
-        app.include_router(module.router, responses=AUTH_ERRORS)
+        app.include_router(module.router, responses={**AUTH_ERRORS, **HOST_ERROR})
     app.include_router(viewer.router)
     app.mount("/static", StaticFiles(directory=viewer.STATIC_DIR), name="static")
     return app

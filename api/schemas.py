@@ -150,13 +150,14 @@ class VehicleConnectPublic(_Out):
 
 # ---------------------------------------------------------------- link
 class LinkValues(_In):
-    """Delay settings; a missing field keeps its current value."""
+    """Delay settings, numbers only (``true`` is not 1 ms); a missing field keeps its
+    current value, on the GCS and on the vehicles (only the fields named are set)."""
 
-    uplink_ms: float | None = Field(default=None, ge=0, le=10000)
-    downlink_ms: float | None = Field(default=None, ge=0, le=10000)
-    jitter_ms: float | None = Field(default=None, ge=0, le=5000)
-    loss_up_pct: float | None = Field(default=None, ge=0, le=100)
-    loss_down_pct: float | None = Field(default=None, ge=0, le=100)
+    uplink_ms: float | None = Field(default=None, ge=0, le=10000, strict=True)
+    downlink_ms: float | None = Field(default=None, ge=0, le=10000, strict=True)
+    jitter_ms: float | None = Field(default=None, ge=0, le=5000, strict=True)
+    loss_up_pct: float | None = Field(default=None, ge=0, le=100, strict=True)
+    loss_down_pct: float | None = Field(default=None, ge=0, le=100, strict=True)
 
 
 class LinkUpdate(LinkValues):
@@ -356,7 +357,7 @@ class MissionPublic(_Out):
     downlink_ms: float = Field(description="downlink bound in force, ms")
     request: MissionCreate
     metrics: MissionMetrics
-    log_dir: str
+    log_dir: str = Field(description="its log folder, relative to the server's data dir")
 
 
 class Measurement(_Out):

@@ -444,9 +444,16 @@ class GcsService(OnGroundLink):
             self.link_per_sysid.setdefault(sysid, {}).update(vals)
         self._update_running_floors()
         heard = set(self.links.routes())
-        targets = sorted(heard | set(update.per_sysid))
+        # only what the request names is set on a vehicle: its other SIM_* stay as they are
+        named = {s: set(given) for s in heard} if given else {}
+        for sysid, values in update.per_sysid.items():
+            named.setdefault(sysid, set(given)).update(values.model_dump(exclude_none=True))
         results = await asyncio.gather(
-            *(self._apply_link(s, old.get(s, self.effective_link(s)), s in heard) for s in targets)
+            *(
+                self._apply_link(s, old.get(s, self.effective_link(s)), s in heard, named[s])
+                for s in sorted(named)
+                if named[s]
+            )
         )
         self.last_applied = list(results)
         return self.link_public()
@@ -469,8 +476,9 @@ class GcsService(OnGroundLink):
             run.runner.set_delay_floors(uplink_ms=up, downlink_ms=down)
 
     async def _apply_link(
-        self, sysid: int, old: dict[str, float], heard: bool
+        self, sysid: int, old: dict[str, float], heard: bool, fields: set[str]
     ) -> schemas.LinkApplied:
+        """PARAM_SET the SIM_* of ``fields`` on ``sysid`` and read them back."""
         if not heard:
             return schemas.LinkApplied(
                 sysid=sysid, simulated=False, params={}, error="not heard on the link"
@@ -482,7 +490,7 @@ class GcsService(OnGroundLink):
             + 2 * max(old["jitter_ms"], new["jitter_ms"])
         )
         wait_s = self.settings.param_timeout_s + 1e-3 * worst_ms
-        want = {SIM_PARAMS[f]: new[f] for f in LINK_FIELDS}
+        want = {SIM_PARAMS[f]: new[f] for f in LINK_FIELDS if f in fields}
         got: dict[str, float] = {}
 
         def send_missing() -> None:  # every try re-sends only what is not read back yet
@@ -536,7 +544,7 @@ class GcsService(OnGroundLink):
             downlink_ms=rec.downlink_ms,
             request=schemas.MissionCreate(**rec.request),
             metrics=schemas.MissionMetrics(**metrics),
-            log_dir=rec.log_dir,
+            log_dir=_relative_log_dir(rec, Path(self.settings.data_dir)),
         )
 
     def get(self, mission_id: str) -> MissionRecord:
@@ -551,6 +559,11 @@ class GcsService(OnGroundLink):
         return await self.on_link(self._start_mission(req))
 
     async def _start_mission(self, req: schemas.MissionCreate) -> MissionRecord:
+        cap = self.settings.max_missions
+        if len(self.active) >= cap:
+            raise ServiceError(
+                429, f"at most {cap} mission(s) fly at once (max_missions): try again later"
+            )
         for run in self.active.values():
             if run.request.controlled_sysid == req.controlled_sysid:
                 raise ServiceError(
@@ -896,6 +909,14 @@ def _measurement(m: Mapping[str, Any]) -> schemas.Measurement:
         t_unix=m["t_unix"],
         age_s=m["age_s"],
     )
+
+
+def _relative_log_dir(rec: MissionRecord, data_dir: Path) -> str:
+    """The mission's log folder relative to the data dir: no server path in a response."""
+    try:
+        return Path(rec.log_dir).relative_to(data_dir).as_posix()
+    except ValueError:  # stored by a server with another data dir
+        return f"missions/{rec.id}"
 
 
 def _enum_name(enum: str, value: int | None) -> str | None:

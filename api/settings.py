@@ -8,6 +8,7 @@ as an overridable dependency.
 
 from __future__ import annotations
 
+import ipaddress
 import socket
 from pathlib import Path
 from typing import Any
@@ -36,10 +37,24 @@ class Settings(BaseSettings):
         default=None, description="SQLite mission store; default DATA_DIR/missions.sqlite3"
     )
     api_token: str | None = Field(
-        default=None, description="if set, mutating routes need 'Authorization: Bearer TOKEN'"
+        default=None,
+        description="if set, every route but /health and the viewer's page needs "
+        "'Authorization: Bearer TOKEN' (reads too, unless public_reads)",
     )
-    protect_reads: bool = Field(
-        default=False, description="with a token, reading routes need it too"
+    public_reads: bool = Field(
+        default=False, description="with a token, reading routes are open to anyone"
+    )
+    insecure_no_token: bool = Field(
+        default=False,
+        description="serve on a non-loopback host without a token (refused otherwise)",
+    )
+    allowed_hosts: list[str] = Field(
+        default_factory=list,
+        description="Host header values accepted besides the loopback names and the bind "
+        "host ('*': any); others get 400 (a DNS-rebinding page names its own host)",
+    )
+    max_missions: int = Field(
+        default=4, ge=1, le=64, description="missions flying at once (429 beyond)"
     )
     allow_connect: list[str] = Field(
         default_factory=list,
@@ -128,6 +143,24 @@ class Settings(BaseSettings):
         # gcs.link.signing.key_from_environment (not the file "." or an empty passphrase)
         return None if v == "" else v
 
+    def accepted_hosts(self) -> frozenset[str]:
+        """Host header names (no port, lower case) the API answers: loopback names, the bind
+        host unless it is a wildcard, and :attr:`allowed_hosts`."""
+        names = {"localhost", "127.0.0.1", "::1", *(h.lower() for h in self.allowed_hosts)}
+        if self.host not in ("0.0.0.0", "::", ""):
+            names.add(self.host.lower())
+        return frozenset(names)
+
+    def open_bind_refused(self) -> str | None:
+        """Why this HTTP bind is refused (None: it is not): a non-loopback host without a
+        token, unless :attr:`insecure_no_token`."""
+        if self.api_token is not None or self.insecure_no_token or _is_loopback(self.host):
+            return None
+        return (
+            f"HTTP on {self.host} without a token: anyone who reaches it may fly the "
+            "vehicles; set DELAYGCS_API_TOKEN, or pass --insecure-no-token"
+        )
+
     @property
     def database(self) -> Path:
         """The SQLite file in use."""
@@ -156,6 +189,15 @@ def load_settings(**overrides: Any) -> Settings:
     """Settings from the environment, with ``overrides`` (None values ignored) on top."""
     given = {k: v for k, v in overrides.items() if v is not None}
     return Settings(**given)
+
+
+def _is_loopback(host: str) -> bool:
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def _forward_addr(text: str) -> tuple[str, int]:

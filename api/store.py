@@ -147,15 +147,21 @@ class MissionStore:
         self.aborted_on_open = self.abort_running() if abort_running else 0
 
     def abort_running(self) -> int:
-        """Mark every ``pending``/``running`` mission ``aborted``; how many."""
+        """Mark every ``pending``/``running`` mission ``aborted``, ended at its last logged
+        step (its ``steps.jsonl``; without one, when it started or was created); how many."""
         with self._lock:
-            cur = self._db.execute(
-                "UPDATE missions SET status = 'aborted', reason = ?, "
-                "ended_unix = COALESCE(ended_unix, started_unix, created_unix) "
-                "WHERE status IN ('pending', 'running')",
-                (ABORT_REASON,),
-            )
-            return int(cur.rowcount)
+            rows = self._db.execute(
+                "SELECT id, log_dir, COALESCE(started_unix, created_unix) FROM missions "
+                "WHERE status IN ('pending', 'running')"
+            ).fetchall()
+            for mission_id, log_dir, t_start in rows:
+                last = last_step_unix(Path(log_dir) / "steps.jsonl")
+                self._db.execute(
+                    "UPDATE missions SET status = 'aborted', reason = ?, ended_unix = ? "
+                    "WHERE id = ?",
+                    (ABORT_REASON, t_start if last is None else last, mission_id),
+                )
+            return len(rows)
 
     def next_seq(self) -> int:
         """1 + the highest sequence number stored (mission ids are ``m<seq>``)."""
@@ -214,6 +220,24 @@ class MissionStore:
         """Close the database (idempotent)."""
         with self._lock:
             self._db.close()
+
+
+def last_step_unix(path: Path, tail_bytes: int = 1 << 20) -> float | None:
+    """``t_unix`` of the last complete line of a step log (None: no file, no such line)."""
+    try:
+        with path.open("rb") as f:
+            f.seek(max(0, f.seek(0, 2) - tail_bytes))
+            lines = f.read().splitlines()
+    except OSError:
+        return None
+    for line in reversed(lines):
+        try:
+            t = json.loads(line).get("t_unix")
+        except (ValueError, AttributeError):
+            continue  # a line cut by the crash
+        if isinstance(t, int | float):
+            return float(t)
+    return None
 
 
 def _record(row: tuple[Any, ...]) -> MissionRecord:

@@ -42,9 +42,12 @@ services:
   gcs:
     <<: *delaygcs
     # --forward-learn: a QGroundControl/MAVProxy on the host (the MAVLink port is published
-    # on the host's loopback only) that sends its heartbeat sees the vehicles through it
+    # on the host's loopback only) that sends its heartbeat sees the vehicles through it.
+    # --host 0.0.0.0 inside the container, published on the host's loopback only: without
+    # a DELAYGCS_API_TOKEN that needs --insecure-no-token; --allowed-host gcs: the mission
+    # client reaches the API as http://gcs:8000
     command: [serve, --listen, "udpin:0.0.0.0:14550", --host, 0.0.0.0, --port, "8000",
-              --data-dir, /data, --forward-learn]
+              --data-dir, /data, --forward-learn, --insecure-no-token, --allowed-host, gcs]
     environment:
       - DELAYGCS_API_TOKEN
     ports:
@@ -53,8 +56,9 @@ services:
     volumes:
       - gcs-data:/data
     healthcheck:
+      # with a token, reads need it too
       test: [CMD, python, -c,
-             "import urllib.request as u; u.urlopen('http://127.0.0.1:8000/health', timeout=3)"]
+             "import os, urllib.request as u; t = os.environ.get('DELAYGCS_API_TOKEN'); u.urlopen(u.Request('http://127.0.0.1:8000/health', headers={'Authorization': 'Bearer ' + t} if t else {}), timeout=3)"]
       interval: 2s
       timeout: 3s
       retries: 30

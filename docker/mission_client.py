@@ -47,8 +47,8 @@ def call(
     """One JSON request; (HTTP status, decoded body). Network errors raise OSError."""
     headers = {"Accept": "application/json"}
     data = None
-    if body is not None:
-        data = json.dumps(body).encode()
+    if body is not None or method != "GET":  # the API takes state changes as JSON only
+        data = json.dumps(body if body is not None else {}).encode()
         headers["Content-Type"] = "application/json"
     token = os.environ.get("DELAYGCS_API_TOKEN")
     if token:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from api import schemas
-from api.deps import Reader, ServiceDep, Writer
+from api.deps import JSON_ONLY, Reader, ServiceDep, Writer
 
 router = APIRouter(prefix="/link", tags=["link"])
 
@@ -16,7 +16,7 @@ async def get_link(service: ServiceDep) -> schemas.LinkPublic:
     return await service.call(service.link_public)  # settings change on the link loop
 
 
-@router.put("", dependencies=[Writer])
+@router.put("", dependencies=[Writer], responses=JSON_ONLY)
 async def put_link(body: schemas.LinkUpdate, service: ServiceDep) -> schemas.LinkPublic:
     """Set delays; simulated vehicles get PARAM_SET of their SIM_* parameters, read back.
 

@@ -13,7 +13,7 @@ from fastapi.responses import FileResponse, Response, StreamingResponse
 from fastapi.types import DecoratedCallable
 
 from api import schemas
-from api.deps import Reader, ServiceDep, Writer
+from api.deps import JSON_ONLY, Reader, ServiceDep, Writer
 from api.service import GcsService, ServiceError
 
 router = APIRouter(prefix="/missions", tags=["missions"])
@@ -28,9 +28,19 @@ _409: dict[int | str, dict[str, Any]] = {
 }
 
 
-@router.post("", dependencies=[Writer], status_code=status.HTTP_201_CREATED, responses=_409)
+@router.post(
+    "",
+    dependencies=[Writer],
+    status_code=status.HTTP_201_CREATED,
+    responses={
+        **_409,
+        **JSON_ONLY,
+        429: {"model": schemas.ErrorPublic, "description": "too many missions flying at once"},
+    },
+)
 async def create_mission(body: schemas.MissionCreate, service: ServiceDep) -> schemas.MissionPublic:
-    """Start a mission (one flying mission per controlled vehicle)."""
+    """Start a mission (one flying mission per controlled vehicle, at most ``max_missions``
+    at once)."""
     rec = await service.start_mission(body)
     return service.public(rec)
 
@@ -47,7 +57,7 @@ def get_mission(mission_id: str, service: ServiceDep) -> schemas.MissionPublic:
     return service.public(service.get(mission_id))
 
 
-@router.post("/{mission_id}/stop", dependencies=[Writer], responses={**_404, **_409})
+@router.post("/{mission_id}/stop", dependencies=[Writer], responses={**_404, **_409, **JSON_ONLY})
 async def stop_mission(mission_id: str, service: ServiceDep) -> schemas.MissionPublic:
     """Stop a flying mission: the vehicle holds its position; status ``stopped``."""
     return service.public(await service.stop_mission(mission_id))

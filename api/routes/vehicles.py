@@ -8,7 +8,7 @@ from typing import Annotated
 from fastapi import APIRouter, Path, status
 
 from api import schemas
-from api.deps import Reader, ServiceDep, Writer
+from api.deps import JSON_ONLY, Reader, ServiceDep, Writer
 
 router = APIRouter(prefix="/vehicles", tags=["vehicles"])
 
@@ -31,6 +31,7 @@ async def list_vehicles(service: ServiceDep) -> list[schemas.VehiclePublic]:
             "description": "already connected, too many links, or cannot connect",
         },
         503: {"model": schemas.ErrorPublic, "description": "out of file descriptors"},
+        **JSON_ONLY,
     },
 )
 async def connect_vehicle(

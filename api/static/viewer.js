@@ -13,7 +13,7 @@ function headers(json) {
   return h;
 }
 async function api(method, path, body) {
-  const r = await fetch(path, { method, headers: headers(body !== undefined),
+  const r = await fetch(path, { method, headers: headers(method !== "GET"),
                                 body: body === undefined ? undefined : JSON.stringify(body) });
   let data = null;
   try { data = await r.json(); } catch (e) { data = null; }
@@ -148,11 +148,51 @@ function follow(id) {
   if (state.source) state.source.close();
   state.missionId = id; state.snap = null; state.trails = {};
   if (!id) return;
-  const es = new EventSource("/missions/" + encodeURIComponent(id) + "/events");
-  es.addEventListener("snapshot", (e) => onSnapshot(JSON.parse(e.data)));
-  es.addEventListener("end", (e) => { showMission(JSON.parse(e.data)); es.close(); });
-  state.source = es;
+  state.source = events("/missions/" + encodeURIComponent(id) + "/events", {
+    snapshot: onSnapshot,
+    end: (m) => { showMission(m); return false; },
+  });
   api("GET", "/missions/" + id + "/predictions").then(onSnapshot).catch(() => {});
+}
+// Server-Sent Events read with fetch, not EventSource: EventSource cannot send the token
+// (reads need it when the service has one). handlers: event name -> fn(data); a handler
+// returning false ends the stream. Reconnects after 2 s until closed or ended.
+function events(path, handlers) {
+  const ctl = new AbortController();
+  let open = true;
+  const close = () => { open = false; ctl.abort(); };
+  (async () => {
+    while (open) {
+      try {
+        const r = await fetch(path, { headers: headers(false), signal: ctl.signal });
+        if (!r.ok) throw new Error(r.status + " " + r.statusText);
+        const reader = r.body.getReader();
+        const dec = new TextDecoder();
+        let buf = "";
+        for (;;) {
+          const { value, done } = await reader.read();
+          if (done) break;
+          buf = (buf + dec.decode(value, { stream: true })).replace(/\r\n/g, "\n");
+          let cut;
+          while ((cut = buf.indexOf("\n\n")) >= 0) {
+            const block = buf.slice(0, cut);
+            buf = buf.slice(cut + 2);
+            let name = "message", data = "";
+            for (const line of block.split("\n")) {
+              if (line.startsWith("event:")) name = line.slice(6).trim();
+              else if (line.startsWith("data:")) data += line.slice(5).trim();
+            }
+            const fn = handlers[name];
+            if (fn && data && fn(JSON.parse(data)) === false) { close(); return; }
+          }
+        }
+      } catch (e) {
+        if (!open) return;
+      }
+      await new Promise((res) => setTimeout(res, 2000));
+    }
+  })();
+  return { close };
 }
 function showMission(m) {
   state.mission = m;

@@ -70,6 +70,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="links POST /vehicles may have open at once (default 16)",
     )
     parser.add_argument(
+        "--public-reads",
+        action="store_true",
+        default=None,
+        help="with a token (DELAYGCS_API_TOKEN), let anyone read (GET routes, the logs); "
+        "default: reads need the token too",
+    )
+    parser.add_argument(
+        "--insecure-no-token",
+        action="store_true",
+        default=None,
+        help="serve on a non-loopback --host without a token (refused otherwise): anyone "
+        "who reaches the port may fly the vehicles",
+    )
+    parser.add_argument(
+        "--allowed-host",
+        action="append",
+        default=None,
+        metavar="NAME",
+        help="answer requests whose Host header names NAME too ('*': any); repeatable "
+        "(default: loopback names and the --host)",
+    )
+    parser.add_argument(
+        "--max-missions",
+        type=int,
+        default=None,
+        metavar="N",
+        help="missions flying at once; more are refused with 429 (default 4)",
+    )
+    parser.add_argument(
         "--signing-key-file",
         type=Path,
         default=None,
@@ -106,9 +135,16 @@ def run(args: argparse.Namespace) -> int:
             forward_learn=getattr(args, "forward_learn", None),
             allow_connect=getattr(args, "allow_connect", None),
             max_links=getattr(args, "max_links", None),
+            public_reads=getattr(args, "public_reads", None),
+            insecure_no_token=getattr(args, "insecure_no_token", None),
+            allowed_hosts=getattr(args, "allowed_host", None),
+            max_missions=getattr(args, "max_missions", None),
         )
         signing_key = settings.signing_secret()
         settings.forward_addresses()  # host names resolve, or a clear error now
+        refused = settings.open_bind_refused()
+        if refused is not None:
+            raise ValueError(refused)
     except ValidationError as exc:
         console.emit(f"serve: error: {exc}")
         return 2
@@ -137,6 +173,11 @@ def run(args: argparse.Namespace) -> int:
                 aborted = app.state.service.store.abort_running()
                 if aborted:
                     console.emit(f"serve: {aborted} mission(s) of a previous run marked aborted")
+                if settings.api_token is None and settings.insecure_no_token:
+                    console.emit(
+                        f"serve: warning: HTTP on {settings.host} without a token "
+                        "(--insecure-no-token): anyone who reaches it may fly the vehicles"
+                    )
                 listen = " ".join(app.state.service.listen_addresses())
                 if signing_key is not None:
                     console.emit(f"serve: MAVLink signing on (key id {key_id(signing_key)})")

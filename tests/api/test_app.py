@@ -20,7 +20,8 @@ MUTATING: list[tuple[str, str, Any, int]] = [
     ("PUT", "/link", {"uplink_ms": 100.0}, 200),
     ("POST", "/vehicles", {"sysid": 3, "role": "intruder"}, 201),
     ("POST", "/missions", MISSION, 409),  # nothing heard on the link
-    ("POST", "/missions/m999/stop", None, 404),
+    ("POST", "/missions/m999/stop", {}, 404),
+    ("DELETE", "/vehicles/3", None, 404),
 ]
 
 
@@ -34,15 +35,23 @@ def test_token_guards_mutating_routes(
         assert r.status_code == 401 and r.headers["www-authenticate"] == "Bearer"
         assert wrong.request(method, path, json=body).status_code == 403
         assert good.request(method, path, json=body).status_code == ok_status
-        assert anon.get("/vehicles").status_code == 200  # reads stay open by default
 
 
-def test_reads_protected_when_configured(live_server: Callable[..., LiveServer]) -> None:
-    srv = live_server(api_token=TOKEN, protect_reads=True)
-    with srv.client() as anon, srv.client(TOKEN) as good:
-        for path in ("/health", "/vehicles", "/link", "/missions"):
-            assert anon.get(path).status_code == 401
-            assert good.get(path).status_code == 200
+def test_with_a_token_reads_need_it_too_unless_public(
+    live_server: Callable[..., LiveServer],
+) -> None:
+    reads = ("/health", "/vehicles", "/link", "/missions", "/missions/m1/tlog")
+    srv = live_server(api_token=TOKEN)
+    with srv.client() as anon, srv.client("wrong") as wrong, srv.client(TOKEN) as good:
+        for path in reads:
+            assert anon.get(path).status_code == 401, path
+            assert wrong.get(path).status_code == 403, path
+            assert good.get(path).status_code in (200, 404), path  # m1 does not exist
+        assert anon.get("/").status_code == 200  # the viewer's page asks for the token
+    public = live_server(api_token=TOKEN, public_reads=True)
+    with public.client() as anon:
+        assert anon.get("/vehicles").status_code == 200
+        assert anon.put("/link", json={"jitter_ms": 5}).status_code == 401
 
 
 def test_no_token_configured_means_open(live_server: Callable[..., LiveServer]) -> None:
@@ -101,7 +110,7 @@ def test_mission_validation_is_422_with_the_field(
         ("GET", "/missions/nope/events", None, 404),
         ("GET", "/missions/nope/log", None, 404),
         ("GET", "/missions/nope/tlog", None, 404),
-        ("POST", "/missions/nope/stop", None, 404),
+        ("POST", "/missions/nope/stop", {}, 404),
     ],
 )
 def test_errors(
@@ -156,7 +165,7 @@ def test_restart_marks_running_mission_aborted(
         ]
         assert missions[1]["reason"] == ABORT_REASON
         assert missions[1]["request"]["goal_ned_m"] == [-82.0, -72.0, -10.0]  # thesis default
-        r = c.post("/missions/m2/stop")
+        r = c.post("/missions/m2/stop", json={})
         assert r.status_code == 409 and "aborted" in r.json()["detail"]
         assert c.get("/").status_code == 200
 

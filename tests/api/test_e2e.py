@@ -19,9 +19,12 @@ import httpx
 import numpy as np
 import pytest
 from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink2
 
+from bench.stack import LOCALHOST
 from gcs.live.config import live_mission
 from tests.api.conftest import Stack, running_stack, wait_until
+from tests.conftest import MavPeer
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -54,9 +57,8 @@ def test_put_link_sets_sim_params_and_planner_bounds(stack: Stack) -> None:
         assert sorted(applied) == [1, 2]
         for a in applied.values():  # read back over MAVLink (PARAM_VALUE)
             assert a["simulated"] and a["error"] is None
-            assert a["params"]["SIM_LAT_UP_MS"] == UPLINK_MS
-            assert a["params"]["SIM_LAT_DN_MS"] == DOWNLINK_MS
-            assert a["params"]["SIM_JITTER_MS"] == 0.0
+            # only what the request named is set on the vehicle
+            assert a["params"] == {"SIM_LAT_UP_MS": UPLINK_MS, "SIM_LAT_DN_MS": DOWNLINK_MS}
         assert body["planner"]["1"] == {"uplink_ms": UPLINK_MS, "downlink_ms": DOWNLINK_MS}
 
         # the simulators really delay now: the tracker measures it (while its round trip
@@ -66,6 +68,33 @@ def test_put_link_sets_sim_params_and_planner_bounds(stack: Stack) -> None:
             return d is not None and 0.8 * DOWNLINK_MS < d < DOWNLINK_MS + 60
 
         wait_until(downlink_measured, 15, "the measured downlink delay to reach the new value")
+
+
+def test_put_link_leaves_what_it_does_not_name_on_the_vehicle(stack: Stack) -> None:
+    """A vehicle's downlink set outside the API (here a ground station's PARAM_SET, as
+    ``delaygcs sim --downlink-ms`` would) stays when ``PUT /link`` names only the uplink."""
+    peer = MavPeer()
+    peer.target = (LOCALHOST, stack.sim.ports[1])
+    try:
+        outside_ms = DOWNLINK_MS + 100.0
+
+        def set_downlink(value: float) -> None:
+            peer.send(mavlink2.MAVLink_param_set_message(1, 1, b"SIM_LAT_DN_MS", value, 9))
+            got = peer.wait_for("PARAM_VALUE", 5.0, lambda m: m.param_id == "SIM_LAT_DN_MS")
+            assert got is not None and got[1].param_value == value
+
+        set_downlink(outside_ms)
+        with stack.client() as c:
+            r = c.put("/link", json={"uplink_ms": UPLINK_MS})
+            assert r.status_code == 200, r.text
+            applied = {a["sysid"]: a for a in r.json()["applied"]}
+        assert applied[1]["params"] == {"SIM_LAT_UP_MS": UPLINK_MS}
+        peer.send(mavlink2.MAVLink_param_request_read_message(1, 1, b"SIM_LAT_DN_MS", -1))
+        got = peer.wait_for("PARAM_VALUE", 5.0, lambda m: m.param_id == "SIM_LAT_DN_MS")
+        assert got is not None and got[1].param_value == outside_ms
+        set_downlink(DOWNLINK_MS)  # as the module's later tests expect it
+    finally:
+        peer.close()
 
 
 class SseReader(threading.Thread):
@@ -182,9 +211,9 @@ def test_stop_mid_flight_holds(stack: Stack) -> None:
         wait_until(lambda: _status(c, mid)["metrics"]["step"] >= 20, 40, "20 steps of flight")
         speed = float(np.linalg.norm(_vehicle(c, 1)["vel_ned_m_s"]))
         assert speed > 0.5  # it was moving
-        r = c.post(f"/missions/{mid}/stop")
+        r = c.post(f"/missions/{mid}/stop", json={})
         assert r.status_code == 200 and r.json()["status"] == "stopped", r.text
-        assert c.post(f"/missions/{mid}/stop").status_code == 409
+        assert c.post(f"/missions/{mid}/stop", json={}).status_code == 409
         t0 = time.monotonic()
         pos = []
         while time.monotonic() - t0 < 3.0:

@@ -25,7 +25,12 @@ def _second_serve(data_dir: Path, http_port: int | None = None) -> tuple[int, li
     return proc.returncode, out.splitlines()
 
 
-def test_a_second_serve_on_the_same_data_dir_leaves_the_first_flying(tmp_path: Path) -> None:
+def test_a_second_serve_on_the_same_data_dir_leaves_the_first_flying(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """... and, the first serve flying its one allowed mission (``max_missions`` 1, issue 17
+    point 4), a further mission is 429."""
+    monkeypatch.setenv("DELAYGCS_MAX_MISSIONS", "1")
     data_dir = tmp_path / "serve"
     with running_stack(data_dir, "--param", "SIM_INTR_DELAY_S=3600") as st, st.client() as c:
         r = c.post(
@@ -45,7 +50,10 @@ def test_a_second_serve_on_the_same_data_dir_leaves_the_first_flying(tmp_path: P
         assert lines and lines[-1].startswith("serve: error: data dir"), lines
         assert "in use by another delaygcs serve" in lines[-1]
         assert c.get(f"/missions/{mid}").json()["status"] == "running"
-        c.post(f"/missions/{mid}/stop")
+        more = {"kind": "avoidance", "controlled_sysid": 2, "intruder_sysids": [1]}
+        r = c.post("/missions", json=more)
+        assert r.status_code == 429 and "at most 1 mission" in r.json()["detail"], r.text
+        c.post(f"/missions/{mid}/stop", json={})
 
 
 def test_a_port_in_use_is_one_error_line_and_exit_2(tmp_path: Path) -> None:

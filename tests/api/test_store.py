@@ -62,6 +62,24 @@ def test_restart_aborts_only_flying_missions(
     again.close()
 
 
+def test_an_aborted_mission_ends_at_its_last_logged_step(tmp_path: Path) -> None:
+    """The step log's last complete line gives ``ended_unix`` (a line cut by the crash is
+    skipped); without a step log, the start."""
+    logs = tmp_path / "logs"
+    (logs / "m1").mkdir(parents=True)
+    lines = ['{"t_unix": 1100.0, "step": 50}', '{"t_unix": 1100.1, "step": 51}', '{"t_unix": 11']
+    (logs / "m1" / "steps.jsonl").write_text("\n".join(lines))
+    path = tmp_path / "m.sqlite3"
+    store = MissionStore(path)
+    store.add(stored_mission(1, "running", started_unix=1090.0, log_dir=str(logs / "m1")))
+    store.add(stored_mission(2, "running", started_unix=1095.0, log_dir=str(logs / "m2")))
+    store.close()
+    again = MissionStore(path)
+    ended = {r.id: r.ended_unix for r in again.list()}
+    assert ended == {"m1": 1100.1, "m2": 1095.0}
+    again.close()
+
+
 def test_the_owner_aborts_when_it_says_so(tmp_path: Path) -> None:
     """``abort_running=False``: opening leaves the flying missions alone (a second instance
     must not touch them); the owner calls :meth:`MissionStore.abort_running` itself."""

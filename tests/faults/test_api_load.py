@@ -58,7 +58,7 @@ def test_control_loop_on_time_under_concurrent_readers(stack: Stack) -> None:
         )
         t_load1 = time.time()
         assert c.get(f"/missions/{mid}").json()["status"] == "running"
-        assert c.post(f"/missions/{mid}/stop").status_code == 200
+        assert c.post(f"/missions/{mid}/stop", json={}).status_code == 200
     mdir = stack.data_dir / "missions" / mid
     timing = step_timing(mdir / "steps.jsonl", mdir / "mission.tlog")
     idle = timing.window(t_idle0, t_load0)

@@ -134,7 +134,7 @@ def test_sigkill_mid_mission_vehicle_holds_then_lands_and_restart_is_clean(
                 "the new mission to leave pending",
             )
             assert final["status"] == "running", final
-            assert c.post(f"/missions/{new_id}/stop").status_code == 200
+            assert c.post(f"/missions/{new_id}/stop", json={}).status_code == 200
         print(
             json.dumps(
                 {
