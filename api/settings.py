@@ -38,7 +38,7 @@ class Settings(BaseSettings):
     )
     api_token: str | None = Field(
         default=None,
-        description="if set, every route but /health and the viewer's page needs "
+        description="if set, every route but the viewer's page needs "
         "'Authorization: Bearer TOKEN' (reads too, unless public_reads)",
     )
     public_reads: bool = Field(
