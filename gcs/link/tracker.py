@@ -302,6 +302,11 @@ class VehicleSnapshot:
     mode_rx_s: float | None
     """Receive time of the newest heartbeat that showed the believed mode and armed state
     (older than ``last_heartbeat_rx_s`` while a change waits for its repeat)."""
+    pending_mode_name: str | None = None
+    """The mode of a heartbeat that changed the mode or armed state, not repeated yet."""
+    pending_armed: bool = False
+    pending_rx_s: float | None = None
+    """When that heartbeat was received (None: no change waiting)."""
     pos_ned_m: np.ndarray | None
     vel_ned_m_s: np.ndarray | None
     state_time_boot_ms: int | None
@@ -894,7 +899,7 @@ class VehicleTracker:
     def snapshot(self, sysid: int, now_s: float) -> VehicleSnapshot:
         """The frozen view of one vehicle at ``now_s``; KeyError if never seen."""
         veh = self._vehicles[sysid]
-        hb = veh.heartbeat
+        hb, pend = veh.heartbeat, veh.mode_pending
         pos = veh.position
         att = veh.attitude
         offset, source = veh.boot_offset(self._floors_s[0])
@@ -936,6 +941,9 @@ class VehicleTracker:
             last_heartbeat_rx_s=last_hb,
             stale=stale,
             mode_rx_s=None if hb is None else hb.rx_time_s,
+            pending_mode_name=None if pend is None else pend.mode_name,
+            pending_armed=pend is not None and pend.armed,
+            pending_rx_s=None if pend is None else pend.rx_time_s,
             pos_ned_m=None if pos is None else _readonly(pos.pos_ned_m),
             vel_ned_m_s=None if pos is None else _readonly(pos.vel_ned_m_s),
             state_time_boot_ms=None if pos is None else pos.time_boot_ms,

@@ -20,9 +20,13 @@ socket or a clock (the runner, :mod:`gcs.live.runner`, does the I/O). The rules
   ``infeasible_hold``.
 
 A heartbeat received within ``mode_settle_s`` of our own mode change may
-predate it, so the vehicle counts as engaged then. The mode and armed state are the
-tracker's believed ones (a change counts from the heartbeat that repeats it, from the
-vehicle's route: :mod:`gcs.link.tracker`), timed by ``mode_rx_s``.
+predate it, so the vehicle counts as engaged then. What ends a mission (a failsafe, a
+mode change) is decided on the tracker's believed mode and armed state (a change counts
+from the heartbeat that repeats it, from the vehicle's route: :mod:`gcs.link.tracker`),
+timed by ``mode_rx_s``. A change to a hold mode, armed, counts from its first heartbeat:
+what it leads to, a resume, is only our own mode command again, harmless if the heartbeat
+was forged; so after a link gap the vehicle's hold is seen, and resumed, a heartbeat
+sooner.
 """
 
 from __future__ import annotations
@@ -120,7 +124,17 @@ class Supervisor:
         self._refusals.append(reason)
 
     def vehicle_state(self, snap: VehicleSnapshot) -> VehicleState:
-        """What the newest heartbeat says about the mission (module docstring)."""
+        """What the heartbeats say about the mission (module docstring): the believed
+        state, or ``hold`` when a change from the mission to a hold mode waits for its
+        repeat."""
+        state = self._believed_state(snap)
+        if state == "engaged" and _pending_hold(snap):
+            assert snap.pending_rx_s is not None
+            if snap.pending_rx_s >= self._mode_set_s + self.config.mode_settle_s:
+                return "hold"  # resuming on it is harmless (module docstring)
+        return state
+
+    def _believed_state(self, snap: VehicleSnapshot) -> VehicleState:
         hb = snap.mode_rx_s  # a change waiting for its repeat is not believed yet
         if hb is None or hb < self._mode_set_s + self.config.mode_settle_s:
             return "engaged"
@@ -175,7 +189,8 @@ class Supervisor:
                 ),
             )
         exhausted = self.resumes >= cfg.max_resumes or len(self._refusals) >= cfg.max_refusals
-        if state == "hold" and not resuming and exhausted:
+        # an end, so on the believed state only (not on a hold that waits for its repeat)
+        if state == "hold" and not resuming and exhausted and self._believed_state(snap) == "hold":
             why = (
                 self._refusals[-1]
                 if self._refusals
@@ -204,6 +219,9 @@ class Supervisor:
         if gap:
             self._last_gap_s = now_s
         mode_hb = snap.mode_rx_s
+        if _pending_hold(snap):  # the hold it shows is acted on at once (vehicle_state)
+            assert snap.pending_rx_s is not None
+            mode_hb = max(-math.inf if mode_hb is None else mode_hb, snap.pending_rx_s)
         # a heartbeat from before the gap ended says nothing of the mode after it (the
         # setpoint timeout may have switched it): hold until the vehicle is heard again
         mode_unknown = mode_hb is not None and mode_hb < self._last_gap_s
@@ -238,3 +256,12 @@ class Supervisor:
         if silent:
             reason += "; " + ", ".join(silent) + " (its sets grew with that age)"
         return End(status="infeasible_hold", reason=reason)
+
+
+def _pending_hold(snap: VehicleSnapshot) -> bool:
+    """A change to a hold mode, armed, waits for its repeat."""
+    return (
+        snap.pending_rx_s is not None
+        and snap.pending_armed
+        and snap.pending_mode_name in HOLD_MODES
+    )

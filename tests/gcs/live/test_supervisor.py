@@ -258,3 +258,38 @@ def test_a_vehicle_that_restarted_ends_the_mission() -> None:
     end = sup.watch(1000.2, veh.snap(1000.2), resuming=False)
     assert isinstance(end, End) and end.status == "vehicle_lost"
     assert "restarted" in end.reason
+
+
+def test_a_hold_is_acted_on_at_its_first_heartbeat_an_end_only_once_repeated() -> None:
+    """After a link gap the vehicle's first heartbeat shows its setpoint-timeout hold: the
+    supervisor holds and resumes at once (only our own mode command again, harmless if the
+    heartbeat was forged). A LAND is an end only once the next heartbeat repeats it, and a
+    forged LOITER between LAND heartbeats does not turn a failsafe into a hold."""
+    v, sup, w = _flying_watched(999.5)
+    _decide(sup, v, w, 1001.0, own_age_s=2.0)  # a gap
+    v.beat("AUTO.LOITER", 1001.5)  # heard again: its first heartbeat since
+    w = sup.watch(1001.6, v.snap(1001.6), resuming=False)
+    assert isinstance(w, Watch) and w.vehicle == "hold"
+    d = _decide(sup, v, w, 1001.6)
+    assert d.resume and not d.mode_unknown
+
+    v, sup, _ = _flying_watched(999.5)
+    v.beat("AUTO.LAND", 1000.5)
+    assert isinstance(sup.watch(1000.6, v.snap(1000.6), resuming=False), Watch)  # not yet
+    v.beat("AUTO.LAND", 1001.5)
+    v.beat("AUTO.LOITER", 1001.7)  # forged between two LANDs
+    end = sup.watch(1001.8, v.snap(1001.8), resuming=False)
+    assert isinstance(end, End) and end.status == "vehicle_failsafe"
+
+
+def test_an_unrepeated_hold_cannot_use_up_the_resumes_and_end_the_mission() -> None:
+    """Resumes exhausted, a hold that waits for its repeat is no end (a forged one could
+    otherwise end the mission); the believed hold is."""
+    v, sup, w = _flying_watched(999.5)
+    sup.resumes = CONFIG.max_resumes
+    v.beat("AUTO.LOITER", 1000.5)
+    w = sup.watch(1000.6, v.snap(1000.6), resuming=False)
+    assert isinstance(w, Watch) and w.vehicle == "hold"
+    v.beat("AUTO.LOITER", 1001.5)
+    end = sup.watch(1001.6, v.snap(1001.6), resuming=False)
+    assert isinstance(end, End) and end.status == "vehicle_failsafe"
