@@ -90,11 +90,17 @@ class VehiclePublic(_Out):
     signing: SigningPublic
     spoof_suspected: bool = Field(
         default=False,
-        description="a position report it could not have reached was rejected in the last "
-        "5 s (forged, or a corrupt report; gcs.link.tracker notes (e))",
+        description="a report it could not have made was rejected in the last 5 s: a "
+        "position it could not have reached, or a stamp later than the report's arrival "
+        "(forged, or corrupt; gcs.link.tracker notes (d), (e))",
     )
     implausible_reports: int = Field(
         default=0, description="position reports rejected by the reachability gate"
+    )
+    clock_ahead_reports: int = Field(
+        default=0,
+        description="reports stamped later than they arrived (rejected: the vehicle clock "
+        "may run ahead of its stream by the measured link delay only)",
     )
     off_route_heartbeats: int = Field(
         default=0,

@@ -345,6 +345,7 @@ class GcsService(OnGroundLink):
                     signing=self._signing_public(snap.sysid),
                     spoof_suspected=snap.spoof_suspected,
                     implausible_reports=snap.counters.implausible,
+                    clock_ahead_reports=snap.counters.clock_ahead,
                     off_route_heartbeats=snap.counters.off_route,
                     unconfirmed_modes=snap.counters.unconfirmed_modes,
                 )

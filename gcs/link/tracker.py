@@ -71,15 +71,27 @@ Delay and clock estimates
     it needs a firmware that echoes the raw setpoint (ArduCopter GUIDED and
     PX4 OFFBOARD stream POSITION_TARGET_LOCAL_NED; a controller that rewrites
     the target defeats the matching, which then just yields no sample).
-(d) Stamps: a vehicle time further ahead of the last one than the time between the two
-    receptions allows (at up to ``_MAX_CLOCK_RATE`` times our clock, plus
-    ``reboot_jump_ms``) is ignored. The margin is wide on purpose: a link whose delay
-    shrinks (a modem's buffer draining) makes genuine stamps run ahead of the reception
-    times by the delay it sheds, and a tighter rule would then reject every later
-    report. A forged stamp ahead of the genuine stream is kept out by the reachability
-    gate (e) when its position is not the vehicle's; a clock that went back (a reboot)
-    is believed only after ``confirm_samples`` samples of the new clock with none of the
-    old one between them, so one forged frame cannot fake a reboot.
+(d) Stamps: causality. No report is received before it was measured: mapped to our
+    clock by (b), a stamp must satisfy ``boot_offset_s + time_boot_ms / 1e3 <= t_rx +
+    slack``, where the slack is the offset's own error bound (Unix time: the agreement
+    tolerance; TIMESYNC: the offset puts the vehicle's read of ``tc1`` at the earliest
+    instant the floors allow, at most ``min(uplink floor, rtt)`` before the true one,
+    the largest over the samples in use) plus ``_AHEAD_MARGIN_S``. So a vehicle clock
+    may jump forward by at most the measured downlink delay plus that slack: a link whose
+    delay shrinks (a modem's buffer draining) sheds at most the delay it had, while a
+    forged stamp 300 ms ahead of the genuine stream on a fast link is rejected, counted
+    (``clock_ahead``) and flags the vehicle ``spoof_suspected``. A stream whose clock
+    really moved ahead (a simulator run faster than real time, a clock stepped by the
+    autopilot) is re-accepted after ``confirm_samples`` reports ahead, consistent with each
+    other and spanning ``_RUN_SPAN_S`` of reception time with no causal report between
+    them; then the clock mapping is void and measured anew (``clock_restarts``). With
+    only receive times to map the clock (no TIMESYNC reply, no agreeing Unix time) the
+    test would be circular; there a vehicle time further ahead of the last one than the
+    time between the two receptions allows (at up to ``_MAX_CLOCK_RATE`` times our clock,
+    plus ``reboot_jump_ms``) is ignored. A forged stamp within the slack is kept out by
+    the reachability gate (e) when its position is not the vehicle's; a clock that went
+    back (a reboot) is believed only after ``confirm_samples`` samples of the new clock
+    with none of the old one between them, so one forged frame cannot fake a reboot.
 (e) Reachability gate: a LOCAL_POSITION_NED outside the set the track can reach since
     its newest accepted report (bounded acceleration ``plausible_acc_m_s2``, each report
     within its noise bound) is physically impossible: it is rejected and counted
@@ -161,6 +173,12 @@ _UNIX_EPOCH_2001_S = 1e9  # a clock reading above this is a Unix time, not a tim
 
 _MAX_CLOCK_RATE = 100.0
 """How much faster than our clock a vehicle clock may run (a simulator's speed-up)."""
+_AHEAD_MARGIN_S = 0.025
+"""Slack of the causality test (module notes (d)) beyond the boot offset's own error bound:
+millisecond stamps, and a vehicle clock that runs a little fast between TIMESYNC samples, s."""
+_RUN_SPAN_S = 1.0
+"""A run of samples that restarts a stream (a clock ahead of ours) must span this long in
+reception time, s: a genuine stream interrupts a burst of forged frames well before."""
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -257,6 +275,10 @@ class LinkCounters:
     """Heartbeats with a mode or armed state that the next one did not repeat (yet)."""
     off_route: int = 0
     """Heartbeats claiming this sysid from a sender other than its route (not believed)."""
+    clock_ahead: int = 0
+    """Reports stamped later than they were received (rejected, module notes (d))."""
+    clock_restarts: int = 0
+    """Times a run of such reports moved the clock mapping (module notes (d))."""
 
     @property
     def loss_ratio(self) -> float:
@@ -325,7 +347,8 @@ class VehicleSnapshot:
     rates_hz: Mapping[str, float]
     counters: LinkCounters
     spoof_suspected: bool = False
-    """A report was rejected by the reachability gate within :data:`SPOOF_FLAG_S`."""
+    """A report was rejected as impossible (the reachability gate, or a stamp later than its
+    reception) within :data:`SPOOF_FLAG_S`."""
 
     def __post_init__(self) -> None:
         for name in ("pos_ned_m", "vel_ned_m_s", "rpy_rad"):
@@ -373,8 +396,11 @@ def _close(a: tuple[float, ...] | None, b: tuple[float, ...] | None) -> bool:
 class _Vehicle:
     __slots__ = (
         "ack",
+        "ahead_run",
         "attitude",
         "battery",
+        "clock_ahead",
+        "clock_restarts",
         "downlink",
         "duplicates",
         "ext_state",
@@ -462,6 +488,9 @@ class _Vehicle:
         self.implausible = 0
         self.implausible_rx_s: float | None = None
         self.track_resets = 0
+        self.ahead_run: list[tuple[int, float]] = []  # (boot ms, rx s) of reports ahead
+        self.clock_ahead = 0
+        self.clock_restarts = 0
         self.timesync_unmatched = 0
         self.uplink_samples = 0
 
@@ -473,11 +502,28 @@ class _Vehicle:
         self.system_time = None
         self.origin = None  # a restarted EKF sets its origin anew
         self.home = None
+        self.void_mapping()
+        self.reboots += 1
+
+    def void_mapping(self) -> None:
+        """Forget how the vehicle clock maps to ours; it is measured anew (module notes (b))."""
         self.unix_offset = None
         self.timesync_samples.clear()
         self.timesync_offset = None
         self.rx_offsets.clear()
-        self.reboots += 1
+        self.ahead_run.clear()
+
+    def causal_slack(self, uplink_floor_s: float, unix_tol_s: float) -> float | None:
+        """How far ahead of its reception a report may seem, s, by the error of the boot
+        offset (module notes (d)); None when only receive times map the clock."""
+        if self.unix_offset is not None:
+            return unix_tol_s + _AHEAD_MARGIN_S
+        if self.timesync_samples:
+            early = max(
+                min(uplink_floor_s, t_rx - t_send) for t_send, t_rx, _ in self.timesync_samples
+            )
+            return early + _AHEAD_MARGIN_S
+        return None
 
     def boot_offset(self, uplink_floor_s: float) -> tuple[float | None, str | None]:
         """The boot clock's offset to ours and its source (module notes (b))."""
@@ -652,8 +698,38 @@ class VehicleTracker:
         veh.ignored_old += 1
         return False
 
+    def _causal(self, veh: _Vehicle, ev: BootTimedEvent) -> bool:
+        """Whether ``ev`` was received after it was measured (module notes (d)); a run of
+        reports ahead that is a stream of its own moves the clock mapping."""
+        slack = veh.causal_slack(self._floors_s[0], self.config.unix_agree_tol_s)
+        offset, _ = veh.boot_offset(self._floors_s[0])
+        run = veh.ahead_run
+        if (
+            slack is None
+            or offset is None
+            or offset + ev.time_boot_ms * 1e-3 <= ev.rx_time_s + slack
+        ):
+            run.clear()
+            return True
+        if run:
+            last_ms, last_rx = run[-1]
+            allowed_ms = max(ev.rx_time_s - last_rx, 0.0) * 1e3 * _MAX_CLOCK_RATE + 100
+            if not -100 <= ev.time_boot_ms - last_ms <= allowed_ms:
+                run.clear()  # not one stream: forged frames of another clock among them
+        run.append((ev.time_boot_ms, ev.rx_time_s))
+        if len(run) >= self.config.confirm_samples and run[-1][1] - run[0][1] >= _RUN_SPAN_S:
+            veh.void_mapping()  # the clock really is ahead: measure its mapping anew
+            veh.clock_restarts += 1
+            return True
+        veh.clock_ahead += 1
+        veh.implausible_rx_s = ev.rx_time_s
+        return False
+
     def _replaces(self, veh: _Vehicle, old: BootTimedEvent | None, ev: BootTimedEvent) -> bool:
-        """:meth:`_newer` for ``ev`` against the event it would replace (None: none yet)."""
+        """:meth:`_newer` for ``ev`` against the event it would replace (None: none yet), once
+        ``ev`` passed :meth:`_causal`."""
+        if not self._causal(veh, ev):
+            return False
         if old is None:
             return self._newer(veh, None, ev.time_boot_ms)
         return self._newer(veh, old.time_boot_ms, ev.time_boot_ms, ev.rx_time_s - old.rx_time_s)
@@ -852,9 +928,10 @@ class VehicleTracker:
         self._vehicles.pop(sysid, None)
 
     def implausible(self, sysid: int) -> int:
-        """Reports of ``sysid`` the reachability gate rejected so far (0: unknown sysid)."""
+        """Reports of ``sysid`` rejected as impossible so far: outside the reachability gate or
+        stamped after their reception (module notes (d), (e)); 0 for an unknown sysid."""
         veh = self._vehicles.get(sysid)
-        return 0 if veh is None else veh.implausible
+        return 0 if veh is None else veh.implausible + veh.clock_ahead
 
     def param(self, sysid: int, name: str) -> ParamValue | None:
         """The newest PARAM_VALUE of parameter ``name`` from ``sysid``."""
@@ -927,6 +1004,8 @@ class VehicleTracker:
             unconfirmed_reboots=veh.unconfirmed_reboots,
             unconfirmed_modes=veh.unconfirmed_modes,
             off_route=veh.off_route,
+            clock_ahead=veh.clock_ahead,
+            clock_restarts=veh.clock_restarts,
         )
         return VehicleSnapshot(
             sysid=sysid,
