@@ -125,8 +125,11 @@ class CommandEncoder:
         target_compid: int = 1,
         confirmation: int = 0,
     ) -> bytes:
-        """COMMAND_LONG with up to 7 params (missing ones are 0; NaN means "default" to PX4)."""
+        """COMMAND_LONG with up to 7 params (missing ones are 0; NaN means "default" to PX4);
+        ``confirmation`` 0-255 (the resend count, MAVLink's command protocol)."""
         p = _padded_params(params, 7, "COMMAND_LONG has 7 params")
+        if not 0 <= confirmation <= 255:
+            raise ValueError(f"confirmation must be 0-255, got {confirmation}")
         return self.pack(
             self._tx.command_long_encode(target_sysid, target_compid, command, confirmation, *p)
         )
@@ -151,21 +154,30 @@ class CommandEncoder:
             )
         )
 
-    def arm(self, target_sysid: int, armed: bool, *, force: bool = False) -> bytes:
-        """MAV_CMD_COMPONENT_ARM_DISARM (param2 = 21196 forces it, as in ArduPilot/PX4)."""
+    def arm(
+        self, target_sysid: int, armed: bool, *, force: bool = False, confirmation: int = 0
+    ) -> bytes:
+        """MAV_CMD_COMPONENT_ARM_DISARM (param2 = 21196 forces it, as in ArduPilot/PX4).
+
+        ``confirmation``, here and in the other command builders: 0 on the first send, one
+        more on each resend of the same command (MAVLink's command protocol)."""
         return self.command_long(
             target_sysid,
             mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
             (1.0 if armed else 0.0, 21196.0 if force else 0.0),
+            confirmation=confirmation,
         )
 
-    def takeoff(self, target_sysid: int, altitude_m: float) -> bytes:
+    def takeoff(self, target_sysid: int, altitude_m: float, *, confirmation: int = 0) -> bytes:
         """MAV_CMD_NAV_TAKEOFF to ``altitude_m`` above home (param7)."""
         if not math.isfinite(altitude_m) or altitude_m <= 0:
             raise ValueError(f"takeoff altitude must be > 0 m, got {altitude_m}")
         nan = math.nan
         return self.command_long(
-            target_sysid, mavlink2.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, nan, nan, nan, altitude_m)
+            target_sysid,
+            mavlink2.MAV_CMD_NAV_TAKEOFF,
+            (0, 0, 0, nan, nan, nan, altitude_m),
+            confirmation=confirmation,
         )
 
     def land(self, target_sysid: int) -> bytes:
@@ -177,7 +189,9 @@ class CommandEncoder:
         """The SET_MODE message (see :func:`gcs.link.events.encode_mode` for the numbers)."""
         return self.pack(self._tx.set_mode_encode(target_sysid, base_mode, custom_mode))
 
-    def do_set_mode(self, target_sysid: int, base_mode: int, custom_mode: int) -> bytes:
+    def do_set_mode(
+        self, target_sysid: int, base_mode: int, custom_mode: int, *, confirmation: int = 0
+    ) -> bytes:
         """MAV_CMD_DO_SET_MODE as COMMAND_LONG (acknowledged, unlike SET_MODE).
 
         PX4 takes the main mode in param2 and the sub mode in param3, so its
@@ -190,7 +204,9 @@ class CommandEncoder:
             params: tuple[float, ...] = (float(base_mode), float(main), float(sub))
         else:
             params = (float(base_mode), float(custom_mode))
-        return self.command_long(target_sysid, mavlink2.MAV_CMD_DO_SET_MODE, params)
+        return self.command_long(
+            target_sysid, mavlink2.MAV_CMD_DO_SET_MODE, params, confirmation=confirmation
+        )
 
     def set_position_target_local_ned(
         self,
@@ -293,7 +309,13 @@ class CommandEncoder:
         )
 
     def set_message_interval(
-        self, target_sysid: int, msgid: int, rate_hz: float, *, target_compid: int = 1
+        self,
+        target_sysid: int,
+        msgid: int,
+        rate_hz: float,
+        *,
+        target_compid: int = 1,
+        confirmation: int = 0,
     ) -> bytes:
         """MAV_CMD_SET_MESSAGE_INTERVAL (511): stream ``msgid`` at ``rate_hz``.
 
@@ -308,6 +330,7 @@ class CommandEncoder:
             mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
             (float(msgid), interval_us),
             target_compid=target_compid,
+            confirmation=confirmation,
         )
 
 

@@ -341,7 +341,7 @@ class MissionRunner(VehicleRequests):
             await self._accepted(
                 ctrl,
                 mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
-                lambda: self.codec.arm(ctrl, True),
+                lambda n: self.codec.arm(ctrl, True, confirmation=n),
                 "arm",
             )
             if not guided:
@@ -349,7 +349,7 @@ class MissionRunner(VehicleRequests):
             await self._accepted(
                 ctrl,
                 mavlink2.MAV_CMD_NAV_TAKEOFF,
-                lambda: self.codec.takeoff(ctrl, cfg.altitude_m),
+                lambda n: self.codec.takeoff(ctrl, cfg.altitude_m, confirmation=n),
                 "takeoff",
             )
 

@@ -109,8 +109,14 @@ class VehicleRequests(OnGroundLink):
         except KeyError:
             return None
 
-    async def _command(self, sysid: int, command: int, make: Callable[[], bytes], what: str) -> int:
+    async def _command(
+        self, sysid: int, command: int, make: Callable[[int], bytes], what: str
+    ) -> int:
         """Send a command until a COMMAND_ACK to us newer than the send arrives; its MAV_RESULT.
+
+        ``make(confirmation)`` packs the command; ``confirmation`` is 0 on the first send and
+        one more on each resend (MAVLink's command protocol: an autopilot may tell a resend
+        from a new command by it, and must not run a resent command twice).
 
         "To us": the ACK's target_system/target_component are our codec's identity (or 0:
         not filled), so another ground station's command of the same id never answers
@@ -124,7 +130,7 @@ class VehicleRequests(OnGroundLink):
         own = (self.codec.own_sysid, self.codec.own_compid)
         for attempt in range(cfg.ack_retries):
             sent_at = self._clock()
-            self._send(sysid, make())
+            self._send(sysid, make(min(attempt, 255)))
             deadline = sent_at + wait_s
             while self._clock() < deadline:
                 ack = self.tracker.last_ack(sysid, command, to=own)
@@ -138,7 +144,7 @@ class VehicleRequests(OnGroundLink):
         raise SetupError(f"{what}: no COMMAND_ACK from sysid {sysid} after {cfg.ack_retries} tries")
 
     async def _accepted(
-        self, sysid: int, command: int, make: Callable[[], bytes], what: str
+        self, sysid: int, command: int, make: Callable[[int], bytes], what: str
     ) -> None:
         result = await self._command(sysid, command, make, what)
         if result != mavlink2.MAV_RESULT_ACCEPTED:
@@ -246,7 +252,7 @@ class VehicleRequests(OnGroundLink):
         await self._accepted(
             sysid,
             mavlink2.MAV_CMD_DO_SET_MODE,
-            lambda: self.codec.do_set_mode(sysid, base, custom),
+            lambda n: self.codec.do_set_mode(sysid, base, custom, confirmation=n),
             f"mode {name}",
         )
 
@@ -358,5 +364,5 @@ class VehicleRequests(OnGroundLink):
                 await self._wait_for(functools.partial(self._anchored, tuple(missing)), 1.0, what)
 
 
-def _bind(fn: Callable[[int, int, float], bytes], a: int, b: int, c: float) -> Callable[[], bytes]:
-    return lambda: fn(a, b, c)
+def _bind(fn: Callable[..., bytes], a: int, b: int, c: float) -> Callable[[int], bytes]:
+    return lambda n: fn(a, b, c, confirmation=n)
