@@ -180,15 +180,7 @@ def start_tracking(c: httpx.Client, duration_s: float, timeout_s: float) -> str:
         When the mission is refused, or does not reach 10 steps in time.
     """
     time.sleep(2.0)  # a GCS heartbeat through before arming
-    r = c.post(
-        "/missions",
-        json={
-            "kind": "tracking",
-            "controlled_sysid": 1,
-            "intruder_sysids": [2],
-            "duration_s": duration_s,
-        },
-    )
+    r = stack.post_mission(c, "tracking", duration_s=duration_s)
     if r.status_code != 201:
         raise RuntimeError(f"mission refused: {r.status_code} {r.text}")
     mid = str(r.json()["id"])

@@ -129,6 +129,13 @@ def vehicles_heard(client: httpx.Client, sysids: Sequence[int] = STACK_SYSIDS) -
     return all(s in v and v[s]["pos_ned_m"] is not None for s in sysids)
 
 
+def post_mission(client: httpx.Client, kind: str, **fields: Any) -> httpx.Response:
+    """``POST /missions`` of a ``kind`` mission of the stack's vehicles (controlled sysid 1,
+    intruder 2); ``fields``: the rest of the body (``duration_s``, ``timeout_s``, ...)."""
+    body = {"kind": kind, "controlled_sysid": 1, "intruder_sysids": [2], **fields}
+    return client.post("/missions", json=body)
+
+
 def wait_until(cond: Callable[[], Any], timeout_s: float, what: str, period_s: float = 0.2) -> Any:
     """The first true value of ``cond()``, asked every ``period_s`` for ``timeout_s``.
 

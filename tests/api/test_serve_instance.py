@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from bench.stack import free_port, popen_delaygcs, serve_args
+from bench.stack import free_port, popen_delaygcs, post_mission, serve_args
 from tests.api.conftest import running_stack, wait_until
 from tests.conftest import free_udp_port
 
@@ -33,15 +33,7 @@ def test_a_second_serve_on_the_same_data_dir_leaves_the_first_flying(
     monkeypatch.setenv("DELAYGCS_MAX_MISSIONS", "1")
     data_dir = tmp_path / "serve"
     with running_stack(data_dir, "--param", "SIM_INTR_DELAY_S=3600") as st, st.client() as c:
-        r = c.post(
-            "/missions",
-            json={
-                "kind": "tracking",
-                "controlled_sysid": 1,
-                "intruder_sysids": [2],
-                "duration_s": 60,
-            },
-        )
+        r = post_mission(c, "tracking", duration_s=60)
         assert r.status_code == 201, r.text
         mid = r.json()["id"]
         wait_until(lambda: c.get(f"/missions/{mid}").json()["status"] == "running", 40, "running")

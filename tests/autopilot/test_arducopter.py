@@ -46,7 +46,7 @@ import numpy as np
 import pytest
 
 from api.schemas import ACTIVE_STATES
-from bench.stack import LOCALHOST, free_port, serve_args, wait_until
+from bench.stack import LOCALHOST, free_port, post_mission, serve_args, wait_until
 from gcs import thesis
 from gcs.geo import Home, change_origin
 from gcs.live.config import RunnerConfig
@@ -180,15 +180,7 @@ def fly_api(
             intruder = start_intruder(start_sim, gcs_port, out_dir)
             # serve asks for no streams before a mission: heard is enough (no position yet)
             wait_until(lambda: listed(c, (1, 2)), 30, "both vehicles on /vehicles")
-            r = c.post(
-                "/missions",
-                json={
-                    "kind": "avoidance",
-                    "controlled_sysid": 1,
-                    "intruder_sysids": [2],
-                    "timeout_s": RUN_TIMEOUT_S,
-                },
-            )
+            r = post_mission(c, "avoidance", timeout_s=RUN_TIMEOUT_S)
             assert r.status_code == 201, r.text
             mission_id = r.json()["id"]
 
