@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import importlib.metadata
 import logging
+import re
 import sys
 from collections.abc import Sequence
 from types import ModuleType
@@ -64,9 +65,26 @@ def version() -> str:
         return gcs.__version__
 
 
+NEGATIVE_VALUE = re.compile(r"-\.?\d")
+"""What a value that starts with '-' looks like: a negative number or coordinate list
+(``--goal -60,-72,-10``, ``--home -35.36,149.16,584``). The parsers take such a token as the
+option's value, not as an option (none of our options is spelt '-' and a digit); argparse
+before Python 3.14 took only plain numbers ("-60") so."""
+
+
+def _takes_negative_values(parser: argparse.ArgumentParser) -> None:
+    """Set :data:`NEGATIVE_VALUE` on ``parser`` and on every subcommand parser below it."""
+    parser._negative_number_matcher = NEGATIVE_VALUE  # argparse's own hook for this
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                _takes_negative_values(child)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser; subcommand parsers are filled by their modules."""
     parser = argparse.ArgumentParser(prog="delaygcs", description=__doc__.splitlines()[0])
+    _takes_negative_values(parser)
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
     parser.add_argument("--version", action="version", version=f"delaygcs {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -75,6 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_text, description=help_text)
         p.set_defaults(_module=module)
         module.add_arguments(p)
+    _takes_negative_values(parser)
     return parser
 
 

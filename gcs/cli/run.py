@@ -140,8 +140,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=parse_lat_lon_alt,
         default=None,
         metavar="LAT,LON,ALT",
-        help="the mission frame's origin (deg, deg, m AMSL; write --origin=-35.3,... when it "
-        "starts with '-'); default the controlled vehicle's own EKF origin",
+        help="the mission frame's origin (deg, deg, m AMSL, e.g. --origin -35.36,149.16,584); "
+        "default the controlled vehicle's own EKF origin",
     )
     parser.add_argument(
         "--setpoint",
