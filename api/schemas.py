@@ -18,8 +18,18 @@ from gcs.link.address import parse_address
 from gcs.live.config import LIVE_MODEL, MAX_INTRUDERS, live_mission, short_horizon
 
 MissionState = Literal[
-    "pending", "running", "completed", "stopped", "infeasible", "failed", "aborted"
+    "pending",
+    "running",
+    "completed",
+    "completed_with_violation",
+    "stopped",
+    "infeasible",
+    "failed",
+    "aborted",
 ]
+"""A mission's status. ``completed_with_violation``: it ended as planned (goal reached,
+tracking done) but its own measurements showed a separation below the safety radius
+(``metrics.violation``, ``metrics.separation``): never reported as a plain success."""
 ACTIVE_STATES: tuple[str, ...] = ("pending", "running")
 Role = Literal["controlled", "intruder"]
 Sysid = Field(ge=1, le=254)
@@ -322,6 +332,19 @@ class MissionCreate(_In):
         return replace(mission, horizon_steps=self.horizon_steps)
 
 
+class SeparationPublic(_Out):
+    min_separation_m: float = Field(description="smallest measured separation, m")
+    below_safety_radius_steps: list[int] = Field(
+        description="grid steps with the measured separation below the safety radius (the "
+        "first 1000)"
+    )
+    below_safety_radius_count: int
+    below_collision_steps: list[int] = Field(
+        description="grid steps with it below the collision distance (the first 1000)"
+    )
+    below_collision_count: int
+
+
 class MissionMetrics(_Out):
     step: int = 0
     min_separation_m: float | None = None
@@ -346,6 +369,16 @@ class MissionMetrics(_Out):
         default_factory=dict,
         description="position reports rejected by the reachability gate during the mission, "
         "by sysid (physically impossible: forged or broken)",
+    )
+    violation: Literal["none", "safety_radius", "collision"] = Field(
+        default="none",
+        description="the worst the mission's measurements showed: a separation below the "
+        "safety radius, below the collision distance (0.45 m), or none",
+    )
+    separation: dict[int, SeparationPublic] = Field(
+        default_factory=dict,
+        description="per intruder sysid: smallest measured separation and the steps below "
+        "the safety radius and the collision distance; at the end",
     )
 
 
@@ -419,4 +452,11 @@ class PredictionsPublic(_Out):
     spoof_suspected: list[int] = Field(
         default_factory=list,
         description="sysids whose position reports were rejected at this step (impossible)",
+    )
+    separation_m: float | None = Field(
+        default=None, description="smallest measured separation to an intruder at this step, m"
+    )
+    below_safety_radius: list[int] = Field(
+        default_factory=list,
+        description="intruders whose measured separation at this step is below the safety radius",
     )

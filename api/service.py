@@ -45,6 +45,7 @@ from api.forwarding import Forwarder, ForwardPolicy
 from api.links import ApiLinks, LinkRefused
 from api.settings import Settings
 from api.store import MissionRecord, MissionStore
+from gcs import thesis
 from gcs.geo import Home
 from gcs.link.codec import Decoded
 from gcs.link.tlog import TlogWriter
@@ -112,6 +113,8 @@ class _ActiveMission:
     first_step: int | None = None
     steps: int = 0
     min_sep_m: float | None = None
+    violation: str = "none"
+    """The worst the measurements showed so far (:data:`gcs.live.outcome.Violation`)."""
     solve_ms: list[float] = dataclasses.field(default_factory=list)
     infeasible: int = 0
     stop_requested: bool = False
@@ -133,6 +136,7 @@ class _ActiveMission:
         return {
             "step": self.steps,
             "min_separation_m": self.min_sep_m,
+            "violation": self.violation,
             "solve_ms_median": None if solve is None else float(np.median(solve)),
             "solve_ms_p99": None if solve is None else float(np.percentile(solve, 99)),
             "infeasible_steps": self.infeasible,
@@ -661,6 +665,10 @@ class GcsService(OnGroundLink):
         sep = record.separation_m
         if sep is not None:
             run.min_sep_m = sep if run.min_sep_m is None else min(run.min_sep_m, sep)
+            if sep < thesis.COLLISION_DISTANCE_M:
+                run.violation = "collision"
+        if record.below_safety_radius and run.violation == "none":
+            run.violation = "safety_radius"
         if run.steps % 10 == 0:
             self.store.update(run.id, metrics=run.metrics())
         _publish(run, line)
@@ -687,6 +695,9 @@ class GcsService(OnGroundLink):
                     await self._settle(run.request.controlled_sysid)
                 status = _END_STATUS.get(summary.status, "failed")
                 reason = summary.reason
+                if summary.violation != "none" and status == "completed":
+                    status = "completed_with_violation"  # never a plain success
+                    reason = f"{reason}; measured {summary.violation.replace('_', ' ')} violation"
         except asyncio.CancelledError:
             status, reason = "aborted", "the service stopped"
             raise
@@ -712,6 +723,8 @@ class GcsService(OnGroundLink):
                     tracking=summary.tracking,
                     autopilot_params=summary.autopilot_params,
                     spoof_suspected=summary.spoof_suspected,
+                    violation=summary.violation,
+                    separation=summary.separation,
                 )
             self.store.update(
                 run.id, status=status, reason=reason, ended_unix=self.clock(), metrics=metrics
@@ -899,6 +912,8 @@ def snapshot_public(
         uplink_steps=(rec.get("delays") or {}).get("uplink_steps"),
         frame=rec.get("frame"),
         spoof_suspected=rec.get("spoof_suspected") or [],
+        separation_m=rec.get("separation_m"),
+        below_safety_radius=rec.get("below_safety_radius") or [],
     )
 
 

@@ -98,3 +98,7 @@ CONTROLLED_MAX_SPEED_M_S = 3.0
 SAFETY_RADIUS_M = 0.6
 """Safety radius around the intruder's predicted set, m: two 0.225 m-arm
 airframes (0.45 m rotor-tip to centre each, with guards) and a margin."""
+
+COLLISION_DISTANCE_M = 0.45
+"""Centre-to-centre distance below which two of our airframes touch, m
+(two 0.225 m arms, :class:`gcs.core.models.QuadrotorParams`)."""

@@ -85,7 +85,10 @@ async def predictions(mission_id: str, service: ServiceDep) -> Response:
 async def events(mission_id: str, service: ServiceDep) -> StreamingResponse:
     """Server-Sent Events: ``snapshot`` (one per control step), ``spoof_suspected`` (before
     the snapshot of a step at which a vehicle's position reports were rejected as impossible:
-    ``{"step", "t_unix", "sysids"}``), ``heartbeat``, ``end``."""
+    ``{"step", "t_unix", "sysids"}``), ``separation_violation`` (before the snapshot of a step
+    whose measured separation to ``sysids`` is below the safety radius: ``{"step",
+    "t_unix", "sysids", "separation_m"}``), ``heartbeat``, ``end`` (the mission, with its
+    final status and metrics)."""
     service.get(mission_id)  # 404 before the stream starts
 
     async def stream() -> AsyncIterator[str | bytes]:
@@ -98,6 +101,14 @@ async def events(mission_id: str, service: ServiceDep) -> StreamingResponse:
             if not item:
                 yield "event: heartbeat\ndata: {}\n\n"
                 continue
+            if item.get("below_safety_radius"):
+                violation = {
+                    "step": item["step"],
+                    "t_unix": item["t_unix"],
+                    "sysids": item["below_safety_radius"],
+                    "separation_m": item.get("separation_m"),
+                }
+                yield f"event: separation_violation\ndata: {json.dumps(violation)}\n\n"
             if item.get("spoof_suspected"):
                 spoof = {
                     "step": item["step"],

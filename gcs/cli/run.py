@@ -176,7 +176,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Fly the mission; exit 0 when it ended as planned (goal reached / tracking completed)."""
+    """Fly the mission; exit 0 when it ended as planned (goal reached / tracking completed)
+    and its measurements never showed a separation below the safety radius, else 1."""
     import asyncio
     import sys
     from dataclasses import replace
@@ -245,11 +246,17 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         console.emit(f"run: error: {exc}")
         return 1
+    if summary.violation != "none":  # before the summary: --json's is the last line
+        console.emit(
+            f"run: the measurements show a {summary.violation.replace('_', ' ')} violation "
+            f"(status {summary.status}): not a success",
+            stream=sys.stderr,
+        )
     if args.json:
         console.emit_json(summary.as_dict())
     else:
         row = summary.as_dict()
-        for nested in ("measured_delays_ms", "tracking", "autopilot_params"):
+        for nested in ("measured_delays_ms", "tracking", "autopilot_params", "separation"):
             row.pop(nested)
         console.emit_table([row], title="mission summary")
         console.emit(f"run: measured delays (ms): {summary.measured_delays_ms}")
@@ -266,6 +273,14 @@ def run(args: argparse.Namespace) -> int:
                 f"run: {name} {p['vehicle']:g} -> {p['mission']:g} for the mission"
                 f"{'' if p['restored'] else ' (NOT put back)'}"
             )
+        for sysid, sep in summary.separation.items():
+            console.emit(
+                f"run: intruder {sysid}: min measured separation {sep['min_separation_m']:.2f} m, "
+                f"{sep['below_safety_radius_count']} steps below the safety radius, "
+                f"{sep['below_collision_count']} below the collision distance"
+            )
+    if summary.violation != "none":
+        return 1
     return 0 if summary.status in ("goal_reached", "completed") else 1
 
 

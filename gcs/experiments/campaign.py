@@ -614,6 +614,7 @@ def summarise(
         "elapsed_s": elapsed_s,
         "missions_per_minute": 60.0 * n / elapsed_s if elapsed_s > 0 else None,
         "collisions": sum(o.collision for o in outcomes),
+        "below_safety_radius": int(np.count_nonzero(sep < thesis.SAFETY_RADIUS_M)),
         "containment_rate": contained / checked if checked else 1.0,
         "sets_checked": checked,
         "missions_fully_contained": sum(o.contained == o.checked for o in outcomes),

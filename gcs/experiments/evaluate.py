@@ -16,7 +16,10 @@ vehicle's truth is placed in that frame first (:meth:`TruthTable.in_frame`). Met
   (``t_unix``); ``sets_evaluated`` of them, over ``steps_evaluated`` steps;
 * ``min_separation_m``: the smallest true distance between the controlled
   vehicle and an intruder during the logged mission, ``collision`` when it is
-  below :data:`COLLISION_DISTANCE_M`;
+  below :data:`COLLISION_DISTANCE_M`; beside them what the GCS measured:
+  ``measured_min_separation_m`` (the step log's ``separation_m``),
+  ``measured_collision``, and ``measured_below_safety_radius_steps`` (steps whose
+  ``below_safety_radius`` names an intruder);
 * ``own_prediction_error_m_mean`` / ``_max``: the GCS's prediction of its own
   vehicle at the command's effect instant against the truth;
 * ``own_measurement_error_m_max``: the newest own measurement against the
@@ -33,11 +36,12 @@ from typing import Any
 
 import numpy as np
 
+from gcs import thesis
 from gcs.geo import Home, change_origin
 
-COLLISION_DISTANCE_M = 0.45
+COLLISION_DISTANCE_M = thesis.COLLISION_DISTANCE_M
 """Centre-to-centre distance below which two of our airframes touch, m
-(as :data:`gcs.experiments.loop.COLLISION_DISTANCE_M`)."""
+(:data:`gcs.thesis.COLLISION_DISTANCE_M`)."""
 
 
 class TruthTable:
@@ -139,6 +143,8 @@ def evaluate(
     pred_err: list[float] = []
     meas_err: list[float] = []
     downlink: list[float] = []
+    measured_sep: list[float] = []
+    measured_below = 0
     in_frame = False
     for rec in steps:
         frame = rec.get("frame")
@@ -176,6 +182,9 @@ def evaluate(
                 p_true = truth.position(own_sysid, float(t_own))
                 if np.all(np.isfinite(p_true)):
                     meas_err.append(float(np.linalg.norm(np.asarray(own["pos_ned_m"]) - p_true)))
+        if rec.get("separation_m") is not None:
+            measured_sep.append(float(rec["separation_m"]))
+        measured_below += bool(rec.get("below_safety_radius"))
         d_ms = (rec.get("delays") or {}).get("downlink_ms")
         if d_ms is not None:
             downlink.append(float(d_ms))
@@ -188,6 +197,11 @@ def evaluate(
         "steps_logged": len(t_steps),
         "min_separation_m": min_sep,
         "collision": None if min_sep is None else bool(min_sep < COLLISION_DISTANCE_M),
+        "measured_min_separation_m": min(measured_sep) if measured_sep else None,
+        "measured_collision": (
+            bool(min(measured_sep) < COLLISION_DISTANCE_M) if measured_sep else None
+        ),
+        "measured_below_safety_radius_steps": measured_below,
         "own_prediction_error_m_mean": float(np.mean(pred_err)) if pred_err else None,
         "own_prediction_error_m_max": float(np.max(pred_err)) if pred_err else None,
         "own_measurement_error_m_max": float(np.max(meas_err)) if meas_err else None,

@@ -39,6 +39,7 @@ from gcs.core.mpc import MPCStatus
 from gcs.experiments.closed_loop import LinkSchedule, fly_offline
 from gcs.experiments.scenarios import IntruderFlight, fly_intruder
 from gcs.experiments.tally import StepTally
+from gcs.live.outcome import violation_of
 from vehicle_sim.intruder import IntruderBehaviour
 from vehicle_sim.scenarios import (
     TRACKING_BEHAVIOUR_WAYPOINTS,
@@ -48,9 +49,9 @@ from vehicle_sim.scenarios import (
     multi_intruder_specs,
 )
 
-COLLISION_DISTANCE_M = 0.45
+COLLISION_DISTANCE_M = thesis.COLLISION_DISTANCE_M
 """Centre-to-centre distance below which two of our airframes touch, m
-(two 0.225 m arms, :class:`gcs.core.models.QuadrotorParams`)."""
+(:data:`gcs.thesis.COLLISION_DISTANCE_M`)."""
 
 WALL_CLOCK_METRICS: tuple[str, ...] = ("solve_ms_median", "solve_ms_p99", "over_time_limit_steps")
 """Metrics of :func:`run_loop` that are measured on the machine's clock, not results of the
@@ -254,6 +255,7 @@ def _metrics(
         "collision": bool(min_sep < COLLISION_DISTANCE_M),
         "min_separation_m": min_sep,
         "safety_radius_m": mission_cfg.safety_radius_m,
+        "violation": violation_of(min_sep, mission_cfg.safety_radius_m),
         "path_length_m": float(np.linalg.norm(np.diff(own_pos, axis=0), axis=1).sum()),
         "steps": own_pos.shape[0] - 1,
         "infeasible_steps": tally.not_ok,
@@ -385,6 +387,7 @@ def summary_row(result: LoopResult) -> dict[str, Any]:
         "tau_d": m["downlink_steps"],
         "collision": m["collision"],
         "min_sep_m": m["min_separation_m"],
+        "violation": m["violation"],
     }
     if m["kind"] == "avoidance":
         row |= {

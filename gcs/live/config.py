@@ -17,6 +17,7 @@ from gcs.geo import Home
 from gcs.link.address import DEFAULT_LISTEN
 from gcs.link.adsb import AdsbConfig
 from gcs.live.guided import SetpointChoice
+from gcs.live.outcome import Violation
 from gcs.validation import require_positive
 
 MissionStatus = Literal[
@@ -221,6 +222,13 @@ class MissionSummary:
     spoof_suspected: dict[int, int] = field(default_factory=dict)
     """Position reports rejected by the reachability gate during the loop, by sysid (only
     the sysids with any): physically impossible reports, forged or broken."""
+    violation: Violation = "none"
+    """The worst the mission's own measurements showed (:mod:`gcs.live.outcome`): a
+    separation below the safety radius or the collision distance, or none. A mission that
+    reached its goal with a violation is no plain success: ``delaygcs run`` exits 1."""
+    separation: dict[int, dict[str, Any]] = field(default_factory=dict)
+    """Per intruder: the smallest measured separation and the steps below the safety radius
+    and the collision distance (:meth:`gcs.live.outcome.SeparationTally.as_dict`)."""
 
     def as_dict(self) -> dict[str, Any]:
         """The summary as a JSON-ready dict (the fields by name, in their order)."""

@@ -1,8 +1,9 @@
 """What a live mission's control loop carries from step to step (:mod:`gcs.live.runner`).
 
 The grid (``t_origin``, ``dt_s``), the commands in flight, each intruder's recent positions,
-the figures of the summary (smallest measured separation, solve times, the largest uplink in
-steps), the tracking monitor and the reachability gate's rejections during the loop.
+the figures of the summary (smallest measured separation, each intruder's separation tally,
+solve times, the largest uplink in steps), the tracking monitor and the reachability gate's
+rejections during the loop.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import numpy as np
 
 from gcs.core.compensation import CommandHistory
 from gcs.link.tracker import VehicleTracker
+from gcs.live.outcome import SeparationTally
 from gcs.live.records import MeasurementRecord, StepRecord
 from gcs.live.tracking import TrackingMonitor
 
@@ -25,6 +27,9 @@ class LoopState:
     dt_s: float
     tracking: TrackingMonitor
     """Flown against commanded (:mod:`gcs.live.tracking`)."""
+    separation: SeparationTally
+    """Each intruder's measured separation and the steps below the limits
+    (:mod:`gcs.live.outcome`)."""
     history: CommandHistory = field(default_factory=CommandHistory)
     intruder_history: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)
     min_separation_m: float | None = None

@@ -62,20 +62,30 @@ class MeasurementRecord:
         return asdict(self)
 
 
-def measured_separation(
+def measured_separations(
     own: MeasurementRecord, intruders: Sequence[MeasurementRecord], dt_s: float
-) -> float | None:
-    """Smallest measured distance to an intruder, m (None without intruders).
+) -> dict[int, float]:
+    """Measured distance to each intruder, m, by sysid (the smallest when a sysid is listed
+    twice).
 
     Each intruder is carried at its measured velocity to the own measurement's grid
     step, so both positions are of the same instant.
     """
-    best: float | None = None
+    out: dict[int, float] = {}
     for r in intruders:
         lead_s = (own.meas_step - r.meas_step) * dt_s
         d = float(np.linalg.norm(own.pos_ned_m - (r.pos_ned_m + r.vel_ned_m_s * lead_s)))
-        best = d if best is None else min(best, d)
-    return best
+        out[r.sysid] = min(d, out.get(r.sysid, d))
+    return out
+
+
+def measured_separation(
+    own: MeasurementRecord, intruders: Sequence[MeasurementRecord], dt_s: float
+) -> float | None:
+    """Smallest measured distance to an intruder, m (None without intruders), of
+    :func:`measured_separations`."""
+    seps = measured_separations(own, intruders, dt_s)
+    return min(seps.values()) if seps else None
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -152,6 +162,9 @@ class StepRecord:
         Sysids whose position reports the reachability gate rejected since the step
         before (:mod:`gcs.link.tracker` notes (e)): the step planned on their accepted
         reports only.
+    below_safety_radius : tuple of int
+        Intruders whose measured separation at this step is below the mission's safety
+        radius (:mod:`gcs.live.outcome`).
     """
 
     t_unix: float
@@ -166,6 +179,7 @@ class StepRecord:
     separation_m: float | None
     frame: MissionFrame | None = None
     spoof_suspected: tuple[int, ...] = ()
+    below_safety_radius: tuple[int, ...] = ()
 
     @property
     def step(self) -> int:
@@ -239,4 +253,6 @@ class StepRecord:
             "delays": asdict(self.delays),
             "frame": None if self.frame is None else self.frame.as_json(),
             "spoof_suspected": list(self.spoof_suspected),
+            "separation_m": self.separation_m,
+            "below_safety_radius": list(self.below_safety_radius),
         }

@@ -113,13 +113,14 @@ from gcs.live.grid import delay_steps, forward_filled, measurement_step
 from gcs.live.ground_link import GroundLink
 from gcs.live.guided import SetpointContent, setpoint_content
 from gcs.live.loop_state import LoopState
+from gcs.live.outcome import SeparationTally
 from gcs.live.records import (
     CommandSent,
     LinkState,
     MeasurementRecord,
     PlanningDelays,
     StepRecord,
-    measured_separation,
+    measured_separations,
 )
 from gcs.live.supervisor import End, Supervisor, SupervisorConfig, Watch
 from gcs.live.tracking import TrackingMonitor
@@ -640,7 +641,9 @@ class MissionRunner(VehicleRequests):
         own_rec = loop.record(ctrl, own_pv, own_step, own_t, own_age, False)
         own = OwnMeasurement(state=self._own_state(own_pv, snap, core.nx), step=own_step)
         intruders, intr_recs = self._intruder_measurements(loop, k, now, own_rec)
-        separation = measured_separation(own_rec, intr_recs, dt)
+        seps = measured_separations(own_rec, intr_recs, dt)
+        separation = min(seps.values()) if seps else None
+        below = self._separation_check(loop, k, seps)
         up_floor_ms, down_floor_ms = self._floors_ms
         slack_s = 1e-3 * cfg.measured_delay_slack_ms
         tau_d = delay_steps(down_floor_ms, snap.downlink_delay_s, dt, measured_slack_s=slack_s)
@@ -724,7 +727,30 @@ class MissionRunner(VehicleRequests):
             separation_m=separation,
             frame=self.frame,
             spoof_suspected=self._spoof_check(loop),
+            below_safety_radius=below,
         )
+
+    def _separation_check(
+        self, loop: LoopState, step: int, seps: dict[int, float]
+    ) -> tuple[int, ...]:
+        """Count the step's separations (:mod:`gcs.live.outcome`); the intruders below the
+        safety radius (the first time for each: a warning)."""
+        seen = set(loop.separation.below_safety)
+        below = loop.separation.add(step, seps)
+        for sysid in below:
+            if sysid not in seen:
+                radius = loop.separation.safety_radius_m
+                logger.warning(
+                    "sysid %d: measured separation %.2f m below the safety radius %.2f m",
+                    sysid,
+                    seps[sysid],
+                    radius,
+                )
+                self._progress(
+                    f"sysid {sysid}: SAFETY RADIUS VIOLATED (measured {seps[sysid]:.2f} m "
+                    f"< {radius:g} m)"
+                )
+        return below
 
     def _spoof_check(self, loop: LoopState) -> tuple[int, ...]:
         """The sysids with reports rejected by the reachability gate since the last step
@@ -753,6 +779,7 @@ class MissionRunner(VehicleRequests):
             t_origin=t_start - k0 * dt,
             dt_s=dt,
             tracking=TrackingMonitor(math.sqrt(2.0) * self._speed_cap_m_s),
+            separation=SeparationTally(self.mission_config.safety_radius_m),
             implausible_at_start={
                 s: self.tracker.implausible(s) for s in (cfg.controlled_sysid, *cfg.intruder_sysids)
             },
@@ -846,6 +873,8 @@ class MissionRunner(VehicleRequests):
             tracking=loop.tracking.summary().as_dict(),
             autopilot_params=self._params,
             spoof_suspected=dict(loop.rejected),
+            violation=loop.separation.violation(),
+            separation=loop.separation.as_dict(),
         )
 
     async def fly(

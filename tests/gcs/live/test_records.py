@@ -112,6 +112,8 @@ def test_the_step_log_line_keeps_its_keys() -> None:
         "delays",
         "frame",  # which local frame the positions are in (None: made without one)
         "spoof_suspected",  # sysids whose reports the reachability gate rejected at the step
+        "separation_m",  # smallest measured separation at the step (None: no intruder)
+        "below_safety_radius",  # intruders measured inside the safety radius at the step
     }
     assert line["frame"] is None and line["spoof_suspected"] == []
     assert set(line["predicted_sets"][0]) == {
