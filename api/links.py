@@ -13,7 +13,9 @@ open that is a port scanner and a reflector for anyone who can reach the API, so
 * a connection that fails is one message whatever the cause (refused, unreachable, timed
   out: the API must not tell open from filtered ports), the cause goes to the log; out of
   file descriptors is 503;
-* :meth:`ApiLinks.remove` closes a link opened here once no other vehicle is heard on it.
+* :meth:`ApiLinks.remove` closes a link opened here once no other vehicle is heard on it;
+* posting the address of a link opened here whose peer vanished (an autopilot that
+  restarted) replaces that link instead of answering 409.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from gcs.link.address import LinkAddress, parse_address
-from gcs.link.transport import Link
+from gcs.link.transport import Link, TcpLink
 from gcs.live.ground_link import GroundLink
 
 logger = logging.getLogger(__name__)
@@ -97,6 +99,15 @@ class ConnectPolicy:
         return any(addr in net for net in self.networks)
 
 
+def _peer_gone(link: Link) -> bool:
+    """Whether ``link``'s peer vanished: a ``tcp`` client without its connection (the
+    autopilot restarted or dropped it; the link's own reconnection has not got through), or
+    a link on which no vehicle was heard within the route expiry."""
+    if isinstance(link, TcpLink) and not link.address.listening and not link.connected:
+        return True
+    return not link.routes
+
+
 class ApiLinks:
     """The links ``POST /vehicles`` opened on a ground link (module docstring)."""
 
@@ -126,7 +137,12 @@ class ApiLinks:
         address = dataclasses.replace(wanted, host=await self._resolve(wanted))
         for existing in self.ground.links.links:
             if address.port != 0 and str(existing.address) in (str(address), str(wanted)):
-                raise LinkRefused(409, f"already connected to {existing.address}")
+                if existing not in self.opened or not _peer_gone(existing):
+                    raise LinkRefused(409, f"already connected to {existing.address}")
+                logger.info("POST /vehicles: %s lost its peer; replaced", existing.address)
+                existing.close()  # an autopilot that restarted: a new link, not a 409
+                self.opened.remove(existing)
+                self.ground.remove(existing)
         link = self.ground.open(str(address))
         try:
             await asyncio.wait_for(link.start(), CONNECT_TIMEOUT_S)

@@ -51,7 +51,7 @@ from gcs.link.codec import Decoded
 from gcs.link.tlog import TlogWriter
 from gcs.link.transport import Datagram
 from gcs.live.config import MissionSummary, RunnerConfig
-from gcs.live.ground_link import GroundLink, OnGroundLink
+from gcs.live.ground_link import VIEW_STREAMS_HZ, GroundLink, OnGroundLink
 from gcs.live.records import StepRecord
 from gcs.live.runner import MissionRunner
 from gcs.live.vehicle_requests import request_until_answered
@@ -218,7 +218,12 @@ class GcsService(OnGroundLink):
         self.started_unix = clock()
         self.signing_key = settings.signing_secret()
         """MAVLink 2 signing key (None: off); codec, links and forwarding use it."""
-        self.ground = GroundLink((settings.listen,), clock=clock, signing_key=self.signing_key)
+        self.ground = GroundLink(
+            (settings.listen,),
+            clock=clock,
+            signing_key=self.signing_key,
+            greet_streams=VIEW_STREAMS_HZ,
+        )
         """The links, codec, tracker and heartbeat every mission flies on."""
         self.ground.subscribe(self._on_traffic)
         self.forwarder = Forwarder(

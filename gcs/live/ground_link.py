@@ -18,6 +18,8 @@ import logging
 import time
 from collections.abc import Callable, Sequence
 
+from pymavlink.dialects.v20 import common as mavlink2
+
 from gcs.link.codec import Decoded, MavlinkCodec
 from gcs.link.events import Heartbeat, TelemetryEvent, Timesync
 from gcs.link.tlog import TlogFanout
@@ -26,12 +28,32 @@ from gcs.link.transport import Datagram, Link, LinkSet, open_link
 
 logger = logging.getLogger(__name__)
 
+_MSG_NAME = {
+    msgid: cls.msgname for msgid, cls in mavlink2.mavlink_map.items() if hasattr(cls, "msgname")
+}
+"""MAVLink message id -> name (the tracker counts rates by name)."""
+
 HEARTBEAT_PERIOD_S = 1.0
 """GCS HEARTBEAT (and TIMESYNC request) period, s: what autopilots' GCS failsafes expect."""
 
 TIMESYNC_ANSWER_MIN_S = 0.2
 """Least time between two answers to one vehicle's TIMESYNC requests, s (ArduPilot asks every
 10 s; a flood of requests claiming a sysid gets no more than this)."""
+
+GREET_AFTER_S = 2.0
+"""A vehicle heard this long is asked for the :attr:`GroundLink.greet_streams` it does not
+send by itself, s (what it streams unasked shows by then; a rate it chose is left alone)."""
+
+VIEW_STREAMS_HZ: tuple[tuple[int, float], ...] = (
+    (mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10.0),
+    (mavlink2.MAVLINK_MSG_ID_ATTITUDE, 10.0),
+    (mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 5.0),
+    (mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME, 1.0),
+    (mavlink2.MAVLINK_MSG_ID_HOME_POSITION, 0.5),
+    (mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 1.0),
+)
+"""What ``delaygcs serve`` asks of a vehicle that does not stream it (msgid, Hz): enough to
+show it on ``GET /vehicles`` and the viewer; a mission asks for its own rates."""
 
 Subscriber = Callable[[Datagram, Decoded], None]
 """Called with every datagram received and what the codec decoded of it."""
@@ -49,6 +71,11 @@ class GroundLink:
     signing_key : bytes, optional
         32-byte MAVLink 2 signing key: the codec signs what it packs and accepts only
         telemetry signed with it, the links learn routes only from verified frames.
+    greet_streams : sequence of (msgid, Hz), optional
+        Streams every vehicle is asked for (SET_MESSAGE_INTERVAL, unacknowledged) once it
+        has been heard :data:`GREET_AFTER_S` without sending them, and again after it
+        restarts: ``delaygcs serve`` asks so that ``GET /vehicles`` shows any autopilot
+        at once (ArduPilot streams nothing on a port until asked). Empty: none.
     """
 
     def __init__(
@@ -57,8 +84,12 @@ class GroundLink:
         *,
         clock: Callable[[], float] = time.time,
         signing_key: bytes | None = None,
+        greet_streams: Sequence[tuple[int, float]] = (),
     ) -> None:
         self.clock = clock
+        self.greet_streams = tuple(greet_streams)
+        self._first_heard: dict[int, float] = {}
+        self._greeted: set[int] = set()
         self.signing_key = signing_key
         self.codec = MavlinkCodec(signing_key=signing_key, signing_clock=clock)
         self.tracker = VehicleTracker()
@@ -156,11 +187,33 @@ class GroundLink:
             # claiming some sysid, or another ground station, gets nothing back
             vehicles = self.tracker.vehicles()
             self.links.broadcast(self.codec.heartbeat(), vehicles)
+            self.greet(vehicles)
             data, ts1 = self.codec.timesync_request(self.clock())
             self.tracker.timesync_sent(ts1)
             self.links.broadcast(data, vehicles)
             self.renew_streams()
             await asyncio.sleep(HEARTBEAT_PERIOD_S)
+
+    def greet(self, vehicles: Sequence[int]) -> list[int]:
+        """Ask each of ``vehicles`` heard :data:`GREET_AFTER_S` for the greet streams it does
+        not send yet (once; kept for its restarts); the sysids asked."""
+        if not self.greet_streams:
+            return []
+        now, asked = self.clock(), []
+        for sysid in vehicles:
+            first = self._first_heard.setdefault(sysid, now)
+            if sysid in self._greeted or now - first < GREET_AFTER_S:
+                continue
+            self._greeted.add(sysid)
+            sent = self.tracker.snapshot(sysid, now).rates_hz
+            missing = [(m, hz) for m, hz in self.greet_streams if _MSG_NAME.get(m) not in sent]
+            for msgid, hz in missing:
+                self.send(sysid, self.codec.set_message_interval(sysid, msgid, hz))
+            if missing:
+                self.keep_streams(sysid, missing)
+                asked.append(sysid)
+                logger.info("sysid %d: asked for %d streams it did not send", sysid, len(missing))
+        return asked
 
     def keep_streams(self, sysid: int, streams: Sequence[tuple[int, float]]) -> None:
         """Remember that ``sysid`` was asked for ``streams`` ((msgid, Hz), by

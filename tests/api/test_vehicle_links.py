@@ -21,6 +21,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from api.links import ConnectPolicy
 from bench.stack import REPO_ROOT, free_port, serve_args, stop_process, wait_until
+from gcs.link.transport import TcpLink
 from tests.api.conftest import LiveServer
 from tests.conftest import MavPeer, free_udp_port
 
@@ -158,3 +159,65 @@ def test_out_of_file_descriptors_is_503_and_logs_little(tmp_path: Path) -> None:
         stop_process(proc)
         reader.join(5.0)
     assert len(lines) < 100, f"{len(lines)} lines logged:\n" + "".join(lines[:20])
+
+
+def test_a_link_whose_autopilot_restarted_is_replaced_not_refused(
+    live_server: Callable[..., LiveServer], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An autopilot's TCP port (the outside world: a loopback server that sends one
+    HEARTBEAT per connection) stops and comes back on the same port. Posting the address
+    again opens a new link (201), not 409 "already connected" to the dead one; posting it
+    while the link is connected is still 409. The link's own reconnection is slowed down
+    (its backoff is a clock knob) so that the post, not the reconnection, gets there first.
+    """
+    monkeypatch.setattr(TcpLink, "RECONNECT_BACKOFF_S", (30.0, 30.0))
+    port = free_port(socket.SOCK_STREAM)
+    srv = live_server()
+    with srv.client() as c:
+        with _Autopilot(port):
+            r = c.post("/vehicles", json={"address": f"tcp:127.0.0.1:{port}"})
+            assert r.status_code == 201, r.text
+            wait_until(lambda: 7 in _sysids(c), 10, "sysid 7 on /vehicles", 0.05)
+            r = c.post("/vehicles", json={"address": f"tcp:127.0.0.1:{port}"})
+            assert r.status_code == 409 and "already connected" in r.json()["detail"], r.text
+        time.sleep(0.5)  # the link sees its connection closed
+        with _Autopilot(port) as restarted:
+            r = c.post("/vehicles", json={"address": f"tcp:127.0.0.1:{port}"})
+            assert r.status_code == 201, r.text
+            wait_until(lambda: restarted.accepted >= 1, 5, "the new connection", 0.05)
+
+
+class _Autopilot:
+    """A TCP server on 127.0.0.1:``port`` that sends each connection a HEARTBEAT of sysid 7
+    and closes every connection when it stops."""
+
+    def __init__(self, port: int) -> None:
+        self.server = socket.create_server(("127.0.0.1", port), reuse_port=True)
+        self.server.settimeout(0.1)
+        self.accepted = 0
+        self.conns: list[socket.socket] = []
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+
+    def __enter__(self) -> _Autopilot:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.stop.set()
+        self.thread.join(5)
+        for conn in self.conns:
+            conn.close()
+        self.server.close()
+
+    def _serve(self) -> None:
+        mav = mavlink2.MAVLink(None, srcSystem=7, srcComponent=1)
+        beat = mavlink2.MAVLink_heartbeat_message(2, 3, 0x81, 4, 4, 3).pack(mav)
+        while not self.stop.is_set():
+            try:
+                conn, _ = self.server.accept()
+            except TimeoutError:
+                continue
+            self.accepted += 1
+            self.conns.append(conn)
+            conn.sendall(beat)

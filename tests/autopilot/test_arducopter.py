@@ -46,7 +46,14 @@ import numpy as np
 import pytest
 
 from api.schemas import ACTIVE_STATES
-from bench.stack import LOCALHOST, free_port, post_mission, serve_args, wait_until
+from bench.stack import (
+    LOCALHOST,
+    free_port,
+    post_mission,
+    serve_args,
+    vehicles_heard,
+    wait_until,
+)
 from gcs import thesis
 from gcs.geo import Home, change_origin
 from gcs.live.config import RunnerConfig
@@ -178,8 +185,9 @@ def fly_api(
             r = c.post("/vehicles", json={"address": sitl.serial0_address})
             assert r.status_code in (200, 201), r.text
             intruder = start_intruder(start_sim, gcs_port, out_dir)
-            # serve asks for no streams before a mission: heard is enough (no position yet)
-            wait_until(lambda: listed(c, (1, 2)), 30, "both vehicles on /vehicles")
+            # serve asks a vehicle for the view streams it does not send (ArduPilot sends no
+            # position on a port until asked): both show a position before any mission
+            wait_until(lambda: vehicles_heard(c, (1, 2)), 30, "both positions on /vehicles")
             r = post_mission(c, "avoidance", timeout_s=RUN_TIMEOUT_S)
             assert r.status_code == 201, r.text
             mission_id = r.json()["id"]
@@ -211,11 +219,6 @@ def fly_api(
         injected_ms=(0.0, 0.0),
         gcs_output=list(serve.lines),
     )
-
-
-def listed(client: httpx.Client, sysids: tuple[int, ...]) -> bool:
-    """Whether ``GET /vehicles`` lists every one of ``sysids``."""
-    return set(sysids) <= {v["sysid"] for v in client.get("/vehicles").json()}
 
 
 def start_intruder(

@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.link import framing
 from gcs.link.tlog import TlogWriter
-from gcs.live.ground_link import GroundLink
+from gcs.live.ground_link import VIEW_STREAMS_HZ, GroundLink
 from tests.conftest import LOCALHOST
 from tests.helpers.link import pack_next
 
@@ -164,3 +164,52 @@ def test_a_restarted_vehicle_is_asked_for_its_streams_again() -> None:
 
     asked = asyncio.run(fly())
     assert sorted(asked) == sorted((m, pytest.approx(hz)) for m, hz in streams)
+
+
+def test_a_vehicle_is_asked_for_the_view_streams_it_does_not_send() -> None:
+    """``serve``'s greeting (issue 20 point 5): a vehicle heard for 2 s that streams its
+    position but nothing else is asked, once, for the other view streams (real UDP, a fake
+    clock); a stream it sends is left at its own rate."""
+    now = [1_700_000_000.0]
+    vehicle = mavlink2.MAVLink(None, 7, 1)
+
+    def telemetry(time_boot_ms: int) -> bytes:
+        return pack_next(vehicle, vehicle.heartbeat_encode(2, 3, 1, 4, 4, 3)) + pack_next(
+            vehicle, vehicle.local_position_ned_encode(time_boot_ms, 0.0, 0.0, -10.0, 0, 0, 0)
+        )
+
+    async def fly() -> tuple[list[list[int]], list[tuple[int, float]]]:
+        ground = GroundLink(
+            [f"udpin:{LOCALHOST}:0"], clock=lambda: now[0], greet_streams=VIEW_STREAMS_HZ
+        )
+        await ground.links.start()
+        (link,) = ground.links.links
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind((LOCALHOST, 0))
+        sock.settimeout(2.0)
+        greeted: list[list[int]] = []
+        asked: list[tuple[int, float]] = []
+        try:
+            for i in range(30):  # 3 s of position reports at 10 Hz
+                sock.sendto(telemetry(10_000 + 100 * i), link.local_address)
+                await asyncio.sleep(0.005)
+                now[0] += 0.1
+                if i % 10 == 0:
+                    greeted.append(ground.greet(ground.tracker.vehicles()))
+            greeted.append(ground.greet(ground.tracker.vehicles()))
+            parser = mavlink2.MAVLink(None)
+            while len(asked) < len(VIEW_STREAMS_HZ) - 1:
+                data = await asyncio.get_running_loop().run_in_executor(None, sock.recv, 4096)
+                for msg in parser.parse_buffer(data) or []:
+                    if msg.get_type() == "COMMAND_LONG" and msg.command == 511:
+                        asked.append((int(msg.param1), 1e6 / msg.param2))
+        finally:
+            sock.close()
+            await ground.close()
+        return greeted, asked
+
+    greeted, asked = asyncio.run(fly())
+    assert greeted[:2] == [[], []]  # heard for less than 2 s
+    assert [g for g in greeted if g] == [[7]]  # then asked, once
+    expected = [(m, hz) for m, hz in VIEW_STREAMS_HZ if m != 32]  # 32: LOCAL_POSITION_NED
+    assert sorted(asked) == sorted((m, pytest.approx(hz)) for m, hz in expected)
