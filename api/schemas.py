@@ -288,6 +288,13 @@ class MissionCreate(_In):
         description="the mission ends (failed, vehicle lost) after the controlled vehicle sent "
         "no heartbeat for this long, s; shorter link outages are held through and resumed",
     )
+    position_wait_s: float = Field(
+        default=90.0,
+        ge=1.0,
+        le=600,
+        description="setup waits this long for each vehicle's first position (an autopilot's "
+        "EKF: ArduCopter about 42 s after boot), s; progress lines say so every 5 s",
+    )
 
     @field_validator("intruder_sysids")
     @classmethod
@@ -332,6 +339,11 @@ class MissionCreate(_In):
         return replace(mission, horizon_steps=self.horizon_steps)
 
 
+class ProgressPublic(_Out):
+    t_unix: float
+    text: str
+
+
 class SeparationPublic(_Out):
     min_separation_m: float = Field(description="smallest measured separation, m")
     below_safety_radius_steps: list[int] = Field(
@@ -369,6 +381,10 @@ class MissionMetrics(_Out):
         default_factory=dict,
         description="position reports rejected by the reachability gate during the mission, "
         "by sysid (physically impossible: forged or broken)",
+    )
+    progress: list[ProgressPublic] = Field(
+        default_factory=list,
+        description="the runner's newest progress lines (setup waits, holds, resumes)",
     )
     violation: Literal["none", "safety_radius", "collision"] = Field(
         default="none",

@@ -26,6 +26,7 @@ writes it; the same step record feeds ``/predictions`` and the event stream.
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import dataclasses
 import logging
@@ -75,6 +76,8 @@ SIM_PARAMS: Mapping[str, str] = {
     "loss_down_pct": "SIM_LOSS_DN",
 }
 """``/link`` field -> the simulator's parameter (:mod:`vehicle_sim.params`)."""
+PROGRESS_KEPT = 20
+"""Progress lines kept per mission (``metrics.progress``)."""
 _END_STATUS: Mapping[str, str] = {
     "goal_reached": "completed",
     "completed": "completed",
@@ -129,6 +132,11 @@ class _ActiveMission:
     """The end (None) went to the subscribers: a new one gets it at once (``sub_lock``)."""
     encoded: tuple[dict[str, Any], bytes] | None = None
     """(step record, its ``/predictions`` JSON): encoded once per step for every reader."""
+    progress: collections.deque[dict[str, Any]] = dataclasses.field(
+        default_factory=lambda: collections.deque(maxlen=PROGRESS_KEPT)
+    )
+    """The runner's newest progress lines, ``{"t_unix", "text"}`` (setup waits, holds,
+    resumes, violations)."""
 
     def metrics(self) -> dict[str, Any]:
         solve_ms = list(self.solve_ms)  # a copy: read from the HTTP thread too
@@ -141,6 +149,7 @@ class _ActiveMission:
             "solve_ms_p99": None if solve is None else float(np.percentile(solve, 99)),
             "infeasible_steps": self.infeasible,
             "goal_reached": False,
+            "progress": list(self.progress),
         }
 
 
@@ -603,6 +612,7 @@ class GcsService(OnGroundLink):
                 log_dir=log_dir,
                 adsb_intruders=req.adsb_intruders,
                 stale_limit_s=req.stale_limit_s,
+                position_wait_s=req.position_wait_s,
                 origin=None
                 if req.origin is None
                 else Home(
@@ -615,6 +625,7 @@ class GcsService(OnGroundLink):
             ),
             clock=self.clock,
             ground=self.ground,
+            progress=lambda text: self._on_progress(mission_id, text),
         )
         rec = MissionRecord(
             id=mission_id,
@@ -656,6 +667,19 @@ class GcsService(OnGroundLink):
         if run.task is not None:
             await asyncio.wait({run.task}, timeout=wait_s)
         return self.get(mission_id)
+
+    def _on_progress(self, mission_id: str, text: str) -> None:
+        """A progress line of a mission's runner (on the link loop): kept in its metrics,
+        the reason of a mission still setting up ("waiting for a position ... 20 s of 90"),
+        and an SSE ``progress`` event."""
+        run = self.active.get(mission_id)
+        if run is None:
+            return
+        item = {"t_unix": self.clock(), "text": text}
+        run.progress.append(item)
+        if run.first_step is None:
+            self.store.update(run.id, reason=text, metrics=run.metrics())
+        _publish(run, {"progress": item})
 
     def _on_record(self, run: _ActiveMission, record: StepRecord, line: dict[str, Any]) -> None:
         """One control step of ``run`` was logged: metrics, live snapshot, subscribers."""
@@ -836,6 +860,9 @@ class GcsService(OnGroundLink):
                     continue
                 if item is not None and item is last:
                     continue  # the newest step, queued above and published as we joined
+                if item is not None and "progress" in item:
+                    yield item  # not a step: does not count as the newest
+                    continue
                 last = item
                 yield item
                 if item is None:

@@ -88,7 +88,8 @@ async def events(mission_id: str, service: ServiceDep) -> StreamingResponse:
     ``{"step", "t_unix", "sysids"}``), ``separation_violation`` (before the snapshot of a step
     whose measured separation to ``sysids`` is below the safety radius: ``{"step",
     "t_unix", "sysids", "separation_m"}``), ``heartbeat``, ``end`` (the mission, with its
-    final status and metrics)."""
+    final status and metrics), ``progress`` (a line of the runner's: setup waits such as
+    ``waiting for a position ... 20 s of 90``, holds, resumes: ``{"t_unix", "text"}``)."""
     service.get(mission_id)  # 404 before the stream starts
 
     async def stream() -> AsyncIterator[str | bytes]:
@@ -100,6 +101,9 @@ async def events(mission_id: str, service: ServiceDep) -> StreamingResponse:
                 return
             if not item:
                 yield "event: heartbeat\ndata: {}\n\n"
+                continue
+            if "progress" in item:
+                yield f"event: progress\ndata: {json.dumps(item['progress'])}\n\n"
                 continue
             if item.get("below_safety_radius"):
                 violation = {

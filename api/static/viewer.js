@@ -150,6 +150,7 @@ function follow(id) {
   if (!id) return;
   state.source = events("/missions/" + encodeURIComponent(id) + "/events", {
     snapshot: onSnapshot,
+    progress: (p) => { $("reason").textContent = p.text; },
     end: (m) => { showMission(m); return false; },
   });
   api("GET", "/missions/" + id + "/predictions").then(onSnapshot).catch(() => {});

@@ -63,6 +63,13 @@ _LIMIT_OPTIONS: tuple[Option, ...] = (
         "switch a vehicle that holds after a link loss back to "
         "OFFBOARD/GUIDED at most this often (0: a hold ends the mission)",
     ),
+    (
+        "--position-wait-s",
+        float,
+        90.0,
+        "wait this long for each vehicle's first position (an autopilot's EKF: ArduCopter "
+        "about 42 s after boot), saying so every 5 s, s",
+    ),
     ("--log-dir", Path, None, "write steps.jsonl and mission.tlog here"),
 )
 """How long a mission may take and hold, and where its logs go: (flag, type, default, help)."""
@@ -221,6 +228,7 @@ def run(args: argparse.Namespace) -> int:
             duration_s=args.duration_s,
             infeasible_hold_steps=max(1, round(args.infeasible_hold_s / mission.dt_s)),
             stale_limit_s=args.stale_limit_s,
+            position_wait_s=args.position_wait_s,
             max_resumes=args.max_resumes,
             log_dir=args.log_dir,
             origin=None if args.origin is None else _origin(*args.origin),
