@@ -1,4 +1,4 @@
-"""A latency/jitter/loss proxy between any GCS and any MAVLink vehicle over UDP.
+"""A latency/jitter/loss proxy between any GCS and any MAVLink vehicle (UDP or TCP).
 
 Topology (two sockets, datagrams forwarded byte for byte, never parsed)::
 
@@ -12,6 +12,14 @@ Topology (two sockets, datagrams forwarded byte for byte, never parsed)::
 * the *gcs* socket sends downlink datagrams to ``gcs`` and to every GCS
   peer heard from in the last ``peer_timeout_s``; whatever a GCS sends to it
   becomes uplink.
+
+A vehicle that serves MAVLink over TCP (ArduPilot SITL's ``tcp:127.0.0.1:5760``, a
+serial-to-TCP bridge) is reached with ``vehicle_tcp``: the proxy connects to ``vehicle``
+as a client instead of listening, cuts the byte stream into frames (each frame is one
+downlink datagram to the GCS, so loss drops whole frames as a radio would) and writes the
+delayed uplink datagrams to the stream. A connection the vehicle closes (it restarted) is
+made again with backoff (:data:`TCP_BACKOFF_S`); uplink released meanwhile is counted in
+``up_no_vehicle``.
 
 Delays, jitter, loss, reordering and duplication per direction are
 :class:`~vehicle_sim.latency.DelayConfig` on the loop's clock (``loop.time()``).
@@ -40,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.link.framing import split_frames
+from gcs.link.framing import FrameSplitter, split_frames
 from gcs.link.signing import KEY_LEN, SignatureVerifier, key_id
 from vehicle_sim.fanout import live_destinations, send_each
 from vehicle_sim.latency import AsyncDelayLine, DelayConfig, DelayLine
@@ -48,6 +56,9 @@ from vehicle_sim.latency import AsyncDelayLine, DelayConfig, DelayLine
 log = logging.getLogger(__name__)
 
 Addr = tuple[str, int]
+
+TCP_BACKOFF_S = (0.25, 4.0)
+"""First and largest wait between connection attempts to a TCP vehicle, s (doubling)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -77,6 +88,9 @@ class ProxyConfig:
     signing_key : bytes or None
         32-byte MAVLink 2 key to *audit* frames with (never to sign); None: no audit.
         Kept out of ``repr``.
+    vehicle_tcp : bool
+        ``vehicle`` is a TCP server to connect to (module docstring); ``listen`` is then
+        not bound.
     """
 
     listen: Addr
@@ -90,8 +104,11 @@ class ProxyConfig:
     cut_at_s: float | None = None
     cut_for_s: float = 5.0
     signing_key: bytes | None = field(default=None, repr=False)
+    vehicle_tcp: bool = False
 
     def __post_init__(self) -> None:
+        if self.vehicle_tcp and self.vehicle is None:
+            raise ValueError("a TCP vehicle needs its address (vehicle)")
         if self.signing_key is not None and len(self.signing_key) != KEY_LEN:
             raise ValueError(f"signing_key must be {KEY_LEN} bytes")
         if self.cut_at_s is not None and not (0 <= self.cut_at_s < float("inf")):
@@ -113,7 +130,10 @@ class ProxyStats:
     down_out : int
         Downlink datagrams sent on once delayed, one per GCS destination.
     up_no_vehicle : int
-        Uplink datagrams released before any vehicle address was known (discarded).
+        Uplink datagrams released before any vehicle address was known, or while a TCP
+        vehicle was not connected (discarded).
+    tcp_connects : int
+        Connections made to a TCP vehicle (the first one and every reconnection).
     """
 
     up_in: int = 0
@@ -121,6 +141,7 @@ class ProxyStats:
     down_in: int = 0
     down_out: int = 0
     up_no_vehicle: int = 0
+    tcp_connects: int = 0
 
 
 class SigningAudit:
@@ -193,6 +214,8 @@ class LatencyProxy:
         self._up: AsyncDelayLine[bytes] | None = None
         self._down: AsyncDelayLine[tuple[bytes, tuple[Addr, ...]]] | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._tcp_writer: asyncio.StreamWriter | None = None
+        self._tcp_task: asyncio.Task[None] | None = None
         key = config.signing_key
         self.audit_up = None if key is None else SigningAudit(key)
         """Signature audit of GCS -> vehicle datagrams (None: no key given)."""
@@ -205,9 +228,10 @@ class LatencyProxy:
         self._loop = loop
         self._up = AsyncDelayLine(self.uplink, self._release_up, loop)
         self._down = AsyncDelayLine(self.downlink, self._release_down, loop)
-        self._listen_tr, _ = await loop.create_datagram_endpoint(
-            lambda: _Proto(self._from_vehicle), local_addr=self.config.listen
-        )
+        if not self.config.vehicle_tcp:
+            self._listen_tr, _ = await loop.create_datagram_endpoint(
+                lambda: _Proto(self._from_vehicle), local_addr=self.config.listen
+            )
         try:
             self._gcs_tr, _ = await loop.create_datagram_endpoint(
                 lambda: _Proto(self._from_gcs), local_addr=self.config.gcs_bind
@@ -219,9 +243,43 @@ class LatencyProxy:
             t0 = loop.time() + self.config.cut_at_s
             for line in (self.uplink, self.downlink):
                 line.cut(t0, self.config.cut_for_s)
-        a = self._listen_tr.get_extra_info("sockname")
         b = self._gcs_tr.get_extra_info("sockname")
-        return (str(a[0]), int(a[1])), (str(b[0]), int(b[1]))
+        gcs_side = (str(b[0]), int(b[1]))
+        if self.config.vehicle_tcp:
+            assert self.config.vehicle is not None
+            self._tcp_task = loop.create_task(self._tcp_run(self.config.vehicle))
+            return self.config.vehicle, gcs_side
+        assert self._listen_tr is not None
+        a = self._listen_tr.get_extra_info("sockname")
+        return (str(a[0]), int(a[1])), gcs_side
+
+    async def _tcp_run(self, vehicle: Addr) -> None:
+        """Keep a connection to the TCP vehicle: read its frames, reconnect with backoff."""
+        wait_s, most_s = TCP_BACKOFF_S
+        while True:
+            try:
+                reader, writer = await asyncio.open_connection(*vehicle)
+            except OSError as exc:
+                log.debug("tcp vehicle %s:%d: %s", *vehicle, exc)
+                await asyncio.sleep(wait_s)
+                wait_s = min(2.0 * wait_s, most_s)
+                continue
+            wait_s = TCP_BACKOFF_S[0]
+            self.stats.tcp_connects += 1
+            log.info("tcp vehicle %s:%d connected", *vehicle)
+            self._tcp_writer = writer
+            splitter = FrameSplitter()
+            try:
+                while data := await reader.read(65536):
+                    for chunk, _is_frame in splitter.feed(data):
+                        self._from_vehicle(chunk, vehicle)
+            except OSError as exc:
+                log.info("tcp vehicle %s:%d: %s", *vehicle, exc)
+            finally:
+                self._tcp_writer = None
+                writer.close()
+            log.info("tcp vehicle %s:%d closed the connection; reconnecting", *vehicle)
+            await asyncio.sleep(wait_s)
 
     def cut_now(self, duration_s: float | None = None) -> None:
         """Cut both directions from now for ``duration_s`` (default ``cut_for_s``), s."""
@@ -252,6 +310,14 @@ class LatencyProxy:
         self._up.push(data)
 
     def _release_up(self, data: bytes) -> None:
+        if self.config.vehicle_tcp:
+            writer = self._tcp_writer
+            if writer is None or writer.is_closing():
+                self.stats.up_no_vehicle += 1
+                return
+            writer.write(data)
+            self.stats.up_out += 1
+            return
         dest = self.config.vehicle if self.config.vehicle is not None else self._vehicle_src
         if dest is None or self._listen_tr is None:
             self.stats.up_no_vehicle += 1
@@ -278,6 +344,12 @@ class LatencyProxy:
         for line in (self._up, self._down):
             if line is not None:
                 line.close()
+        if self._tcp_task is not None:
+            self._tcp_task.cancel()
+            self._tcp_task = None
+        if self._tcp_writer is not None:
+            self._tcp_writer.close()
+            self._tcp_writer = None
         for tr in (self._listen_tr, self._gcs_tr):
             if tr is not None:
                 tr.close()

@@ -5,6 +5,11 @@ Example (ArduPilot SITL started with ``--out udp:127.0.0.1:14560``)::
     delaygcs proxy --listen 127.0.0.1:14560 --gcs 127.0.0.1:14550 \\
         --uplink-ms 100 --downlink-ms 200 --jitter-ms 20
 
+A vehicle that serves TCP (ArduPilot SITL's SERIAL0, ``tcp:127.0.0.1:5760``) is
+connected to with ``--vehicle tcp:HOST:PORT`` (then ``--listen`` is not used), and
+connected to again when it restarts; ``--vehicle udp:HOST:PORT`` or ``HOST:PORT`` is the
+UDP vehicle's address for uplink.
+
 ``--cut-at S --cut-for T`` cuts the link (both directions drop everything) S s
 after start for T s; SIGUSR1 cuts it at once for ``--cut-for`` s.
 
@@ -40,7 +45,6 @@ if TYPE_CHECKING:
 
 
 _ADDRESS_OPTIONS: tuple[tuple[str, tuple[str, int] | None, str], ...] = (
-    ("--vehicle", None, "vehicle's UDP address for uplink (default: wherever it sends from)"),
     ("--gcs", ("127.0.0.1", 14550), "GCS address for downlink"),
     ("--listen", ("127.0.0.1", 14560), "address the vehicle sends its telemetry to"),
     ("--gcs-bind", ("127.0.0.1", 0), "local address of the GCS-facing socket"),
@@ -48,8 +52,26 @@ _ADDRESS_OPTIONS: tuple[tuple[str, tuple[str, int] | None, str], ...] = (
 """The proxy's UDP addresses, each ``HOST:PORT``: (flag, default, help)."""
 
 
+def parse_vehicle(text: str) -> tuple[bool, tuple[str, int]]:
+    """``--vehicle``: ``tcp:HOST:PORT`` (True, a TCP server to connect to), ``udp:HOST:PORT``
+    or ``HOST:PORT`` (False, the UDP address of uplink); raises ``argparse.ArgumentTypeError``."""
+    kind, sep, rest = text.partition(":")
+    if sep and kind in ("tcp", "udp"):
+        return kind == "tcp", parse_addr(rest)
+    return False, parse_addr(text)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``delaygcs proxy``."""
+    parser.add_argument(
+        "--vehicle",
+        type=parse_vehicle,
+        default=None,
+        metavar="[tcp:|udp:]HOST:PORT",
+        help="the vehicle: tcp:HOST:PORT connects to its TCP server (ArduPilot SITL's "
+        "tcp:127.0.0.1:5760), reconnecting when it restarts; udp:HOST:PORT or HOST:PORT is "
+        "its UDP address for uplink (default: wherever it sends from)",
+    )
     for flag, default, help_text in _ADDRESS_OPTIONS:
         parser.add_argument(flag, type=parse_addr, default=default, help=help_text)
     add_delay_arguments(parser)
@@ -92,9 +114,11 @@ def build_config(args: argparse.Namespace) -> ProxyConfig:
             dup_pct=args.dup_pct,
         )
 
+    vehicle_tcp, vehicle = (False, None) if args.vehicle is None else args.vehicle
     return ProxyConfig(
         listen=args.listen,
-        vehicle=args.vehicle,
+        vehicle=vehicle,
+        vehicle_tcp=vehicle_tcp,
         gcs=args.gcs,
         gcs_bind=args.gcs_bind,
         uplink=delay_line(args.uplink_ms, args.loss_up),
@@ -121,6 +145,8 @@ def run(args: argparse.Namespace) -> int:
         # SIGUSR1 cuts the link for --cut-for s (module docstring)
         asyncio.get_running_loop().add_signal_handler(signal.SIGUSR1, proxy.cut_now)
         veh = "auto" if config.vehicle is None else f"{config.vehicle[0]}:{config.vehicle[1]}"
+        if config.vehicle_tcp:
+            veh = f"tcp:{veh}"
         key = config.signing_key
         emit(
             f"proxy: listen={listen[0]}:{listen[1]} gcs_side={gcs_side[0]}:{gcs_side[1]} "

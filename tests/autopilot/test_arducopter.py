@@ -67,7 +67,7 @@ from tests.helpers.ardupilot import (
     home_arg,
     horizontal_speed_m_s,
 )
-from tests.helpers.runs import cli_options, local_addr, proxy_args, run_args, summary_of
+from tests.helpers.runs import cli_options, local_addr, proxy_stats, run_args, summary_of
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.serial, pytest.mark.autopilot]
 
@@ -526,13 +526,21 @@ def test_through_proxy(
     start_sim: Callable[..., SimProcess],
     start_proxy: Callable[..., SimProcess],
 ) -> None:
-    """SITL's SERIAL0 over UDP (``--serial0=udpclient``) through ``delaygcs proxy`` at
-    150 ms up / 300 ms down; the GCS plans with those as its floors."""
+    """The README's recipe: SITL's TCP SERIAL0 through ``delaygcs proxy --vehicle
+    tcp:127.0.0.1:PORT`` at 150 ms up / 300 ms down; the GCS plans with those as its floors."""
     up_ms, down_ms = 150.0, 300.0
-    vehicle_port, gcs_port = udp_port(), udp_port()
-    # the proxy first: SITL sends to it from its first step
-    start_proxy(*proxy_args(vehicle_port, gcs_port, uplink_ms=up_ms, downlink_ms=down_ms))
-    sitl = arducopter(serial0=f"udpclient:{local_addr(vehicle_port)}")
+    gcs_port = udp_port()
+    sitl = arducopter()
+    proxy = start_proxy(
+        "--vehicle",
+        f"tcp:{local_addr(sitl.ports[0])}",
+        "--gcs",
+        local_addr(gcs_port),
+        "--uplink-ms",
+        str(up_ms),
+        "--downlink-ms",
+        str(down_ms),
+    )
     fl = fly(
         sitl,
         gcs_port,
@@ -543,7 +551,9 @@ def test_through_proxy(
         downlink_ms=down_ms,
         floors_ms=(up_ms, down_ms),
     )
-    assert_checks(evaluate_flight("ArduCopter SITL through delaygcs proxy 150/300 ms", fl))
+    checks = evaluate_flight("ArduCopter SITL through delaygcs proxy --vehicle tcp: 150/300", fl)
+    assert proxy_stats(proxy)["tcp_connects"] >= 1
+    assert_checks(checks)
 
 
 def test_through_api(
