@@ -272,6 +272,12 @@ class MissionCreate(_In):
         description="set the autopilot's guided-mode speed and acceleration limits to the "
         "plan's for the mission (ArduPilot's WPNAV_*), its own values put back after",
     )
+    goto_start: bool | None = Field(
+        default=None,
+        description="after take-off fly to the mission's start and hold there before the "
+        "intruders are waited for (an autopilot takes off where it stands); null: on for the "
+        "thesis geometry (avoidance to the thesis goal)",
+    )
     safety_radius_m: float = Field(default=thesis.SAFETY_RADIUS_M, gt=0, le=100)
     uplink_ms: float | None = Field(
         default=None, ge=0, le=10000, description="uplink bound; default from /link"

@@ -622,6 +622,7 @@ class GcsService(OnGroundLink):
                 ),
                 setpoint=req.setpoint,
                 guided_limits=req.guided_limits,
+                goto_start=req.goto_start,
             ),
             clock=self.clock,
             ground=self.ground,

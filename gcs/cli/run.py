@@ -163,6 +163,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="leave the autopilot's guided-mode speed and acceleration limits alone "
         "(default: set to the plan's for the mission, its own put back after)",
     )
+    parser.add_argument(
+        "--goto-start",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="after take-off fly to the mission's start and hold there before the intruders "
+        "are waited for (an autopilot takes off where it stands); default: on for the "
+        "thesis geometry (avoidance to the thesis goal), off otherwise",
+    )
     add_options(parser, _LIMIT_OPTIONS)
     parser.add_argument(
         "--signing-key-file",
@@ -234,6 +242,7 @@ def run(args: argparse.Namespace) -> int:
             origin=None if args.origin is None else _origin(*args.origin),
             setpoint=args.setpoint,
             guided_limits=not args.no_guided_limits,
+            goto_start=args.goto_start,
         )
     except ValueError as exc:
         console.emit(f"run: error: {exc}")

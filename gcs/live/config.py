@@ -36,6 +36,14 @@ LIVE_MODEL: ModelName = "double_integrator3"
 setpoints with its own controller is what the double integrator models, so the own-state
 compensation through the commands in flight is exact for it (:mod:`gcs.live.runner`)."""
 
+GOTO_SPEED_M_S = 1.5
+"""Speed of the setpoint that leads the vehicle to its start (``goto_start``), m/s."""
+GOTO_TOLERANCE_M = 0.5
+"""The vehicle is at its start within this horizontal distance, m (and below
+:data:`GOTO_SETTLED_M_S`)."""
+GOTO_SETTLED_M_S = 0.3
+"""... and slower than this, m/s."""
+
 MAX_INTRUDERS = 10
 """Most intruders (telemetry + ADS-B slots) one mission's MPC is sized for."""
 
@@ -120,11 +128,28 @@ class RunnerConfig:
     guided_limits: bool = True
     """Set the autopilot's own guided-mode limits to the plan's for the mission (ArduPilot:
     :func:`gcs.live.guided.arducopter_limits`) and put its values back after."""
+    goto_start: bool | None = None
+    """After take-off, fly the controlled vehicle to :attr:`start_ned_m` (horizontally, at
+    :data:`GOTO_SPEED_M_S`) and hold there before the intruders are waited for, so the
+    mission's encounter happens where it is planned: an autopilot takes off where it
+    stands (ArduCopter at its home). None (default): for the thesis geometry only (an
+    avoidance mission to :data:`gcs.thesis.GOAL_NED_M`)."""
+    start_ned_m: tuple[float, float, float] = thesis.CONTROLLED_START_NED_M
+    """Where ``goto_start`` flies to, mission frame NED m (its down is ignored: the vehicle
+    stays at the take-off altitude)."""
     measured_delay_slack_ms: float = 20.0
     """A *measured* delay raises the planning delay past a step boundary only when it
     exceeds the boundary by more than this, ms: the echo-based uplink estimate is an
     upper bound late by up to one echo period (20 ms at the 50 Hz requested), so
     smaller excesses are the estimator's own bias, not link delay."""
+
+    @property
+    def goes_to_start(self) -> bool:
+        """Whether the vehicle flies to :attr:`start_ned_m` first (``goto_start`` resolved)."""
+        if self.goto_start is not None:
+            return self.goto_start
+        m = self.mission
+        return m.kind == "avoidance" and tuple(m.goal_ned_m) == tuple(thesis.GOAL_NED_M)
 
     def __post_init__(self) -> None:
         if not self.listen:

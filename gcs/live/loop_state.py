@@ -8,6 +8,8 @@ rejections during the loop.
 
 from __future__ import annotations
 
+import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,6 +19,8 @@ from gcs.link.tracker import VehicleTracker
 from gcs.live.outcome import SeparationTally
 from gcs.live.records import MeasurementRecord, StepRecord
 from gcs.live.tracking import TrackingMonitor
+
+logger = logging.getLogger("gcs.live.runner")  # the runner's warnings, as before
 
 
 @dataclass
@@ -39,6 +43,45 @@ class LoopState:
     """The tracker's rejected-report count of each mission vehicle when the loop began."""
     rejected: dict[int, int] = field(default_factory=dict)
     """Reports rejected during the loop so far, by sysid (only those with any)."""
+
+    def spoof_check(
+        self, tracker: VehicleTracker, progress: Callable[[str], None]
+    ) -> tuple[int, ...]:
+        """The sysids with reports rejected as impossible since the last step (the first
+        time for each: a warning and a progress line)."""
+        flagged_before = set(self.rejected)
+        flagged = self.rejected_since_last(tracker)
+        for sysid in flagged:
+            if sysid not in flagged_before:
+                logger.warning(
+                    "sysid %d: position reports it cannot have flown (spoof suspected); "
+                    "planning on its accepted reports",
+                    sysid,
+                )
+                progress(f"sysid {sysid}: spoof suspected (impossible position reports)")
+        return flagged
+
+    def separation_check(
+        self, step: int, seps: dict[int, float], progress: Callable[[str], None]
+    ) -> tuple[int, ...]:
+        """Count the step's separations (:mod:`gcs.live.outcome`); the intruders below the
+        safety radius (the first time for each: a warning and a progress line)."""
+        seen = set(self.separation.below_safety)
+        below = self.separation.add(step, seps)
+        radius = self.separation.safety_radius_m
+        for sysid in below:
+            if sysid not in seen:
+                logger.warning(
+                    "sysid %d: measured separation %.2f m below the safety radius %.2f m",
+                    sysid,
+                    seps[sysid],
+                    radius,
+                )
+                progress(
+                    f"sysid {sysid}: SAFETY RADIUS VIOLATED (measured {seps[sysid]:.2f} m "
+                    f"< {radius:g} m)"
+                )
+        return below
 
     def rejected_since_last(self, tracker: VehicleTracker) -> tuple[int, ...]:
         """Count the reports the tracker rejected since the last call; the sysids with any."""

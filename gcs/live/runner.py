@@ -108,7 +108,14 @@ from gcs.link.events import AdsbVehicle
 from gcs.link.tlog import TlogWriter
 from gcs.link.tracker import VehicleSnapshot
 from gcs.link.world import MissionFrame
-from gcs.live.config import MissionStatus, MissionSummary, RunnerConfig
+from gcs.live.config import (
+    GOTO_SETTLED_M_S,
+    GOTO_SPEED_M_S,
+    GOTO_TOLERANCE_M,
+    MissionStatus,
+    MissionSummary,
+    RunnerConfig,
+)
 from gcs.live.grid import delay_steps, forward_filled, measurement_step
 from gcs.live.ground_link import GroundLink
 from gcs.live.guided import SetpointContent, setpoint_content
@@ -371,8 +378,41 @@ class MissionRunner(VehicleRequests):
         await self._set_mode(ctrl, autopilot, "OFFBOARD" if px4 else "GUIDED")
         self._mode_set_rx_s = self._clock()
         self._autopilot = autopilot
+        if cfg.goes_to_start:
+            await self._goto_start(hold_m)
         self._progress(f"holding at {cfg.altitude_m:g} m; waiting for intruders")
         await self._bring_up(cfg.intruder_sysids, cfg.intruder_wait_s, "intruders", global_ok=True)
+
+    async def _goto_start(self, hold_m: np.ndarray) -> None:
+        """Lead the vehicle from ``hold_m`` to the mission's start (``goto_start``): the hold
+        setpoint moves there in a straight line at :data:`GOTO_SPEED_M_S` (its velocity the
+        line's), then stays; done once the vehicle is within :data:`GOTO_TOLERANCE_M` of it
+        and slower than :data:`GOTO_SETTLED_M_S`. Already there: nothing to do."""
+        cfg, ctrl = self.config, self.config.controlled_sysid
+        start = np.array([cfg.start_ned_m[0], cfg.start_ned_m[1], hold_m[2]], dtype=float)
+        dist = float(np.linalg.norm(start[:2] - hold_m[:2]))
+        if dist <= GOTO_TOLERANCE_M:
+            return
+        self._progress(f"flying {dist:.1f} m to the mission's start {start[:2].round(2)}")
+        t0 = self._clock()
+        unit = (start - hold_m) / dist
+
+        def arrived() -> bool:
+            t = self._clock() - t0
+            along = min(dist, GOTO_SPEED_M_S * t)
+            moving = along < dist
+            vel = unit * GOTO_SPEED_M_S if moving else np.zeros(3)
+            self._hold_sp = (hold_m + unit * along, vel, np.zeros(3))
+            p = self.tracker.latest_position(ctrl)
+            here = None if p is None else self._in_frame(ctrl, np.array(p.pos_ned_m, float))
+            if moving or here is None or p is None:
+                return False
+            slow = float(np.linalg.norm(p.vel_ned_m_s[:2])) < GOTO_SETTLED_M_S
+            return slow and float(np.linalg.norm(here[:2] - start[:2])) <= GOTO_TOLERANCE_M
+
+        await self._wait_for(arrived, dist / GOTO_SPEED_M_S + 20.0, "the vehicle at its start")
+        self._hold_sp = (start, np.zeros(3), np.zeros(3))
+        self._progress(f"at the start after {self._clock() - t0:.1f} s")
 
     async def _leave_holding(self, status: MissionStatus) -> None:
         """Stream a hold-position setpoint for a second; PX4 then goes to AUTO.LOITER.
@@ -643,7 +683,7 @@ class MissionRunner(VehicleRequests):
         intruders, intr_recs = self._intruder_measurements(loop, k, now, own_rec)
         seps = measured_separations(own_rec, intr_recs, dt)
         separation = min(seps.values()) if seps else None
-        below = self._separation_check(loop, k, seps)
+        below = loop.separation_check(k, seps, self._progress)
         up_floor_ms, down_floor_ms = self._floors_ms
         slack_s = 1e-3 * cfg.measured_delay_slack_ms
         tau_d = delay_steps(down_floor_ms, snap.downlink_delay_s, dt, measured_slack_s=slack_s)
@@ -726,46 +766,9 @@ class MissionRunner(VehicleRequests):
             ),
             separation_m=separation,
             frame=self.frame,
-            spoof_suspected=self._spoof_check(loop),
+            spoof_suspected=loop.spoof_check(self.tracker, self._progress),
             below_safety_radius=below,
         )
-
-    def _separation_check(
-        self, loop: LoopState, step: int, seps: dict[int, float]
-    ) -> tuple[int, ...]:
-        """Count the step's separations (:mod:`gcs.live.outcome`); the intruders below the
-        safety radius (the first time for each: a warning)."""
-        seen = set(loop.separation.below_safety)
-        below = loop.separation.add(step, seps)
-        for sysid in below:
-            if sysid not in seen:
-                radius = loop.separation.safety_radius_m
-                logger.warning(
-                    "sysid %d: measured separation %.2f m below the safety radius %.2f m",
-                    sysid,
-                    seps[sysid],
-                    radius,
-                )
-                self._progress(
-                    f"sysid {sysid}: SAFETY RADIUS VIOLATED (measured {seps[sysid]:.2f} m "
-                    f"< {radius:g} m)"
-                )
-        return below
-
-    def _spoof_check(self, loop: LoopState) -> tuple[int, ...]:
-        """The sysids with reports rejected by the reachability gate since the last step
-        (the first time for each: a warning)."""
-        flagged_before = set(loop.rejected)
-        flagged = loop.rejected_since_last(self.tracker)
-        for sysid in flagged:
-            if sysid not in flagged_before:
-                logger.warning(
-                    "sysid %d: position reports it cannot have flown (spoof suspected); "
-                    "planning on its accepted reports",
-                    sysid,
-                )
-                self._progress(f"sysid {sysid}: spoof suspected (impossible position reports)")
-        return flagged
 
     async def _loop(self) -> MissionSummary:
         cfg = self.config

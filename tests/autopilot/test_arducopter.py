@@ -84,9 +84,10 @@ SPEED_OVER_CAP = 0.10
 SETTLE_HOLD_S = 2.0
 SETTLE_WITHIN_S = 5.0
 
-SITL_SETUP_S = 12.0
-"""About how long ``delaygcs run`` takes to bring SITL to altitude (GUIDED, arm, take-off to
-10 m at 2.5 m/s, the intruders heard)."""
+SITL_SETUP_S = 20.0
+"""About how long ``delaygcs run`` takes to bring SITL to the mission's start (GUIDED, arm,
+take-off to 10 m at 2.5 m/s where it stands, then 8.2 m to the thesis start at 1.5 m/s and
+settle: ``goto_start``, on for the thesis geometry)."""
 INTRUDER_DELAY_S = SITL_SETUP_S - thesis.INTRUDER_HEAD_START_S
 """``SIM_INTR_DELAY_S``: the intruder hovers at its start this long, so it has flown about
 the thesis' head start when the mission starts."""
