@@ -54,6 +54,7 @@ packets for another system, handler errors -- is counted in
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import struct
@@ -82,6 +83,7 @@ from vehicle_sim.autopilot import (
     CommandResult,
     PositionTarget,
 )
+from vehicle_sim.mission_protocol import MissionProtocol
 from vehicle_sim.modes import (
     AutopilotKind,
     decode_do_set_mode,
@@ -116,6 +118,7 @@ DEFAULT_RATES_HZ: Mapping[int, float] = {
     M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
     M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.5,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
 }
 """Default stream rates, Hz of simulation time (PX4 SITL's GCS link is similar)."""
 
@@ -167,6 +170,11 @@ _ENFORCED = frozenset(
         "SET_POSITION_TARGET_LOCAL_NED",
         "PARAM_SET",
         "SETUP_SIGNING",
+        "MISSION_COUNT",
+        "MISSION_ITEM_INT",
+        "MISSION_ITEM",
+        "MISSION_CLEAR_ALL",
+        "MISSION_SET_CURRENT",
     }
 )
 """What ``SYSID_ENFORCE`` takes only from ``SYSID_MYGCS``."""
@@ -271,7 +279,12 @@ class VehicleEndpoint(TelemetryMessages):
         self._interval_s: dict[int, float | None] = {}
         self._next_due_s: dict[int, float] = {}
         self._adsb_out = AdsbOut()
+        self.missions = MissionProtocol()
+        """The stored mission, fence and rally lists (:mod:`vehicle_sim.mission_protocol`)."""
         self._builder_map = self._builders()
+        self._builder_map[M.MAVLINK_MSG_ID_MISSION_CURRENT] = lambda _t: (
+            self.missions.mission_current()
+        )
         self._handler_map = self._handlers()
         for msg_id in self._builder_map:
             self._set_interval(msg_id, 0.0)
@@ -467,9 +480,18 @@ class VehicleEndpoint(TelemetryMessages):
             "PING": self._on_ping,
             "FILE_TRANSFER_PROTOCOL": self._on_ftp,
             "SETUP_SIGNING": self._on_setup_signing,
+            **{
+                name: functools.partial(self._on_mission, handler)
+                for name, handler in self.missions.handlers().items()
+            },
         }
 
     # --------------------------------------------------------------- handlers
+
+    def _on_mission(
+        self, handler: Callable[[Any], list[Any]], msg: Any, now_unix_s: float
+    ) -> list[bytes]:
+        return [self._pack(m) for m in handler(msg)]
 
     def _on_heartbeat(self, msg: Any, now_unix_s: float) -> list[bytes]:
         if msg.type != M.MAV_TYPE_GCS:

@@ -57,8 +57,11 @@ CAPABILITIES = (
     | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
     | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
 )
-"""AUTOPILOT_VERSION.capabilities."""
+"""AUTOPILOT_VERSION.capabilities (the mission protocol: :mod:`vehicle_sim.mission_protocol`)."""
 
 
 def home_position_message(home: Home, time_usec: int = 0) -> Any:
