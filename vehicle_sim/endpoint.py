@@ -81,6 +81,7 @@ from vehicle_sim.adsb import AdsbOut, Traffic
 from vehicle_sim.autopilot import (
     Autopilot,
     CommandResult,
+    LandedState,
     PositionTarget,
 )
 from vehicle_sim.mission_protocol import MissionProtocol
@@ -90,6 +91,7 @@ from vehicle_sim.modes import (
     decode_mode,
 )
 from vehicle_sim.params import ParamStore
+from vehicle_sim.status_text import StatusText
 from vehicle_sim.telemetry import (
     FORCE_SET,
     IGNORE_ACC,
@@ -279,6 +281,8 @@ class VehicleEndpoint(TelemetryMessages):
         self._interval_s: dict[int, float | None] = {}
         self._next_due_s: dict[int, float] = {}
         self._adsb_out = AdsbOut()
+        self.status = StatusText(config.kind)
+        """STATUSTEXT of what a pilot should read (:mod:`vehicle_sim.status_text`)."""
         self.missions = MissionProtocol()
         """The stored mission, fence and rally lists (:mod:`vehicle_sim.mission_protocol`)."""
         self._builder_map = self._builders()
@@ -533,10 +537,12 @@ class VehicleEndpoint(TelemetryMessages):
                 return []
             self._set_signing_key(None)
             self.counters["setup_signing_off"] += 1
+            self.status.signing(False)
             log.info("sysid %d: signing turned off by SETUP_SIGNING", self.config.sysid)
             return []
         self._set_signing_key(key, timestamp)
         self.counters["setup_signing_on"] += 1
+        self.status.signing(True)
         log.info(
             "sysid %d: signing key %s set by SETUP_SIGNING (initial timestamp %d, clock %d)",
             self.config.sysid,
@@ -617,7 +623,11 @@ class VehicleEndpoint(TelemetryMessages):
         c = cmd.command
         if c == M.MAV_CMD_COMPONENT_ARM_DISARM:
             if p1 >= 0.5:
-                return int(ap.arm())
+                result = ap.arm()
+                if result is CommandResult.DENIED:
+                    on_ground = ap.landed_state is LandedState.ON_GROUND
+                    self.status.arm_refused("battery empty" if on_ground else "vehicle in the air")
+                return int(result)
             return int(ap.disarm(force=_finite(p2) and round(p2) == FORCE_ARM_MAGIC))
         if c == M.MAV_CMD_NAV_TAKEOFF:
             return int(ap.takeoff(self._takeoff_alt_m(cmd)))
@@ -778,6 +788,8 @@ class VehicleEndpoint(TelemetryMessages):
             built = self._build(msg_id, now_unix_s)
             if built is not None:
                 out.append(self._pack(built))
+        for severity, text in self.status.observe(self.autopilot):
+            out.append(self._pack(M.MAVLink_statustext_message(severity, text.encode(), 0, 0)))
         return out
 
     def poll_traffic(

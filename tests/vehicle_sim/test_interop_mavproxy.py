@@ -196,6 +196,7 @@ def test_mavproxy_signing_setup_provisions_an_unsigned_sim(
         mp.send(f"signing setup {SIGNING_PASSPHRASE}")
         mp.wait_for(r"Sent secret_key", 10, start=i)
         mp.wait_for(r"Setup signing key", 10, start=i)
+        mp.wait_for(r"Signing enabled", 10, start=i)  # the vehicle's STATUSTEXT
         i = len(mp.lines)
         mp.send("mode GUIDED")  # signed now, and MAVProxy checks the vehicle's signatures
         mp.wait_for(r"Mode GUIDED", 10, start=i)
