@@ -827,12 +827,15 @@ class VehicleEndpoint(TelemetryMessages):
         )
 
     def _param_value(self, index: int) -> bytes:
+        """PARAM_VALUE of the parameter at ``index``, of its declared type; the value as a
+        float (C cast, as ArduPilot: MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT)."""
         name = self.params.name_at(index)
+        kind = M.MAV_PARAM_TYPE_INT32 if self.params.is_integer(index) else M.MAV_PARAM_TYPE_REAL32
         return self._pack(
             M.MAVLink_param_value_message(
                 name.encode("ascii"),
                 self.params.get(name),
-                M.MAV_PARAM_TYPE_REAL32,
+                kind,
                 self.params.count,
                 index,
             )

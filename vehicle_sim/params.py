@@ -263,6 +263,7 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
         default=255,
         min_value=1,
         max_value=255,
+        integer=True,
         unit="",
         description="the ground station's sysid: ArduPilot kind, only its heartbeats feed the "
         "GCS failsafe; SETUP_SIGNING only from it (both kinds)",
@@ -272,6 +273,7 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
         default=0,
         min_value=0,
         max_value=1,
+        integer=True,
         unit="",
         description="1: commands, setpoints and parameter writes only from SYSID_MYGCS "
         "(ArduPilot's SYSID_ENFORCE)",
@@ -341,6 +343,10 @@ class ParamStore:
         if not 0 <= index < len(PARAM_SPECS):
             raise IndexError(f"parameter index {index} out of range")
         return PARAM_SPECS[index].name
+
+    def is_integer(self, index: int) -> bool:
+        """Whether the parameter at ``index`` is declared an integer (PARAM_VALUE type INT32)."""
+        return PARAM_SPECS[index].integer
 
     def get(self, name: str) -> float:
         """Value of ``name`` (KeyError if unknown)."""

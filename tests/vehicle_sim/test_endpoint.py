@@ -313,9 +313,13 @@ def test_parameter_protocol() -> None:
     assert [m.param_index for m in out] == list(range(ep.params.count))
     byname = {m.param_id: m for m in out}
     assert byname["SIM_LAT_UP_MS"].param_value == 50.0
-    assert all(
-        m.param_type == M.MAV_PARAM_TYPE_REAL32 and m.param_count == ep.params.count for m in out
-    )
+    assert all(m.param_count == ep.params.count for m in out)
+    # types as declared: integers INT32 (their value C-cast to the float), the rest REAL32
+    for m in out:
+        integer = ep.params.is_integer(m.param_index)
+        assert m.param_type == (M.MAV_PARAM_TYPE_INT32 if integer else M.MAV_PARAM_TYPE_REAL32)
+    assert byname["SYSID_MYGCS"].param_type == M.MAV_PARAM_TYPE_INT32
+    assert byname["SIM_LAT_UP_MS"].param_type == M.MAV_PARAM_TYPE_REAL32
     out = g.send(ep, M.MAVLink_param_request_read_message(SYSID, 1, b"SIM_LOSS_UP", -1))
     assert out[0].param_id == "SIM_LOSS_UP"
     out = g.send(ep, M.MAVLink_param_request_read_message(SYSID, 1, b"", 0))
