@@ -268,14 +268,10 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
         description="the ground station's sysid: ArduPilot kind, only its heartbeats feed the "
         "GCS failsafe; SETUP_SIGNING only from it (both kinds)",
     ),
-    ParamSpec(
-        name="SYSID_ENFORCE",
-        default=0,
-        min_value=0,
-        max_value=1,
-        integer=True,
-        unit="",
-        description="1: commands, setpoints and parameter writes only from SYSID_MYGCS "
+    _choice_param(
+        "SYSID_ENFORCE",
+        ("off", "on"),
+        "1: commands, setpoints and parameter writes only from SYSID_MYGCS "
         "(ArduPilot's SYSID_ENFORCE)",
     ),
     ParamSpec(

@@ -28,7 +28,7 @@ import logging
 import time
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypedDict, Unpack
 
 from gcs.link.address import DEFAULT_LISTEN, LinkAddress, parse_address
 from gcs.link.framing import GCS_SYSID, FrameSplitter, Framing, verified_sysids
@@ -501,28 +501,28 @@ class TcpLink(_Link):
 Link = UdpLink | TcpLink
 
 
-def open_link(
-    address: LinkAddress | str,
-    *,
-    on_datagram: DatagramHandler | None = None,
-    clock: Callable[[], float] = time.time,
-    tlog: TlogSink | None = None,
-    own_sysid: int = GCS_SYSID,
-    queue_size: int = 65536,
-    signing_key: bytes | None = None,
-) -> Link:
-    """A (not yet started) :class:`UdpLink` or :class:`TcpLink` for ``address``."""
+class SocketOptions(TypedDict, total=False):
+    """What every link of a :class:`LinkSet` shares (:class:`UdpLink`'s parameters)."""
+
+    clock: Callable[[], float]
+    tlog: TlogSink | None
+    own_sysid: int
+    signing_key: bytes | None
+
+
+class LinkOptions(SocketOptions, total=False):
+    """The keyword options of a link (:class:`UdpLink`'s parameters), for :func:`open_link`."""
+
+    on_datagram: DatagramHandler | None
+    queue_size: int
+
+
+def open_link(address: LinkAddress | str, **options: Unpack[LinkOptions]) -> Link:
+    """A (not yet started) :class:`UdpLink` or :class:`TcpLink` for ``address``, with the
+    link's ``options`` (:class:`LinkOptions`; defaults as the link's)."""
     addr = parse_address(address) if isinstance(address, str) else address
     cls = UdpLink if addr.is_udp else TcpLink
-    return cls(
-        addr,
-        on_datagram=on_datagram,
-        clock=clock,
-        tlog=tlog,
-        own_sysid=own_sysid,
-        queue_size=queue_size,
-        signing_key=signing_key,
-    )
+    return cls(addr, **options)
 
 
 class LinkSet:
@@ -542,11 +542,8 @@ class LinkSet:
         addresses: Sequence[LinkAddress | str] = (DEFAULT_LISTEN,),
         *,
         on_datagram: DatagramHandler | None = None,
-        clock: Callable[[], float] = time.time,
-        tlog: TlogSink | None = None,
-        own_sysid: int = GCS_SYSID,
         queue_size: int = 65536,
-        signing_key: bytes | None = None,
+        **options: Unpack[SocketOptions],
     ) -> None:
         if not addresses:
             raise ValueError("a LinkSet needs at least one address")
@@ -554,15 +551,7 @@ class LinkSet:
         self._queue: asyncio.Queue[Datagram] = asyncio.Queue(maxsize=queue_size)
         self.dropped = 0
         self.links: tuple[Link, ...] = tuple(
-            open_link(
-                a,
-                on_datagram=self._deliver,
-                clock=clock,
-                tlog=tlog,
-                own_sysid=own_sysid,
-                signing_key=signing_key,
-            )
-            for a in addresses
+            open_link(a, on_datagram=self._deliver, **options) for a in addresses
         )
 
     def _deliver(self, dg: Datagram) -> None:

@@ -7,14 +7,13 @@ uvicorn on 127.0.0.1."""
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
-from typing import Any
 
 from bench.stack import post_mission, wait_until
 from tests.api.conftest import LiveServer
 from tests.conftest import free_udp_port
 from tests.helpers.fake_autopilot import FakeAutopilot
+from tests.helpers.sse import mission_events
 
 
 def test_a_vehicle_without_a_position_is_waited_for_with_progress(
@@ -39,16 +38,7 @@ def test_a_vehicle_without_a_position_is_waited_for_with_progress(
             "the waiting line as the mission's reason",
         )
         assert waiting["status"] == "pending"
-        events: list[tuple[str, Any]] = []
-        with c.stream("GET", f"/missions/{mid}/events", timeout=30) as resp:
-            kind = None
-            for line in resp.iter_lines():
-                if line.startswith("event: "):
-                    kind = line.removeprefix("event: ")
-                elif line.startswith("data: ") and kind is not None:
-                    events.append((kind, json.loads(line.removeprefix("data: "))))
-                    if kind == "end":
-                        break
+        events = mission_events(c, mid, 30)
         mission = c.get(f"/missions/{mid}").json()
     assert mission["status"] == "failed", mission
     assert "timed out waiting for LOCAL_POSITION_NED of the controlled vehicle" in mission["reason"]

@@ -7,10 +7,8 @@ real ``delaygcs sim`` and ``delaygcs serve`` processes on 127.0.0.1.
 
 from __future__ import annotations
 
-import json
 import socket
 from pathlib import Path
-from typing import Any
 
 from bench.stack import LOCALHOST, free_port, post_mission, vehicles_heard, wait_until
 from gcs import thesis
@@ -18,6 +16,7 @@ from tests.api.conftest import Stack
 from tests.conftest import _start_delaygcs, free_udp_port
 from tests.helpers.rammer import Rammer
 from tests.helpers.runs import sim_args
+from tests.helpers.sse import mission_events
 
 
 def test_a_mission_that_measured_a_violation_is_not_completed(tmp_path: Path) -> None:
@@ -33,16 +32,7 @@ def test_a_mission_that_measured_a_violation_is_not_completed(tmp_path: Path) ->
                 r = post_mission(c, "tracking", duration_s=2)
                 assert r.status_code == 201, r.text
                 mid = r.json()["id"]
-                events: list[tuple[str, Any]] = []
-                with c.stream("GET", f"/missions/{mid}/events", timeout=90) as resp:
-                    kind = None
-                    for line in resp.iter_lines():
-                        if line.startswith("event: "):
-                            kind = line.removeprefix("event: ")
-                        elif line.startswith("data: ") and kind is not None:
-                            events.append((kind, json.loads(line.removeprefix("data: "))))
-                            if kind == "end":
-                                break
+                events = mission_events(c, mid, 90)
                 mission = c.get(f"/missions/{mid}").json()
     finally:
         for p in reversed(st.procs):

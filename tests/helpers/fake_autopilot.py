@@ -7,13 +7,48 @@ from __future__ import annotations
 import socket
 import threading
 import time
+from typing import Any, Self
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 PX4_OFFBOARD_DISARMED = (mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0x1D, 6 << 16)
 
 
-class FakeAutopilot(threading.Thread):
+class LoopbackPeer(threading.Thread):
+    """A MAVLink peer of the outside world in a thread, on its own UDP socket on 127.0.0.1
+    (sysid ``sysid``, sending to ``to``); a context manager that starts and stops it."""
+
+    def __init__(self, to: tuple[str, int], sysid: int, name: str) -> None:
+        super().__init__(daemon=True, name=name)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.02)
+        self.gcs = to
+        self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        self.stop = threading.Event()
+
+    def __enter__(self) -> Self:
+        self.start()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.stop.set()
+        self.join(5)
+        self.sock.close()
+
+    def accept(self, command: Any) -> Any:
+        """The COMMAND_ACK (ACCEPTED) of a COMMAND_LONG, addressed to its sender."""
+        return mavlink2.MAVLink_command_ack_message(
+            command.command,
+            mavlink2.MAV_RESULT_ACCEPTED,
+            0,
+            0,
+            command.get_srcSystem(),
+            command.get_srcComponent(),
+        )
+
+
+class FakeAutopilot(LoopbackPeer):
     """A PX4-looking vehicle (``sysid``, 1 by default) sending heartbeats, its origin and
     (``positions``) LOCAL_POSITION_NED at 20 Hz to the GCS at 127.0.0.1:``gcs_port``; it
     acknowledges every command but, unless ``ack_arm``, MAV_CMD_COMPONENT_ARM_DISARM, and
@@ -22,15 +57,9 @@ class FakeAutopilot(threading.Thread):
     def __init__(
         self, gcs_port: int, *, sysid: int = 1, positions: bool = True, ack_arm: bool = False
     ) -> None:
-        super().__init__(daemon=True)
+        super().__init__(("127.0.0.1", gcs_port), sysid, "fake-autopilot")
         self.positions, self.ack_arm = positions, ack_arm
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.02)
-        self.gcs = ("127.0.0.1", gcs_port)
-        self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
         self.arm_confirmations: list[int] = []
-        self.stop = threading.Event()
 
     def _send(self, msg: mavlink2.MAVLink_message) -> None:
         self.sock.sendto(msg.pack(self.mav), self.gcs)
@@ -66,21 +95,4 @@ class FakeAutopilot(threading.Thread):
                     self.arm_confirmations.append(msg.confirmation)
                     if not self.ack_arm:
                         continue  # lost: never acknowledged
-                ack = mavlink2.MAVLink_command_ack_message(
-                    msg.command,
-                    mavlink2.MAV_RESULT_ACCEPTED,
-                    0,
-                    0,
-                    msg.get_srcSystem(),
-                    msg.get_srcComponent(),
-                )
-                self._send(ack)
-
-    def __enter__(self) -> FakeAutopilot:
-        self.start()
-        return self
-
-    def __exit__(self, *exc_info: object) -> None:
-        self.stop.set()
-        self.join(5)
-        self.sock.close()
+                self._send(self.accept(msg))

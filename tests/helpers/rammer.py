@@ -11,16 +11,15 @@ reachability gate. It acknowledges every command, as an autopilot would.
 
 from __future__ import annotations
 
-import socket
-import threading
 import time
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from bench.stack import LOCALHOST
+from tests.helpers.fake_autopilot import LoopbackPeer
 
 
-class Rammer(threading.Thread):
+class Rammer(LoopbackPeer):
     """Intruder ``sysid`` glued to the vehicle that streams to ``vehicle_port``.
 
     Parameters
@@ -41,27 +40,12 @@ class Rammer(threading.Thread):
         sysid: int = 2,
         offset_ned_m: tuple[float, float, float] = (0.3, 0.0, 0.0),
     ) -> None:
-        super().__init__(daemon=True, name="rammer")
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind((LOCALHOST, 0))
-        self.sock.settimeout(0.02)
-        self.gcs = (LOCALHOST, gcs_port)
+        super().__init__((LOCALHOST, gcs_port), sysid, "rammer")
         self.vehicle = (LOCALHOST, vehicle_port)
         self.offset = offset_ned_m
-        self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
         self.as_gcs = mavlink2.MAVLink(None, srcSystem=200, srcComponent=190)
         self.parser = mavlink2.MAVLink(None)
-        self.stop = threading.Event()
         self.reports = 0
-
-    def __enter__(self) -> Rammer:
-        self.start()
-        return self
-
-    def __exit__(self, *exc_info: object) -> None:
-        self.stop.set()
-        self.join(5)
-        self.sock.close()
 
     def _send(self, msg: mavlink2.MAVLink_message, to: tuple[str, int] | None = None) -> None:
         mav = self.as_gcs if to == self.vehicle else self.mav
@@ -107,13 +91,4 @@ class Rammer(threading.Thread):
                     )
                 )
         elif kind == "COMMAND_LONG" and msg.target_system == self.mav.srcSystem:
-            self._send(
-                mavlink2.MAVLink_command_ack_message(
-                    msg.command,
-                    mavlink2.MAV_RESULT_ACCEPTED,
-                    0,
-                    0,
-                    msg.get_srcSystem(),
-                    msg.get_srcComponent(),
-                )
-            )
+            self._send(self.accept(msg))

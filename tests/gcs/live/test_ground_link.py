@@ -151,12 +151,7 @@ def test_a_restarted_vehicle_is_asked_for_its_streams_again() -> None:
             assert ground.tracker.reboots(7) == 1
             assert ground.renew_streams() == 1
             assert ground.renew_streams() == 0  # once per restart
-            parser = mavlink2.MAVLink(None)
-            while len(asked) < len(streams):
-                data = await asyncio.get_running_loop().run_in_executor(None, sock.recv, 4096)
-                for msg in parser.parse_buffer(data) or []:
-                    if msg.get_type() == "COMMAND_LONG" and msg.command == 511:
-                        asked.append((int(msg.param1), 1e6 / msg.param2))
+            asked += await _intervals_asked(sock, len(streams))
         finally:
             sock.close()
             await ground.close()
@@ -197,12 +192,7 @@ def test_a_vehicle_is_asked_for_the_view_streams_it_does_not_send() -> None:
                 if i % 10 == 0:
                     greeted.append(ground.greet(ground.tracker.vehicles()))
             greeted.append(ground.greet(ground.tracker.vehicles()))
-            parser = mavlink2.MAVLink(None)
-            while len(asked) < len(VIEW_STREAMS_HZ) - 1:
-                data = await asyncio.get_running_loop().run_in_executor(None, sock.recv, 4096)
-                for msg in parser.parse_buffer(data) or []:
-                    if msg.get_type() == "COMMAND_LONG" and msg.command == 511:
-                        asked.append((int(msg.param1), 1e6 / msg.param2))
+            asked += await _intervals_asked(sock, len(VIEW_STREAMS_HZ) - 1)
         finally:
             sock.close()
             await ground.close()
@@ -213,3 +203,15 @@ def test_a_vehicle_is_asked_for_the_view_streams_it_does_not_send() -> None:
     assert [g for g in greeted if g] == [[7]]  # then asked, once
     expected = [(m, hz) for m, hz in VIEW_STREAMS_HZ if m != 32]  # 32: LOCAL_POSITION_NED
     assert sorted(asked) == sorted((m, pytest.approx(hz)) for m, hz in expected)
+
+
+async def _intervals_asked(sock: socket.socket, n: int) -> list[tuple[int, float]]:
+    """The first ``n`` SET_MESSAGE_INTERVAL requests the vehicle's socket gets, (msgid, Hz)."""
+    asked: list[tuple[int, float]] = []
+    parser = mavlink2.MAVLink(None)
+    while len(asked) < n:
+        data = await asyncio.get_running_loop().run_in_executor(None, sock.recv, 4096)
+        for msg in parser.parse_buffer(data) or []:
+            if msg.get_type() == "COMMAND_LONG" and msg.command == 511:
+                asked.append((int(msg.param1), 1e6 / msg.param2))
+    return asked
