@@ -227,9 +227,10 @@ def test_stop_mid_flight_holds(stack: Stack) -> None:
 
 def test_restart_with_a_flying_mission(stack: Stack) -> None:
     with stack.client() as c:
-        r = c.post(
-            "/missions", json={"kind": "avoidance", "controlled_sysid": 1, "intruder_sysids": [2]}
-        )
+        # the vehicle is wherever the module's earlier missions left it: start from there
+        # (no flight back to the thesis start first), this test is about the restart
+        body = {"kind": "avoidance", "controlled_sysid": 1, "intruder_sysids": [2]}
+        r = c.post("/missions", json=body | {"goto_start": False})
         assert r.status_code == 201, r.text
         mid = r.json()["id"]
         wait_until(lambda: _status(c, mid)["status"] == "running", 30, "running")
