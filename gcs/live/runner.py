@@ -109,13 +109,13 @@ from gcs.link.tlog import TlogWriter
 from gcs.link.tracker import VehicleSnapshot
 from gcs.link.world import MissionFrame
 from gcs.live.config import (
-    GOTO_SETTLED_M_S,
     GOTO_SPEED_M_S,
     GOTO_TOLERANCE_M,
     MissionStatus,
     MissionSummary,
     RunnerConfig,
 )
+from gcs.live.goto import GotoLeader
 from gcs.live.grid import delay_steps, forward_filled, measurement_step
 from gcs.live.ground_link import GroundLink
 from gcs.live.guided import SetpointContent, setpoint_content
@@ -384,35 +384,42 @@ class MissionRunner(VehicleRequests):
         await self._bring_up(cfg.intruder_sysids, cfg.intruder_wait_s, "intruders", global_ok=True)
 
     async def _goto_start(self, hold_m: np.ndarray) -> None:
-        """Lead the vehicle from ``hold_m`` to the mission's start (``goto_start``): the hold
-        setpoint moves there in a straight line at :data:`GOTO_SPEED_M_S` (its velocity the
-        line's), then stays; done once the vehicle is within :data:`GOTO_TOLERANCE_M` of it
-        and slower than :data:`GOTO_SETTLED_M_S`. Already there: nothing to do."""
+        """Lead the vehicle from ``hold_m`` to the mission's start (``goto_start``,
+        :class:`gcs.live.goto.GotoLeader`: held back while an intruder's course comes near);
+        already there: nothing to do."""
         cfg, ctrl = self.config, self.config.controlled_sysid
         start = np.array([cfg.start_ned_m[0], cfg.start_ned_m[1], hold_m[2]], dtype=float)
-        dist = float(np.linalg.norm(start[:2] - hold_m[:2]))
-        if dist <= GOTO_TOLERANCE_M:
+        leader = GotoLeader(from_m=hold_m, start_m=start, t0_s=self._clock())
+        if leader.dist_m <= GOTO_TOLERANCE_M:
             return
-        self._progress(f"flying {dist:.1f} m to the mission's start {start[:2].round(2)}")
-        t0 = self._clock()
-        unit = (start - hold_m) / dist
+        self._progress(f"flying {leader.dist_m:.1f} m to the mission's start {start[:2].round(2)}")
+
+        def intruders() -> list[tuple[np.ndarray, np.ndarray]]:
+            out = []
+            for s in cfg.intruder_sysids:
+                snap = self._snap(s)
+                if snap is None or snap.pos_ned_m is None or snap.vel_ned_m_s is None:
+                    continue
+                pos = self._in_frame(s, np.array(snap.pos_ned_m, dtype=float))
+                if pos is not None:
+                    out.append((pos, np.array(snap.vel_ned_m_s, dtype=float)))
+            return out
 
         def arrived() -> bool:
-            t = self._clock() - t0
-            along = min(dist, GOTO_SPEED_M_S * t)
-            moving = along < dist
-            vel = unit * GOTO_SPEED_M_S if moving else np.zeros(3)
-            self._hold_sp = (hold_m + unit * along, vel, np.zeros(3))
             p = self.tracker.latest_position(ctrl)
             here = None if p is None else self._in_frame(ctrl, np.array(p.pos_ned_m, float))
-            if moving or here is None or p is None:
-                return False
-            slow = float(np.linalg.norm(p.vel_ned_m_s[:2])) < GOTO_SETTLED_M_S
-            return slow and float(np.linalg.norm(here[:2] - start[:2])) <= GOTO_TOLERANCE_M
+            vel = None if p is None else np.array(p.vel_ned_m_s, dtype=float)
+            (pos, sp_vel), done = leader.lead(self._clock(), here, vel, intruders())
+            self._hold_sp = (pos, sp_vel, np.zeros(3))
+            return done
 
-        await self._wait_for(arrived, dist / GOTO_SPEED_M_S + 20.0, "the vehicle at its start")
+        wait_s = leader.dist_m / GOTO_SPEED_M_S + 60.0  # room for intruders passing by
+        await self._wait_for(arrived, wait_s, "the vehicle at its start")
         self._hold_sp = (start, np.zeros(3), np.zeros(3))
-        self._progress(f"at the start after {self._clock() - t0:.1f} s")
+        held = f", held back {leader.blocked_steps} times for an intruder" * bool(
+            leader.blocked_steps
+        )
+        self._progress(f"at the start after {self._clock() - leader.t0_s:.1f} s{held}")
 
     async def _leave_holding(self, status: MissionStatus) -> None:
         """Stream a hold-position setpoint for a second; PX4 then goes to AUTO.LOITER.

@@ -205,6 +205,9 @@ def test_campaign_cli_200_missions_on_a_local_cluster_of_2(tmp_path: Path) -> No
     assert s["containment_rate"] == 1.0 and s["sets_checked"] > 100_000
     assert s["encounters"] >= 190  # an actual encounter in (nearly) every mission
     assert s["min_separation_m"]["min"] > 0.45
+    # the summary tells every mission that came inside the safety radius (issue 20)
+    inside = sum(m["min_separation_m"] < s["safety_radius_m"] for m in report["missions"])
+    assert s["below_safety_radius"] == inside
     assert math.isfinite(s["missions_per_minute"])
     assert sorted(m["index"] for m in report["missions"]) == list(range(200))
     md = (tmp_path / "campaign.md").read_text()

@@ -78,6 +78,7 @@ def test_avoidance_thesis_delays_reach_goal_safely_and_longer_with_delay(tmp_pat
         assert m["goal_reached"] is True
         assert m["collision"] is False
         assert m["min_separation_m"] >= m["safety_radius_m"]
+        assert m["violation"] == "none"  # and the run says so
         assert m["containment_rate"] == 1.0
         results.append(m)
     paths = [m["path_length_m"] for m in results]
