@@ -388,6 +388,11 @@ class MissionMetrics(_Out):
         description="position reports rejected by the reachability gate during the mission, "
         "by sysid (physically impossible: forged or broken)",
     )
+    estimator_resets: dict[int, int] = Field(
+        default_factory=dict,
+        description="delayed-output filters started again from a measurement outside the "
+        "predicted set, by sysid (noise above the bound, or a forged or mistimed report)",
+    )
     progress: list[ProgressPublic] = Field(
         default_factory=list,
         description="the runner's newest progress lines (setup waits, holds, resumes)",

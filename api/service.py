@@ -754,6 +754,7 @@ class GcsService(OnGroundLink):
                     autopilot_params=summary.autopilot_params,
                     spoof_suspected=summary.spoof_suspected,
                     violation=summary.violation,
+                    estimator_resets=summary.estimator_resets,
                     separation=summary.separation,
                 )
             self.store.update(

@@ -273,8 +273,16 @@ def run(args: argparse.Namespace) -> int:
         console.emit_json(summary.as_dict())
     else:
         row = summary.as_dict()
-        for nested in ("measured_delays_ms", "tracking", "autopilot_params", "separation"):
+        for nested in (
+            "measured_delays_ms",
+            "tracking",
+            "autopilot_params",
+            "separation",
+            "estimator_resets",
+        ):
             row.pop(nested)
+        if summary.estimator_resets:
+            console.emit(f"run: estimator resets by sysid: {summary.estimator_resets}")
         console.emit_table([row], title="mission summary")
         console.emit(f"run: measured delays (ms): {summary.measured_delays_ms}")
         t = summary.tracking

@@ -66,7 +66,7 @@ from gcs.core.safety import (
     halfspaces,
     split_halfspaces,
 )
-from gcs.core.sets import Ellipsoid
+from gcs.core.sets import Ellipsoid, EmptyIntersectionError
 from gcs.validation import require_positive
 
 MissionKind = Literal["avoidance", "tracking"]
@@ -250,6 +250,25 @@ class PredictedSet:
     shape_m2: np.ndarray
 
 
+@dataclass(frozen=True, kw_only=True, slots=True)
+class EstimatorReset:
+    r"""A delayed-output filter that found a measurement outside its predicted set.
+
+    The measurement cut of Eqs. 2.8-2.12 is empty when :math:`z_k` is not in
+    :math:`H\,S_{k|k-1} \oplus V`: the noise was larger than ``position_noise_m``, the
+    vehicle left the model's bounds, or the report is forged or mistimed. The filter is
+    then started again from that measurement alone (position within the noise ball,
+    velocity within the prior), which is sound for it; nothing is raised.
+    """
+
+    sysid: int
+    step: int
+    """The measurement's grid step."""
+    gap_m: float
+    """Distance from the measured position to the previous estimate's centre, m: how far
+    the report was from what the filter believed."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class StepOutput:
     """Everything one control step decided.
@@ -281,6 +300,8 @@ class StepOutput:
     predicted_sets: tuple[PredictedSet, ...]
     halfspaces: tuple[HalfSpaces, ...]
     goal_reached: bool = False
+    estimator_resets: tuple[EstimatorReset, ...] = ()
+    """Delayed-output filters re-initialised at this step (:class:`EstimatorReset`)."""
 
     @property
     def status(self) -> MPCStatus:
@@ -346,6 +367,7 @@ class MissionCore:
         self._ic = InitialConditionPredictor(a_i, None, w)
         self._tracks: dict[int, _IntruderTrack] = {}
         self._outputs: dict[int, DelayedOutputPredictor] = {}
+        self._resets: list[EstimatorReset] = []  # this step's (StepOutput.estimator_resets)
         self._prev_plan_pos: np.ndarray | None = None
         self._goal = np.asarray(cfg.goal_ned_m, dtype=float)
         self.batched = True
@@ -361,6 +383,15 @@ class MissionCore:
             self._tracks[meas.sysid] = track
         return track
 
+    def _output_x0(self, x0: np.ndarray) -> Ellipsoid:
+        """X0 of a delayed-output filter from one measurement: its position within the noise
+        ball (radius ``r``: a box ``3 r^2`` per axis holds it), its velocity within what the
+        cruise allows (a generous but finite prior)."""
+        r = self.config.position_noise_m
+        speed = 2.0 * max(thesis.INTRUDER_CRUISE_M_S, 1.0)
+        shape = np.diag([3 * r**2] * 3 + [3 * speed**2] * 3)
+        return Ellipsoid(center=np.concatenate([x0[:3], x0[3:6]]), shape=shape)
+
     def _output_predictor(self, sysid: int, x0: np.ndarray) -> DelayedOutputPredictor:
         pred = self._outputs.get(sysid)
         if pred is None:
@@ -368,13 +399,8 @@ class MissionCore:
             h[:, :3] = np.eye(3)
             r = self.config.position_noise_m
             v = Ellipsoid(center=np.zeros(3), shape=r**2 * np.eye(3))
-            # X0: the first measurement's position within the noise, velocity within
-            # what the cruise allows (a generous but finite prior)
-            speed = 2.0 * max(thesis.INTRUDER_CRUISE_M_S, 1.0)
-            x0_shape = np.diag([3 * r**2] * 3 + [3 * speed**2] * 3)
-            x0_center = np.concatenate([x0[:3], x0[3:6]])
             pred = DelayedOutputPredictor(
-                self._a_intruder, None, self._w, h, v, Ellipsoid(center=x0_center, shape=x0_shape)
+                self._a_intruder, None, self._w, h, v, self._output_x0(x0)
             )
             self._outputs[sysid] = pred
         return pred
@@ -431,7 +457,15 @@ class MissionCore:
             track.filter_step = meas.step
         while track.filter_step < meas.step:
             z = meas.state[:3] if track.filter_step + 1 == meas.step else None
-            track.filter_state = pred.update(track.filter_state, z)
+            prior = track.filter_state
+            try:
+                track.filter_state = pred.update(prior, z)
+            except EmptyIntersectionError:  # z outside the predicted set: start from z
+                gap = float(np.linalg.norm(meas.state[:3] - prior.estimate.center[:3]))
+                self._resets.append(EstimatorReset(sysid=meas.sysid, step=meas.step, gap_m=gap))
+                track.filter_state = OutputFilterState(
+                    estimate=self._output_x0(meas.state), step=prior.step + 1
+                )
             track.filter_step += 1
         fstate = track.filter_state
         steps = target_steps - track.filter_step
@@ -581,6 +615,7 @@ class MissionCore:
                 f"{len(intruders)} intruders but the MPC is sized for {cfg.n_intruders}"
             )
         effect = k + tau_u
+        self._resets = []
         x0 = predict_own_state(
             self.a, self.b, own.state, own.step, commands_in_flight, tau_u, effect
         )
@@ -657,6 +692,7 @@ class MissionCore:
             predicted_sets=tuple(all_sets),
             halfspaces=tuple(hs_list),
             goal_reached=reached,
+            estimator_resets=tuple(self._resets),
         )
 
     def _tracking_reference(

@@ -251,6 +251,9 @@ class MissionSummary:
     """The worst the mission's own measurements showed (:mod:`gcs.live.outcome`): a
     separation below the safety radius or the collision distance, or none. A mission that
     reached its goal with a violation is no plain success: ``delaygcs run`` exits 1."""
+    estimator_resets: dict[int, int] = field(default_factory=dict)
+    """Delayed-output filters started again from a measurement outside the predicted set,
+    by sysid (only those with any; :class:`gcs.core.mission.EstimatorReset`)."""
     separation: dict[int, dict[str, Any]] = field(default_factory=dict)
     """Per intruder: the smallest measured separation and the steps below the safety radius
     and the collision distance (:meth:`gcs.live.outcome.SeparationTally.as_dict`)."""

@@ -41,6 +41,8 @@ class LoopState:
     tau_u_max: int = 0
     implausible_at_start: dict[int, int] = field(default_factory=dict)
     """The tracker's rejected-report count of each mission vehicle when the loop began."""
+    estimator_resets: dict[int, int] = field(default_factory=dict)
+    """Delayed-output filters started again, by sysid (gcs.core.mission.EstimatorReset)."""
     rejected: dict[int, int] = field(default_factory=dict)
     """Reports rejected during the loop so far, by sysid (only those with any)."""
 
@@ -109,8 +111,18 @@ class LoopState:
         )
 
     def add(self, rec: StepRecord) -> None:
-        """Count a logged step in the mission's figures."""
+        """Count a logged step in the mission's figures (an estimator reset: a warning)."""
         self.solve_ms.append(rec.solve_time_ms)
+        for r in rec.output.estimator_resets:
+            self.estimator_resets[r.sysid] = self.estimator_resets.get(r.sysid, 0) + 1
+            logger.warning(
+                "estimator_reset: sysid %d measured %.2f m from its estimate at step %d, "
+                "outside the predicted set (noise above the bound, or a forged or mistimed "
+                "report); its filter starts again from the measurement",
+                r.sysid,
+                r.gap_m,
+                r.step,
+            )
         if rec.separation_m is not None:
             sep = rec.separation_m
             self.min_separation_m = (

@@ -255,4 +255,7 @@ class StepRecord:
             "spoof_suspected": list(self.spoof_suspected),
             "separation_m": self.separation_m,
             "below_safety_radius": list(self.below_safety_radius),
+            "estimator_resets": [
+                {"sysid": r.sysid, "step": r.step, "gap_m": r.gap_m} for r in out.estimator_resets
+            ],
         }

@@ -883,6 +883,7 @@ class MissionRunner(VehicleRequests):
             tracking=loop.tracking.summary().as_dict(),
             autopilot_params=self._params,
             spoof_suspected=dict(loop.rejected),
+            estimator_resets=dict(loop.estimator_resets),
             violation=loop.separation.violation(),
             separation=loop.separation.as_dict(),
         )

@@ -136,3 +136,30 @@ def test_a_config_whose_mpc_agrees_is_taken_as_it_is() -> None:
     mpc = MPCConfig(model=DI, horizon_steps=9, n_intruders=2, time_limit_s=None)
     cfg = MissionConfig(model=DI, horizon_steps=9, n_intruders=2, mpc=mpc)
     assert cfg.mpc_config() is mpc
+
+
+def test_a_measurement_outside_the_output_filters_set_resets_it_and_raises_nothing() -> None:
+    """Algorithm 2 (issue 18 point 2): the intruder's reports agree with its model, then one
+    lies 5 m off (noise far above the 0.05 m bound, a forged or mistimed report). The
+    measurement cut of Eqs. 2.8-2.12 is empty: the step does not raise, the filter starts
+    again from that measurement (counted with its gap), and the next set holds it."""
+    core = _core(estimator="delayed_output")
+    reports = [(10.0 + 0.1 * k, 0.0, -10.0) for k in range(5)] + [(10.5, 5.0, -10.0)]
+    out = None
+    for k, pos in enumerate(reports):
+        out = core.step(
+            50 + k,
+            _own(49 + k),
+            [_intruder(2, 49 + k, pos, (1.0, 0.0, 0.0))],
+            CommandHistory(),
+        )
+        if k < 5:
+            assert out.estimator_resets == ()
+    assert out is not None
+    (reset,) = out.estimator_resets
+    assert reset.sysid == 2 and reset.step == 54
+    assert reset.gap_m == pytest.approx(5.0, abs=0.2)
+    first = out.predicted_sets[0]  # one step on from the reset measurement
+    shape = np.asarray(first.shape_m2)
+    d = np.asarray(reports[-1]) - np.asarray(first.center_ned_m)
+    assert float(d @ np.linalg.pinv(shape) @ d) <= 1.0 + 1e-9  # the report is inside

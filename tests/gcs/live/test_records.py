@@ -114,6 +114,7 @@ def test_the_step_log_line_keeps_its_keys() -> None:
         "spoof_suspected",  # sysids whose reports the reachability gate rejected at the step
         "separation_m",  # smallest measured separation at the step (None: no intruder)
         "below_safety_radius",  # intruders measured inside the safety radius at the step
+        "estimator_resets",  # delayed-output filters started again at the step
     }
     assert line["frame"] is None and line["spoof_suspected"] == []
     assert set(line["predicted_sets"][0]) == {
