@@ -46,13 +46,13 @@ from api.forwarding import Forwarder, ForwardPolicy
 from api.links import ApiLinks, LinkRefused
 from api.settings import Settings
 from api.store import MissionRecord, MissionStore
-from gcs import thesis
 from gcs.geo import Home
 from gcs.link.codec import Decoded
 from gcs.link.tlog import TlogWriter
 from gcs.link.transport import Datagram
 from gcs.live.config import MissionSummary, RunnerConfig
 from gcs.live.ground_link import VIEW_STREAMS_HZ, GroundLink, OnGroundLink
+from gcs.live.outcome import violation_of
 from gcs.live.records import StepRecord
 from gcs.live.runner import MissionRunner
 from gcs.live.vehicle_requests import request_until_answered
@@ -695,10 +695,7 @@ class GcsService(OnGroundLink):
         sep = record.separation_m
         if sep is not None:
             run.min_sep_m = sep if run.min_sep_m is None else min(run.min_sep_m, sep)
-            if sep < thesis.COLLISION_DISTANCE_M:
-                run.violation = "collision"
-        if record.below_safety_radius and run.violation == "none":
-            run.violation = "safety_radius"
+            run.violation = violation_of(run.min_sep_m, run.request.safety_radius_m)
         if run.steps % 10 == 0:
             self.store.update(run.id, metrics=run.metrics())
         _publish(run, line)

@@ -374,7 +374,9 @@ class _Vehicle:
         self.rtt_last: float | None = None
         self.unix_offset: float | None = None  # from the newest Unix time that agreed
         self.timesync_samples: deque[tuple[float, float, float]] = deque(maxlen=w)
-        self.timesync_offset: tuple[float, float] | None = None  # (uplink floor, offset)
+        self.timesync_offset: tuple[float, float, float] | None = None
+        """(uplink floor, offset, the largest min(floor, rtt) of the samples): the cache of
+        :meth:`boot_offset` and the causality slack of :meth:`causal_offset`."""
         self.rx_offsets: deque[float] = deque(maxlen=w)
         self.unix_disagree = 0
         self.unix_disagree_run = 0
@@ -416,17 +418,17 @@ class _Vehicle:
         self.rx_offsets.clear()
         self.ahead_run.clear()
 
-    def causal_slack(self, uplink_floor_s: float, unix_tol_s: float) -> float | None:
-        """How far ahead of its reception a report may seem, s, by the error of the boot
-        offset (module notes (d)); None when only receive times map the clock."""
-        if self.unix_offset is not None:
-            return unix_tol_s + _AHEAD_MARGIN_S
-        if self.timesync_samples:
-            early = max(
-                min(uplink_floor_s, t_rx - t_send) for t_send, t_rx, _ in self.timesync_samples
-            )
-            return early + _AHEAD_MARGIN_S
-        return None
+    def causal_offset(self, uplink_floor_s: float, unix_tol_s: float) -> tuple[float, float] | None:
+        """The boot offset and how far ahead of its reception a report may seem by the
+        offset's error, s (module notes (d)); None when only receive times map the clock
+        (or nothing does)."""
+        offset, source = self.boot_offset(uplink_floor_s)
+        if offset is None or source == "receive_time":
+            return None
+        if source == "system_time":
+            return offset, unix_tol_s + _AHEAD_MARGIN_S
+        assert self.timesync_offset is not None  # boot_offset just filled it
+        return offset, self.timesync_offset[2] + _AHEAD_MARGIN_S
 
     def boot_offset(self, uplink_floor_s: float) -> tuple[float | None, str | None]:
         """The boot clock's offset to ours and its source (module notes (b))."""
@@ -435,12 +437,16 @@ class _Vehicle:
         if self.timesync_samples:
             cached = self.timesync_offset
             if cached is None or cached[0] != uplink_floor_s:  # a new sample or new floors
-                # the vehicle read tc1 no earlier than our request could have arrived
+                # the vehicle read tc1 no earlier than our request could have arrived, and
+                # at most min(floor, rtt) before the instant the offset puts it at
+                early = [
+                    min(uplink_floor_s, t_rx - t_send) for t_send, t_rx, _ in self.timesync_samples
+                ]
                 offset = statistics.median(
-                    t_send + min(uplink_floor_s, t_rx - t_send) - tc1
-                    for t_send, t_rx, tc1 in self.timesync_samples
+                    t_send + e - tc1
+                    for (t_send, _, tc1), e in zip(self.timesync_samples, early, strict=True)
                 )
-                cached = self.timesync_offset = (uplink_floor_s, offset)
+                cached = self.timesync_offset = (uplink_floor_s, offset, max(early))
             return cached[1], "timesync"
         if self.rx_offsets:
             return statistics.median(self.rx_offsets), "receive_time"
@@ -604,14 +610,9 @@ class VehicleTracker:
     def _causal(self, veh: _Vehicle, ev: BootTimedEvent) -> bool:
         """Whether ``ev`` was received after it was measured (module notes (d)); a run of
         reports ahead that is a stream of its own moves the clock mapping."""
-        slack = veh.causal_slack(self._floors_s[0], self.config.unix_agree_tol_s)
-        offset, _ = veh.boot_offset(self._floors_s[0])
+        mapped = veh.causal_offset(self._floors_s[0], self.config.unix_agree_tol_s)
         run = veh.ahead_run
-        if (
-            slack is None
-            or offset is None
-            or offset + ev.time_boot_ms * 1e-3 <= ev.rx_time_s + slack
-        ):
+        if mapped is None or mapped[0] + ev.time_boot_ms * 1e-3 <= ev.rx_time_s + mapped[1]:
             run.clear()
             return True
         if run:

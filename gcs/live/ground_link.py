@@ -28,11 +28,6 @@ from gcs.link.transport import Datagram, Link, LinkSet, open_link
 
 logger = logging.getLogger(__name__)
 
-_MSG_NAME = {
-    msgid: cls.msgname for msgid, cls in mavlink2.mavlink_map.items() if hasattr(cls, "msgname")
-}
-"""MAVLink message id -> name (the tracker counts rates by name)."""
-
 HEARTBEAT_PERIOD_S = 1.0
 """GCS HEARTBEAT (and TIMESYNC request) period, s: what autopilots' GCS failsafes expect."""
 
@@ -206,7 +201,12 @@ class GroundLink:
                 continue
             self._greeted.add(sysid)
             sent = self.tracker.snapshot(sysid, now).rates_hz
-            missing = [(m, hz) for m, hz in self.greet_streams if _MSG_NAME.get(m) not in sent]
+            # the tracker counts rates by message name
+            missing = [
+                (m, hz)
+                for m, hz in self.greet_streams
+                if mavlink2.mavlink_map[m].msgname not in sent
+            ]
             for msgid, hz in missing:
                 self.send(sysid, self.codec.set_message_interval(sysid, msgid, hz))
             if missing:

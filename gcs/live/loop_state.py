@@ -36,7 +36,6 @@ class LoopState:
     (:mod:`gcs.live.outcome`)."""
     history: CommandHistory = field(default_factory=CommandHistory)
     intruder_history: dict[int, dict[int, np.ndarray]] = field(default_factory=dict)
-    min_separation_m: float | None = None
     solve_ms: list[float] = field(default_factory=list)
     tau_u_max: int = 0
     implausible_at_start: dict[int, int] = field(default_factory=dict)
@@ -122,9 +121,4 @@ class LoopState:
                 r.sysid,
                 r.gap_m,
                 r.step,
-            )
-        if rec.separation_m is not None:
-            sep = rec.separation_m
-            self.min_separation_m = (
-                sep if self.min_separation_m is None else min(self.min_separation_m, sep)
             )

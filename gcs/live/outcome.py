@@ -87,6 +87,11 @@ class SeparationTally:
                     steps.append(step)
         return tuple(below)
 
+    @property
+    def min_overall_m(self) -> float | None:
+        """The smallest measured separation to any intruder, m (None: none measured)."""
+        return min(self.min_m.values()) if self.min_m else None
+
     def violation(self) -> Violation:
         """The worst the measurements showed."""
         if any(c[1] for c in self.counts.values()):

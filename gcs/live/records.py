@@ -79,15 +79,6 @@ def measured_separations(
     return out
 
 
-def measured_separation(
-    own: MeasurementRecord, intruders: Sequence[MeasurementRecord], dt_s: float
-) -> float | None:
-    """Smallest measured distance to an intruder, m (None without intruders), of
-    :func:`measured_separations`."""
-    seps = measured_separations(own, intruders, dt_s)
-    return min(seps.values()) if seps else None
-
-
 @dataclass(frozen=True, kw_only=True, slots=True)
 class CommandSent:
     """The setpoint sent at a step, and the input counted as in flight for it."""

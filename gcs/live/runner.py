@@ -868,7 +868,7 @@ class MissionRunner(VehicleRequests):
             status=end.status,  # type: ignore[arg-type]
             reason=end.reason,
             goal_reached=goal,
-            min_separation_m=loop.min_separation_m,
+            min_separation_m=loop.separation.min_overall_m,
             steps=steps,
             mission_time_s=elapsed_s,
             infeasible_steps=sup.infeasible_steps,

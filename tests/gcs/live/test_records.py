@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcs.live.records import MeasurementRecord, measured_separation
+from gcs.live.records import MeasurementRecord, measured_separations
 
 
 def _meas(sysid: int, pos: list[float], vel: list[float], step: int) -> MeasurementRecord:
@@ -25,10 +25,12 @@ def test_separation_carries_the_intruder_to_the_own_measurement_step() -> None:
     own = _meas(1, [0.0, 0.0, -10.0], [1.0, 0.0, 0.0], 58)
     # intruder measured one step before us, moving 5 m/s east: 0.5 m more east
     intr = _meas(2, [3.0, 4.0, -10.0], [0.0, 5.0, 0.0], 57)
-    assert measured_separation(own, [intr], 0.1) == pytest.approx(float(np.hypot(3.0, 4.5)))
+    assert measured_separations(own, [intr], 0.1) == {2: pytest.approx(float(np.hypot(3.0, 4.5)))}
     far = _meas(3, [30.0, 0.0, -10.0], [0.0, 0.0, 0.0], 58)
-    assert measured_separation(own, [far, intr], 0.1) == pytest.approx(float(np.hypot(3, 4.5)))
-    assert measured_separation(own, [], 0.1) is None
+    seps = measured_separations(own, [far, intr], 0.1)
+    assert seps == {2: pytest.approx(float(np.hypot(3, 4.5))), 3: pytest.approx(30.0)}
+    assert min(seps.values()) == pytest.approx(float(np.hypot(3, 4.5)))  # the step's figure
+    assert measured_separations(own, [], 0.1) == {}
 
 
 def test_a_measurement_record_keeps_the_step_log_keys() -> None:
