@@ -10,10 +10,23 @@ import math
 from dataclasses import replace
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from gcs import thesis
-from gcs.core.mission import Estimator, MissionConfig, MissionKind, ModelName
+from gcs.core.mission import (
+    DEFAULT_POSITION_NOISE_M,
+    Estimator,
+    MissionConfig,
+    MissionKind,
+    ModelName,
+)
 from gcs.link.address import parse_address
 from gcs.live.config import LIVE_MODEL, MAX_INTRUDERS, live_mission, short_horizon
 
@@ -255,7 +268,21 @@ class MissionCreate(_In):
         default=False,
         description="fly a horizon shorter than the stopping time (the thesis' 9 steps)",
     )
-    estimator: Estimator = "delayed_state"
+    estimator: Estimator = Field(
+        default="delayed_state",
+        description="how intruder sets are predicted: delayed_state (Algorithm 1, exact "
+        "position and velocity), delayed_output (Algorithm 2, positions with bounded noise) "
+        "or initial_condition (Eq. 2.2)",
+    )
+    position_noise_m: float | None = Field(
+        default=None,
+        gt=0,
+        le=10,
+        validate_default=True,
+        description="delayed_output: radius of the ball the intruders' position noise stays "
+        f"in, m (null: {DEFAULT_POSITION_NOISE_M}; a simulator's SIM_POS_NOISE of the same "
+        "value is the matching pair); only with delayed_output",
+    )
     model: ModelName = LIVE_MODEL
     origin: OriginCreate | None = Field(
         default=None,
@@ -311,6 +338,19 @@ class MissionCreate(_In):
             raise ValueError("intruder sysids must be distinct")
         return v
 
+    @field_validator("position_noise_m")
+    @classmethod
+    def _noise(cls, v: float | None, info: ValidationInfo) -> float | None:
+        estimator = info.data.get("estimator")
+        if estimator != "delayed_output":
+            if v is not None:
+                raise ValueError(
+                    "position_noise_m is the noise bound of the delayed_output estimator; "
+                    f"{estimator} assumes exact states"
+                )
+            return None
+        return DEFAULT_POSITION_NOISE_M if v is None else v
+
     @field_validator("goal_ned_m")
     @classmethod
     def _goal(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -336,6 +376,9 @@ class MissionCreate(_In):
             kind=self.kind,
             model=self.model,
             estimator=self.estimator,
+            **(
+                {} if self.position_noise_m is None else {"position_noise_m": self.position_noise_m}
+            ),
             dt_s=self.dt_s,
             safety_radius_m=self.safety_radius_m,
             goal_ned_m=self.goal_ned_m,

@@ -19,6 +19,12 @@
 #   SIM_LOSS_UP / SIM_LOSS_DOWN [0]  loss per direction, percent
 #   SIM_SPEEDUP [1]               simulation speed-up
 #   SIM_INTR_KIND [0]             intruder path: 0 thesis waypoints, 1 line, 2 circle, 3 random
+#   SIM_POS_NOISE [0]             position noise of both simulators' telemetry, uniform in a
+#                                 ball of this radius, m
+#   MISSION_ESTIMATOR [delayed_state]  the mission's estimator: delayed_state (Algorithm 1) or
+#                                 delayed_output (Algorithm 2, for noisy positions)
+#   MISSION_POSITION_NOISE_M []   delayed_output's noise bound, m (empty: the API's 0.05);
+#                                 the matching pair of SIM_POS_NOISE
 #   CONTROLLED_GCS [gcs:14550]    where the controlled vehicle sends telemetry
 #                                 (proxy:14560 together with --profile proxy)
 #   PROXY_UPLINK_MS / PROXY_DOWNLINK_MS / PROXY_JITTER_MS [100 / 200 / 0]  proxy delays, ms
@@ -72,6 +78,7 @@ services:
               --jitter-ms, "${SIM_JITTER_MS:-0}",
               --loss-up, "${SIM_LOSS_UP:-0}", --loss-down, "${SIM_LOSS_DOWN:-0}",
               --speedup, "${SIM_SPEEDUP:-1}", --seed, "1",
+              --param, "SIM_POS_NOISE=${SIM_POS_NOISE:-0}",
               --truth, /logs/controlled-truth.jsonl]
     ports:
       - "127.0.0.1:18570:18570/udp"
@@ -95,6 +102,7 @@ services:
               --loss-up, "${SIM_LOSS_UP:-0}", --loss-down, "${SIM_LOSS_DOWN:-0}",
               --speedup, "${SIM_SPEEDUP:-1}", --seed, "2",
               --param, "SIM_INTR_KIND=${SIM_INTR_KIND:-0}",
+              --param, "SIM_POS_NOISE=${SIM_POS_NOISE:-0}",
               --truth, /logs/intruder-truth.jsonl]
     ports:
       - "127.0.0.1:18571:18571/udp"
@@ -130,6 +138,8 @@ services:
     entrypoint: [python, /opt/delaygcs/share/mission_client.py]
     command: [--api, "http://gcs:8000", --controlled-sysid, "1", --intruder-sysid, "2",
               --timeout-s, "${MISSION_TIMEOUT_S:-180}",
+              --estimator, "${MISSION_ESTIMATOR:-delayed_state}",
+              --position-noise-m, "${MISSION_POSITION_NOISE_M:-}",
               --truth, /logs/controlled-truth.jsonl, --truth, /logs/intruder-truth.jsonl]
     environment:
       - DELAYGCS_API_TOKEN

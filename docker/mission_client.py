@@ -6,11 +6,11 @@ works in any image with Python >= 3.11)::
     python mission_client.py --api http://gcs:8000 --controlled-sysid 1 --intruder-sysid 2
 
 Steps: wait for ``GET /health``; wait until ``GET /vehicles`` shows both systems fresh with a
-position; ``POST /missions`` with ``kind=avoidance`` (every other field the API's
-defaults: Table 3.1 goal, the live horizon of the stopping time, safety radius 0.6 m); poll
-``GET /missions/{id}`` until the status leaves ``pending``/``running``. With ``--truth`` files
-it then joins the mission's step log with the simulators' ground truth (``delaygcs
-evaluate``) and judges collision on the truth.
+position; ``POST /missions`` with ``kind=avoidance`` and ``--estimator`` (every other
+field the API's defaults: Table 3.1 goal, the live horizon of the stopping time, safety radius
+0.6 m); poll ``GET /missions/{id}`` until the status leaves ``pending``/``running``. With
+``--truth`` files it then joins the mission's step log with the simulators' ground truth
+(``delaygcs evaluate``) and judges collision on the truth.
 
 Exit status: 0 only if the mission is ``completed`` and there was no collision (the smallest
 separation the GCS measured, and with ``--truth`` the true one, is at least ``--collision-m``);
@@ -128,6 +128,19 @@ def main(argv: list[str] | None = None) -> int:
         metavar="FILE",
         help="simulator truth log (repeatable): judge collision on the truth too",
     )
+    ap.add_argument(
+        "--estimator",
+        default="delayed_state",
+        help="the mission's estimator: delayed_state (Algorithm 1) or delayed_output "
+        "(Algorithm 2, noisy positions)",
+    )
+    ap.add_argument(
+        "--position-noise-m",
+        default="",
+        metavar="R",
+        help="delayed_output: the noise bound, m (empty: the API's default); the simulators' "
+        "SIM_POS_NOISE of the same value is the matching pair",
+    )
     args = ap.parse_args(argv)
     api = args.api
     sysids = (args.controlled_sysid, args.intruder_sysid)
@@ -155,13 +168,20 @@ def main(argv: list[str] | None = None) -> int:
         "kind": "avoidance",
         "controlled_sysid": args.controlled_sysid,
         "intruder_sysids": [args.intruder_sysid],
+        "estimator": args.estimator,
     }
+    if args.position_noise_m.strip():
+        request["position_noise_m"] = float(args.position_noise_m)
     code, body = call(api, "POST", "/missions", request)
     if code != 201:
         say(f"POST /missions -> {code}: {body}")
         return 2
     mission_id = body["id"]
-    say(f"started mission {mission_id} ({body['status']})")
+    req = body["request"]
+    say(
+        f"started mission {mission_id} ({body['status']}; estimator {req['estimator']}, "
+        f"position noise bound {req['position_noise_m']} m)"
+    )
 
     end = time.monotonic() + args.timeout_s
     last_step = -1

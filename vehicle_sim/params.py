@@ -169,7 +169,8 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
         min_value=0,
         max_value=10,
         unit="m",
-        description="bound of the uniform-in-ball noise on reported position",
+        description="radius of the uniform-in-ball noise on reported position (the GCS's "
+        "delayed-output estimator with --position-noise-m of the same value is the matching pair)",
         runtime=True,
     ),
     ParamSpec(

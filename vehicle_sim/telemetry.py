@@ -19,6 +19,7 @@ from gcs.geo import Home, ned_to_global
 from gcs.link.signing import SignatureVerifier
 from vehicle_sim.autopilot import Autopilot
 from vehicle_sim.modes import encode_mode, mav_autopilot
+from vehicle_sim.noise import uniform_in_ball
 from vehicle_sim.params import ParamStore
 
 if TYPE_CHECKING:
@@ -182,10 +183,7 @@ class TelemetryMessages:
         r = self.params.get("SIM_POS_NOISE")
         if r <= 0:
             return pos
-        d = self._rng.normal(size=3)
-        d /= max(float(np.linalg.norm(d)), 1e-12)
-        # radius r u^(1/3) makes the sample uniform in the ball's volume
-        return pos + d * r * float(self._rng.random()) ** (1.0 / 3.0)
+        return pos + uniform_in_ball(self._rng, r, 1)[0]
 
     def encoded_mode(self) -> tuple[int, int]:
         """(base_mode, custom_mode) the HEARTBEAT reports now."""

@@ -1,7 +1,8 @@
 """``delaygcs campaign``: the Monte Carlo safety campaign (:mod:`gcs.experiments.campaign`) on Dask.
 
 ``delaygcs campaign --missions N [--workers W | --scheduler tcp://HOST:8786]
-[--out DIR] [--seed S] [--steps K] [--physics-hz HZ] [--horizon-steps N] [--json]`` draws N random
+[--out DIR] [--seed S] [--steps K] [--physics-hz HZ] [--horizon-steps N]
+[--estimator delayed_state|delayed_output [--position-noise-m R]] [--json]`` draws N random
 encounter missions (the controlled drone flown by the simulator's autopilot on
 its 6-DOF plant, in-process), runs them on a Dask ``LocalCluster`` of W worker processes (or on
 the workers of a running scheduler), prints a text progress bar and the
@@ -18,7 +19,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from gcs.cli.common import Option, add_options
+from gcs.cli.common import Option, add_estimator_arguments, add_options, estimator_fields
 
 _BAR_WIDTH = 30
 
@@ -53,6 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--scheduler", default=None, help="a running Dask scheduler, tcp://HOST:PORT"
     )
     add_options(parser, _RUN_OPTIONS)
+    add_estimator_arguments(parser)
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON line")
 
 
@@ -76,9 +78,10 @@ def run(args: argparse.Namespace) -> int:
         config = CampaignConfig(missions=args.missions, seed=args.seed, steps=args.steps)
         if args.physics_hz is not None:
             config = replace(config, physics_rate_hz=args.physics_hz)
+        mission = replace(config.mission, **estimator_fields(args))
         if args.horizon_steps is not None:
-            mission = replace(config.mission, horizon_steps=args.horizon_steps)
-            config = replace(config, mission=mission)
+            mission = replace(mission, horizon_steps=args.horizon_steps)
+        config = replace(config, mission=mission)
     except ValueError as exc:
         console.emit(f"campaign: error: {exc}", stream=sys.stderr)
         return 2
@@ -112,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
                 "containment_rate",
                 "infeasible_stops",
                 "encounters",
+                "estimator",
                 "missions_per_minute",
             )
         }

@@ -59,6 +59,59 @@ def nonneg_float(text: str) -> float:
     return v
 
 
+def positive_float(text: str) -> float:
+    """A finite number > 0 from the command line."""
+    v = nonneg_float(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+    return v
+
+
+ESTIMATORS = ("delayed_state", "delayed_output")
+"""What ``--estimator`` takes: Algorithm 1 (delayed states) or Algorithm 2 (delayed
+noisy position measurements, :mod:`gcs.core.prediction`)."""
+
+
+def add_estimator_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--estimator`` and ``--position-noise-m`` (``run``, ``scenario``, ``campaign``)."""
+    parser.add_argument(
+        "--estimator",
+        choices=ESTIMATORS,
+        default="delayed_state",
+        help="how intruder sets are predicted: delayed_state (Algorithm 1, exact position and "
+        "velocity; the default) or delayed_output (Algorithm 2, positions with bounded noise)",
+    )
+    parser.add_argument(
+        "--position-noise-m",
+        type=positive_float,
+        default=None,
+        metavar="R",
+        help="delayed_output: radius of the ball the position noise stays in, m (default "
+        "0.05); a simulator with --param SIM_POS_NOISE=R is the matching pair",
+    )
+
+
+def estimator_fields(args: argparse.Namespace) -> dict[str, Any]:
+    """The :class:`gcs.core.mission.MissionConfig` fields ``--estimator`` and
+    ``--position-noise-m`` give (none of them when left at their defaults).
+
+    Raises
+    ------
+    ValueError
+        ``--position-noise-m`` without ``--estimator delayed_output`` (only that
+        estimator has a noise bound).
+    """
+    fields: dict[str, Any] = {"estimator": args.estimator}
+    if args.position_noise_m is not None:
+        if args.estimator != "delayed_output":
+            raise ValueError(
+                "--position-noise-m is the noise bound of --estimator delayed_output; "
+                f"--estimator {args.estimator} assumes exact states"
+            )
+        fields["position_noise_m"] = args.position_noise_m
+    return fields
+
+
 _DELAY_LINE_OPTIONS = (
     ("--uplink-ms", "GCS->vehicle delay"),
     ("--downlink-ms", "vehicle->GCS delay"),

@@ -26,6 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the demo; exit code 0 on success."""
     from gcs import console
+    from gcs.core.mission import MissionConfig
     from gcs.experiments import loop as scenarios_loop
     from gcs.experiments import report
     from gcs.experiments.scenarios import PredictionConfig, run_prediction
@@ -42,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
     console.emit(f"  figure written to {paths['png']}")
     console.emit("")
     console.emit("delaygcs demo: thesis experiments offline (Algorithm 5, Table 3.1 geometry)")
+    console.emit(f"  {MissionConfig().estimator_line}")
     avoid, track = scenarios_loop.run_thesis(seed=args.seed)
     md = report.write_thesis(avoid, track, out / "thesis")
     console.emit_table([scenarios_loop.summary_row(r) for r in avoid + track])

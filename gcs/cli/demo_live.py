@@ -207,7 +207,12 @@ async def _fly(c: Any, args: argparse.Namespace, console: Any) -> int:
         return 1
     mission = r.json()
     mid = mission["id"]
-    console.emit(f"demo: mission {mid} started (goal {mission['request']['goal_ned_m']} NED m)")
+    req = mission["request"]
+    noise = req["position_noise_m"]
+    console.emit(
+        f"demo: mission {mid} started (goal {req['goal_ned_m']} NED m; estimator "
+        f"{req['estimator']}{'' if noise is None else f', position noise within {noise} m'})"
+    )
     while mission["status"] in ("pending", "running"):
         await asyncio.sleep(1.0)
         mission = (await c.get(f"/missions/{mid}")).json()

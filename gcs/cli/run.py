@@ -6,7 +6,14 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from gcs.cli.common import Option, add_options, on_stop_signals, parse_lat_lon_alt
+from gcs.cli.common import (
+    Option,
+    add_estimator_arguments,
+    add_options,
+    estimator_fields,
+    on_stop_signals,
+    parse_lat_lon_alt,
+)
 
 if TYPE_CHECKING:
     from gcs.geo import Home
@@ -129,6 +136,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="MPC model (default: the live model, gcs.live.config.LIVE_MODEL)",
     )
+    add_estimator_arguments(parser)
     parser.add_argument(
         "--horizon-steps",
         type=int,
@@ -212,7 +220,10 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         mission = live_mission(
-            kind=args.mission, model=args.model or LIVE_MODEL, goal_ned_m=args.goal
+            kind=args.mission,
+            model=args.model or LIVE_MODEL,
+            goal_ned_m=args.goal,
+            **estimator_fields(args),
         )
         if args.horizon_steps is not None:
             mission = replace(mission, horizon_steps=args.horizon_steps)

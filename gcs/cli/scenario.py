@@ -12,7 +12,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from gcs.cli.common import parse_value
+from gcs.cli.common import add_estimator_arguments, estimator_fields, parse_value
 
 
 def _intruder_count(text: str) -> int:
@@ -32,6 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--delay-steps", type=int, default=4, help="downlink delay tau, steps")
     p.add_argument("--steps", type=int, default=20, help="length of the run, steps")
     p.add_argument("--seed", type=int, default=0)
+    add_estimator_arguments(p)
     p.add_argument("--out", type=Path, default=Path("out/prediction"), help="output folder")
     p.add_argument("--json", action="store_true", help="print the size table as JSON")
 
@@ -46,6 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         q.add_argument(
             "--model", choices=("quadrotor12", "double_integrator3"), default="quadrotor12"
         )
+        add_estimator_arguments(q)
         q.add_argument("--out", type=Path, default=None, help="write the plot into this folder")
         q.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
         if name == "avoidance":
@@ -65,12 +67,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     m.add_argument("--downlink-steps", type=int, default=1, help="downlink delay tau_d, steps")
     m.add_argument("--seed", type=int, default=0)
     m.add_argument("--model", choices=("quadrotor12", "double_integrator3"), default="quadrotor12")
+    add_estimator_arguments(m)
     m.add_argument("--out", type=Path, default=Path("out/multi"), help="output folder")
     m.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
 
     t = sub.add_parser("thesis", help="all of the above for delays 1-4, one Markdown report")
     t.add_argument("--out", type=Path, default=Path("out/thesis"))
     t.add_argument("--seed", type=int, default=0)
+    add_estimator_arguments(t)
     t.add_argument("--json", action="store_true", help="print the summary rows as JSON")
 
 
@@ -78,7 +82,12 @@ def run(args: argparse.Namespace) -> int:
     """Run the chosen scenario; exit code 0 on success."""
     from gcs import console
 
+    if args.scenario == "prediction" and args.estimator == "delayed_output":
+        return _run_output_prediction(args)
     if args.scenario == "prediction":
+        if args.position_noise_m is not None:
+            console.emit("scenario: error: --position-noise-m needs --estimator delayed_output")
+            return 2
         from gcs.experiments.report import write_prediction
         from gcs.experiments.scenarios import PredictionConfig, run_prediction
 
@@ -98,19 +107,50 @@ def run(args: argparse.Namespace) -> int:
     return _run_loop(args)
 
 
+def _run_output_prediction(args: argparse.Namespace) -> int:
+    """``scenario prediction --estimator delayed_output``: Fig. 2.3 for output measurements."""
+    from gcs import console
+    from gcs.core.mission import DEFAULT_POSITION_NOISE_M
+    from gcs.experiments.report import write_output_prediction
+    from gcs.experiments.scenarios import OutputPredictionConfig, run_output_prediction
+
+    noise = args.position_noise_m if args.position_noise_m is not None else DEFAULT_POSITION_NOISE_M
+    result = run_output_prediction(
+        OutputPredictionConfig(
+            delay_steps=args.delay_steps, steps=args.steps, position_noise_m=noise, seed=args.seed
+        )
+    )
+    paths = write_output_prediction(result, args.out)
+    if args.json:
+        console.emit_json({"rows": result.table(), "files": {k: str(v) for k, v in paths.items()}})
+    else:
+        console.emit_table(
+            result.table(), title=f"Algorithm 2 position sets per step (noise {noise:g} m)"
+        )
+        console.emit(f"figure written to {paths['png']}, sizes to {paths['json']}")
+    return 0
+
+
 def _run_loop(args: argparse.Namespace) -> int:
     """``delaygcs scenario avoidance|tracking|multi|thesis``."""
     from gcs import console
     from gcs.experiments import report
     from gcs.experiments.loop import run_avoidance, run_thesis, run_tracking, summary_row
 
+    try:
+        chosen = estimator_fields(args)
+    except ValueError as exc:
+        console.emit(f"scenario: error: {exc}")
+        return 2
     if args.scenario == "multi" or (
         args.scenario == "avoidance" and getattr(args, "intruders", 1) > 1
     ):
-        return _run_multi_cli(args)
+        return _run_multi_cli(args, chosen)
     if args.scenario in ("avoidance", "tracking"):
         run = run_avoidance if args.scenario == "avoidance" else run_tracking
-        result = run(args.uplink_steps, args.downlink_steps, seed=args.seed, model=args.model)
+        result = run(
+            args.uplink_steps, args.downlink_steps, seed=args.seed, model=args.model, **chosen
+        )
         out_dir: Path | None = args.out
         png = report.write_loop(result, out_dir) if out_dir is not None else None
         if args.json:
@@ -123,7 +163,7 @@ def _run_loop(args: argparse.Namespace) -> int:
             if png is not None:
                 console.emit(f"figure written to {png}")
         return 0
-    avoid, track = run_thesis(seed=args.seed)
+    avoid, track = run_thesis(seed=args.seed, **chosen)
     md = report.write_thesis(avoid, track, args.out)
     rows = [summary_row(r) for r in avoid + track]
     if args.json:
@@ -134,14 +174,20 @@ def _run_loop(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_multi_cli(args: argparse.Namespace) -> int:
-    """``scenario multi`` / ``scenario avoidance --intruders K``: metrics, plot, set figure."""
+def _run_multi_cli(args: argparse.Namespace, chosen: dict[str, Any]) -> int:
+    """``scenario multi`` / ``scenario avoidance --intruders K``: metrics, plot, set figure;
+    ``chosen``: the estimator fields (:func:`gcs.cli.common.estimator_fields`)."""
     from gcs import console
     from gcs.experiments import report
     from gcs.experiments.loop import run_multi
 
     result = run_multi(
-        args.intruders, args.uplink_steps, args.downlink_steps, seed=args.seed, model=args.model
+        args.intruders,
+        args.uplink_steps,
+        args.downlink_steps,
+        seed=args.seed,
+        model=args.model,
+        **chosen,
     )
     out_dir: Path | None = args.out
     files: dict[str, str] = {}

@@ -72,6 +72,9 @@ from gcs.validation import require_positive
 MissionKind = Literal["avoidance", "tracking"]
 Estimator = Literal["delayed_state", "delayed_output", "initial_condition"]
 
+DEFAULT_POSITION_NOISE_M = 0.05
+"""The delayed-output estimator's noise bound when none is given, m."""
+
 
 @dataclass(frozen=True, kw_only=True)
 class MissionConfig:
@@ -105,8 +108,9 @@ class MissionConfig:
     """Intruder's horizontal acceleration bound, m/s^2."""
     intruder_max_acc_v_m_s2: float = thesis.INTRUDER_MAX_ACC_V_M_S2
     """Intruder's vertical acceleration bound, m/s^2."""
-    position_noise_m: float = 0.05
-    """Delayed-output estimator: radius of the position-noise ball V, m."""
+    position_noise_m: float = DEFAULT_POSITION_NOISE_M
+    """Delayed-output estimator: radius of the position-noise ball V, m (the simulator's
+    ``SIM_POS_NOISE`` draws uniformly in a ball of its radius, :mod:`vehicle_sim.noise`)."""
     n_intruders: int = 1
     """K: intruders the MPC's half-space rows are sized for."""
     halfspace_method: Method | None = None
@@ -186,6 +190,18 @@ class MissionConfig:
         return replace(base, state_weights=tuple(float(v) for v in q_diag))
 
     @property
+    def estimator_line(self) -> str:
+        """The estimator in force in words (what ``run``, ``scenario`` and the demo print)."""
+        if self.estimator == "delayed_output":
+            return (
+                "estimator delayed_output (Algorithm 2: delayed position measurements, noise "
+                f"within {self.position_noise_m:g} m)"
+            )
+        if self.estimator == "delayed_state":
+            return "estimator delayed_state (Algorithm 1: delayed exact states)"
+        return "estimator initial_condition (Eq. 2.2: from the first state only)"
+
+    @property
     def method(self) -> Method:
         """The half-space normal rule in force."""
         if self.halfspace_method is not None:
@@ -198,6 +214,26 @@ class MissionConfig:
         if self.tracking_lag_steps is not None:
             return self.tracking_lag_steps
         return self.uplink_steps + self.downlink_steps + self.horizon_steps
+
+
+def output_initial_set(x0: np.ndarray, position_noise_m: float) -> Ellipsoid:
+    """:math:`X_0` of a delayed-output filter (thesis Alg. 2) from one measurement.
+
+    Its position within the noise ball of radius ``r`` about the measured one (the
+    ellipsoid ``3 r^2`` per axis holds the box, so the ball), its velocity within what
+    the cruise allows (:data:`gcs.thesis.INTRUDER_CRUISE_M_S` twice, at least 2 m/s, per
+    axis: a generous but finite prior about the measured velocity).
+
+    Parameters
+    ----------
+    x0 : ndarray, shape (6,)
+        ``[pos_ned_m, vel_ned_m_s]`` as measured.
+    position_noise_m : float
+        ``r``, m.
+    """
+    speed = 2.0 * max(thesis.INTRUDER_CRUISE_M_S, 1.0)
+    shape = np.diag([3 * position_noise_m**2] * 3 + [3 * speed**2] * 3)
+    return Ellipsoid(center=np.asarray(x0[:6], dtype=float), shape=shape)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -384,13 +420,7 @@ class MissionCore:
         return track
 
     def _output_x0(self, x0: np.ndarray) -> Ellipsoid:
-        """X0 of a delayed-output filter from one measurement: its position within the noise
-        ball (radius ``r``: a box ``3 r^2`` per axis holds it), its velocity within what the
-        cruise allows (a generous but finite prior)."""
-        r = self.config.position_noise_m
-        speed = 2.0 * max(thesis.INTRUDER_CRUISE_M_S, 1.0)
-        shape = np.diag([3 * r**2] * 3 + [3 * speed**2] * 3)
-        return Ellipsoid(center=np.concatenate([x0[:3], x0[3:6]]), shape=shape)
+        return output_initial_set(x0, self.config.position_noise_m)
 
     def _output_predictor(self, sysid: int, x0: np.ndarray) -> DelayedOutputPredictor:
         pred = self._outputs.get(sysid)

@@ -94,7 +94,12 @@ from gcs import thesis
 from gcs.core.mission import MissionConfig, MissionCore, StepOutput
 from gcs.core.models import ATT, POS, VEL
 from gcs.core.mpc import LIVE_TIME_LIMIT_S
-from gcs.experiments.closed_loop import LinkSchedule, fly_offline
+from gcs.experiments.closed_loop import (
+    NOISE_STREAM,
+    LinkSchedule,
+    fly_offline,
+    with_position_noise,
+)
 from gcs.experiments.loop import COLLISION_DISTANCE_M, offline_mission_config
 from gcs.experiments.tally import StepTally
 from gcs.live.config import LIVE_MODEL
@@ -231,14 +236,17 @@ class MissionSpec:
     physics_rate_hz: float = PHYSICS_RATE_HZ
 
     def as_json(self) -> dict[str, Any]:
-        """The drawn values by name, and the shared mission's ``model`` and
-        ``horizon_steps`` (the keys of ``worst_mission`` in ``campaign.json``)."""
+        """The drawn values by name, and the shared mission's ``model``, ``horizon_steps``,
+        ``estimator`` and ``position_noise_m`` (the keys of ``worst_mission`` in
+        ``campaign.json``)."""
         out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "mission"}
         physics = out.pop("physics_rate_hz")
         return out | {
             "model": self.mission.model,
             "physics_rate_hz": physics,
             "horizon_steps": self.mission.horizon_steps,
+            "estimator": self.mission.estimator,
+            "position_noise_m": self.mission.position_noise_m,
         }
 
 
@@ -260,6 +268,8 @@ class MissionOutcome:
     route_miss_m: float
     """Closest distance of the intruder to the straight route during the mission, m."""
     steps_run: int
+    estimator_resets: int = 0
+    """Delayed-output filters started again from a measurement outside their set."""
     own_pos_ned_m: np.ndarray | None = None
     intruder_pos_ned_m: np.ndarray | None = None
 
@@ -482,7 +492,15 @@ def run_mission(spec: MissionSpec, *, keep_trajectories: bool = True) -> Mission
         uplink_arrive=up_arrive,
         uplink_bound_steps=tau_u_max,
     )
-    run = fly_offline(core, plant, link, {2: intr}, steps=n, stop_at_goal=True)
+    measured = None
+    if mcfg.estimator == "delayed_output":
+        # Algorithm 2 measures positions through noise of the bound it assumes, drawn from
+        # a stream of its own: the paths and the link are the same draws as without it
+        noise_rng = np.random.default_rng([spec.seed, NOISE_STREAM])
+        measured = with_position_noise({2: intr}, mcfg.position_noise_m, noise_rng)
+    run = fly_offline(
+        core, plant, link, {2: intr}, steps=n, stop_at_goal=True, intruder_measured=measured
+    )
     fine = np.array(plant.fine_pos_ned_m)
     sep = np.linalg.norm(fine - intr_fine[: fine.shape[0]], axis=1)
     own_pos = run.measured[:, POS]
@@ -554,6 +572,7 @@ def _outcome(
         encounter=miss <= ENCOUNTER_DISTANCE_M,
         route_miss_m=miss,
         steps_run=steps_run,
+        estimator_resets=tally.estimator_resets,
         own_pos_ned_m=own_pos if keep_trajectories else None,
         intruder_pos_ned_m=intr_pos if keep_trajectories else None,
     )
@@ -619,6 +638,7 @@ def summarise(
         "sets_checked": checked,
         "missions_fully_contained": sum(o.contained == o.checked for o in outcomes),
         "infeasible_stops": sum(o.stops for o in outcomes),
+        "estimator_resets": sum(o.estimator_resets for o in outcomes),
         "missions_with_stops": sum(o.stops > 0 for o in outcomes),
         "mpc_statuses": statuses,
         "encounters": sum(o.encounter for o in outcomes),
@@ -697,6 +717,10 @@ def run_campaign(
     summary["plant"] = f"vehicle_sim 6-DOF + autopilot at {config.physics_rate_hz:g} Hz"
     summary["horizon_steps"] = config.mission.horizon_steps
     summary["mpc_model"] = config.mission.model
+    summary["estimator"] = config.mission.estimator
+    summary["measurement_noise_m"] = (
+        config.mission.position_noise_m if config.mission.estimator == "delayed_output" else 0.0
+    )
     summary["intruder_cruise_m_s"] = list(config.intruder_cruise_m_s)
     return outcomes, summary
 
@@ -800,6 +824,8 @@ def _markdown(summary: dict[str, Any], paths: dict[str, Path]) -> str:
         ("missions with a stop", s["missions_with_stops"]),
         ("encounters (intruder within 3 m of the route)", s["encounters"]),
         ("goal reached", s["goal_reached"]),
+        ("estimator", s.get("estimator", "delayed_state")),
+        ("intruder position noise (m, uniform in a ball)", s.get("measurement_noise_m", 0.0)),
     ]
     lines = [
         "# Monte Carlo safety campaign",

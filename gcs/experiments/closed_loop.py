@@ -23,6 +23,12 @@ from gcs.core.compensation import CommandHistory, SentCommand
 from gcs.core.mission import IntruderMeasurement, MissionCore, OwnMeasurement, StepOutput
 from gcs.core.models import POS
 from gcs.experiments.tally import StepTally
+from vehicle_sim.noise import uniform_in_ball
+
+NOISE_STREAM = 1
+"""Second word of the seed of an offline run's measurement-noise generator,
+``default_rng([seed, NOISE_STREAM])``: a stream of its own, so a run with noise flies the
+same intruder paths and link draws as the same seed without."""
 
 _NEVER = np.iinfo(np.int64).max // 2
 """Arrival step of a command that was never sent."""
@@ -58,6 +64,22 @@ class LinkSchedule:
             uplink_arrive=k + uplink_steps,
             uplink_bound_steps=uplink_steps,
         )
+
+
+def with_position_noise(
+    states: Mapping[int, np.ndarray], radius_m: float, rng: np.random.Generator
+) -> dict[int, np.ndarray]:
+    r"""Every intruder's state with its position measured through noise uniform in the
+    ball of radius ``radius_m`` (thesis Alg. 2's output :math:`z_k = H x_k + v_k`,
+    :math:`v_k \in V`; :func:`vehicle_sim.noise.uniform_in_ball`, as the simulator's
+    ``SIM_POS_NOISE``); the velocity columns are kept (the delayed-output estimator reads
+    only the position). Sysids in sorted order draw from ``rng`` in turn."""
+    out: dict[int, np.ndarray] = {}
+    for sid in sorted(states):
+        noisy = np.array(states[sid], dtype=float)
+        noisy[:, :3] += uniform_in_ball(rng, radius_m, noisy.shape[0])
+        out[sid] = noisy
+    return out
 
 
 class OfflinePlant(Protocol):
@@ -98,6 +120,7 @@ def fly_offline(
     steps: int,
     stop_at_goal: bool,
     on_step: Callable[[int, StepOutput], None] | None = None,
+    intruder_measured: Mapping[int, np.ndarray] | None = None,
 ) -> OfflineRun:
     """Fly ``steps`` control steps of ``core`` against intruders of known true state.
 
@@ -114,6 +137,10 @@ def fly_offline(
         End the loop at the first step that ends within the goal tolerance.
     on_step : callable(k, out), optional
         Called with every step's output (plots).
+    intruder_measured : mapping of sysid to ndarray, shape (n, 6), optional
+        What the GCS measures of each intruder (e.g. the true state with position noise,
+        :func:`vehicle_sim.noise.uniform_in_ball`); default the true state. The predicted
+        sets are always checked against ``intruder_states``.
 
     Notes
     -----
@@ -122,6 +149,7 @@ def fly_offline(
     commands the uplink compensation needs (:class:`gcs.core.compensation.CommandHistory`).
     """
     tally = StepTally.of(intruder_states)
+    measured_states = intruder_states if intruder_measured is None else intruder_measured
     goal = np.asarray(core.config.goal_ned_m, dtype=float)
     tau_u = link.uplink_bound_steps
     arrive = np.array(link.uplink_arrive[:steps], dtype=np.int64)
@@ -139,9 +167,9 @@ def fly_offline(
             meas = [
                 IntruderMeasurement(
                     sysid=sid,
-                    state=intruder_states[sid][m],
+                    state=measured_states[sid][m],
                     step=m,
-                    history_pos_ned_m=intruder_states[sid][: m + 1, :3],
+                    history_pos_ned_m=measured_states[sid][: m + 1, :3],
                 )
                 for sid, m in mi.items()
             ]

@@ -27,6 +27,7 @@ import numpy as np
 
 from gcs import thesis
 from gcs.core.mission import (
+    DEFAULT_POSITION_NOISE_M,
     Estimator,
     MissionConfig,
     MissionCore,
@@ -36,7 +37,12 @@ from gcs.core.mission import (
 )
 from gcs.core.models import POS
 from gcs.core.mpc import MPCStatus
-from gcs.experiments.closed_loop import LinkSchedule, fly_offline
+from gcs.experiments.closed_loop import (
+    NOISE_STREAM,
+    LinkSchedule,
+    fly_offline,
+    with_position_noise,
+)
 from gcs.experiments.scenarios import IntruderFlight, fly_intruder
 from gcs.experiments.tally import StepTally
 from gcs.live.outcome import violation_of
@@ -91,8 +97,25 @@ class LoopConfig:
     intruders: tuple[IntruderSpec, ...] | None = None
     """Several intruders (avoidance only; overrides ``intruder``), e.g.
     :func:`multi_intruder_specs`; the MPC is sized for ``len(intruders)``."""
+    measurement_noise_m: float | None = None
+    """Radius of the noise ball the intruders' positions are measured through, m
+    (:func:`gcs.experiments.closed_loop.with_position_noise`); default the mission's
+    ``position_noise_m`` with the delayed-output estimator (the bound it assumes is the
+    noise flown) and 0 with the others (they assume exact states)."""
+
+    @property
+    def noise_m(self) -> float:
+        """The measurement noise flown, m (see ``measurement_noise_m``)."""
+        if self.measurement_noise_m is not None:
+            return self.measurement_noise_m
+        m = self.mission
+        return m.position_noise_m if m.estimator == "delayed_output" else 0.0
 
     def __post_init__(self) -> None:
+        if self.measurement_noise_m is not None and not (
+            0.0 <= self.measurement_noise_m < float("inf")
+        ):
+            raise ValueError("LoopConfig.measurement_noise_m must be finite and >= 0")
         if self.intruders is not None:
             if not self.intruders:
                 raise ValueError("LoopConfig.intruders must not be empty")
@@ -179,14 +202,20 @@ def run_loop(config: LoopConfig) -> LoopResult:
         if k % cfg.snapshot_every == 0:
             snapshots.append(_snapshot(k, out, n_h))
 
+    truth = {sid: f.state for sid, f in flights.items()}
+    # the noise from its own stream: the intruders fly the same paths with and without it
+    noise_rng = np.random.default_rng([cfg.seed, NOISE_STREAM])
     run = fly_offline(
         core,
         plant,
         LinkSchedule.fixed(total, u_steps, d_steps, tuple(flights)),
-        {sid: f.state for sid, f in flights.items()},
+        truth,
         steps=total,
         stop_at_goal=cfg.mission.kind == "avoidance",
         on_step=snapshot,
+        intruder_measured=with_position_noise(truth, cfg.noise_m, noise_rng)
+        if cfg.noise_m > 0
+        else None,
     )
     own_pos = run.measured[:, POS]
     intr_paths = {sid: f.state[: run.steps_run + 1, :3] for sid, f in flights.items()}
@@ -252,6 +281,8 @@ def _metrics(
         "downlink_steps": mission_cfg.downlink_steps,
         "model": mission_cfg.model,
         "estimator": mission_cfg.estimator,
+        "measurement_noise_m": cfg.noise_m,
+        "estimator_resets": tally.estimator_resets,
         "collision": bool(min_sep < COLLISION_DISTANCE_M),
         "min_separation_m": min_sep,
         "safety_radius_m": mission_cfg.safety_radius_m,
@@ -332,16 +363,20 @@ def _run_thesis_kind(
     *,
     model: ModelName = "quadrotor12",
     estimator: Estimator = "delayed_state",
+    position_noise_m: float | None = None,
     **kw: Any,
 ) -> LoopResult:
     """The thesis mission of ``kind`` with these delays (both the planning bounds and the
-    delays flown offline); ``kw``: the other :class:`LoopConfig` fields."""
+    delays flown offline); ``position_noise_m``: the delayed-output estimator's noise
+    bound, also the noise flown (default :class:`MissionConfig`'s); ``kw``: the other
+    :class:`LoopConfig` fields."""
     mission = MissionConfig(
         kind=kind,
         model=model,
         estimator=estimator,
         uplink_steps=uplink_steps,
         downlink_steps=downlink_steps,
+        position_noise_m=DEFAULT_POSITION_NOISE_M if position_noise_m is None else position_noise_m,
     )
     return run_loop(LoopConfig(mission=mission, **kw))
 
@@ -357,7 +392,7 @@ def run_multi(
 
 def run_avoidance(uplink_steps: int, downlink_steps: int, **kw: Any) -> LoopResult:
     """Thesis §3.3.1 with the Table 3.1 geometry (:mod:`gcs.thesis`); ``kw``: ``model``,
-    ``estimator`` and the other :class:`LoopConfig` fields."""
+    ``estimator``, ``position_noise_m`` and the other :class:`LoopConfig` fields."""
     return _run_thesis_kind("avoidance", uplink_steps, downlink_steps, **kw)
 
 
@@ -371,10 +406,12 @@ THESIS_AVOIDANCE_DELAYS = (1, 2, 3, 4)
 THESIS_TRACKING_DELAYS = ((1, 1), (2, 2), (3, 1))
 
 
-def run_thesis(seed: int = 0) -> tuple[list[LoopResult], list[LoopResult]]:
-    """All thesis experiments: avoidance for delays 1-4 (both ways), tracking for three pairs."""
-    avoid = [run_avoidance(d, d, seed=seed) for d in THESIS_AVOIDANCE_DELAYS]
-    track = [run_tracking(u, d, seed=seed) for u, d in THESIS_TRACKING_DELAYS]
+def run_thesis(seed: int = 0, **kw: Any) -> tuple[list[LoopResult], list[LoopResult]]:
+    """All thesis experiments: avoidance for delays 1-4 (both ways), tracking for the pairs of
+    :data:`THESIS_TRACKING_DELAYS`; ``kw``: ``estimator``, ``position_noise_m`` and the other
+    fields of :func:`run_avoidance`."""
+    avoid = [run_avoidance(d, d, seed=seed, **kw) for d in THESIS_AVOIDANCE_DELAYS]
+    track = [run_tracking(u, d, seed=seed, **kw) for u, d in THESIS_TRACKING_DELAYS]
     return avoid, track
 
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from gcs.core.sets import Ellipsoid
 from gcs.experiments.loop import LoopResult
-from gcs.experiments.scenarios import PredictionResult
+from gcs.experiments.scenarios import OutputPredictionResult, PredictionResult
 
 
 def _pyplot() -> Any:
@@ -109,6 +109,82 @@ def write_prediction(result: PredictionResult, out_dir: Path) -> dict[str, Path]
     fig.savefig(png_path, dpi=110)
     plt.close(fig)
     return {"png": png_path, "csv": csv_path, "json": json_path}
+
+
+def write_output_prediction(result: OutputPredictionResult, out_dir: Path) -> dict[str, Path]:
+    """Write the output-measurement counterpart of Fig. 2.3 (Algorithm 2): PNG and JSON.
+
+    Left: the sets the GCS plans with, :math:`S_{k|k-tau}` (measurement update every
+    step); middle: the same filter without updates after :math:`z_0`, :math:`S_{k|0}`;
+    right: their north-east areas per step and the filter's own estimate's.
+
+    Returns
+    -------
+    dict
+        ``{"png": ..., "json": ...}``.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cfg = result.config
+    rows = result.table()
+    json_path = out_dir / "output_prediction.json"
+    json_path.write_text(
+        json.dumps(
+            {
+                "delay_steps": cfg.delay_steps,
+                "steps": cfg.steps,
+                "position_noise_m": cfg.position_noise_m,
+                "dt_s": cfg.dt_s,
+                "rows": rows,
+            },
+            indent=2,
+        )
+    )
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(16, 5.2))
+    truth = np.array([r.true_pos_ned_m for r in result.records])
+    meas = np.array([r.measured_pos_ned_m for r in result.records])
+    cmap = plt.get_cmap("viridis")
+    titles = (
+        f"With the measurement update, tau = {cfg.delay_steps} (Alg. 2, cf. Fig. 2.3)",
+        "Without it: X0 predicted (cf. Fig. 2.2)",
+    )
+    for ax, attr, title in zip(axes[:2], ("with_update", "without_update"), titles, strict=True):
+        for i, r in enumerate(result.records):
+            outline = ellipse_outline_ne(getattr(r, attr))
+            colour = cmap(i / max(len(result.records) - 1, 1))
+            ax.plot(outline[:, 1], outline[:, 0], color=colour, lw=1)
+        ax.plot(truth[:, 1], truth[:, 0], "k.-", lw=1, ms=3, label="true position")
+        ax.plot(
+            meas[:, 1],
+            meas[:, 0],
+            "r+",
+            ms=5,
+            label=f"measured (noise <= {cfg.position_noise_m:g} m)",
+        )
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("east, m")
+        ax.set_ylabel("north, m")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.legend(loc="best", fontsize=8)
+    steps = [r["step"] for r in rows]
+    axes[2].plot(steps, [r["without_update_area_m2"] for r in rows], "o-", label="without update")
+    axes[2].plot(
+        steps,
+        [r["with_update_area_m2"] for r in rows],
+        "s-",
+        label=f"with update, tau={cfg.delay_steps}",
+    )
+    axes[2].plot(steps, [r["estimate_area_m2"] for r in rows], "^-", label="filter estimate S_m|m")
+    axes[2].set_yscale("log")
+    axes[2].set_xlabel("step")
+    axes[2].set_ylabel("area of the north-east projection, m^2")
+    axes[2].set_title("Set size per step", fontsize=10)
+    axes[2].legend(fontsize=8)
+    fig.tight_layout()
+    png_path = out_dir / "output_prediction.png"
+    fig.savefig(png_path, dpi=110)
+    plt.close(fig)
+    return {"png": png_path, "json": json_path}
 
 
 def _colours(paths: dict[int, np.ndarray]) -> dict[int, str]:

@@ -200,3 +200,134 @@ def run_prediction(config: PredictionConfig | None = None) -> PredictionResult:
             )
         )
     return PredictionResult(config=cfg, records=tuple(records))
+
+
+@dataclass(frozen=True, kw_only=True)
+class OutputPredictionConfig:
+    """Settings of the output-measurement counterpart of Fig. 2.3 (Algorithm 2)."""
+
+    delay_steps: int = 4
+    """Downlink delay tau, steps."""
+    steps: int = 30
+    """Length of the run, steps."""
+    position_noise_m: float = 0.05
+    """Radius of the noise ball the positions are measured through, and the filter's
+    bound, m (:data:`gcs.core.mission.DEFAULT_POSITION_NOISE_M`)."""
+    dt_s: float = thesis.DT_S
+    """Control step, s."""
+    max_acc_h_m_s2: float = thesis.INTRUDER_MAX_ACC_H_M_S2
+    """Intruder's horizontal acceleration bound, m/s^2."""
+    max_acc_v_m_s2: float = thesis.INTRUDER_MAX_ACC_V_M_S2
+    """Intruder's vertical acceleration bound, m/s^2."""
+    seed: int = 0
+    """Seed of the run's generators (path: ``seed``; noise: ``[seed, NOISE_STREAM]``)."""
+
+    def __post_init__(self) -> None:
+        if self.delay_steps < 0 or self.steps < 1:
+            raise ValueError("OutputPredictionConfig: delay_steps must be >= 0 and steps >= 1")
+        for name in ("position_noise_m", "dt_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"OutputPredictionConfig.{name} must be > 0, got {v!r}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class OutputPredictedPosition:
+    """One step of the output-measurement scenario (:func:`run_output_prediction`)."""
+
+    step: int
+    t_s: float
+    true_pos_ned_m: np.ndarray
+    measured_pos_ned_m: np.ndarray
+    """:math:`z_k`: the true position plus noise within the ball."""
+    with_update: Ellipsoid
+    r""":math:`S_{k|k-\tau}`: the filter's :math:`S_{k-\tau|k-\tau}` predicted tau steps."""
+    without_update: Ellipsoid
+    r""":math:`S_{k|0}`: :math:`X_0` predicted k steps, no measurement after the first."""
+    estimate: Ellipsoid
+    r""":math:`S_{k-\tau|k-\tau}`: the filter's newest estimate (its position)."""
+
+    def areas_m2(self) -> dict[str, float]:
+        """North-east areas of the three sets, m^2."""
+        return {
+            "with_update_area_m2": self.with_update.project([0, 1]).volume(),
+            "without_update_area_m2": self.without_update.project([0, 1]).volume(),
+            "estimate_area_m2": self.estimate.project([0, 1]).volume(),
+        }
+
+
+@dataclass(frozen=True, kw_only=True)
+class OutputPredictionResult:
+    """What :func:`run_output_prediction` computed (:mod:`gcs.experiments.report` draws it)."""
+
+    config: OutputPredictionConfig
+    records: tuple[OutputPredictedPosition, ...] = field(default_factory=tuple)
+
+    def table(self) -> list[dict[str, float | int | bool]]:
+        """Per step: ``step``, ``t_s``, the three areas (m^2) and whether the predicted sets
+        hold the true position (``with_update_contains``, ``without_update_contains``)."""
+        return [
+            {
+                "step": r.step,
+                "t_s": r.t_s,
+                **r.areas_m2(),
+                "with_update_contains": bool(r.with_update.contains(r.true_pos_ned_m)),
+                "without_update_contains": bool(r.without_update.contains(r.true_pos_ned_m)),
+            }
+            for r in self.records
+        ]
+
+
+def run_output_prediction(config: OutputPredictionConfig | None = None) -> OutputPredictionResult:
+    r"""Fig. 2.3 for output measurements: Algorithm 2 with and without its measurement update.
+
+    The intruder (the thesis path, from rest) is measured as :math:`z_k = p_k + v_k`,
+    :math:`v_k` uniform in the ball of radius ``r`` (:func:`vehicle_sim.noise.uniform_in_ball`).
+    The set-membership filter (thesis Eq. 2.10, :class:`gcs.core.prediction.
+    DelayedOutputPredictor`) starts from :math:`X_0` around :math:`z_0` at rest
+    (:func:`gcs.core.mission.output_initial_set`). At step :math:`k` the GCS has
+    :math:`z_0 .. z_{k-\tau}`; the set it plans with is :math:`S_{k|k-\tau} = A^\tau
+    S_{k-\tau|k-\tau} \oplus \bigoplus_{i<\tau} A^i W` (Eqs. 2.11-2.12). Without the
+    measurement update it would be :math:`S_{k|0}`, which keeps growing; with it the set
+    settles at a size fixed by the noise bound and the delay.
+    """
+    from gcs.core.mission import output_initial_set
+    from gcs.core.prediction import DelayedOutputPredictor
+    from gcs.experiments.closed_loop import NOISE_STREAM
+    from vehicle_sim.noise import uniform_in_ball
+
+    cfg = config if config is not None else OutputPredictionConfig()
+    flight = fly_intruder(steps=cfg.steps, dt_s=cfg.dt_s, rng=np.random.default_rng(cfg.seed))
+    noise_rng = np.random.default_rng([cfg.seed, NOISE_STREAM])
+    z = flight.state[:, :3] + uniform_in_ball(noise_rng, cfg.position_noise_m, cfg.steps + 1)
+    a, _ = double_integrator3(cfg.dt_s)
+    w = sound_acceleration_disturbance(
+        accel_shape_m2_s4(cfg.max_acc_h_m_s2, cfg.max_acc_v_m_s2), cfg.dt_s
+    )
+    h = np.hstack([np.eye(3), np.zeros((3, 3))])
+    v = Ellipsoid(center=np.zeros(3), shape=cfg.position_noise_m**2 * np.eye(3))
+    x0 = output_initial_set(np.concatenate([z[0], np.zeros(3)]), cfg.position_noise_m)
+    pred = DelayedOutputPredictor(a, None, w, h, v, x0)
+    # S_{m|m} for m = 0 .. steps: one update per measurement
+    estimates = [pred.initial_state()]
+    for m in range(1, cfg.steps + 1):
+        estimates.append(pred.update(estimates[-1], z[m]))
+    open_loop = pred.predict(x0, cfg.steps)
+    pos = list(range(POS.start, POS.stop))
+    records = []
+    for k in range(1, cfg.steps + 1):
+        m = max(k - cfg.delay_steps, 0)
+        s_m = estimates[m].estimate
+        with_update = pred.predict(s_m, k - m)[-1] if k > m else s_m
+        records.append(
+            OutputPredictedPosition(
+                step=k,
+                t_s=float(flight.t_s[k]),
+                true_pos_ned_m=flight.state[k, :3].copy(),
+                measured_pos_ned_m=z[k].copy(),
+                with_update=with_update.project(pos),
+                without_update=open_loop[k - 1].project(pos),
+                estimate=s_m.project(pos),
+            )
+        )
+    return OutputPredictionResult(config=cfg, records=tuple(records))

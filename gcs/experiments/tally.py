@@ -53,6 +53,9 @@ class StepTally:
     contained: dict[int, int] = field(default_factory=dict)
     checked: dict[int, int] = field(default_factory=dict)
     constrained: dict[int, int] = field(default_factory=dict)
+    estimator_resets: int = 0
+    """Delayed-output filters started again from a measurement outside their set
+    (:class:`gcs.core.mission.EstimatorReset`; none while the noise stays in its bound)."""
 
     @classmethod
     def of(cls, sysids: Iterable[int]) -> StepTally:
@@ -65,6 +68,7 @@ class StepTally:
         """Count one step's solve, its predicted sets against the truth and its half-spaces."""
         self.solve_ms.append(1e3 * out.result.solve_time_s)
         self.statuses.append(out.result.status)
+        self.estimator_resets += len(out.estimator_resets)
         by_sysid: dict[int, list[int]] = {}
         for i, ps in enumerate(out.predicted_sets):
             by_sysid.setdefault(ps.sysid, []).append(i)

@@ -926,7 +926,10 @@ class MissionRunner(VehicleRequests):
                     uplink_steps_max=0,
                     autopilot_params=self._params,
                 )
-            self._progress(f"at altitude, mission starts ({self._clock() - t0:.1f} s of setup)")
+            self._progress(
+                f"at altitude, mission starts ({self._clock() - t0:.1f} s of setup); "
+                + self.config.mission.estimator_line
+            )
             summary = await self._loop()
             await self._leave_holding(summary.status)
             # the vehicle's own limits back: they take effect when it next starts a guided

@@ -75,6 +75,9 @@ def test_no_token_configured_means_open(live_server: Callable[..., LiveServer]) 
         ({**MISSION, "dt_s": -0.1}, "dt_s"),
         ({**MISSION, "goal_ned_m": [1.0, 2.0]}, "goal_ned_m"),
         ({**MISSION, "estimator": "kalman"}, "estimator"),
+        ({**MISSION, "position_noise_m": 0.2}, "position_noise_m"),  # delayed_state: no bound
+        ({**MISSION, "estimator": "delayed_output", "position_noise_m": 0}, "position_noise_m"),
+        ({**MISSION, "estimator": "delayed_output", "position_noise_m": 11}, "position_noise_m"),
         ({**MISSION, "uplink_ms": -1}, "uplink_ms"),
         ({**MISSION, "stale_limit_s": 0.5}, "stale_limit_s"),  # below a heartbeat period
         ({**MISSION, "stale_limit_s": "soon"}, "stale_limit_s"),

@@ -131,6 +131,22 @@ def test_one_mission_is_an_encounter_and_safe() -> None:
     assert out.own_pos_ned_m is not None and out.own_pos_ned_m.shape == (out.steps_run + 1, 3)
 
 
+@pytest.mark.parametrize("index", [5, 17])
+def test_a_mission_with_noisy_positions_and_the_matching_bound_is_safe(index: int) -> None:
+    """Algorithm 2 in the campaign (issue 18 point 3): positions through 0.2 m of noise, the
+    delayed-output estimator with that bound; the same drawn mission as with Algorithm 1."""
+    mission = replace(CAMPAIGN_MISSION, estimator="delayed_output", position_noise_m=0.2)
+    config = CampaignConfig(seed=0, mission=mission)
+    out = run_mission(draw_mission(index, config))
+    assert out.spec.as_json()["estimator"] == "delayed_output"
+    assert not out.collision and out.containment_rate == 1.0 and out.checked > 100
+    assert out.estimator_resets == 0
+    clean = run_mission(draw_mission(index, CampaignConfig(seed=0)))
+    assert out.intruder_pos_ned_m is not None and clean.intruder_pos_ned_m is not None
+    n = min(out.steps_run, clean.steps_run)  # each ends at its goal
+    assert np.array_equal(out.intruder_pos_ned_m[:n], clean.intruder_pos_ned_m[:n])  # same draws
+
+
 def test_head_on_circling_intruder_is_passed_safely_within_the_stopping_time_horizon() -> None:
     """Seed 0, mission 761: a circling intruder met head-on (closing at ~6.8 m/s).
 

@@ -89,6 +89,7 @@ def test_avoidance_thesis_delays_reach_goal_safely_and_longer_with_delay(tmp_pat
 @pytest.mark.slow
 def test_tracking_never_collides_and_slows_with_delay() -> None:
     speeds = {}
+    runs = {}
     for u, d in ((1, 1), (2, 2), (3, 1)):
         m = json.loads(
             delaygcs_output(
@@ -107,7 +108,16 @@ def test_tracking_never_collides_and_slows_with_delay() -> None:
         assert m["min_separation_m"] >= m["safety_radius_m"]
         assert m["containment_rate"] == 1.0
         speeds[(u, d)] = m["mean_speed_m_s"]
+        runs[(u, d)] = m
     assert speeds[(2, 2)] <= speeds[(1, 1)]
+    # (3, 1) flies as (2, 2) (issue 18 point 7): the own state is predicted exactly to the
+    # instant the command acts (Eq. 3.15, gcs/core/compensation.py), the intruder's set
+    # tau_u + tau_d + j steps past its measurement, the tracking reference lags
+    # tau_u + tau_d + N steps: the plan sees the delays only through their sum
+    flown = ("min_separation_m", "path_length_m", "mean_speed_m_s", "mean_gap_m", "control_effort")
+    for key in flown:
+        assert runs[(3, 1)][key] == pytest.approx(runs[(2, 2)][key], rel=1e-6, abs=1e-9), key
+    assert runs[(3, 1)]["stops"] == runs[(2, 2)]["stops"]
 
 
 def _twice(*args: str) -> tuple[str, str]:

@@ -1,0 +1,59 @@
+"""``--estimator`` and ``--position-noise-m`` (issue 18 point 1): the same two options on
+``run``, ``scenario`` and ``campaign``; a noise bound without the estimator that has one is a
+clear error with exit status 2, before anything is flown or bound."""
+
+from __future__ import annotations
+
+import pytest
+
+from gcs.cli.common import estimator_fields
+from gcs.cli.main import build_parser, main
+
+COMMANDS = (
+    ["run", "avoidance"],
+    ["scenario", "avoidance"],
+    ["scenario", "tracking"],
+    ["scenario", "multi"],
+    ["scenario", "thesis"],
+    ["scenario", "prediction"],
+    ["campaign"],
+)
+
+
+@pytest.mark.parametrize("command", COMMANDS, ids=" ".join)
+def test_every_command_takes_the_estimator_and_its_noise_bound(command: list[str]) -> None:
+    parser = build_parser()
+    args = parser.parse_args(
+        [*command, "--estimator", "delayed_output", "--position-noise-m", "0.2"]
+    )
+    assert estimator_fields(args) == {"estimator": "delayed_output", "position_noise_m": 0.2}
+    default = parser.parse_args(command)  # the defaults stay as they were
+    assert estimator_fields(default) == {"estimator": "delayed_state"}
+
+
+@pytest.mark.parametrize("command", COMMANDS, ids=" ".join)
+def test_a_noise_bound_without_delayed_output_is_refused(
+    command: list[str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main([*command, "--position-noise-m", "0.2"]) == 2
+    out = capsys.readouterr()
+    assert "--position-noise-m" in out.out + out.err
+    assert "delayed_output" in out.out + out.err
+
+
+@pytest.mark.parametrize("value", ["0", "-0.1", "nan", "inf", "big"])
+def test_the_noise_bound_is_a_positive_number(
+    value: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        build_parser().parse_args(
+            ["scenario", "avoidance", "--estimator", "delayed_output", "--position-noise-m", value]
+        )
+    assert exc.value.code == 2
+    assert "--position-noise-m" in capsys.readouterr().err
+
+
+def test_an_unknown_estimator_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["run", "tracking", "--estimator", "kalman"])
+    assert "invalid choice" in capsys.readouterr().err
