@@ -27,6 +27,7 @@ from gcs.core.mission import (
     MissionKind,
     ModelName,
 )
+from gcs.core.mpc import TerminalSet
 from gcs.link.address import parse_address
 from gcs.live.config import LIVE_MODEL, MAX_INTRUDERS, live_mission, short_horizon
 
@@ -284,6 +285,12 @@ class MissionCreate(_In):
         "value is the matching pair); only with delayed_output",
     )
     model: ModelName = LIVE_MODEL
+    terminal: TerminalSet = Field(
+        default="none",
+        description="the MPC's terminal set (thesis Eq. 3.7): none (a terminal cost only) or "
+        "stop (at rest, level, not rotating at the end of every plan; slower, and the horizon "
+        "must hold a stop from the speed flown)",
+    )
     origin: OriginCreate | None = Field(
         default=None,
         description="the mission frame's origin; default the controlled vehicle's own EKF "

@@ -339,6 +339,42 @@ def target_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+def terminal_rows(steps: int = 500) -> list[dict[str, Any]]:
+    """The terminal set's cost (:attr:`gcs.core.mpc.MPCConfig.terminal`): the same recorded
+    sequence (flown without it) solved by the persistent solver with ``terminal="none"``
+    and ``"stop"``, in alternating passes (pooled, as :func:`rows_for`), per model at N = 20.
+
+    Each row: ``model``, ``terminal``, ``median_ms``, ``p99_ms``, ``iterations``,
+    ``not_solved`` (steps whose QP had no plan ending at rest: the fallback flew) and
+    ``median_vs_none`` (median over the ``"none"`` row's median, same run).
+    """
+    rows: list[dict[str, Any]] = []
+    for model in ("quadrotor12", "double_integrator3"):
+        base = MPCConfig(model=model, horizon_steps=20)  # type: ignore[arg-type]
+        seq = record_sequence(base, steps)
+        runs: dict[str, list[Run]] = {"none": [], "stop": []}
+        for _ in range(3):
+            for terminal in runs:
+                runs[terminal].append(_run_clarabel(replace(base, terminal=terminal), seq))
+        none_median = None
+        for terminal, passes in runs.items():
+            ms = 1e3 * np.array([t for r in passes for t in r[0]])
+            median = float(np.median(ms))
+            none_median = median if none_median is None else none_median
+            rows.append(
+                {
+                    "model": model,
+                    "terminal": terminal,
+                    "median_ms": median,
+                    "p99_ms": float(np.percentile(ms, 99)),
+                    "iterations": float(np.median([i for r in passes for i in r[2]])),
+                    "not_solved": passes[0][4],
+                    "median_vs_none": median / none_median,
+                }
+            )
+    return rows
+
+
 def main(steps: int = 500) -> int:
     """Print the benchmark table, the targets and Clarabel's cost per iteration."""
     rows = rows_mpc(steps)
@@ -349,6 +385,9 @@ def main(steps: int = 500) -> int:
         for cfg in (MPCConfig(horizon_steps=10), MPCConfig(horizon_steps=20))
     ]
     emit_table(cost, title="persistent Clarabel: fixed and per-iteration CPU cost (ms)")
+    emit_table(
+        terminal_rows(steps), title="terminal set (thesis Eq. 3.7), N = 20: none against stop"
+    )
     return 0
 
 

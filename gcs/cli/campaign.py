@@ -2,7 +2,8 @@
 
 ``delaygcs campaign --missions N [--workers W | --scheduler tcp://HOST:8786]
 [--out DIR] [--seed S] [--steps K] [--physics-hz HZ] [--horizon-steps N]
-[--estimator delayed_state|delayed_output [--position-noise-m R]] [--json]`` draws N random
+[--estimator delayed_state|delayed_output [--position-noise-m R]] [--terminal none|stop]
+[--json]`` draws N random
 encounter missions (the controlled drone flown by the simulator's autopilot on
 its 6-DOF plant, in-process), runs them on a Dask ``LocalCluster`` of W worker processes (or on
 the workers of a running scheduler), prints a text progress bar and the
@@ -19,7 +20,13 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from gcs.cli.common import Option, add_estimator_arguments, add_options, estimator_fields
+from gcs.cli.common import (
+    Option,
+    add_estimator_arguments,
+    add_options,
+    add_terminal_argument,
+    estimator_fields,
+)
 
 _BAR_WIDTH = 30
 
@@ -55,6 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     add_options(parser, _RUN_OPTIONS)
     add_estimator_arguments(parser)
+    add_terminal_argument(parser)
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON line")
 
 
@@ -78,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
         config = CampaignConfig(missions=args.missions, seed=args.seed, steps=args.steps)
         if args.physics_hz is not None:
             config = replace(config, physics_rate_hz=args.physics_hz)
-        mission = replace(config.mission, **estimator_fields(args))
+        mission = replace(config.mission, terminal=args.terminal, **estimator_fields(args))
         if args.horizon_steps is not None:
             mission = replace(mission, horizon_steps=args.horizon_steps)
         config = replace(config, mission=mission)

@@ -112,6 +112,18 @@ def estimator_fields(args: argparse.Namespace) -> dict[str, Any]:
     return fields
 
 
+def add_terminal_argument(parser: argparse.ArgumentParser) -> None:
+    """``--terminal none|stop``: the MPC's terminal set (``run``, ``scenario``, ``campaign``)."""
+    parser.add_argument(
+        "--terminal",
+        choices=("none", "stop"),
+        default="none",
+        help="the MPC's terminal set (thesis Eq. 3.7): none (a terminal cost only; the "
+        "default) or stop (at rest, level, not rotating at the end of every plan: slower, "
+        "and the horizon must hold a stop from the speed flown)",
+    )
+
+
 _DELAY_LINE_OPTIONS = (
     ("--uplink-ms", "GCS->vehicle delay"),
     ("--downlink-ms", "vehicle->GCS delay"),

@@ -10,6 +10,7 @@ from gcs.cli.common import (
     Option,
     add_estimator_arguments,
     add_options,
+    add_terminal_argument,
     estimator_fields,
     on_stop_signals,
     parse_lat_lon_alt,
@@ -137,6 +138,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="MPC model (default: the live model, gcs.live.config.LIVE_MODEL)",
     )
     add_estimator_arguments(parser)
+    add_terminal_argument(parser)
     parser.add_argument(
         "--horizon-steps",
         type=int,
@@ -223,6 +225,7 @@ def run(args: argparse.Namespace) -> int:
             kind=args.mission,
             model=args.model or LIVE_MODEL,
             goal_ned_m=args.goal,
+            terminal=args.terminal,
             **estimator_fields(args),
         )
         if args.horizon_steps is not None:

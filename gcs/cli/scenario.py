@@ -12,7 +12,12 @@ import math
 from pathlib import Path
 from typing import Any
 
-from gcs.cli.common import add_estimator_arguments, estimator_fields, parse_value
+from gcs.cli.common import (
+    add_estimator_arguments,
+    add_terminal_argument,
+    estimator_fields,
+    parse_value,
+)
 
 
 def _intruder_count(text: str) -> int:
@@ -48,6 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
             "--model", choices=("quadrotor12", "double_integrator3"), default="quadrotor12"
         )
         add_estimator_arguments(q)
+        add_terminal_argument(q)
         q.add_argument("--out", type=Path, default=None, help="write the plot into this folder")
         q.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
         if name == "avoidance":
@@ -68,6 +74,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     m.add_argument("--seed", type=int, default=0)
     m.add_argument("--model", choices=("quadrotor12", "double_integrator3"), default="quadrotor12")
     add_estimator_arguments(m)
+    add_terminal_argument(m)
     m.add_argument("--out", type=Path, default=Path("out/multi"), help="output folder")
     m.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
 
@@ -75,6 +82,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     t.add_argument("--out", type=Path, default=Path("out/thesis"))
     t.add_argument("--seed", type=int, default=0)
     add_estimator_arguments(t)
+    add_terminal_argument(t)
     t.add_argument("--json", action="store_true", help="print the summary rows as JSON")
 
 
@@ -138,7 +146,7 @@ def _run_loop(args: argparse.Namespace) -> int:
     from gcs.experiments.loop import run_avoidance, run_thesis, run_tracking, summary_row
 
     try:
-        chosen = estimator_fields(args)
+        chosen = estimator_fields(args) | {"terminal": args.terminal}
     except ValueError as exc:
         console.emit(f"scenario: error: {exc}")
         return 2
@@ -176,7 +184,8 @@ def _run_loop(args: argparse.Namespace) -> int:
 
 def _run_multi_cli(args: argparse.Namespace, chosen: dict[str, Any]) -> int:
     """``scenario multi`` / ``scenario avoidance --intruders K``: metrics, plot, set figure;
-    ``chosen``: the estimator fields (:func:`gcs.cli.common.estimator_fields`)."""
+    ``chosen``: the estimator fields (:func:`gcs.cli.common.estimator_fields`) and the
+    terminal set."""
     from gcs import console
     from gcs.experiments import report
     from gcs.experiments.loop import run_multi

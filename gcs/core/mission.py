@@ -49,6 +49,7 @@ from gcs.core.mpc import (
     MPCResult,
     MPCStatus,
     Setpoint,
+    TerminalSet,
     TrackingMPC,
 )
 from gcs.core.prediction import (
@@ -123,6 +124,9 @@ class MissionConfig:
     """Weight on the down position error in the MPC cost (the others are 1): the
     thesis' experiments are planar, so the drone holds its altitude firmly and
     avoids in the horizontal plane."""
+    terminal: TerminalSet = "none"
+    """The MPC's terminal set (:attr:`gcs.core.mpc.MPCConfig.terminal`): ``"none"`` or
+    ``"stop"``."""
     mpc: MPCConfig | None = None
     """Full MPC settings; default derived from the fields above."""
 
@@ -156,7 +160,7 @@ class MissionConfig:
             # one source of N, dt and the model: the MPC settings must say the same
             disagree = [
                 f"{name} {getattr(mpc, name)!r} (mission: {getattr(self, name)!r})"
-                for name in ("model", "dt_s", "horizon_steps")
+                for name in ("model", "dt_s", "horizon_steps", "terminal")
                 if getattr(mpc, name) != getattr(self, name)
             ]
             if mpc.n_intruders < self.n_intruders:
@@ -184,6 +188,7 @@ class MissionConfig:
             dt_s=self.dt_s,
             horizon_steps=self.horizon_steps,
             n_intruders=self.n_intruders,
+            terminal=self.terminal,
         )
         q_diag = np.array(base.weights()[0], dtype=float)
         q_diag[2] = self.altitude_weight

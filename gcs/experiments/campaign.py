@@ -237,7 +237,7 @@ class MissionSpec:
 
     def as_json(self) -> dict[str, Any]:
         """The drawn values by name, and the shared mission's ``model``, ``horizon_steps``,
-        ``estimator`` and ``position_noise_m`` (the keys of ``worst_mission`` in
+        ``estimator``, ``position_noise_m`` and ``terminal`` (the keys of ``worst_mission`` in
         ``campaign.json``)."""
         out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "mission"}
         physics = out.pop("physics_rate_hz")
@@ -247,6 +247,7 @@ class MissionSpec:
             "horizon_steps": self.mission.horizon_steps,
             "estimator": self.mission.estimator,
             "position_noise_m": self.mission.position_noise_m,
+            "terminal": self.mission.terminal,
         }
 
 
@@ -717,6 +718,7 @@ def run_campaign(
     summary["plant"] = f"vehicle_sim 6-DOF + autopilot at {config.physics_rate_hz:g} Hz"
     summary["horizon_steps"] = config.mission.horizon_steps
     summary["mpc_model"] = config.mission.model
+    summary["terminal"] = config.mission.terminal
     summary["estimator"] = config.mission.estimator
     summary["measurement_noise_m"] = (
         config.mission.position_noise_m if config.mission.estimator == "delayed_output" else 0.0
@@ -825,6 +827,7 @@ def _markdown(summary: dict[str, Any], paths: dict[str, Path]) -> str:
         ("encounters (intruder within 3 m of the route)", s["encounters"]),
         ("goal reached", s["goal_reached"]),
         ("estimator", s.get("estimator", "delayed_state")),
+        ("MPC terminal set", s.get("terminal", "none")),
         ("intruder position noise (m, uniform in a ball)", s.get("measurement_noise_m", 0.0)),
     ]
     lines = [

@@ -36,7 +36,7 @@ from gcs.core.mission import (
     StepOutput,
 )
 from gcs.core.models import POS
-from gcs.core.mpc import MPCStatus
+from gcs.core.mpc import MPCStatus, TerminalSet
 from gcs.experiments.closed_loop import (
     NOISE_STREAM,
     LinkSchedule,
@@ -282,6 +282,7 @@ def _metrics(
         "model": mission_cfg.model,
         "estimator": mission_cfg.estimator,
         "measurement_noise_m": cfg.noise_m,
+        "terminal": mission_cfg.terminal,
         "estimator_resets": tally.estimator_resets,
         "collision": bool(min_sep < COLLISION_DISTANCE_M),
         "min_separation_m": min_sep,
@@ -364,12 +365,13 @@ def _run_thesis_kind(
     model: ModelName = "quadrotor12",
     estimator: Estimator = "delayed_state",
     position_noise_m: float | None = None,
+    terminal: TerminalSet = "none",
     **kw: Any,
 ) -> LoopResult:
     """The thesis mission of ``kind`` with these delays (both the planning bounds and the
     delays flown offline); ``position_noise_m``: the delayed-output estimator's noise
-    bound, also the noise flown (default :class:`MissionConfig`'s); ``kw``: the other
-    :class:`LoopConfig` fields."""
+    bound, also the noise flown (default :class:`MissionConfig`'s); ``terminal``: the MPC's
+    terminal set; ``kw``: the other :class:`LoopConfig` fields."""
     mission = MissionConfig(
         kind=kind,
         model=model,
@@ -377,6 +379,7 @@ def _run_thesis_kind(
         uplink_steps=uplink_steps,
         downlink_steps=downlink_steps,
         position_noise_m=DEFAULT_POSITION_NOISE_M if position_noise_m is None else position_noise_m,
+        terminal=terminal,
     )
     return run_loop(LoopConfig(mission=mission, **kw))
 
@@ -392,7 +395,8 @@ def run_multi(
 
 def run_avoidance(uplink_steps: int, downlink_steps: int, **kw: Any) -> LoopResult:
     """Thesis §3.3.1 with the Table 3.1 geometry (:mod:`gcs.thesis`); ``kw``: ``model``,
-    ``estimator``, ``position_noise_m`` and the other :class:`LoopConfig` fields."""
+    ``estimator``, ``position_noise_m``, ``terminal`` and the other :class:`LoopConfig`
+    fields."""
     return _run_thesis_kind("avoidance", uplink_steps, downlink_steps, **kw)
 
 

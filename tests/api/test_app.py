@@ -78,6 +78,7 @@ def test_no_token_configured_means_open(live_server: Callable[..., LiveServer]) 
         ({**MISSION, "position_noise_m": 0.2}, "position_noise_m"),  # delayed_state: no bound
         ({**MISSION, "estimator": "delayed_output", "position_noise_m": 0}, "position_noise_m"),
         ({**MISSION, "estimator": "delayed_output", "position_noise_m": 11}, "position_noise_m"),
+        ({**MISSION, "terminal": "rest"}, "terminal"),
         ({**MISSION, "uplink_ms": -1}, "uplink_ms"),
         ({**MISSION, "stale_limit_s": 0.5}, "stale_limit_s"),  # below a heartbeat period
         ({**MISSION, "stale_limit_s": "soon"}, "stale_limit_s"),

@@ -74,12 +74,19 @@ freshly computed braking/hold plan (thesis Algorithms 3-4 print "stop"), with
 ``fallback=True`` and a reason; never an exception, never a stale plan.
 """
 
-from gcs.core.mpc.config import LIVE_TIME_LIMIT_S, ModelName, MPCConfig
+from gcs.core.mpc.config import (
+    LIVE_TIME_LIMIT_S,
+    TERMINAL_SETS,
+    ModelName,
+    MPCConfig,
+    TerminalSet,
+)
 from gcs.core.mpc.controller import AvoidanceMPC, LinearMPC, TrackingMPC
 from gcs.core.mpc.results import MPCResult, MPCStatus, QPData, Setpoint
 
 __all__ = [
     "LIVE_TIME_LIMIT_S",
+    "TERMINAL_SETS",
     "AvoidanceMPC",
     "LinearMPC",
     "MPCConfig",
@@ -88,5 +95,6 @@ __all__ = [
     "ModelName",
     "QPData",
     "Setpoint",
+    "TerminalSet",
     "TrackingMPC",
 ]

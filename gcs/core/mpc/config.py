@@ -10,6 +10,7 @@ import numpy as np
 
 from gcs import thesis
 from gcs.core.models import (
+    ATT,
     RATES,
     VEL,
     QuadrotorParams,
@@ -21,6 +22,9 @@ from gcs.core.models import (
 from gcs.validation import require_positive
 
 ModelName = Literal["quadrotor12", "double_integrator3"]
+TerminalSet = Literal["none", "stop"]
+TERMINAL_SETS: tuple[TerminalSet, ...] = ("none", "stop")
+"""The terminal sets :attr:`MPCConfig.terminal` takes."""
 
 LIVE_TIME_LIMIT_S = 0.05
 """Default wall-clock limit of one solve, s: half the thesis' 0.1 s control period."""
@@ -113,6 +117,14 @@ class MPCConfig:
     it cost solve time without changing the first input measurably."""
     max_iter: int = 50
     """Clarabel iteration limit."""
+    terminal: TerminalSet = "none"
+    r"""The terminal constraint :math:`x_N \in X_f` of problem 3.10 (thesis Eq. 3.7,
+    :math:`M_N x_N \le V_N`): ``"none"`` (only the Riccati terminal cost) or ``"stop"``
+    (:attr:`stop_states` zero at the end of the horizon: the drone at rest, level, not
+    rotating, where its boxes allow; the set the braking fallback reaches, and one that
+    zero input keeps the drone in, so a plan that ends there can always be extended).
+    ``"stop"`` needs a horizon of at least the stopping time from the speed the drone
+    flies at, or the QP is infeasible and the fallback flies."""
     time_limit_s: float | None = LIVE_TIME_LIMIT_S
     """Clarabel wall-clock limit per solve, s; ``None``: no limit. Live runners keep a limit
     (half the default control period), so a late solve falls back instead of missing the
@@ -134,6 +146,8 @@ class MPCConfig:
             )
         if not (isinstance(self.n_intruders, int) and self.n_intruders >= 0):
             raise ValueError(f"MPCConfig.n_intruders must be an int >= 0, got {self.n_intruders!r}")
+        if self.terminal not in TERMINAL_SETS:
+            raise ValueError(f"MPCConfig.terminal must be none or stop, got {self.terminal!r}")
         if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
             raise ValueError(f"MPCConfig.max_iter must be an int >= 1, got {self.max_iter!r}")
         block = self.condense_block_steps
@@ -191,6 +205,18 @@ class MPCConfig:
         if self.condense_block_steps is not None:
             return self.condense_block_steps
         return 4 if self.n_intruders <= 2 else 3 if self.n_intruders <= 5 else 2
+
+    @property
+    def stop_states(self) -> np.ndarray:
+        """The states the ``"stop"`` terminal set holds at zero: velocity; for the quadrotor
+        also roll, pitch and the body rates (yaw may stay where it is: at hover it moves
+        nothing). Indices into the model state."""
+        if self.model == "double_integrator3":
+            return np.arange(VEL.start, VEL.stop)
+        att = np.arange(ATT.start, ATT.start + 2)  # roll, pitch
+        return np.concatenate(
+            [np.arange(VEL.start, VEL.stop), att, np.arange(RATES.start, RATES.stop)]
+        )
 
     @property
     def dims(self) -> tuple[int, int]:

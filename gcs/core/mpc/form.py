@@ -162,6 +162,10 @@ class CondensedQP:
                 blocks.add(sel - e_next[qs], np.zeros(qs.size), f_next[qs])
                 e_next[qs], f_next[qs] = sel, 0.0
             e_mat[t + 1], f_mat[t + 1] = e_next, f_next
+        if cfg.terminal == "stop":
+            # the terminal set (Eq. 3.7) as equalities: x_N[s] = E_N[s] z + F_N[s] x_0 = 0
+            stop = np.intersect1d(cfg.stop_states, qs)
+            blocks.add(e_mat[n_h][stop], np.zeros(stop.size), -f_mat[n_h][stop])
         self._e_all = e_mat.reshape((n_h + 1) * nx, n_var)
         self._f_all = f_mat.reshape((n_h + 1) * nx, nx)
         self._n_eq = blocks.n_rows

@@ -1,6 +1,7 @@
-"""``--estimator`` and ``--position-noise-m`` (issue 18 point 1): the same two options on
-``run``, ``scenario`` and ``campaign``; a noise bound without the estimator that has one is a
-clear error with exit status 2, before anything is flown or bound."""
+"""``--estimator``, ``--position-noise-m`` (issue 18 point 1) and ``--terminal`` (point 4):
+the same options on ``run``, ``scenario`` and ``campaign``; a noise bound without the
+estimator that has one is a clear error with exit status 2, before anything is flown or
+bound."""
 
 from __future__ import annotations
 
@@ -8,6 +9,15 @@ import pytest
 
 from gcs.cli.common import estimator_fields
 from gcs.cli.main import build_parser, main
+
+TERMINAL_COMMANDS = (
+    ["run", "avoidance"],
+    ["scenario", "avoidance"],
+    ["scenario", "tracking"],
+    ["scenario", "multi"],
+    ["scenario", "thesis"],
+    ["campaign"],
+)
 
 COMMANDS = (
     ["run", "avoidance"],
@@ -57,3 +67,37 @@ def test_an_unknown_estimator_is_refused(capsys: pytest.CaptureFixture[str]) -> 
     with pytest.raises(SystemExit):
         build_parser().parse_args(["run", "tracking", "--estimator", "kalman"])
     assert "invalid choice" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", TERMINAL_COMMANDS, ids=" ".join)
+def test_every_mission_command_takes_the_terminal_set(command: list[str]) -> None:
+    parser = build_parser()
+    assert parser.parse_args([*command, "--terminal", "stop"]).terminal == "stop"
+    assert parser.parse_args(command).terminal == "none"  # the default stays
+
+
+def test_scenario_flies_the_terminal_set_it_is_given(capsys: pytest.CaptureFixture[str]) -> None:
+    """``scenario avoidance --terminal stop``: the plan's end at rest costs time, never the
+    guarantees (goal, no collision, separation, containment)."""
+    import json
+
+    assert (
+        main(
+            [
+                "scenario",
+                "avoidance",
+                "--terminal",
+                "stop",
+                "--uplink-steps",
+                "2",
+                "--downlink-steps",
+                "2",
+                "--json",
+            ]
+        )
+        == 0
+    )
+    m = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert m["terminal"] == "stop"
+    assert m["goal_reached"] is True and m["collision"] is False
+    assert m["min_separation_m"] >= m["safety_radius_m"] and m["containment_rate"] == 1.0
