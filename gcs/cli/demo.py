@@ -30,6 +30,7 @@ def run(args: argparse.Namespace) -> int:
     from gcs.experiments import loop as scenarios_loop
     from gcs.experiments import report
     from gcs.experiments.scenarios import PredictionConfig, run_prediction
+    from gcs.experiments.thesis_report import write_thesis
 
     out: Path = args.out
     console.emit("delaygcs demo: reachable sets under delay (thesis Figs. 2.2/2.3)")
@@ -45,9 +46,11 @@ def run(args: argparse.Namespace) -> int:
     console.emit("delaygcs demo: thesis experiments offline (Algorithm 5, Table 3.1 geometry)")
     console.emit(f"  {MissionConfig().estimator_line}")
     avoid, track = scenarios_loop.run_thesis(seed=args.seed)
-    md = report.write_thesis(avoid, track, out / "thesis")
+    md = write_thesis(avoid, track, out / "thesis")
     console.emit_table([scenarios_loop.summary_row(r) for r in avoid + track])
-    console.emit(f"  report written to {md}")
+    console.emit(f"  report written to {md}, with its figures:")
+    for png in sorted(md.parent.glob("*.png")):
+        console.emit(f"    {png}")
     unsafe = [r for r in avoid + track if r.metrics["collision"]]
     if unsafe:
         return 1

@@ -17,6 +17,7 @@ from gcs.cli.common import (
 )
 
 if TYPE_CHECKING:
+    from gcs.core.mission import MissionConfig
     from gcs.geo import Home
 
 
@@ -205,13 +206,12 @@ def run(args: argparse.Namespace) -> int:
     and its measurements never showed a separation below the safety radius, else 1."""
     import asyncio
     import sys
-    from dataclasses import replace
 
     from gcs import console
     from gcs.link.address import DEFAULT_LISTEN
     from gcs.link.adsb import AdsbConfig
     from gcs.link.signing import key_from_environment, key_id
-    from gcs.live.config import LIVE_MODEL, MissionSummary, RunnerConfig, live_mission
+    from gcs.live.config import MissionSummary, RunnerConfig
     from gcs.live.runner import MissionRunner
 
     try:
@@ -221,15 +221,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
 
     try:
-        mission = live_mission(
-            kind=args.mission,
-            model=args.model or LIVE_MODEL,
-            goal_ned_m=args.goal,
-            terminal=args.terminal,
-            **estimator_fields(args),
-        )
-        if args.horizon_steps is not None:
-            mission = replace(mission, horizon_steps=args.horizon_steps)
+        mission = _mission(args)
         config = RunnerConfig(
             mission=mission,
             allow_short_horizon=args.allow_short_horizon,
@@ -321,6 +313,24 @@ def run(args: argparse.Namespace) -> int:
     if summary.violation != "none":
         return 1
     return 0 if summary.status in ("goal_reached", "completed") else 1
+
+
+def _mission(args: argparse.Namespace) -> MissionConfig:
+    """The mission the arguments ask for (raises ``ValueError`` for a bad one)."""
+    from dataclasses import replace
+
+    from gcs.live.config import LIVE_MODEL, live_mission
+
+    mission = live_mission(
+        kind=args.mission,
+        model=args.model or LIVE_MODEL,
+        goal_ned_m=args.goal,
+        terminal=args.terminal,
+        **estimator_fields(args),
+    )
+    if args.horizon_steps is not None:
+        mission = replace(mission, horizon_steps=args.horizon_steps)
+    return mission
 
 
 def _or_dash(v: object) -> str:

@@ -144,6 +144,7 @@ def _run_loop(args: argparse.Namespace) -> int:
     from gcs import console
     from gcs.experiments import report
     from gcs.experiments.loop import run_avoidance, run_thesis, run_tracking, summary_row
+    from gcs.experiments.thesis_report import write_thesis
 
     try:
         chosen = estimator_fields(args) | {"terminal": args.terminal}
@@ -172,7 +173,7 @@ def _run_loop(args: argparse.Namespace) -> int:
                 console.emit(f"figure written to {png}")
         return 0
     avoid, track = run_thesis(seed=args.seed, **chosen)
-    md = report.write_thesis(avoid, track, args.out)
+    md = write_thesis(avoid, track, args.out)
     rows = [summary_row(r) for r in avoid + track]
     if args.json:
         console.emit_json({"rows": [_finite(r) for r in rows], "report": str(md)})

@@ -339,7 +339,7 @@ def _intruder_specs(cfg: LoopConfig) -> tuple[IntruderSpec, ...]:
 
 def _snapshot(k: int, out: StepOutput, n_h: int) -> dict[str, Any]:
     """What the plots keep of one step: sets (first/last and the whole horizon per
-    intruder), half-spaces and the plan."""
+    intruder), half-spaces (row 0 per intruder, every row of the first) and the plan."""
     sets = out.predicted_sets
     by_sysid: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
     for p in sets:
@@ -353,6 +353,9 @@ def _snapshot(k: int, out: StepOutput, n_h: int) -> dict[str, Any]:
         if out.halfspaces
         else None,
         "halfspaces": [(h.normals[0], h.offsets[0]) for h in out.halfspaces],
+        "halfspace_rows": (out.halfspaces[0].normals, out.halfspaces[0].offsets)
+        if out.halfspaces
+        else None,
         "plan": np.array(out.result.plan_states[:, POS]),
     }
 
@@ -412,10 +415,16 @@ THESIS_TRACKING_DELAYS = ((1, 1), (2, 2), (3, 1))
 
 def run_thesis(seed: int = 0, **kw: Any) -> tuple[list[LoopResult], list[LoopResult]]:
     """All thesis experiments: avoidance for delays 1-4 (both ways), tracking for the pairs of
-    :data:`THESIS_TRACKING_DELAYS`; ``kw``: ``estimator``, ``position_noise_m`` and the other
-    fields of :func:`run_avoidance`."""
+    :data:`THESIS_TRACKING_DELAYS` and (1, 1) again with the other MPC model (the thesis'
+    second (1, 1) run, Fig. 3.9, "a different control system"); ``kw``: ``model``,
+    ``estimator``, ``position_noise_m``, ``terminal`` and the other fields of
+    :func:`run_avoidance`."""
     avoid = [run_avoidance(d, d, seed=seed, **kw) for d in THESIS_AVOIDANCE_DELAYS]
     track = [run_tracking(u, d, seed=seed, **kw) for u, d in THESIS_TRACKING_DELAYS]
+    # the thesis flies (1, 1) twice, Fig. 3.9 with another control system: the other model
+    model = kw.get("model", "quadrotor12")
+    other = "double_integrator3" if model == "quadrotor12" else "quadrotor12"
+    track.append(run_tracking(1, 1, seed=seed, **(kw | {"model": other})))
     return avoid, track
 
 
@@ -426,6 +435,7 @@ def summary_row(result: LoopResult) -> dict[str, Any]:
         "kind": m["kind"],
         "tau_u": m["uplink_steps"],
         "tau_d": m["downlink_steps"],
+        "model": m["model"],
         "collision": m["collision"],
         "min_sep_m": m["min_separation_m"],
         "violation": m["violation"],

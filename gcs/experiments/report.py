@@ -232,6 +232,8 @@ def write_loop(result: LoopResult, out_dir: Path) -> Path:
     ax.set_ylabel("north, m")
     ax.set_aspect("equal", adjustable="datalim")
     who = f"{len(paths)} intruders, " if multi else ""
+    if m.get("model", "quadrotor12") != "quadrotor12":
+        who += f"{m['model']} MPC, "
     ax.set_title(
         f"{m['kind']}: {who}tau_u = {m['uplink_steps']}, tau_d = {m['downlink_steps']} steps; "
         f"min separation {m['min_separation_m']:.2f} m",
@@ -240,6 +242,14 @@ def write_loop(result: LoopResult, out_dir: Path) -> Path:
     ax.legend(fontsize=8, loc="best")
     fig.tight_layout()
     suffix = f"_k{len(paths)}" if multi else ""
+    # a run of another model or estimator than the thesis' gets its own file
+    for key, usual, short in (
+        ("model", "quadrotor12", {"double_integrator3": "di"}),
+        ("estimator", "delayed_state", {"delayed_output": "output"}),
+        ("terminal", "none", {"stop": "stop"}),
+    ):
+        if m.get(key, usual) != usual:
+            suffix += "_" + short.get(m[key], m[key])
     path = out_dir / f"{m['kind']}{suffix}_u{m['uplink_steps']}_d{m['downlink_steps']}.png"
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -339,130 +349,3 @@ def write_multi_prediction(result: LoopResult, out_dir: Path, *, instants: int =
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
-
-
-def _md_table(header: tuple[str, ...], rows: list[tuple[str, ...]]) -> list[str]:
-    """A Markdown table's lines."""
-    return [
-        "| " + " | ".join(header) + " |",
-        "|" + "---|" * len(header),
-        *("| " + " | ".join(row) + " |" for row in rows),
-    ]
-
-
-_FORMATS = {
-    "min_separation_m": "{:.2f}",
-    "path_length_m": "{:.2f}",
-    "time_to_goal_s": "{:.1f}",
-    "containment_rate": "{:.3f}",
-    "mean_speed_m_s": "{:.3f}",
-    "mean_gap_m": "{:.2f}",
-    "solve_ms_median": "{:.2f}",
-    "solve_ms_p99": "{:.2f}",
-}
-"""How the thesis report prints a metric (default ``str``; None prints ``-``)."""
-_AVOID_KEYS: tuple[str, ...] = (
-    "uplink_steps",
-    "goal_reached",
-    "collision",
-    "min_separation_m",
-    "path_length_m",
-)
-_AVOID_KEYS += ("time_to_goal_s", "infeasible_steps", "containment_rate")
-_TRACK_KEYS: tuple[str, ...] = ("uplink_steps", "downlink_steps", "collision", "min_separation_m")
-_TRACK_KEYS += ("mean_speed_m_s", "mean_gap_m", "stops", "containment_rate")
-_SOLVE_KEYS: tuple[str, ...] = (
-    "kind",
-    "uplink_steps",
-    "downlink_steps",
-    "solve_ms_median",
-    "solve_ms_p99",
-)
-_SOLVE_KEYS += ("over_time_limit_steps",)
-
-
-def _cells(metrics: dict[str, Any], keys: tuple[str, ...]) -> tuple[str, ...]:
-    """One row of the thesis report: ``metrics[key]`` printed as :data:`_FORMATS` says."""
-    return tuple(
-        "-" if metrics[k] is None else _FORMATS.get(k, "{}").format(metrics[k]) for k in keys
-    )
-
-
-def write_thesis(avoid: list[LoopResult], track: list[LoopResult], out_dir: Path) -> Path:
-    """The ``scenario thesis`` report: Markdown with the figures and a comparison table."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    avoid_rows = [_cells(r.metrics, _AVOID_KEYS) for r in avoid]
-    track_rows = [_cells(r.metrics, _TRACK_KEYS) for r in track]
-    solve_rows = [_cells(r.metrics, _SOLVE_KEYS) for r in [*avoid, *track]]
-    lines = [
-        "# Thesis experiments reproduced offline",
-        "",
-        "Algorithm 5 closed loops (`delaygcs scenario thesis`): the controlled drone on its",
-        "linear model, the intruder on a continuous bounded-acceleration flight, delays as",
-        "step queues. Geometry and bounds: `gcs/thesis.py` (Table 3.1 scaled by "
-        f"{thesis_scale()}).",
-        "",
-        "## Collision avoidance (thesis Fig. 3.4: more delay, larger sets, longer path)",
-        "",
-        *_md_table(
-            (
-                "delay (steps each way)",
-                "goal reached",
-                "collision",
-                "min separation, m",
-                "path length, m",
-                "time to goal, s",
-                "infeasible steps",
-                "containment",
-            ),
-            avoid_rows,
-        ),
-        "",
-        *[f"![avoidance]({write_loop(r, out_dir).name})" for r in avoid],
-        "",
-        "## Tracking (thesis Figs. 3.6-3.9: more delay, larger sets, slower tracking)",
-        "",
-        *_md_table(
-            (
-                "tau_u",
-                "tau_d",
-                "collision",
-                "min separation, m",
-                "mean speed, m/s",
-                "mean gap, m",
-                "stops",
-                "containment",
-            ),
-            track_rows,
-        ),
-        "",
-        *[f"![tracking]({write_loop(r, out_dir).name})" for r in track],
-        "",
-        "## Solver time on this machine",
-        "",
-        "Wall clock: the only figures of this report that change from run to run. Offline no",
-        "solve is cut by the clock; a live runner would cut the steps counted in the last column.",
-        "",
-        *_md_table(
-            (
-                "run",
-                "tau_u",
-                "tau_d",
-                "solve median, ms",
-                "solve p99, ms",
-                "steps over the live limit",
-            ),
-            solve_rows,
-        ),
-        "",
-    ]
-    path = out_dir / "thesis_report.md"
-    path.write_text("\n".join(lines) + "\n")
-    return path
-
-
-def thesis_scale() -> float:
-    """The uniform scale of Table 3.1 in force (:data:`gcs.thesis.SCALE`)."""
-    from gcs import thesis
-
-    return thesis.SCALE

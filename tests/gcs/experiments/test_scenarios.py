@@ -172,3 +172,14 @@ def test_thesis_report_is_the_same_run_after_run(
     reports = [(tmp_path / f"run{i}" / "thesis_report.md").read_text() for i in (1, 2)]
     head = [r.split("## Solver time on this machine")[0] for r in reports]
     assert head[0] == head[1] and "## Tracking" in head[0]
+    # every figure is in the report, captioned with the thesis figure it reproduces
+    # (issue 18 point 6), and written beside it
+    report = reports[0]
+    for figure in ("Figs. 2.2 and 2.3", "Fig. 2.3", "Fig. 3.3", "Fig. 3.4", "Fig. A.2"):
+        assert figure in report, figure
+    for figure in ("3.6", "3.7", "3.8", "3.9"):
+        assert f"(cf. thesis Fig. {figure})" in report, figure
+    images = [line.split("(")[-1].rstrip(")") for line in report.splitlines() if line[:2] == "!["]
+    assert len(images) == 4 + 4 + 4  # avoidance, tracking, sets and half-spaces
+    for name in images:
+        assert (tmp_path / "run1" / name).stat().st_size > 10_000, name
