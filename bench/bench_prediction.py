@@ -110,6 +110,57 @@ def rows_prediction(repeats: int = 15) -> list[dict[str, object]]:
     return rows
 
 
+def rows_intruder_models(steps: tuple[int, ...] = (1, 4, 9, 15)) -> list[dict[str, object]]:
+    """How large each intruder model's predicted position set grows (thesis Eq. 3.16, the
+    disturbance sound for inputs that vary within a step): the bounded-acceleration double
+    integrator of :mod:`gcs.thesis` (the model the GCS uses) and the linearised quadrotor
+    driven by the airframe's own thrust and torque bounds (the thesis' model, with the
+    controlled drone's airframe), both from an exactly known state.
+
+    Each row: ``model``, ``steps``, ``largest_semi_axis_m`` and ``smallest_semi_axis_m`` of
+    the position set (min-trace ellipsoid), ``vertical_semi_axis_m``.
+    """
+    from gcs import thesis
+    from gcs.core.models import double_integrator3, quadrotor12, quadrotor12_continuous
+    from gcs.core.mpc import MPCConfig
+    from gcs.core.prediction import (
+        DelayedStatePredictor,
+        sound_acceleration_disturbance,
+        sound_input_disturbance,
+    )
+    from gcs.experiments.scenarios import accel_shape_m2_s4
+
+    dt = thesis.DT_S
+    a6, _ = double_integrator3(dt)
+    qa = accel_shape_m2_s4(thesis.INTRUDER_MAX_ACC_H_M_S2, thesis.INTRUDER_MAX_ACC_V_M_S2)
+    a_c, b_c = quadrotor12_continuous()
+    _, _, u_lo, u_hi = MPCConfig().bounds()
+    qu = 4.0 * np.diag(np.maximum(np.abs(u_lo), np.abs(u_hi)) ** 2)  # the box's outer ellipsoid
+    a12, _ = quadrotor12(dt)
+    w6 = sound_acceleration_disturbance(qa, dt)
+    w12 = sound_input_disturbance(a_c, b_c, qu, dt)
+    models = (
+        ("double_integrator (2 / 1 m/s^2)", DelayedStatePredictor(a6, None, w6), 6),
+        ("quadrotor12 (airframe's inputs)", DelayedStatePredictor(a12, None, w12), 12),
+    )
+    rows: list[dict[str, object]] = []
+    for name, pred, dim in models:
+        sets = pred.predict(np.zeros(dim), max(steps))
+        for n in steps:
+            pos = sets[n - 1].project([0, 1, 2])
+            axes = np.sqrt(np.clip(np.linalg.eigvalsh(pos.shape), 0.0, None))
+            rows.append(
+                {
+                    "model": name,
+                    "steps": n,
+                    "largest_semi_axis_m": float(axes.max()),
+                    "smallest_semi_axis_m": float(axes.min()),
+                    "vertical_semi_axis_m": float(np.sqrt(pos.shape[2, 2])),
+                }
+            )
+    return rows
+
+
 main = table_main(
     rows_prediction,
     f"per-intruder MPC prediction: N = {HORIZON} steps, one direction per step (µs)",

@@ -1,8 +1,10 @@
 """``delaygcs bench WHICH [--json]``: run benchmarks and print their tables.
 
 ``WHICH`` is one of ``sets`` (:func:`bench.bench_sets.rows_ops`),
-``prediction`` (:func:`bench.bench_prediction.rows_prediction`), ``mpc``
-(:func:`bench.bench_mpc.rows_mpc`), ``link`` (:func:`bench.bench_link.rows_link`),
+``prediction`` (:func:`bench.bench_prediction.rows_prediction`), ``intruder_models``
+(:func:`bench.bench_prediction.rows_intruder_models`), ``mpc``
+(:func:`bench.bench_mpc.rows_mpc`), ``terminal`` (:func:`bench.bench_mpc.terminal_rows`),
+``link`` (:func:`bench.bench_link.rows_link`),
 ``sim`` (:func:`bench.bench_sim.rows_sim`) or ``all`` (every one, in that order).
 
 Output: one table per benchmark; with ``--json`` a single JSON document on one
@@ -23,7 +25,9 @@ from typing import Any
 BENCHES: dict[str, tuple[str, str]] = {
     "sets": ("bench.bench_sets", "rows_ops"),
     "prediction": ("bench.bench_prediction", "rows_prediction"),
+    "intruder_models": ("bench.bench_prediction", "rows_intruder_models"),
     "mpc": ("bench.bench_mpc", "rows_mpc"),
+    "terminal": ("bench.bench_mpc", "terminal_rows"),
     "link": ("bench.bench_link", "rows_link"),
     "sim": ("bench.bench_sim", "rows_sim"),
     "mission": ("bench.bench_mission", "rows_mission"),
@@ -89,7 +93,7 @@ def collect(which: str, mpc_steps: int = 500) -> list[tuple[str, list[dict[str, 
     for name in names:
         module, func = BENCHES[name]
         rows_fn = getattr(importlib.import_module(module), func)
-        rows = rows_fn(steps=mpc_steps) if name == "mpc" else rows_fn()
+        rows = rows_fn(steps=mpc_steps) if name in ("mpc", "terminal") else rows_fn()
         out.append((name, [dict(r) for r in rows]))
     return out
 

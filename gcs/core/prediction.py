@@ -148,6 +148,70 @@ def sound_acceleration_disturbance(accel_shape_m2_s4: object, dt_s: float) -> El
     return Ellipsoid(center=np.zeros(6), shape=0.5 * (shape + shape.T))
 
 
+def sound_input_disturbance(
+    a_c: object, b_c: object, input_shape: object, dt_s: float
+) -> Ellipsoid:
+    r"""One-step disturbance set of a linear system under continuous bounded inputs.
+
+    The general form of :func:`sound_acceleration_disturbance`, for
+    :math:`\dot x = A_c x + B_c u` with *any* measurable :math:`u(s) \in \mathcal E(0,
+    Q_u)` (thesis Eq. 3.16 with the input as the disturbance): over one step
+    :math:`x^+ = e^{A_c \Delta t} x + w`, :math:`w = \int_0^{\Delta t} e^{A_c(\Delta t - s)}
+    B_c u(s)\,ds`, and for a direction :math:`l`, with :math:`m(s) = B_c^T e^{A_c^T(\Delta t
+    - s)} l`, Cauchy-Schwarz gives
+
+    .. math::
+
+        l^T w \le \int_0^{\Delta t} \sqrt{m^T Q_u m}\,ds
+              \le \sqrt{\Delta t \int_0^{\Delta t} m^T Q_u m\,ds}
+              = \sqrt{l^T\,\Delta t\,\Gamma\,l}, \qquad
+        \Gamma = \int_0^{\Delta t} e^{A_c \sigma} B_c Q_u B_c^T e^{A_c^T \sigma}\,d\sigma,
+
+    so :math:`W = \mathcal E(0, \Delta t\,\Gamma)` holds every outcome. :math:`\Gamma` is
+    the controllability Gramian over one step, computed by Van Loan's block exponential
+    (C. F. Van Loan, "Computing integrals involving the matrix exponential", IEEE TAC
+    23(3), 1978): :math:`\exp\big(\begin{bmatrix} -A_c & B_c Q_u B_c^T \\ 0 & A_c^T
+    \end{bmatrix} \Delta t\big) = \begin{bmatrix} \cdot & F_{12} \\ 0 & F_{22}
+    \end{bmatrix}`, :math:`\Gamma = F_{22}^T F_{12}`. For the double integrator
+    (:math:`A_c = [[0, I], [0, 0]]`, :math:`B_c = [0; I]`) it is the closed form
+    :math:`K \otimes Q_a` of :func:`sound_acceleration_disturbance`.
+
+    Parameters
+    ----------
+    a_c : array_like, shape (n, n)
+    b_c : array_like, shape (n, m)
+    input_shape : array_like, shape (m, m)
+        :math:`Q_u`, symmetric PSD (a box :math:`|u_i| \le \bar u_i` lies in
+        :math:`\mathcal E(0, m\,\mathrm{diag}(\bar u^2))`).
+    dt_s : float
+        Step length, s, > 0.
+
+    Returns
+    -------
+    Ellipsoid
+        n-D, centre 0, for the discrete model ``x+ = expm(A_c dt) x + w`` with ``G = I``.
+    """
+    import scipy.linalg
+
+    a = as_finite_array(a_c, "a_c", ndim=2)
+    n = a.shape[0]
+    if a.shape != (n, n):
+        raise ValueError(f"a_c must be square, got {a.shape}")
+    b = as_finite_array(b_c, "b_c", ndim=2)
+    if b.shape[0] != n:
+        raise ValueError(f"b_c must have {n} rows, got {b.shape}")
+    qu = _check_shape_matrix(input_shape, "input_shape", dim=b.shape[1])
+    dt = _check_dt(dt_s)
+    block = np.zeros((2 * n, 2 * n))
+    block[:n, :n] = -a
+    block[:n, n:] = b @ qu @ b.T
+    block[n:, n:] = a.T
+    f = scipy.linalg.expm(block * dt)
+    gramian = f[n:, n:].T @ f[:n, n:]
+    shape = dt * 0.5 * (gramian + gramian.T)
+    return Ellipsoid(center=np.zeros(n), shape=shape)
+
+
 def zoh_acceleration_disturbance(accel_shape_m2_s4: object, dt_s: float) -> Ellipsoid:
     r"""One-step disturbance set of a double integrator under *piecewise-constant* acceleration.
 
