@@ -114,6 +114,8 @@ fuzz: $(VENV)/.test-installed
 campaign: $(VENV)/.campaign-installed
 	$(VENV)/bin/delaygcs campaign --missions 1000 --workers 2 --out $(OUT)/campaign
 	$(VENV)/bin/delaygcs campaign --missions 1000 --workers 1 --out $(OUT)/campaign-1-worker
+	$(VENV)/bin/delaygcs campaign --missions 1000 --workers 2 --estimator delayed_output \
+		--position-noise-m 0.2 --out $(OUT)/campaign-output-noise
 
 bench: $(VENV)/.test-installed
 	$(VENV)/bin/delaygcs bench all
