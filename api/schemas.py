@@ -23,6 +23,7 @@ from gcs import thesis
 from gcs.core.mission import (
     DEFAULT_POSITION_NOISE_M,
     Estimator,
+    IntruderModel,
     MissionConfig,
     MissionKind,
     ModelName,
@@ -290,6 +291,12 @@ class MissionCreate(_In):
         description="the MPC's terminal set (thesis Eq. 3.7): none (a terminal cost only) or "
         "stop (at rest, level, not rotating at the end of every plan; slower, and the horizon "
         "must hold a stop from the speed flown)",
+    )
+    intruder_model: IntruderModel = Field(
+        default="double_integrator",
+        description="the intruders' model: double_integrator (bounded acceleration) or "
+        "quadrotor12 (thesis Eq. 3.16 with our airframe's input bounds: sound, but its sets "
+        "grow so fast that the drone rarely finds a plan)",
     )
     origin: OriginCreate | None = Field(
         default=None,

@@ -3,7 +3,7 @@
 ``delaygcs campaign --missions N [--workers W | --scheduler tcp://HOST:8786]
 [--out DIR] [--seed S] [--steps K] [--physics-hz HZ] [--horizon-steps N]
 [--estimator delayed_state|delayed_output [--position-noise-m R]] [--terminal none|stop]
-[--json]`` draws N random
+[--intruder-model double_integrator|quadrotor12] [--json]`` draws N random
 encounter missions (the controlled drone flown by the simulator's autopilot on
 its 6-DOF plant, in-process), runs them on a Dask ``LocalCluster`` of W worker processes (or on
 the workers of a running scheduler), prints a text progress bar and the
@@ -23,6 +23,7 @@ from typing import Any
 from gcs.cli.common import (
     Option,
     add_estimator_arguments,
+    add_intruder_model_argument,
     add_options,
     add_terminal_argument,
     estimator_fields,
@@ -63,6 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_options(parser, _RUN_OPTIONS)
     add_estimator_arguments(parser)
     add_terminal_argument(parser)
+    add_intruder_model_argument(parser)
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON line")
 
 
@@ -86,7 +88,12 @@ def run(args: argparse.Namespace) -> int:
         config = CampaignConfig(missions=args.missions, seed=args.seed, steps=args.steps)
         if args.physics_hz is not None:
             config = replace(config, physics_rate_hz=args.physics_hz)
-        mission = replace(config.mission, terminal=args.terminal, **estimator_fields(args))
+        mission = replace(
+            config.mission,
+            terminal=args.terminal,
+            intruder_model=args.intruder_model,
+            **estimator_fields(args),
+        )
         if args.horizon_steps is not None:
             mission = replace(mission, horizon_steps=args.horizon_steps)
         config = replace(config, mission=mission)

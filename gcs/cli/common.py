@@ -112,6 +112,18 @@ def estimator_fields(args: argparse.Namespace) -> dict[str, Any]:
     return fields
 
 
+def add_intruder_model_argument(parser: argparse.ArgumentParser) -> None:
+    """``--intruder-model``: how intruders are predicted (``run``, ``scenario``, ``campaign``)."""
+    parser.add_argument(
+        "--intruder-model",
+        choices=("double_integrator", "quadrotor12"),
+        default="double_integrator",
+        help="the intruder's model: double_integrator (bounded acceleration; the default) or "
+        "quadrotor12 (thesis Eq. 3.16, the linearised quadrotor with our airframe's input "
+        "bounds: sound, but its sets grow so fast that the drone rarely finds a plan)",
+    )
+
+
 def add_terminal_argument(parser: argparse.ArgumentParser) -> None:
     """``--terminal none|stop``: the MPC's terminal set (``run``, ``scenario``, ``campaign``)."""
     parser.add_argument(

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 from gcs.cli.common import (
     Option,
     add_estimator_arguments,
+    add_intruder_model_argument,
     add_options,
     add_terminal_argument,
     estimator_fields,
@@ -140,6 +141,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     add_estimator_arguments(parser)
     add_terminal_argument(parser)
+    add_intruder_model_argument(parser)
     parser.add_argument(
         "--horizon-steps",
         type=int,
@@ -326,6 +328,7 @@ def _mission(args: argparse.Namespace) -> MissionConfig:
         model=args.model or LIVE_MODEL,
         goal_ned_m=args.goal,
         terminal=args.terminal,
+        intruder_model=args.intruder_model,
         **estimator_fields(args),
     )
     if args.horizon_steps is not None:

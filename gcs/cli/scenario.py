@@ -14,6 +14,7 @@ from typing import Any
 
 from gcs.cli.common import (
     add_estimator_arguments,
+    add_intruder_model_argument,
     add_terminal_argument,
     estimator_fields,
     parse_value,
@@ -54,6 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         )
         add_estimator_arguments(q)
         add_terminal_argument(q)
+        add_intruder_model_argument(q)
         q.add_argument("--out", type=Path, default=None, help="write the plot into this folder")
         q.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
         if name == "avoidance":
@@ -75,6 +77,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     m.add_argument("--model", choices=("quadrotor12", "double_integrator3"), default="quadrotor12")
     add_estimator_arguments(m)
     add_terminal_argument(m)
+    add_intruder_model_argument(m)
     m.add_argument("--out", type=Path, default=Path("out/multi"), help="output folder")
     m.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
 
@@ -83,6 +86,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     t.add_argument("--seed", type=int, default=0)
     add_estimator_arguments(t)
     add_terminal_argument(t)
+    add_intruder_model_argument(t)
     t.add_argument("--json", action="store_true", help="print the summary rows as JSON")
 
 
@@ -147,7 +151,10 @@ def _run_loop(args: argparse.Namespace) -> int:
     from gcs.experiments.thesis_report import write_thesis
 
     try:
-        chosen = estimator_fields(args) | {"terminal": args.terminal}
+        chosen = estimator_fields(args) | {
+            "terminal": args.terminal,
+            "intruder_model": args.intruder_model,
+        }
     except ValueError as exc:
         console.emit(f"scenario: error: {exc}")
         return 2
@@ -185,8 +192,8 @@ def _run_loop(args: argparse.Namespace) -> int:
 
 def _run_multi_cli(args: argparse.Namespace, chosen: dict[str, Any]) -> int:
     """``scenario multi`` / ``scenario avoidance --intruders K``: metrics, plot, set figure;
-    ``chosen``: the estimator fields (:func:`gcs.cli.common.estimator_fields`) and the
-    terminal set."""
+    ``chosen``: the estimator fields (:func:`gcs.cli.common.estimator_fields`), the
+    terminal set and the intruder model."""
     from gcs import console
     from gcs.experiments import report
     from gcs.experiments.loop import run_multi

@@ -41,7 +41,15 @@ import numpy as np
 
 from gcs import thesis
 from gcs.core.compensation import CommandHistory, SentCommand, predict_own_state
-from gcs.core.models import POS, VEL, double_integrator3
+from gcs.core.models import (
+    ATT,
+    POS,
+    RATES,
+    VEL,
+    double_integrator3,
+    quadrotor12,
+    quadrotor12_continuous,
+)
 from gcs.core.mpc import (
     AvoidanceMPC,
     ModelName,
@@ -58,6 +66,7 @@ from gcs.core.prediction import (
     InitialConditionPredictor,
     OutputFilterState,
     sound_acceleration_disturbance,
+    sound_input_disturbance,
 )
 from gcs.core.safety import (
     ExactSupport,
@@ -72,6 +81,10 @@ from gcs.validation import require_positive
 
 MissionKind = Literal["avoidance", "tracking"]
 Estimator = Literal["delayed_state", "delayed_output", "initial_condition"]
+
+IntruderModel = Literal["double_integrator", "quadrotor12"]
+INTRUDER_MODELS: tuple[IntruderModel, ...] = ("double_integrator", "quadrotor12")
+"""How intruders are predicted (:attr:`MissionConfig.intruder_model`)."""
 
 DEFAULT_POSITION_NOISE_M = 0.05
 """The delayed-output estimator's noise bound when none is given, m."""
@@ -105,6 +118,14 @@ class MissionConfig:
     """Planning bound on the uplink delay, steps."""
     downlink_steps: int = 1
     """Planning bound on the downlink delay, steps (used when a measurement's step is unknown)."""
+    intruder_model: IntruderModel = "double_integrator"
+    """The intruder's model: ``"double_integrator"`` (bounded acceleration, the bounds
+    below; any airframe that keeps to them) or ``"quadrotor12"`` (thesis Eq. 3.16: the
+    linearised quadrotor of :func:`gcs.core.models.quadrotor12`, our airframe, its thrust
+    and torque deviations bounded as ours are; its unmeasured tilt and body rates within
+    our boxes). Both are sound for inputs that vary within a step
+    (:func:`gcs.core.prediction.sound_input_disturbance`); the quadrotor's sets grow far
+    faster (ARCHITECTURE.md, "Reachable sets")."""
     intruder_max_acc_h_m_s2: float = thesis.INTRUDER_MAX_ACC_H_M_S2
     """Intruder's horizontal acceleration bound, m/s^2."""
     intruder_max_acc_v_m_s2: float = thesis.INTRUDER_MAX_ACC_V_M_S2
@@ -135,6 +156,8 @@ class MissionConfig:
             raise ValueError(f"MissionConfig.kind must be avoidance or tracking, got {self.kind!r}")
         if self.estimator not in ("delayed_state", "delayed_output", "initial_condition"):
             raise ValueError(f"MissionConfig.estimator is unknown: {self.estimator!r}")
+        if self.intruder_model not in INTRUDER_MODELS:
+            raise ValueError(f"MissionConfig.intruder_model is unknown: {self.intruder_model!r}")
         require_positive(
             self,
             (
@@ -373,6 +396,52 @@ def _position_blocks(
     return centers, shapes
 
 
+def intruder_prediction_model(
+    cfg: MissionConfig,
+) -> tuple[np.ndarray, Ellipsoid, np.ndarray | None]:
+    r"""The intruder's discrete model ``x+ = A x + w``, its sound one-step set ``W`` and the
+    shape of its unmeasured states (None: every state is measured).
+
+    ``"double_integrator"``: :func:`gcs.core.models.double_integrator3` and
+    :func:`gcs.core.prediction.sound_acceleration_disturbance` of the acceleration bounds.
+    ``"quadrotor12"`` (thesis Eq. 3.16): :func:`gcs.core.models.quadrotor12` and
+    :func:`gcs.core.prediction.sound_input_disturbance` of the thrust and torque box of
+    :meth:`gcs.core.mpc.MPCConfig.bounds` (in its outer ellipsoid, 4 diag(u_max^2)); roll,
+    pitch and the three body rates, which telemetry of an intruder does not give, lie in
+    the box of the tilt and rate limits (outer ellipsoid 5 diag(b^2)); yaw moves no
+    position in the hover linearisation and is left at 0.
+
+    Returns
+    -------
+    a : ndarray, shape (n, n)
+    w : Ellipsoid
+        n-D.
+    unmeasured_shape : ndarray, shape (n, n), or None
+        Zero but on the unmeasured states.
+    """
+    if cfg.intruder_model == "double_integrator":
+        a6, _ = double_integrator3(cfg.dt_s)
+        qa = np.diag(
+            [
+                cfg.intruder_max_acc_h_m_s2**2,
+                cfg.intruder_max_acc_h_m_s2**2,
+                cfg.intruder_max_acc_v_m_s2**2,
+            ]
+        )
+        return a6, sound_acceleration_disturbance(qa, cfg.dt_s), None
+    airframe = MPCConfig(model="quadrotor12", dt_s=cfg.dt_s)
+    a_c, b_c = quadrotor12_continuous(airframe.params)
+    x_lo, x_hi, u_lo, u_hi = airframe.bounds()
+    u_max = np.maximum(np.abs(u_lo), np.abs(u_hi))
+    w = sound_input_disturbance(a_c, b_c, 4.0 * np.diag(u_max**2), cfg.dt_s)
+    a12, _ = quadrotor12(cfg.dt_s, airframe.params)
+    free = np.array([ATT.start, ATT.start + 1, *range(RATES.start, RATES.stop)])
+    bound = np.maximum(np.abs(x_lo), np.abs(x_hi))[free]
+    unmeasured = np.zeros((a12.shape[0], a12.shape[0]))
+    unmeasured[np.ix_(free, free)] = free.size * np.diag(bound**2)
+    return a12, w, unmeasured
+
+
 class MissionCore:
     """Algorithm 5: the state that persists between control steps, and :meth:`step`.
 
@@ -390,15 +459,7 @@ class MissionCore:
         )
         self.a, self.b = self.mpc.A, self.mpc.B
         self.nx = self.mpc.nx
-        a_i, _ = double_integrator3(cfg.dt_s)
-        qa = np.diag(
-            [
-                cfg.intruder_max_acc_h_m_s2**2,
-                cfg.intruder_max_acc_h_m_s2**2,
-                cfg.intruder_max_acc_v_m_s2**2,
-            ]
-        )
-        w = sound_acceleration_disturbance(qa, cfg.dt_s)
+        a_i, w, self._unmeasured = intruder_prediction_model(cfg)
         self._a_intruder = a_i
         self._w = w
         self._ds = DelayedStatePredictor(a_i, None, w)
@@ -425,12 +486,30 @@ class MissionCore:
         return track
 
     def _output_x0(self, x0: np.ndarray) -> Ellipsoid:
-        return output_initial_set(x0, self.config.position_noise_m)
+        return self._lifted(output_initial_set(x0, self.config.position_noise_m))
+
+    def _lifted(self, measured: Ellipsoid) -> Ellipsoid:
+        """The intruder model's state set from a set of ``[pos, vel]``: for the quadrotor, its
+        tilt and body rates (not measured) anywhere in :attr:`_unmeasured`."""
+        if self._unmeasured is None:
+            return measured
+        dim = self._a_intruder.shape[0]
+        center = np.zeros(dim)
+        center[:6] = measured.center
+        shape = np.array(self._unmeasured)
+        shape[:6, :6] = measured.shape
+        return Ellipsoid(center=center, shape=shape)
+
+    def _measured_set(self, state: np.ndarray) -> Ellipsoid:
+        """The intruder model's state set when ``state`` (pos, vel) is exact."""
+        return self._lifted(
+            Ellipsoid(center=np.asarray(state[:6], dtype=float), shape=np.zeros((6, 6)))
+        )
 
     def _output_predictor(self, sysid: int, x0: np.ndarray) -> DelayedOutputPredictor:
         pred = self._outputs.get(sysid)
         if pred is None:
-            h = np.zeros((3, 6))
+            h = np.zeros((3, self._a_intruder.shape[0]))
             h[:, :3] = np.eye(3)
             r = self.config.position_noise_m
             v = Ellipsoid(center=np.zeros(3), shape=r**2 * np.eye(3))
@@ -457,6 +536,22 @@ class MissionCore:
         cfg = self.config
         track = self._track(meas)
         n_max = int(target_steps.max())
+        dim = self._a_intruder.shape[0]
+        if cfg.estimator == "delayed_state" and self._unmeasured is not None:
+            # a set, not a point: the quadrotor's tilt and rates are not measured
+            x_set = self._measured_set(meas.state)
+            steps_q = target_steps - meas.step
+            if np.any(steps_q < 0):
+                raise ValueError("an intruder measurement is newer than the plan instants")
+            full_q = self._ic.predict(x_set, int(steps_q.max()))
+            centers, shapes = _position_blocks(full_q, steps_q, x_set.center)
+
+            def support_q(normals: np.ndarray) -> np.ndarray:
+                return self._ic.support_many(
+                    x_set, steps_q, embed_position_directions(normals, dim)
+                )
+
+            return centers, shapes, support_q
         if cfg.estimator == "delayed_state":
             steps = target_steps - meas.step
             if np.any(steps < 0):
@@ -475,13 +570,13 @@ class MissionCore:
             return centers, shapes, support
         if cfg.estimator == "initial_condition":
             assert track.initial_state is not None
-            x0_set = Ellipsoid(center=track.initial_state, shape=np.zeros((6, 6)))
+            x0_set = self._measured_set(track.initial_state)
             full = self._ic.predict(x0_set, n_max)
-            centers, shapes = _position_blocks(full, target_steps, track.initial_state)
+            centers, shapes = _position_blocks(full, target_steps, x0_set.center)
 
             def support_ic(normals: np.ndarray) -> np.ndarray:
                 return self._ic.support_many(
-                    x0_set, target_steps, embed_position_directions(normals, 6)
+                    x0_set, target_steps, embed_position_directions(normals, dim)
                 )
 
             return centers, shapes, support_ic
@@ -508,7 +603,7 @@ class MissionCore:
         centers, shapes = _position_blocks(full_o, steps, fstate.estimate.center)
 
         def support_o(normals: np.ndarray) -> np.ndarray:
-            return pred.support_many(fstate, steps, embed_position_directions(normals, 6))
+            return pred.support_many(fstate, steps, embed_position_directions(normals, dim))
 
         return centers, shapes, support_o
 
@@ -663,7 +758,12 @@ class MissionCore:
         all_sets: list[PredictedSet] = []
         hs_list: list[HalfSpaces] = []
         sets: list[tuple[np.ndarray, np.ndarray]] = []
-        if cfg.estimator == "delayed_state" and self.batched and intruders:
+        if (
+            cfg.estimator == "delayed_state"
+            and self._unmeasured is None
+            and self.batched
+            and intruders
+        ):
             sets, hs_list = self._batched_halfspaces(intruders, target_steps, p_bar, x0)
         else:
             for meas in intruders:

@@ -237,8 +237,8 @@ class MissionSpec:
 
     def as_json(self) -> dict[str, Any]:
         """The drawn values by name, and the shared mission's ``model``, ``horizon_steps``,
-        ``estimator``, ``position_noise_m`` and ``terminal`` (the keys of ``worst_mission`` in
-        ``campaign.json``)."""
+        ``estimator``, ``position_noise_m``, ``terminal`` and ``intruder_model`` (the keys
+        of ``worst_mission`` in ``campaign.json``)."""
         out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "mission"}
         physics = out.pop("physics_rate_hz")
         return out | {
@@ -248,6 +248,7 @@ class MissionSpec:
             "estimator": self.mission.estimator,
             "position_noise_m": self.mission.position_noise_m,
             "terminal": self.mission.terminal,
+            "intruder_model": self.mission.intruder_model,
         }
 
 
@@ -719,6 +720,7 @@ def run_campaign(
     summary["horizon_steps"] = config.mission.horizon_steps
     summary["mpc_model"] = config.mission.model
     summary["terminal"] = config.mission.terminal
+    summary["intruder_model"] = config.mission.intruder_model
     summary["estimator"] = config.mission.estimator
     summary["measurement_noise_m"] = (
         config.mission.position_noise_m if config.mission.estimator == "delayed_output" else 0.0

@@ -29,6 +29,7 @@ from gcs import thesis
 from gcs.core.mission import (
     DEFAULT_POSITION_NOISE_M,
     Estimator,
+    IntruderModel,
     MissionConfig,
     MissionCore,
     MissionKind,
@@ -283,6 +284,7 @@ def _metrics(
         "estimator": mission_cfg.estimator,
         "measurement_noise_m": cfg.noise_m,
         "terminal": mission_cfg.terminal,
+        "intruder_model": mission_cfg.intruder_model,
         "estimator_resets": tally.estimator_resets,
         "collision": bool(min_sep < COLLISION_DISTANCE_M),
         "min_separation_m": min_sep,
@@ -369,12 +371,14 @@ def _run_thesis_kind(
     estimator: Estimator = "delayed_state",
     position_noise_m: float | None = None,
     terminal: TerminalSet = "none",
+    intruder_model: IntruderModel = "double_integrator",
     **kw: Any,
 ) -> LoopResult:
     """The thesis mission of ``kind`` with these delays (both the planning bounds and the
     delays flown offline); ``position_noise_m``: the delayed-output estimator's noise
     bound, also the noise flown (default :class:`MissionConfig`'s); ``terminal``: the MPC's
-    terminal set; ``kw``: the other :class:`LoopConfig` fields."""
+    terminal set; ``intruder_model``: how the intruder is predicted (it flies the same
+    bounded-acceleration path either way); ``kw``: the other :class:`LoopConfig` fields."""
     mission = MissionConfig(
         kind=kind,
         model=model,
@@ -383,6 +387,7 @@ def _run_thesis_kind(
         downlink_steps=downlink_steps,
         position_noise_m=DEFAULT_POSITION_NOISE_M if position_noise_m is None else position_noise_m,
         terminal=terminal,
+        intruder_model=intruder_model,
     )
     return run_loop(LoopConfig(mission=mission, **kw))
 

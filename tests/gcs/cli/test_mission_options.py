@@ -1,7 +1,7 @@
-"""``--estimator``, ``--position-noise-m`` (issue 18 point 1) and ``--terminal`` (point 4):
-the same options on ``run``, ``scenario`` and ``campaign``; a noise bound without the
-estimator that has one is a clear error with exit status 2, before anything is flown or
-bound."""
+"""``--estimator``, ``--position-noise-m`` (issue 18 point 1), ``--terminal`` (point 4) and
+``--intruder-model`` (point 5): the same options on ``run``, ``scenario`` and ``campaign``;
+a noise bound without the estimator that has one is a clear error with exit status 2,
+before anything is flown or bound."""
 
 from __future__ import annotations
 
@@ -70,10 +70,15 @@ def test_an_unknown_estimator_is_refused(capsys: pytest.CaptureFixture[str]) -> 
 
 
 @pytest.mark.parametrize("command", TERMINAL_COMMANDS, ids=" ".join)
-def test_every_mission_command_takes_the_terminal_set(command: list[str]) -> None:
+def test_every_mission_command_takes_the_terminal_set_and_the_intruder_model(
+    command: list[str],
+) -> None:
     parser = build_parser()
     assert parser.parse_args([*command, "--terminal", "stop"]).terminal == "stop"
     assert parser.parse_args(command).terminal == "none"  # the default stays
+    chosen = parser.parse_args([*command, "--intruder-model", "quadrotor12"])
+    assert chosen.intruder_model == "quadrotor12"
+    assert parser.parse_args(command).intruder_model == "double_integrator"
 
 
 def test_scenario_flies_the_terminal_set_it_is_given(capsys: pytest.CaptureFixture[str]) -> None:
