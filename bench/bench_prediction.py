@@ -67,8 +67,9 @@ def rows_prediction(repeats: int = 15) -> list[dict[str, object]]:
         Keys ``model``, ``dim``, ``delay_steps``, ``horizon``, ``support_many_us``,
         ``loop_us``, ``speedup``, ``max_abs_diff`` (agreement of the two).
     """
+    from gcs.core.disturbance import sound_acceleration_disturbance
     from gcs.core.models import double_integrator3, quadrotor12
-    from gcs.core.prediction import DelayedStatePredictor, sound_acceleration_disturbance
+    from gcs.core.prediction import DelayedStatePredictor
     from gcs.core.sets import Ellipsoid
 
     rng = np.random.default_rng(0)
@@ -121,13 +122,10 @@ def rows_intruder_models(steps: tuple[int, ...] = (1, 4, 9, 15)) -> list[dict[st
     the position set (min-trace ellipsoid), ``vertical_semi_axis_m``.
     """
     from gcs import thesis
+    from gcs.core.disturbance import sound_acceleration_disturbance, sound_input_disturbance
     from gcs.core.models import double_integrator3, quadrotor12, quadrotor12_continuous
     from gcs.core.mpc import MPCConfig
-    from gcs.core.prediction import (
-        DelayedStatePredictor,
-        sound_acceleration_disturbance,
-        sound_input_disturbance,
-    )
+    from gcs.core.prediction import DelayedStatePredictor
     from gcs.experiments.scenarios import accel_shape_m2_s4
 
     dt = thesis.DT_S

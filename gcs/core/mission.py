@@ -41,6 +41,7 @@ import numpy as np
 
 from gcs import thesis
 from gcs.core.compensation import CommandHistory, SentCommand, predict_own_state
+from gcs.core.disturbance import sound_acceleration_disturbance, sound_input_disturbance
 from gcs.core.models import (
     ATT,
     POS,
@@ -65,8 +66,6 @@ from gcs.core.prediction import (
     DelayedStatePredictor,
     InitialConditionPredictor,
     OutputFilterState,
-    sound_acceleration_disturbance,
-    sound_input_disturbance,
 )
 from gcs.core.safety import (
     ExactSupport,
@@ -124,7 +123,7 @@ class MissionConfig:
     linearised quadrotor of :func:`gcs.core.models.quadrotor12`, our airframe, its thrust
     and torque deviations bounded as ours are; its unmeasured tilt and body rates within
     our boxes). Both are sound for inputs that vary within a step
-    (:func:`gcs.core.prediction.sound_input_disturbance`); the quadrotor's sets grow far
+    (:func:`gcs.core.disturbance.sound_input_disturbance`); the quadrotor's sets grow far
     faster (ARCHITECTURE.md, "Reachable sets")."""
     intruder_max_acc_h_m_s2: float = thesis.INTRUDER_MAX_ACC_H_M_S2
     """Intruder's horizontal acceleration bound, m/s^2."""
@@ -403,9 +402,9 @@ def intruder_prediction_model(
     shape of its unmeasured states (None: every state is measured).
 
     ``"double_integrator"``: :func:`gcs.core.models.double_integrator3` and
-    :func:`gcs.core.prediction.sound_acceleration_disturbance` of the acceleration bounds.
+    :func:`gcs.core.disturbance.sound_acceleration_disturbance` of the acceleration bounds.
     ``"quadrotor12"`` (thesis Eq. 3.16): :func:`gcs.core.models.quadrotor12` and
-    :func:`gcs.core.prediction.sound_input_disturbance` of the thrust and torque box of
+    :func:`gcs.core.disturbance.sound_input_disturbance` of the thrust and torque box of
     :meth:`gcs.core.mpc.MPCConfig.bounds` (in its outer ellipsoid, 4 diag(u_max^2)); roll,
     pitch and the three body rates, which telemetry of an intruder does not give, lie in
     the box of the tilt and rate limits (outer ellipsoid 5 diag(b^2)); yaw moves no

@@ -228,7 +228,7 @@ def double_integrator3(dt_s: float) -> tuple[np.ndarray, np.ndarray]:
 
     ``G`` maps a piecewise-constant acceleration; a bounded acceleration that
     varies *within* a step needs the sound disturbance set of
-    :func:`gcs.core.prediction.sound_acceleration_disturbance` instead.
+    :func:`gcs.core.disturbance.sound_acceleration_disturbance` instead.
 
     Returns
     -------

@@ -31,7 +31,7 @@ the 12-state model) of the true body at the measured step, on the step grid.
 The intruder flies the continuous-time bounded-acceleration guidance of
 :mod:`vehicle_sim.intruder` on a kinematic double integrator (5 ms substeps,
 as :func:`gcs.experiments.scenarios.fly_intruder`), the case the sound disturbance set of
-:func:`gcs.core.prediction.sound_acceleration_disturbance` is built for.
+:func:`gcs.core.disturbance.sound_acceleration_disturbance` is built for.
 
 Physics rate: :data:`PHYSICS_RATE_HZ` = 200 Hz instead of the live 400 Hz.
 Measured: the same 10 Hz setpoint stream (random bang-bang accelerations,

@@ -20,12 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gcs import thesis
+from gcs.core.disturbance import sound_acceleration_disturbance
 from gcs.core.models import POS, double_integrator3
-from gcs.core.prediction import (
-    DelayedStatePredictor,
-    InitialConditionPredictor,
-    sound_acceleration_disturbance,
-)
+from gcs.core.prediction import DelayedStatePredictor, InitialConditionPredictor
 from gcs.core.sets import Ellipsoid
 
 
@@ -159,7 +156,7 @@ def run_prediction(config: PredictionConfig | None = None) -> PredictionResult:
     delayed-state estimator knows :math:`x_{k-\tau}` (Alg. 1, Eq. 2.6:
     :math:`\hat X_k = A^{\tau} x_{k-\tau} \oplus \bigoplus_{i<\tau} A^i W`, or
     Eq. 2.3 from :math:`x_0` while :math:`k \le \tau`). W is the sound set of
-    :func:`gcs.core.prediction.sound_acceleration_disturbance`. The delayed-state
+    :func:`gcs.core.disturbance.sound_acceleration_disturbance`. The delayed-state
     sets stop growing after :math:`\tau` steps; the initial-condition ones keep
     growing.
     """

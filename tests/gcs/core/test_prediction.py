@@ -14,14 +14,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from gcs.core.disturbance import sound_acceleration_disturbance, zoh_acceleration_disturbance
 from gcs.core.models import double_integrator3, quadrotor12
 from gcs.core.prediction import (
     DelayedOutputPredictor,
     DelayedStatePredictor,
     InitialConditionPredictor,
     OutputFilterState,
-    sound_acceleration_disturbance,
-    zoh_acceleration_disturbance,
 )
 from gcs.core.sets import Ellipsoid
 

@@ -1,5 +1,5 @@
 """The thesis' intruder model (Eq. 3.16) on the linearised quadrotor, its inputs as the
-bounded disturbance (issue 18 point 5): :func:`gcs.core.prediction.sound_input_disturbance`
+bounded disturbance (issue 18 point 5): :func:`gcs.core.disturbance.sound_input_disturbance`
 is sound in the same continuous-time sense as the double integrator's set -- every
 trajectory of the continuous-time model under inputs that change within a step stays in
 the predicted sets -- and it is the double integrator's closed form for that model.
@@ -14,12 +14,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gcs.core.disturbance import sound_acceleration_disturbance, sound_input_disturbance
 from gcs.core.models import double_integrator3_continuous, quadrotor12, quadrotor12_continuous
-from gcs.core.prediction import (
-    DelayedStatePredictor,
-    sound_acceleration_disturbance,
-    sound_input_disturbance,
-)
+from gcs.core.prediction import DelayedStatePredictor
 from tests.helpers.quadrotor_flights import DT_S, STEPS, fly, input_shape, inputs, unit
 
 

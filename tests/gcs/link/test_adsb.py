@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
+from gcs.core.disturbance import sound_acceleration_disturbance
 from gcs.core.models import double_integrator3
-from gcs.core.prediction import DelayedStatePredictor, sound_acceleration_disturbance
+from gcs.core.prediction import DelayedStatePredictor
 from gcs.geo import Home
 from gcs.link import adsb
 from gcs.link.codec import MavlinkCodec

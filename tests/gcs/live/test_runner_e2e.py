@@ -78,6 +78,9 @@ def following_from_intruder_start(truths: list[Path], window_s: float) -> dict[s
     }
 
 
+# serial: its delay checks (10 ms of the injected one-way delay) measure the GCS's own
+# scheduling too, which CPU-bound neighbours in the parallel part stretch (20 ms seen)
+@pytest.mark.serial
 def test_tracking_two_delays_safe_slower_with_more_delay_and_delays_measured(
     flight: LiveFlight,
 ) -> None:
