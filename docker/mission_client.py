@@ -178,10 +178,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     mission_id = body["id"]
     req = body["request"]
-    say(
-        f"started mission {mission_id} ({body['status']}; estimator {req['estimator']}, "
-        f"position noise bound {req['position_noise_m']} m)"
-    )
+    noise = req.get("position_noise_m")
+    bound = "" if noise is None else f", position noise within {noise:g} m"
+    say(f"started mission {mission_id} ({body['status']}; estimator {req['estimator']}{bound})")
 
     end = time.monotonic() + args.timeout_s
     last_step = -1
