@@ -289,7 +289,7 @@ class MissionCreate(_In):
     terminal: TerminalSet = Field(
         default="none",
         description="the MPC's terminal set (thesis Eq. 3.7): none (a terminal cost only) or "
-        "stop (at rest, level, not rotating at the end of every plan; slower, and the horizon "
+        "stop (at rest and level at the end of every plan; slower, and the horizon "
         "must hold a stop from the speed flown)",
     )
     intruder_model: IntruderModel = Field(
@@ -356,6 +356,8 @@ class MissionCreate(_In):
     @classmethod
     def _noise(cls, v: float | None, info: ValidationInfo) -> float | None:
         estimator = info.data.get("estimator")
+        if estimator is None:  # the estimator itself was refused: that error says it
+            return v
         if estimator != "delayed_output":
             if v is not None:
                 raise ValueError(
@@ -393,6 +395,8 @@ class MissionCreate(_In):
             **(
                 {} if self.position_noise_m is None else {"position_noise_m": self.position_noise_m}
             ),
+            terminal=self.terminal,
+            intruder_model=self.intruder_model,
             dt_s=self.dt_s,
             safety_radius_m=self.safety_radius_m,
             goal_ned_m=self.goal_ned_m,

@@ -93,7 +93,7 @@ def add_estimator_arguments(parser: argparse.ArgumentParser) -> None:
 
 def estimator_fields(args: argparse.Namespace) -> dict[str, Any]:
     """The :class:`gcs.core.mission.MissionConfig` fields ``--estimator`` and
-    ``--position-noise-m`` give (none of them when left at their defaults).
+    ``--position-noise-m`` give: the estimator always, the noise bound only when given.
 
     Raises
     ------
@@ -131,7 +131,7 @@ def add_terminal_argument(parser: argparse.ArgumentParser) -> None:
         choices=("none", "stop"),
         default="none",
         help="the MPC's terminal set (thesis Eq. 3.7): none (a terminal cost only; the "
-        "default) or stop (at rest, level, not rotating at the end of every plan: slower, "
+        "default) or stop (at rest and level at the end of every plan: slower, "
         "and the horizon must hold a stop from the speed flown)",
     )
 

@@ -488,15 +488,21 @@ class MissionCore:
         return self._lifted(output_initial_set(x0, self.config.position_noise_m))
 
     def _lifted(self, measured: Ellipsoid) -> Ellipsoid:
-        """The intruder model's state set from a set of ``[pos, vel]``: for the quadrotor, its
-        tilt and body rates (not measured) anywhere in :attr:`_unmeasured`."""
+        r"""The intruder model's state set from a set of ``[pos, vel]``: for the quadrotor, its
+        tilt and body rates (not measured) anywhere in :attr:`_unmeasured`.
+
+        The product of two ellipsoids :math:`E(c_1, Q_1) \times E(c_2, Q_2)` lies in
+        :math:`E((c_1, c_2), \mathrm{diag}(2 Q_1, 2 Q_2))` (the two gauges are each at most 1,
+        so their halves sum to at most 1); a point measurement (:math:`Q_1 = 0`) needs no
+        factor."""
         if self._unmeasured is None:
             return measured
         dim = self._a_intruder.shape[0]
         center = np.zeros(dim)
         center[:6] = measured.center
-        shape = np.array(self._unmeasured)
-        shape[:6, :6] = measured.shape
+        both = bool(np.any(measured.shape != 0.0))
+        shape = (2.0 if both else 1.0) * np.array(self._unmeasured)
+        shape[:6, :6] = (2.0 if both else 1.0) * measured.shape
         return Ellipsoid(center=center, shape=shape)
 
     def _measured_set(self, state: np.ndarray) -> Ellipsoid:

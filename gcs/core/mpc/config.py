@@ -120,8 +120,8 @@ class MPCConfig:
     terminal: TerminalSet = "none"
     r"""The terminal constraint :math:`x_N \in X_f` of problem 3.10 (thesis Eq. 3.7,
     :math:`M_N x_N \le V_N`): ``"none"`` (only the Riccati terminal cost) or ``"stop"``
-    (:attr:`stop_states` zero at the end of the horizon: the drone at rest, level, not
-    rotating, where its boxes allow; the set the braking fallback reaches, and one that
+    (:attr:`stop_states` zero at the end of the horizon: the drone at rest and level, not
+    tilting, where its boxes allow; the set the braking fallback reaches, and one that
     zero input keeps the drone in, so a plan that ends there can always be extended).
     ``"stop"`` needs a horizon of at least the stopping time from the speed the drone
     flies at, or the QP is infeasible and the fallback flies."""
@@ -209,14 +209,14 @@ class MPCConfig:
     @property
     def stop_states(self) -> np.ndarray:
         """The states the ``"stop"`` terminal set holds at zero: velocity; for the quadrotor
-        also roll, pitch and the body rates (yaw may stay where it is: at hover it moves
-        nothing). Indices into the model state."""
+        also roll, pitch and their rates. Yaw and its rate stay free: at hover they move no
+        position, and the controller solves that chain outside the QP. Indices into the
+        model state."""
         if self.model == "double_integrator3":
             return np.arange(VEL.start, VEL.stop)
-        att = np.arange(ATT.start, ATT.start + 2)  # roll, pitch
-        return np.concatenate(
-            [np.arange(VEL.start, VEL.stop), att, np.arange(RATES.start, RATES.stop)]
-        )
+        tilt = np.arange(ATT.start, ATT.start + 2)  # roll, pitch
+        tilt_rates = np.arange(RATES.start, RATES.start + 2)  # p, q
+        return np.concatenate([np.arange(VEL.start, VEL.stop), tilt, tilt_rates])
 
     @property
     def dims(self) -> tuple[int, int]:

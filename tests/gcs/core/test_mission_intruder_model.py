@@ -45,6 +45,40 @@ def test_the_sets_hold_a_quadrotor_intruder_whose_tilt_is_not_measured(estimator
         assert np.all(reach <= rho[None, :] + 1e-9 * (1.0 + np.abs(rho)))
 
 
+def test_output_measurements_of_a_tilted_quadrotor_are_held_from_the_first_set() -> None:
+    """Algorithm 2 with the quadrotor model: the first set combines the noise ball around
+    the measured position with the unmeasured tilt box; an intruder at the edge of both
+    (noise on the ball, tilt and rates at 0.97 of their limits) is inside, and so are its
+    continuous-time flights."""
+    rng = np.random.default_rng(2316)
+    noise = 0.2
+    core = MissionCore(
+        MissionConfig(
+            intruder_model="quadrotor12",
+            estimator="delayed_output",
+            position_noise_m=noise,
+            horizon_steps=STEPS,
+        )
+    )
+    a_c, b_c = quadrotor12_continuous()
+    x0 = np.zeros(12)
+    x0[:3] = (3.0, -2.0, -10.0)
+    x0[6:8] = 0.97 * 0.35
+    x0[9:11] = 0.97 * 3.0
+    z = x0[:6].copy()
+    z[:3] += noise * np.array([1.0, 0.0, 0.0])  # the measurement at the noise ball's edge
+    # the filter's X0 from that one measurement holds the true state, tilt and rates too
+    assert core._output_x0(z).contains(x0)
+    u, _, _ = inputs(rng, input_shape(), a_c, b_c)
+    truth = fly(x0, u, a_c, b_c)
+    meas = IntruderMeasurement(sysid=2, state=z, step=0)
+    centers, shapes, _ = core.intruder_sets(meas, np.arange(1, STEPS + 1))
+    for j in range(STEPS):
+        d = truth[:, j + 1, :3] - centers[j]
+        inside = np.einsum("ti,ti->t", d, np.linalg.solve(shapes[j], d.T).T)
+        assert inside.max() <= 1.0 + 1e-7, (j, inside.max())
+
+
 def test_the_thesis_avoidance_with_it_finds_no_plan_and_holds() -> None:
     m = run_avoidance(1, 1, intruder_model="quadrotor12", max_steps=60).metrics
     assert m["intruder_model"] == "quadrotor12"

@@ -1,5 +1,5 @@
 """The MPC's terminal set (issue 18 point 4, thesis Eq. 3.7 ``M_N x_N <= V_N``):
-``terminal="stop"`` ends every plan the solver returns at rest, level and not rotating;
+``terminal="stop"`` ends every plan the solver returns at rest and level (yaw free);
 when no plan can end there the step is not solved and the fresh fallback flies."""
 
 from __future__ import annotations
@@ -15,10 +15,14 @@ MODELS = ("quadrotor12", "double_integrator3")
 
 
 def _moving(nx: int, rng: np.random.Generator) -> np.ndarray:
-    """A state flying at up to 2.5 m/s per axis, anywhere within 20 m."""
+    """A state flying at up to 2.5 m/s per axis, anywhere within 20 m; the quadrotor also
+    tilted and rotating (yaw rate too)."""
     x = np.zeros(nx)
     x[:3] = rng.uniform(-20.0, 20.0, 3)
     x[3:6] = rng.uniform(-2.5, 2.5, 3)
+    if nx == 12:
+        x[6:8] = rng.uniform(-0.2, 0.2, 2)
+        x[9:12] = rng.uniform(-1.0, 1.0, 3)
     return x
 
 
