@@ -22,11 +22,9 @@ from typing import Any
 
 from gcs.cli.common import (
     Option,
-    add_estimator_arguments,
-    add_intruder_model_argument,
+    add_mission_arguments,
     add_options,
-    add_terminal_argument,
-    estimator_fields,
+    mission_fields,
 )
 
 _BAR_WIDTH = 30
@@ -62,9 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--scheduler", default=None, help="a running Dask scheduler, tcp://HOST:PORT"
     )
     add_options(parser, _RUN_OPTIONS)
-    add_estimator_arguments(parser)
-    add_terminal_argument(parser)
-    add_intruder_model_argument(parser)
+    add_mission_arguments(parser)
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON line")
 
 
@@ -90,9 +86,7 @@ def run(args: argparse.Namespace) -> int:
             config = replace(config, physics_rate_hz=args.physics_hz)
         mission = replace(
             config.mission,
-            terminal=args.terminal,
-            intruder_model=args.intruder_model,
-            **estimator_fields(args),
+            **mission_fields(args),
         )
         if args.horizon_steps is not None:
             mission = replace(mission, horizon_steps=args.horizon_steps)

@@ -136,6 +136,24 @@ def add_terminal_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
+    """What a mission command (``run``, ``scenario`` but ``prediction``, ``campaign``) takes
+    of the mission: the estimator and its noise bound, the terminal set, the intruder model
+    (:func:`mission_fields` reads them back)."""
+    add_estimator_arguments(parser)
+    add_terminal_argument(parser)
+    add_intruder_model_argument(parser)
+
+
+def mission_fields(args: argparse.Namespace) -> dict[str, Any]:
+    """The :class:`gcs.core.mission.MissionConfig` fields :func:`add_mission_arguments`'
+    options give (raises ``ValueError`` as :func:`estimator_fields`)."""
+    return estimator_fields(args) | {
+        "terminal": args.terminal,
+        "intruder_model": args.intruder_model,
+    }
+
+
 _DELAY_LINE_OPTIONS = (
     ("--uplink-ms", "GCS->vehicle delay"),
     ("--downlink-ms", "vehicle->GCS delay"),

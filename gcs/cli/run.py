@@ -8,11 +8,9 @@ from typing import TYPE_CHECKING
 
 from gcs.cli.common import (
     Option,
-    add_estimator_arguments,
-    add_intruder_model_argument,
+    add_mission_arguments,
     add_options,
-    add_terminal_argument,
-    estimator_fields,
+    mission_fields,
     on_stop_signals,
     parse_lat_lon_alt,
 )
@@ -139,9 +137,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="MPC model (default: the live model, gcs.live.config.LIVE_MODEL)",
     )
-    add_estimator_arguments(parser)
-    add_terminal_argument(parser)
-    add_intruder_model_argument(parser)
+    add_mission_arguments(parser)
     parser.add_argument(
         "--horizon-steps",
         type=int,
@@ -327,9 +323,7 @@ def _mission(args: argparse.Namespace) -> MissionConfig:
         kind=args.mission,
         model=args.model or LIVE_MODEL,
         goal_ned_m=args.goal,
-        terminal=args.terminal,
-        intruder_model=args.intruder_model,
-        **estimator_fields(args),
+        **mission_fields(args),
     )
     if args.horizon_steps is not None:
         mission = replace(mission, horizon_steps=args.horizon_steps)

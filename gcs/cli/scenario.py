@@ -14,9 +14,8 @@ from typing import Any
 
 from gcs.cli.common import (
     add_estimator_arguments,
-    add_intruder_model_argument,
-    add_terminal_argument,
-    estimator_fields,
+    add_mission_arguments,
+    mission_fields,
     parse_value,
 )
 
@@ -53,9 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         q.add_argument(
             "--model", choices=("quadrotor12", "double_integrator3"), default="quadrotor12"
         )
-        add_estimator_arguments(q)
-        add_terminal_argument(q)
-        add_intruder_model_argument(q)
+        add_mission_arguments(q)
         q.add_argument("--out", type=Path, default=None, help="write the plot into this folder")
         q.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
         if name == "avoidance":
@@ -75,18 +72,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     m.add_argument("--downlink-steps", type=int, default=1, help="downlink delay tau_d, steps")
     m.add_argument("--seed", type=int, default=0)
     m.add_argument("--model", choices=("quadrotor12", "double_integrator3"), default="quadrotor12")
-    add_estimator_arguments(m)
-    add_terminal_argument(m)
-    add_intruder_model_argument(m)
+    add_mission_arguments(m)
     m.add_argument("--out", type=Path, default=Path("out/multi"), help="output folder")
     m.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
 
     t = sub.add_parser("thesis", help="all of the above for delays 1-4, one Markdown report")
     t.add_argument("--out", type=Path, default=Path("out/thesis"))
     t.add_argument("--seed", type=int, default=0)
-    add_estimator_arguments(t)
-    add_terminal_argument(t)
-    add_intruder_model_argument(t)
+    add_mission_arguments(t)
     t.add_argument("--json", action="store_true", help="print the summary rows as JSON")
 
 
@@ -124,14 +117,15 @@ def _run_output_prediction(args: argparse.Namespace) -> int:
     from gcs import console
     from gcs.core.mission import DEFAULT_POSITION_NOISE_M
     from gcs.experiments.report import write_output_prediction
-    from gcs.experiments.scenarios import OutputPredictionConfig, run_output_prediction
+    from gcs.experiments.scenarios import (
+        OutputPredictionConfig,
+        PredictionConfig,
+        run_output_prediction,
+    )
 
     noise = args.position_noise_m if args.position_noise_m is not None else DEFAULT_POSITION_NOISE_M
-    result = run_output_prediction(
-        OutputPredictionConfig(
-            delay_steps=args.delay_steps, steps=args.steps, position_noise_m=noise, seed=args.seed
-        )
-    )
+    base = PredictionConfig(delay_steps=args.delay_steps, steps=args.steps, seed=args.seed)
+    result = run_output_prediction(OutputPredictionConfig(prediction=base, position_noise_m=noise))
     paths = write_output_prediction(result, args.out)
     if args.json:
         console.emit_json({"rows": result.table(), "files": {k: str(v) for k, v in paths.items()}})
@@ -151,10 +145,7 @@ def _run_loop(args: argparse.Namespace) -> int:
     from gcs.experiments.thesis_report import write_thesis
 
     try:
-        chosen = estimator_fields(args) | {
-            "terminal": args.terminal,
-            "intruder_model": args.intruder_model,
-        }
+        chosen = mission_fields(args)
     except ValueError as exc:
         console.emit(f"scenario: error: {exc}")
         return 2
@@ -192,8 +183,7 @@ def _run_loop(args: argparse.Namespace) -> int:
 
 def _run_multi_cli(args: argparse.Namespace, chosen: dict[str, Any]) -> int:
     """``scenario multi`` / ``scenario avoidance --intruders K``: metrics, plot, set figure;
-    ``chosen``: the estimator fields (:func:`gcs.cli.common.estimator_fields`), the
-    terminal set and the intruder model."""
+    ``chosen``: the mission's fields the options give (:func:`gcs.cli.common.mission_fields`)."""
     from gcs import console
     from gcs.experiments import report
     from gcs.experiments.loop import run_multi

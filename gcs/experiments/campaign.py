@@ -97,6 +97,7 @@ from gcs.core.mpc import LIVE_TIME_LIMIT_S
 from gcs.experiments.closed_loop import (
     NOISE_STREAM,
     LinkSchedule,
+    flown_noise_m,
     fly_offline,
     with_position_noise,
 )
@@ -495,11 +496,12 @@ def run_mission(spec: MissionSpec, *, keep_trajectories: bool = True) -> Mission
         uplink_bound_steps=tau_u_max,
     )
     measured = None
-    if mcfg.estimator == "delayed_output":
+    noise_m = flown_noise_m(mcfg)
+    if noise_m > 0:
         # Algorithm 2 measures positions through noise of the bound it assumes, drawn from
         # a stream of its own: the paths and the link are the same draws as without it
         noise_rng = np.random.default_rng([spec.seed, NOISE_STREAM])
-        measured = with_position_noise({2: intr}, mcfg.position_noise_m, noise_rng)
+        measured = with_position_noise({2: intr}, noise_m, noise_rng)
     run = fly_offline(
         core, plant, link, {2: intr}, steps=n, stop_at_goal=True, intruder_measured=measured
     )
@@ -722,9 +724,7 @@ def run_campaign(
     summary["terminal"] = config.mission.terminal
     summary["intruder_model"] = config.mission.intruder_model
     summary["estimator"] = config.mission.estimator
-    summary["measurement_noise_m"] = (
-        config.mission.position_noise_m if config.mission.estimator == "delayed_output" else 0.0
-    )
+    summary["measurement_noise_m"] = flown_noise_m(config.mission)
     summary["intruder_cruise_m_s"] = list(config.intruder_cruise_m_s)
     return outcomes, summary
 

@@ -20,7 +20,13 @@ from typing import Protocol
 import numpy as np
 
 from gcs.core.compensation import CommandHistory, SentCommand
-from gcs.core.mission import IntruderMeasurement, MissionCore, OwnMeasurement, StepOutput
+from gcs.core.mission import (
+    IntruderMeasurement,
+    MissionConfig,
+    MissionCore,
+    OwnMeasurement,
+    StepOutput,
+)
 from gcs.core.models import POS
 from gcs.experiments.tally import StepTally
 from vehicle_sim.noise import uniform_in_ball
@@ -64,6 +70,13 @@ class LinkSchedule:
             uplink_arrive=k + uplink_steps,
             uplink_bound_steps=uplink_steps,
         )
+
+
+def flown_noise_m(mission: MissionConfig) -> float:
+    """The intruder-position noise an offline run flies by default, m: the bound the
+    delayed-output estimator assumes (the matching pair), 0 for the estimators that assume
+    exact states."""
+    return mission.position_noise_m if mission.estimator == "delayed_output" else 0.0
 
 
 def with_position_noise(

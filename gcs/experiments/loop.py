@@ -20,27 +20,24 @@ and half-space row per intruder per horizon step in the same MPC
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
 
 from gcs import thesis
 from gcs.core.mission import (
-    DEFAULT_POSITION_NOISE_M,
-    Estimator,
-    IntruderModel,
     MissionConfig,
     MissionCore,
     MissionKind,
-    ModelName,
     StepOutput,
 )
 from gcs.core.models import POS
-from gcs.core.mpc import MPCStatus, TerminalSet
+from gcs.core.mpc import MPCStatus
 from gcs.experiments.closed_loop import (
     NOISE_STREAM,
     LinkSchedule,
+    flown_noise_m,
     fly_offline,
     with_position_noise,
 )
@@ -109,8 +106,7 @@ class LoopConfig:
         """The measurement noise flown, m (see ``measurement_noise_m``)."""
         if self.measurement_noise_m is not None:
             return self.measurement_noise_m
-        m = self.mission
-        return m.position_noise_m if m.estimator == "delayed_output" else 0.0
+        return flown_noise_m(self.mission)
 
     def __post_init__(self) -> None:
         if self.measurement_noise_m is not None and not (
@@ -363,33 +359,21 @@ def _snapshot(k: int, out: StepOutput, n_h: int) -> dict[str, Any]:
 
 
 def _run_thesis_kind(
-    kind: MissionKind,
-    uplink_steps: int,
-    downlink_steps: int,
-    *,
-    model: ModelName = "quadrotor12",
-    estimator: Estimator = "delayed_state",
-    position_noise_m: float | None = None,
-    terminal: TerminalSet = "none",
-    intruder_model: IntruderModel = "double_integrator",
-    **kw: Any,
+    kind: MissionKind, uplink_steps: int, downlink_steps: int, **kw: Any
 ) -> LoopResult:
     """The thesis mission of ``kind`` with these delays (both the planning bounds and the
-    delays flown offline); ``position_noise_m``: the delayed-output estimator's noise
-    bound, also the noise flown (default :class:`MissionConfig`'s); ``terminal``: the MPC's
-    terminal set; ``intruder_model``: how the intruder is predicted (it flies the same
-    bounded-acceleration path either way); ``kw``: the other :class:`LoopConfig` fields."""
+    delays flown offline); ``kw``: :class:`MissionConfig` fields (``model``, ``estimator``,
+    ``position_noise_m`` -- with ``delayed_output`` also the noise flown --, ``terminal``,
+    ``intruder_model``, ...) and the other :class:`LoopConfig` fields."""
+    mission_keys = {f.name for f in fields(MissionConfig)}
     mission = MissionConfig(
         kind=kind,
-        model=model,
-        estimator=estimator,
         uplink_steps=uplink_steps,
         downlink_steps=downlink_steps,
-        position_noise_m=DEFAULT_POSITION_NOISE_M if position_noise_m is None else position_noise_m,
-        terminal=terminal,
-        intruder_model=intruder_model,
+        **{k: v for k, v in kw.items() if k in mission_keys},
     )
-    return run_loop(LoopConfig(mission=mission, **kw))
+    loop_kw = {k: v for k, v in kw.items() if k not in mission_keys}
+    return run_loop(LoopConfig(mission=mission, **loop_kw))
 
 
 def run_multi(

@@ -42,6 +42,32 @@ def ellipse_outline_ne(ellipsoid: Ellipsoid, points: int = 90) -> np.ndarray:
     return (ne.center[:, None] + root @ unit).T
 
 
+def _set_panel(ax: Any, sets: list[Ellipsoid], truth: np.ndarray, title: str) -> None:
+    """One step's position set after another (north-east outlines, coloured by step) and the
+    true path, on ``ax``."""
+    cmap = _pyplot().get_cmap("viridis")
+    for i, ell in enumerate(sets):
+        outline = ellipse_outline_ne(ell)
+        ax.plot(outline[:, 1], outline[:, 0], color=cmap(i / max(len(sets) - 1, 1)), lw=1)
+    ax.plot(truth[:, 1], truth[:, 0], "k.-", lw=1, ms=3, label="true position")
+    ax.set_title(title, fontsize=10)
+    ax.set_xlabel("east, m")
+    ax.set_ylabel("north, m")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(loc="best", fontsize=8)
+
+
+def _size_panel(ax: Any, steps: list[Any], series: list[tuple[list[Any], str, str]]) -> None:
+    """Set areas per step, one ``(values, style, label)`` line each, log scale, on ``ax``."""
+    for values, style, label in series:
+        ax.plot(steps, values, style, label=label)
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("area of the north-east projection, m^2")
+    ax.set_title("Set size per step", fontsize=10)
+    ax.legend(fontsize=8)
+
+
 def write_prediction(result: PredictionResult, out_dir: Path) -> dict[str, Path]:
     """Write the Fig. 2.2 / 2.3 reproduction: PNG, CSV and JSON of areas and volumes.
 
@@ -82,28 +108,15 @@ def write_prediction(result: PredictionResult, out_dir: Path) -> dict[str, Path]
     for ax, attr, title in zip(
         axes[:2], ("initial_condition", "delayed_state"), titles, strict=True
     ):
-        cmap = plt.get_cmap("viridis")
-        for i, r in enumerate(result.records):
-            outline = ellipse_outline_ne(getattr(r, attr))
-            ax.plot(
-                outline[:, 1], outline[:, 0], color=cmap(i / max(len(result.records) - 1, 1)), lw=1
-            )
-        ax.plot(truth[:, 1], truth[:, 0], "k.-", lw=1, ms=3, label="true position")
-        ax.set_title(title, fontsize=10)
-        ax.set_xlabel("east, m")
-        ax.set_ylabel("north, m")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.legend(loc="best", fontsize=8)
-    steps = [r["step"] for r in rows]
-    axes[2].plot(steps, [r["ic_area_m2"] for r in rows], "o-", label="initial condition")
-    axes[2].plot(
-        steps, [r["ds_area_m2"] for r in rows], "s-", label=f"delayed state, tau={cfg.delay_steps}"
+        _set_panel(ax, [getattr(r, attr) for r in result.records], truth, title)
+    _size_panel(
+        axes[2],
+        [r["step"] for r in rows],
+        [
+            ([r["ic_area_m2"] for r in rows], "o-", "initial condition"),
+            ([r["ds_area_m2"] for r in rows], "s-", f"delayed state, tau={cfg.delay_steps}"),
+        ],
     )
-    axes[2].set_yscale("log")
-    axes[2].set_xlabel("step")
-    axes[2].set_ylabel("area of the north-east projection, m^2")
-    axes[2].set_title("Set size per step", fontsize=10)
-    axes[2].legend(fontsize=8)
     fig.tight_layout()
     png_path = out_dir / "prediction.png"
     fig.savefig(png_path, dpi=110)
@@ -125,15 +138,16 @@ def write_output_prediction(result: OutputPredictionResult, out_dir: Path) -> di
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     cfg = result.config
+    pc = cfg.prediction
     rows = result.table()
     json_path = out_dir / "output_prediction.json"
     json_path.write_text(
         json.dumps(
             {
-                "delay_steps": cfg.delay_steps,
-                "steps": cfg.steps,
+                "delay_steps": pc.delay_steps,
+                "steps": pc.steps,
                 "position_noise_m": cfg.position_noise_m,
-                "dt_s": cfg.dt_s,
+                "dt_s": pc.dt_s,
                 "rows": rows,
             },
             indent=2,
@@ -143,43 +157,23 @@ def write_output_prediction(result: OutputPredictionResult, out_dir: Path) -> di
     fig, axes = plt.subplots(1, 3, figsize=(16, 5.2))
     truth = np.array([r.true_pos_ned_m for r in result.records])
     meas = np.array([r.measured_pos_ned_m for r in result.records])
-    cmap = plt.get_cmap("viridis")
     titles = (
-        f"With the measurement update, tau = {cfg.delay_steps} (Alg. 2, cf. Fig. 2.3)",
+        f"With the measurement update, tau = {pc.delay_steps} (Alg. 2, cf. Fig. 2.3)",
         "Without it: X0 predicted (cf. Fig. 2.2)",
     )
     for ax, attr, title in zip(axes[:2], ("with_update", "without_update"), titles, strict=True):
-        for i, r in enumerate(result.records):
-            outline = ellipse_outline_ne(getattr(r, attr))
-            colour = cmap(i / max(len(result.records) - 1, 1))
-            ax.plot(outline[:, 1], outline[:, 0], color=colour, lw=1)
-        ax.plot(truth[:, 1], truth[:, 0], "k.-", lw=1, ms=3, label="true position")
-        ax.plot(
-            meas[:, 1],
-            meas[:, 0],
-            "r+",
-            ms=5,
-            label=f"measured (noise <= {cfg.position_noise_m:g} m)",
-        )
-        ax.set_title(title, fontsize=10)
-        ax.set_xlabel("east, m")
-        ax.set_ylabel("north, m")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.legend(loc="best", fontsize=8)
-    steps = [r["step"] for r in rows]
-    axes[2].plot(steps, [r["without_update_area_m2"] for r in rows], "o-", label="without update")
-    axes[2].plot(
-        steps,
-        [r["with_update_area_m2"] for r in rows],
-        "s-",
-        label=f"with update, tau={cfg.delay_steps}",
+        label = f"measured (noise <= {cfg.position_noise_m:g} m)"
+        ax.plot(meas[:, 1], meas[:, 0], "r+", ms=5, label=label)
+        _set_panel(ax, [getattr(r, attr) for r in result.records], truth, title)
+    _size_panel(
+        axes[2],
+        [r["step"] for r in rows],
+        [
+            ([r["without_update_area_m2"] for r in rows], "o-", "without update"),
+            ([r["with_update_area_m2"] for r in rows], "s-", f"with update, tau={pc.delay_steps}"),
+            ([r["estimate_area_m2"] for r in rows], "^-", "filter estimate S_m|m"),
+        ],
     )
-    axes[2].plot(steps, [r["estimate_area_m2"] for r in rows], "^-", label="filter estimate S_m|m")
-    axes[2].set_yscale("log")
-    axes[2].set_xlabel("step")
-    axes[2].set_ylabel("area of the north-east projection, m^2")
-    axes[2].set_title("Set size per step", fontsize=10)
-    axes[2].legend(fontsize=8)
     fig.tight_layout()
     png_path = out_dir / "output_prediction.png"
     fig.savefig(png_path, dpi=110)

@@ -203,29 +203,17 @@ def run_prediction(config: PredictionConfig | None = None) -> PredictionResult:
 class OutputPredictionConfig:
     """Settings of the output-measurement counterpart of Fig. 2.3 (Algorithm 2)."""
 
-    delay_steps: int = 4
-    """Downlink delay tau, steps."""
-    steps: int = 30
-    """Length of the run, steps."""
+    prediction: PredictionConfig = field(default_factory=lambda: PredictionConfig(steps=30))
+    """Delay, length, step, the intruder's bounds and the seed (path: ``seed``; noise:
+    ``[seed, NOISE_STREAM]``), as for Figs. 2.2/2.3."""
     position_noise_m: float = 0.05
     """Radius of the noise ball the positions are measured through, and the filter's
     bound, m (:data:`gcs.core.mission.DEFAULT_POSITION_NOISE_M`)."""
-    dt_s: float = thesis.DT_S
-    """Control step, s."""
-    max_acc_h_m_s2: float = thesis.INTRUDER_MAX_ACC_H_M_S2
-    """Intruder's horizontal acceleration bound, m/s^2."""
-    max_acc_v_m_s2: float = thesis.INTRUDER_MAX_ACC_V_M_S2
-    """Intruder's vertical acceleration bound, m/s^2."""
-    seed: int = 0
-    """Seed of the run's generators (path: ``seed``; noise: ``[seed, NOISE_STREAM]``)."""
 
     def __post_init__(self) -> None:
-        if self.delay_steps < 0 or self.steps < 1:
-            raise ValueError("OutputPredictionConfig: delay_steps must be >= 0 and steps >= 1")
-        for name in ("position_noise_m", "dt_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"OutputPredictionConfig.{name} must be > 0, got {v!r}")
+        v = self.position_noise_m
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"OutputPredictionConfig.position_noise_m must be > 0, got {v!r}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -294,12 +282,13 @@ def run_output_prediction(config: OutputPredictionConfig | None = None) -> Outpu
     from vehicle_sim.noise import uniform_in_ball
 
     cfg = config if config is not None else OutputPredictionConfig()
-    flight = fly_intruder(steps=cfg.steps, dt_s=cfg.dt_s, rng=np.random.default_rng(cfg.seed))
-    noise_rng = np.random.default_rng([cfg.seed, NOISE_STREAM])
-    z = flight.state[:, :3] + uniform_in_ball(noise_rng, cfg.position_noise_m, cfg.steps + 1)
-    a, _ = double_integrator3(cfg.dt_s)
+    pc = cfg.prediction
+    flight = fly_intruder(steps=pc.steps, dt_s=pc.dt_s, rng=np.random.default_rng(pc.seed))
+    noise_rng = np.random.default_rng([pc.seed, NOISE_STREAM])
+    z = flight.state[:, :3] + uniform_in_ball(noise_rng, cfg.position_noise_m, pc.steps + 1)
+    a, _ = double_integrator3(pc.dt_s)
     w = sound_acceleration_disturbance(
-        accel_shape_m2_s4(cfg.max_acc_h_m_s2, cfg.max_acc_v_m_s2), cfg.dt_s
+        accel_shape_m2_s4(pc.max_acc_h_m_s2, pc.max_acc_v_m_s2), pc.dt_s
     )
     h = np.hstack([np.eye(3), np.zeros((3, 3))])
     v = Ellipsoid(center=np.zeros(3), shape=cfg.position_noise_m**2 * np.eye(3))
@@ -307,13 +296,13 @@ def run_output_prediction(config: OutputPredictionConfig | None = None) -> Outpu
     pred = DelayedOutputPredictor(a, None, w, h, v, x0)
     # S_{m|m} for m = 0 .. steps: one update per measurement
     estimates = [pred.initial_state()]
-    for m in range(1, cfg.steps + 1):
+    for m in range(1, pc.steps + 1):
         estimates.append(pred.update(estimates[-1], z[m]))
-    open_loop = pred.predict(x0, cfg.steps)
+    open_loop = pred.predict(x0, pc.steps)
     pos = list(range(POS.start, POS.stop))
     records = []
-    for k in range(1, cfg.steps + 1):
-        m = max(k - cfg.delay_steps, 0)
+    for k in range(1, pc.steps + 1):
+        m = max(k - pc.delay_steps, 0)
         s_m = estimates[m].estimate
         with_update = pred.predict(s_m, k - m)[-1] if k > m else s_m
         records.append(

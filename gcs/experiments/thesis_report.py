@@ -103,7 +103,12 @@ def figure_lines(avoid: list[LoopResult], out_dir: Path) -> list[str]:
     pred = write_prediction(run_prediction(PredictionConfig(seed=seed)), out_dir)["png"]
     noise = OUTPUT_FIGURE_NOISE_M
     output = write_output_prediction(
-        run_output_prediction(OutputPredictionConfig(seed=seed, position_noise_m=noise)), out_dir
+        run_output_prediction(
+            OutputPredictionConfig(
+                prediction=PredictionConfig(steps=30, seed=seed), position_noise_m=noise
+            )
+        ),
+        out_dir,
     )["png"]
     widest = max(avoid, key=lambda r: r.metrics["uplink_steps"] + r.metrics["downlink_steps"])
     return [

@@ -14,7 +14,11 @@ import numpy as np
 import pytest
 
 from gcs.experiments.loop import run_avoidance, run_tracking
-from gcs.experiments.scenarios import OutputPredictionConfig, run_output_prediction
+from gcs.experiments.scenarios import (
+    OutputPredictionConfig,
+    PredictionConfig,
+    run_output_prediction,
+)
 from tests.helpers.runs import delaygcs_output
 
 DELAYS = (1, 2, 3, 4)
@@ -82,7 +86,9 @@ def test_the_measurement_update_bounds_the_sets() -> None:
     set before the first update arrived (the sizes of the figure)."""
     tau = 4
     rows = run_output_prediction(
-        OutputPredictionConfig(delay_steps=tau, steps=40, position_noise_m=0.2)
+        OutputPredictionConfig(
+            prediction=PredictionConfig(delay_steps=tau, steps=40), position_noise_m=0.2
+        )
     ).table()
     before = max(r["with_update_area_m2"] for r in rows[:tau])
     for r in rows[tau + 1 :]:
