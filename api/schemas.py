@@ -28,7 +28,7 @@ from gcs.core.mission import (
     MissionKind,
     ModelName,
 )
-from gcs.core.mpc import TerminalSet
+from gcs.core.mpc import SolverName, TerminalSet
 from gcs.link.address import parse_address
 from gcs.live.config import LIVE_MODEL, MAX_INTRUDERS, live_mission, short_horizon
 
@@ -298,6 +298,12 @@ class MissionCreate(_In):
         "quadrotor12 (thesis Eq. 3.16 with our airframe's input bounds: sound, but its sets "
         "grow so fast that the drone rarely finds a plan)",
     )
+    solver: SolverName = Field(
+        default="clarabel",
+        description="the MPC's QP solver: clarabel (interior point) or daqp (dual active set, "
+        "warm-started, faster a step; Clarabel solves again any step DAQP does not, counted "
+        "in the metrics' solver_fallbacks)",
+    )
     origin: OriginCreate | None = Field(
         default=None,
         description="the mission frame's origin; default the controlled vehicle's own EKF "
@@ -397,6 +403,7 @@ class MissionCreate(_In):
             ),
             terminal=self.terminal,
             intruder_model=self.intruder_model,
+            solver=self.solver,
             dt_s=self.dt_s,
             safety_radius_m=self.safety_radius_m,
             goal_ned_m=self.goal_ned_m,
@@ -453,6 +460,11 @@ class MissionMetrics(_Out):
         default_factory=dict,
         description="delayed-output filters started again from a measurement outside the "
         "predicted set, by sysid (noise above the bound, or a forged or mistimed report)",
+    )
+    solver_fallbacks: int = Field(
+        default=0,
+        description="steps DAQP did not solve, solved again by Clarabel (solver daqp only); "
+        "at the end",
     )
     progress: list[ProgressPublic] = Field(
         default_factory=list,

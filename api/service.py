@@ -752,6 +752,7 @@ class GcsService(OnGroundLink):
                     spoof_suspected=summary.spoof_suspected,
                     violation=summary.violation,
                     estimator_resets=summary.estimator_resets,
+                    solver_fallbacks=summary.solver_fallbacks,
                     separation=summary.separation,
                 )
             self.store.update(

@@ -44,15 +44,23 @@ from gcs.core.safety import HalfSpaces, halfspaces
 Instance = tuple[np.ndarray, np.ndarray, HalfSpaces]
 
 TIGHT: dict[str, Any] = {
-    "tol_gap_abs": 1e-8,
-    "tol_feas": 1e-8,
-    "tol_gap_rel": 1e-10,
-    "condense_block_steps": 1,
+    "tol_gap_abs": 1e-12,
+    "tol_feas": 1e-12,
+    "tol_gap_rel": 1e-14,
+    "condense_block_steps": 1000,
+    "iterative_refinement": True,
+    "equilibrate_enable": True,
+    "max_step_fraction": 0.99,
 }
-"""The reference solve: absolute gap and feasibility 1e-8, in the sparse form (M = 1,
-every state a variable). Its relative gap is 1e-10: with far goals the relative-gap
-criterion decides when Clarabel stops, and at 1e-8 the first thrust was still 4e-4 N
-from a 1e-10 solve of the same sequence."""
+"""The reference solve: Clarabel at gap and feasibility tolerances 1e-12 (relative gap
+1e-14), with Ruiz equilibration, iterative refinement and its default step fraction, on the
+fully condensed form (block >= N: inputs only, no equality rows for the KKT
+regularisation to perturb). With far goals the relative gap decides when Clarabel stops (at
+1e-8 the first thrust was still 4e-4 N off), and where nearly dependent rows are active
+together the first input moves by 3e-4 when a row moves by 1e-9 (N = 15, the intruder at
+the route): the earlier sparse reference (1e-8 / 1e-10, no refinement) was 4e-5 to 1e-4
+from this one there. DAQP and this reference agree to 5e-9 on the sequences of every
+horizon 1-30 (tests/gcs/core/test_mpc_daqp.py)."""
 
 TARGETS = {"median_ms": 0.5, "p99_ms": 1.5, "speedup_vs_cvxpy": 7.0, "max_du0": 1e-3}
 """Targets for the persistent solver on the 12-state model, N = 20."""

@@ -3,7 +3,7 @@
 ``delaygcs campaign --missions N [--workers W | --scheduler tcp://HOST:8786]
 [--out DIR] [--seed S] [--steps K] [--physics-hz HZ] [--horizon-steps N]
 [--estimator delayed_state|delayed_output [--position-noise-m R]] [--terminal none|stop]
-[--intruder-model double_integrator|quadrotor12] [--json]`` draws N random
+[--intruder-model double_integrator|quadrotor12] [--solver clarabel|daqp] [--json]`` draws N random
 encounter missions (the controlled drone flown by the simulator's autopilot on
 its 6-DOF plant, in-process), runs them on a Dask ``LocalCluster`` of W worker processes (or on
 the workers of a running scheduler), prints a text progress bar and the

@@ -136,13 +136,26 @@ def add_terminal_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_solver_argument(parser: argparse.ArgumentParser) -> None:
+    """``--solver clarabel|daqp``: the MPC's QP solver (``run``, ``scenario``, ``campaign``)."""
+    parser.add_argument(
+        "--solver",
+        choices=("clarabel", "daqp"),
+        default="clarabel",
+        help="the MPC's QP solver: clarabel (interior point; the default) or daqp (dual "
+        "active set, warm-started, about 3x faster a step; Clarabel solves again any step "
+        "DAQP does not, and the run counts them)",
+    )
+
+
 def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
     """What a mission command (``run``, ``scenario`` but ``prediction``, ``campaign``) takes
-    of the mission: the estimator and its noise bound, the terminal set, the intruder model
-    (:func:`mission_fields` reads them back)."""
+    of the mission: the estimator and its noise bound, the terminal set, the intruder model,
+    the QP solver (:func:`mission_fields` reads them back)."""
     add_estimator_arguments(parser)
     add_terminal_argument(parser)
     add_intruder_model_argument(parser)
+    add_solver_argument(parser)
 
 
 def mission_fields(args: argparse.Namespace) -> dict[str, Any]:
@@ -151,6 +164,7 @@ def mission_fields(args: argparse.Namespace) -> dict[str, Any]:
     return estimator_fields(args) | {
         "terminal": args.terminal,
         "intruder_model": args.intruder_model,
+        "solver": args.solver,
     }
 
 

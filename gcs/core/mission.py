@@ -58,6 +58,7 @@ from gcs.core.mpc import (
     MPCResult,
     MPCStatus,
     Setpoint,
+    SolverName,
     TerminalSet,
     TrackingMPC,
 )
@@ -147,6 +148,9 @@ class MissionConfig:
     terminal: TerminalSet = "none"
     """The MPC's terminal set (:attr:`gcs.core.mpc.MPCConfig.terminal`): ``"none"`` or
     ``"stop"``."""
+    solver: SolverName = "clarabel"
+    """The MPC's QP solver (:attr:`gcs.core.mpc.MPCConfig.solver`): ``"clarabel"`` or
+    ``"daqp"`` (Clarabel solves again whatever DAQP does not)."""
     mpc: MPCConfig | None = None
     """Full MPC settings; default derived from the fields above."""
 
@@ -182,7 +186,7 @@ class MissionConfig:
             # one source of N, dt and the model: the MPC settings must say the same
             disagree = [
                 f"{name} {getattr(mpc, name)!r} (mission: {getattr(self, name)!r})"
-                for name in ("model", "dt_s", "horizon_steps", "terminal")
+                for name in ("model", "dt_s", "horizon_steps", "terminal", "solver")
                 if getattr(mpc, name) != getattr(self, name)
             ]
             if mpc.n_intruders < self.n_intruders:
@@ -211,6 +215,7 @@ class MissionConfig:
             horizon_steps=self.horizon_steps,
             n_intruders=self.n_intruders,
             terminal=self.terminal,
+            solver=self.solver,
         )
         q_diag = np.array(base.weights()[0], dtype=float)
         q_diag[2] = self.altitude_weight

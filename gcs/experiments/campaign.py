@@ -238,8 +238,8 @@ class MissionSpec:
 
     def as_json(self) -> dict[str, Any]:
         """The drawn values by name, and the shared mission's ``model``, ``horizon_steps``,
-        ``estimator``, ``position_noise_m``, ``terminal`` and ``intruder_model`` (the keys
-        of ``worst_mission`` in ``campaign.json``)."""
+        ``estimator``, ``position_noise_m``, ``terminal``, ``intruder_model`` and ``solver``
+        (the keys of ``worst_mission`` in ``campaign.json``)."""
         out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "mission"}
         physics = out.pop("physics_rate_hz")
         return out | {
@@ -250,6 +250,7 @@ class MissionSpec:
             "position_noise_m": self.mission.position_noise_m,
             "terminal": self.mission.terminal,
             "intruder_model": self.mission.intruder_model,
+            "solver": self.mission.solver,
         }
 
 
@@ -273,6 +274,8 @@ class MissionOutcome:
     steps_run: int
     estimator_resets: int = 0
     """Delayed-output filters started again from a measurement outside their set."""
+    solver_fallbacks: int = 0
+    """Steps DAQP left to Clarabel (``solver="daqp"``, :attr:`StepTally.solver_fallbacks`)."""
     own_pos_ned_m: np.ndarray | None = None
     intruder_pos_ned_m: np.ndarray | None = None
 
@@ -577,6 +580,7 @@ def _outcome(
         route_miss_m=miss,
         steps_run=steps_run,
         estimator_resets=tally.estimator_resets,
+        solver_fallbacks=tally.solver_fallbacks,
         own_pos_ned_m=own_pos if keep_trajectories else None,
         intruder_pos_ned_m=intr_pos if keep_trajectories else None,
     )
@@ -643,6 +647,7 @@ def summarise(
         "missions_fully_contained": sum(o.contained == o.checked for o in outcomes),
         "infeasible_stops": sum(o.stops for o in outcomes),
         "estimator_resets": sum(o.estimator_resets for o in outcomes),
+        "solver_fallbacks": sum(o.solver_fallbacks for o in outcomes),
         "missions_with_stops": sum(o.stops > 0 for o in outcomes),
         "mpc_statuses": statuses,
         "encounters": sum(o.encounter for o in outcomes),
@@ -722,6 +727,7 @@ def run_campaign(
     summary["horizon_steps"] = config.mission.horizon_steps
     summary["mpc_model"] = config.mission.model
     summary["terminal"] = config.mission.terminal
+    summary["solver"] = config.mission.solver
     summary["intruder_model"] = config.mission.intruder_model
     summary["estimator"] = config.mission.estimator
     summary["measurement_noise_m"] = flown_noise_m(config.mission)
@@ -830,6 +836,8 @@ def _markdown(summary: dict[str, Any], paths: dict[str, Path]) -> str:
         ("goal reached", s["goal_reached"]),
         ("estimator", s.get("estimator", "delayed_state")),
         ("MPC terminal set", s.get("terminal", "none")),
+        ("QP solver", s.get("solver", "clarabel")),
+        ("steps DAQP left to Clarabel", s.get("solver_fallbacks", 0)),
         ("intruder position noise (m, uniform in a ball)", s.get("measurement_noise_m", 0.0)),
     ]
     lines = [

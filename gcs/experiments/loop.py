@@ -280,6 +280,8 @@ def _metrics(
         "estimator": mission_cfg.estimator,
         "measurement_noise_m": cfg.noise_m,
         "terminal": mission_cfg.terminal,
+        "solver": mission_cfg.solver,
+        "solver_fallbacks": tally.solver_fallbacks,
         "intruder_model": mission_cfg.intruder_model,
         "estimator_resets": tally.estimator_resets,
         "collision": bool(min_sep < COLLISION_DISTANCE_M),

@@ -56,6 +56,9 @@ class StepTally:
     estimator_resets: int = 0
     """Delayed-output filters started again from a measurement outside their set
     (:class:`gcs.core.mission.EstimatorReset`; none while the noise stays in its bound)."""
+    solver_fallbacks: int = 0
+    """Steps DAQP did not solve, solved again by Clarabel
+    (:attr:`gcs.core.mpc.MPCResult.solver_fallback`; only with ``solver="daqp"``)."""
 
     @classmethod
     def of(cls, sysids: Iterable[int]) -> StepTally:
@@ -69,6 +72,7 @@ class StepTally:
         self.solve_ms.append(1e3 * out.result.solve_time_s)
         self.statuses.append(out.result.status)
         self.estimator_resets += len(out.estimator_resets)
+        self.solver_fallbacks += out.result.solver_fallback is not None
         by_sysid: dict[int, list[int]] = {}
         for i, ps in enumerate(out.predicted_sets):
             by_sysid.setdefault(ps.sysid, []).append(i)

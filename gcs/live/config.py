@@ -254,6 +254,9 @@ class MissionSummary:
     estimator_resets: dict[int, int] = field(default_factory=dict)
     """Delayed-output filters started again from a measurement outside the predicted set,
     by sysid (only those with any; :class:`gcs.core.mission.EstimatorReset`)."""
+    solver_fallbacks: int = 0
+    """Steps the configured solver DAQP did not solve, solved again by Clarabel
+    (``solver="daqp"`` only; :attr:`gcs.core.mpc.MPCResult.solver_fallback`)."""
     separation: dict[int, dict[str, Any]] = field(default_factory=dict)
     """Per intruder: the smallest measured separation and the steps below the safety radius
     and the collision distance (:meth:`gcs.live.outcome.SeparationTally.as_dict`)."""

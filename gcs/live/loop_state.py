@@ -42,6 +42,8 @@ class LoopState:
     """The tracker's rejected-report count of each mission vehicle when the loop began."""
     estimator_resets: dict[int, int] = field(default_factory=dict)
     """Delayed-output filters started again, by sysid (gcs.core.mission.EstimatorReset)."""
+    solver_fallbacks: int = 0
+    """Steps DAQP left to Clarabel (gcs.core.mpc.MPCResult.solver_fallback)."""
     rejected: dict[int, int] = field(default_factory=dict)
     """Reports rejected during the loop so far, by sysid (only those with any)."""
 

@@ -696,6 +696,7 @@ class MissionRunner(VehicleRequests):
         tau_d = delay_steps(down_floor_ms, snap.downlink_delay_s, dt, measured_slack_s=slack_s)
         tau_u = delay_steps(up_floor_ms, snap.uplink_delay_s, dt, measured_slack_s=slack_s)
         out = core.step(k, own, intruders, loop.history, tau_u)
+        loop.solver_fallbacks += out.result.solver_fallback is not None
         decision = sup.decide(
             now,
             snap,
@@ -884,6 +885,7 @@ class MissionRunner(VehicleRequests):
             autopilot_params=self._params,
             spoof_suspected=dict(loop.rejected),
             estimator_resets=dict(loop.estimator_resets),
+            solver_fallbacks=loop.solver_fallbacks,
             violation=loop.separation.violation(),
             separation=loop.separation.as_dict(),
         )
@@ -929,6 +931,7 @@ class MissionRunner(VehicleRequests):
             self._progress(
                 f"at altitude, mission starts ({self._clock() - t0:.1f} s of setup); "
                 + self.config.mission.estimator_line
+                + f"; QP solver {self.config.mission.solver}"
             )
             summary = await self._loop()
             await self._leave_holding(summary.status)

@@ -80,6 +80,7 @@ def test_no_token_configured_means_open(live_server: Callable[..., LiveServer]) 
         ({**MISSION, "estimator": "delayed_output", "position_noise_m": 11}, "position_noise_m"),
         ({**MISSION, "terminal": "rest"}, "terminal"),
         ({**MISSION, "intruder_model": "point_mass"}, "intruder_model"),
+        ({**MISSION, "solver": "osqp"}, "solver"),
         ({**MISSION, "uplink_ms": -1}, "uplink_ms"),
         ({**MISSION, "stale_limit_s": 0.5}, "stale_limit_s"),  # below a heartbeat period
         ({**MISSION, "stale_limit_s": "soon"}, "stale_limit_s"),

@@ -76,9 +76,11 @@ freshly computed braking/hold plan (thesis Algorithms 3-4 print "stop"), with
 
 from gcs.core.mpc.config import (
     LIVE_TIME_LIMIT_S,
+    SOLVERS,
     TERMINAL_SETS,
     ModelName,
     MPCConfig,
+    SolverName,
     TerminalSet,
 )
 from gcs.core.mpc.controller import AvoidanceMPC, LinearMPC, TrackingMPC
@@ -86,6 +88,7 @@ from gcs.core.mpc.results import MPCResult, MPCStatus, QPData, Setpoint
 
 __all__ = [
     "LIVE_TIME_LIMIT_S",
+    "SOLVERS",
     "TERMINAL_SETS",
     "AvoidanceMPC",
     "LinearMPC",
@@ -95,6 +98,7 @@ __all__ = [
     "ModelName",
     "QPData",
     "Setpoint",
+    "SolverName",
     "TerminalSet",
     "TrackingMPC",
 ]

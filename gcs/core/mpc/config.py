@@ -25,6 +25,12 @@ ModelName = Literal["quadrotor12", "double_integrator3"]
 TerminalSet = Literal["none", "stop"]
 TERMINAL_SETS: tuple[TerminalSet, ...] = ("none", "stop")
 """The terminal sets :attr:`MPCConfig.terminal` takes."""
+SolverName = Literal["clarabel", "daqp"]
+SOLVERS: tuple[SolverName, ...] = ("clarabel", "daqp")
+"""The QP solvers :attr:`MPCConfig.solver` takes."""
+WarmStart = Literal["previous", "shifted"]
+WARM_STARTS: tuple[WarmStart, ...] = ("previous", "shifted")
+"""The DAQP warm starts :attr:`MPCConfig.daqp_warm_start` takes (:mod:`gcs.core.mpc.dense`)."""
 
 LIVE_TIME_LIMIT_S = 0.05
 """Default wall-clock limit of one solve, s: half the thesis' 0.1 s control period."""
@@ -125,6 +131,23 @@ class MPCConfig:
     zero input keeps the drone in, so a plan that ends there can always be extended).
     ``"stop"`` needs a horizon of at least the stopping time from the speed the drone
     flies at, or the QP is infeasible and the fallback flies."""
+    solver: SolverName = "clarabel"
+    """The QP solver of every step: ``"clarabel"`` (the default: the interior-point method on
+    the partially condensed conic form, package docstring) or ``"daqp"`` (the dual
+    active-set method on the fully condensed form, warm-started, :mod:`gcs.core.mpc.dense`).
+    With ``"daqp"`` any step DAQP does not solve to optimality is solved again by the
+    persistent Clarabel solver, which the controller keeps for that (counted,
+    :attr:`LinearMPC.solver_fallbacks`, and logged with DAQP's reason); Clarabel's status
+    then decides, as it does with ``"clarabel"``."""
+    daqp_primal_tol: float = 1e-10
+    """DAQP's primal feasibility tolerance. Its default 1e-6 let rows slip by 4e-7 and moved
+    a torque by 1e-4 on the sequences of bench/bench_mpc.py; 1e-10 matches a tight Clarabel
+    solve there."""
+    daqp_iter_limit: int = 1000
+    """DAQP's iteration limit (active-set changes); reaching it hands the step to Clarabel."""
+    daqp_warm_start: WarmStart = "previous"
+    """DAQP's starting working set: ``"previous"`` (the last solve's, as it stands) or
+    ``"shifted"`` (moved one plan step earlier); :mod:`gcs.core.mpc.dense`."""
     time_limit_s: float | None = LIVE_TIME_LIMIT_S
     """Clarabel wall-clock limit per solve, s; ``None``: no limit. Live runners keep a limit
     (half the default control period), so a late solve falls back instead of missing the
@@ -148,6 +171,17 @@ class MPCConfig:
             raise ValueError(f"MPCConfig.n_intruders must be an int >= 0, got {self.n_intruders!r}")
         if self.terminal not in TERMINAL_SETS:
             raise ValueError(f"MPCConfig.terminal must be none or stop, got {self.terminal!r}")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"MPCConfig.solver must be clarabel or daqp, got {self.solver!r}")
+        if self.daqp_warm_start not in WARM_STARTS:
+            raise ValueError(
+                "MPCConfig.daqp_warm_start must be previous or shifted, "
+                f"got {self.daqp_warm_start!r}"
+            )
+        if not (isinstance(self.daqp_iter_limit, int) and self.daqp_iter_limit >= 1):
+            raise ValueError(
+                f"MPCConfig.daqp_iter_limit must be an int >= 1, got {self.daqp_iter_limit!r}"
+            )
         if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
             raise ValueError(f"MPCConfig.max_iter must be an int >= 1, got {self.max_iter!r}")
         block = self.condense_block_steps
@@ -171,6 +205,7 @@ class MPCConfig:
                 "tol_feas",
                 "tol_infeas",
                 "accept_violation",
+                "daqp_primal_tol",
             ),
         )
         limit = self.time_limit_s

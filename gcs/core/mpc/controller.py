@@ -1,9 +1,13 @@
-r"""The MPC controllers: one persistent Clarabel solver each (package docstring)."""
+r"""The MPC controllers: one persistent Clarabel solver each, and with
+``MPCConfig.solver = "daqp"`` a warm-started DAQP workspace in front of it (package
+docstring)."""
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
+from collections import Counter
 from collections.abc import Sequence
 
 import clarabel
@@ -12,6 +16,7 @@ import scipy.linalg
 
 from gcs.core.models import POS, VEL
 from gcs.core.mpc.config import MPCConfig
+from gcs.core.mpc.dense import DenseQP
 from gcs.core.mpc.fallback import FallbackPlanner
 from gcs.core.mpc.form import CondensedQP, broadcast
 from gcs.core.mpc.free_chain import FreeChainQP, free_chains
@@ -40,6 +45,12 @@ class LinearMPC:
     solver_constructions : int
         How many ``clarabel.DefaultSolver`` this controller built (1 after construction,
         and it stays 1).
+    dense : DenseQP or None
+        With ``MPCConfig.solver = "daqp"``: the fully condensed QP and its DAQP workspace.
+    solver_fallbacks : int
+        Steps DAQP did not solve to optimality, solved again by Clarabel.
+    solver_fallback_reasons : Counter
+        Those steps by DAQP's reason.
     """
 
     total_solver_constructions: int = 0
@@ -77,16 +88,15 @@ class LinearMPC:
         split_s = np.concatenate([c.states for c in self._free]) if free else np.zeros(0, int)
         split_u = np.concatenate([c.inputs for c in self._free]) if free else np.zeros(0, int)
         self._qp_inputs = np.setdiff1d(np.arange(self.nu), split_u)
-        self.form = CondensedQP(
-            cfg,
-            self.A,
-            self.B,
-            self.Q,
-            self.R,
-            q_n,
-            np.setdiff1d(np.arange(self.nx), split_s),
-            self._qp_inputs,
-        )
+        qp_states = np.setdiff1d(np.arange(self.nx), split_s)
+        form_args = (self.A, self.B, self.Q, self.R, q_n, qp_states, self._qp_inputs)
+        self.form = CondensedQP(cfg, *form_args)
+        self.dense: DenseQP | None = None
+        if cfg.solver == "daqp":
+            full = dataclasses.replace(cfg, condense_block_steps=cfg.horizon_steps)
+            self.dense = DenseQP(CondensedQP(full, *form_args))
+        self.solver_fallbacks = 0
+        self.solver_fallback_reasons: Counter[str] = Counter()
         self.n_var, self.n_con = self.form.n_var, self.form.n_con
         self.implied_input_rows = self.form.implied_input_rows
         self._fallback = FallbackPlanner(cfg, self.A, self.B, self._lqr_gain)
@@ -129,7 +139,61 @@ class LinearMPC:
         """N, steps."""
         return self.config.horizon_steps
 
-    def _solve_qp(self, x0: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray | None) -> MPCResult:
+    def _solve(
+        self,
+        x0: np.ndarray,
+        x_ref: np.ndarray,
+        u_ref: np.ndarray | None,
+        halfspaces: Sequence[HalfSpaces | None],
+    ) -> MPCResult:
+        """One step of problem 3.10 on the configured solver (``MPCConfig.solver``)."""
+        if self.dense is None:
+            return self._solve_clarabel(*self.form.stage(x0, x_ref, u_ref, halfspaces))
+        return self._solve_daqp(self.dense, x0, x_ref, u_ref, halfspaces)
+
+    def _solve_daqp(
+        self,
+        dense: DenseQP,
+        x0: np.ndarray,
+        x_ref: np.ndarray,
+        u_ref: np.ndarray | None,
+        halfspaces: Sequence[HalfSpaces | None],
+    ) -> MPCResult:
+        """DAQP on the fully condensed form; any answer but an optimal one that meets the
+        staged rows is solved again by the persistent Clarabel solver (counted, logged)."""
+        x0, x_ref, u_ref = dense.stage(x0, x_ref, u_ref, halfspaces)
+        out = dense.solve()
+        why = out.reason
+        if out.optimal:
+            viol = dense.form.max_violation(out.z)
+            if viol <= self.config.accept_violation:
+                for chain in self._free:
+                    chain.stage(x0, x_ref, u_ref)
+                return self._result(
+                    dense.form,
+                    MPCStatus.SOLVED,
+                    "daqp",
+                    "optimal",
+                    out.z,
+                    x0,
+                    out.iterations,
+                    out.solve_time_s,
+                )
+            why = f"optimal with a row violated by {viol:.3g}"
+        self.solver_fallbacks += 1
+        self.solver_fallback_reasons[why] += 1
+        _log.info("DAQP did not solve the step (%s): Clarabel solves it again", why)
+        res = self._solve_clarabel(*self.form.stage(x0, x_ref, u_ref, halfspaces))
+        return dataclasses.replace(
+            res,
+            reason=f"daqp: {why}; {res.reason}",
+            solve_time_s=res.solve_time_s + out.solve_time_s,
+            solver_fallback=why,
+        )
+
+    def _solve_clarabel(
+        self, x0: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray | None
+    ) -> MPCResult:
         """Solve the step :meth:`CondensedQP.stage` staged, from the x0, x_ref and u_ref it
         returned (checked and broadcast), which the decoupled chains are staged from."""
         for chain in self._free:
@@ -138,27 +202,43 @@ class LinearMPC:
         sol = self._solver.solve()
         name = str(sol.status)
         status = CLARABEL_STATUS.get(name, MPCStatus.NUMERICAL_ERROR)
-        iterations = int(sol.iterations)
-        solve_time = float(sol.solve_time)
-        if status.ok:
-            z = np.asarray(sol.x, dtype=float)
-            states, inputs = self.form.plan(z, x0)
+        z = np.asarray(sol.x, dtype=float) if status.ok else None
+        return self._result(
+            self.form, status, "clarabel", name, z, x0, int(sol.iterations), float(sol.solve_time)
+        )
+
+    def _result(
+        self,
+        form: CondensedQP,
+        status: MPCStatus,
+        solver: str,
+        name: str,
+        z: np.ndarray | None,
+        x0: np.ndarray,
+        iterations: int,
+        solve_time: float,
+    ) -> MPCResult:
+        """The result of a solve with ``status`` and minimiser ``z`` of ``form``: its plan
+        with the decoupled chains', when they are solvable and an ``ALMOST_SOLVED`` plan
+        meets every row; else the braking/hold fallback."""
+        if status.ok and z is not None:
+            states, inputs = form.plan(z, x0)
             for chain in self._free:
                 if not chain.solve(states, inputs):
                     status = MPCStatus.INFEASIBLE
                     name = f"decoupled chain {chain.states.tolist()} infeasible"
                     break
             if status is MPCStatus.ALMOST_SOLVED:
-                viol = self.form.max_violation(z)
+                viol = form.max_violation(z)
                 if not viol <= self.config.accept_violation:
                     status = MPCStatus.NUMERICAL_ERROR
                     name = f"AlmostSolved with constraint violation {viol:.3g}"
             if status.ok:
                 return MPCResult.from_plan(
-                    status, states, inputs, iterations, solve_time, f"clarabel: {name}"
+                    status, states, inputs, iterations, solve_time, f"{solver}: {name}"
                 )
         _log.info("MPC not solved (%s): braking/hold fallback", name)
-        return self._fallback_result(x0, status, f"clarabel: {name}", iterations, solve_time)
+        return self._fallback_result(x0, status, f"{solver}: {name}", iterations, solve_time)
 
     def qp_data(
         self,
@@ -207,10 +287,18 @@ class LinearMPC:
         return self._fallback.escape(x0, set_centers_ned_m, set_shapes_m2, radius_m)
 
     def _fallback_result(
-        self, x0: np.ndarray, status: MPCStatus, reason: str, iterations: int, solve_time_s: float
+        self,
+        x0: np.ndarray,
+        status: MPCStatus,
+        reason: str,
+        iterations: int,
+        solve_time_s: float,
+        solver_fallback: str | None = None,
     ) -> MPCResult:
         states, inputs = self.fallback_plan(x0)
-        return MPCResult.from_plan(status, states, inputs, iterations, solve_time_s, reason)
+        return MPCResult.from_plan(
+            status, states, inputs, iterations, solve_time_s, reason, solver_fallback
+        )
 
     def escape_fallback(
         self,
@@ -238,9 +326,12 @@ class LinearMPC:
         x0 = np.array(result.plan_states[0])
         states, inputs = self.fallback_plan(x0, set_centers_ned_m, set_shapes_m2, radius_m)
         what = "brake" if np.array_equal(inputs, result.plan_inputs) else "escape"
-        reason = f"{result.reason}; fallback: {what}"
-        return MPCResult.from_plan(
-            result.status, states, inputs, result.iterations, result.solve_time_s, reason
+        return dataclasses.replace(
+            result,
+            plan_states=states,
+            plan_inputs=inputs,
+            u0=inputs[0],
+            reason=f"{result.reason}; fallback: {what}",
         )
 
     # -------------------------------------------------------------------- setpoints
@@ -334,7 +425,7 @@ class AvoidanceMPC(LinearMPC):
         -------
         MPCResult
         """
-        return self._solve_qp(*self.form.stage(x0, x_ref, u_ref, halfspaces))
+        return self._solve(x0, x_ref, u_ref, halfspaces)
 
 
 class TrackingMPC(LinearMPC):
@@ -373,7 +464,7 @@ class TrackingMPC(LinearMPC):
             raise ValueError(f"reference_pos_ned_m must have shape ({n1}, 3), got {ref_pos.shape}")
         vel = np.gradient(ref_pos, self.config.dt_s, axis=0) if n1 > 1 else np.zeros((1, 3))
         x_ref = self.state_reference(ref_pos, vel, yaw_rad)
-        result = self._solve_qp(*self.form.stage(x0, x_ref, None, halfspaces))
+        result = self._solve(x0, x_ref, None, halfspaces)
         if result.status is MPCStatus.INFEASIBLE:
             return self._fallback_result(
                 x0,
@@ -381,6 +472,7 @@ class TrackingMPC(LinearMPC):
                 f"stop: no plan stays behind the intruder set ({result.reason})",
                 result.iterations,
                 result.solve_time_s,
+                result.solver_fallback,
             )
         if result.status.ok:
             p1 = result.plan_states[1, POS]
@@ -396,5 +488,6 @@ class TrackingMPC(LinearMPC):
                         f"(margin {margin:.3g} m)",
                         result.iterations,
                         result.solve_time_s,
+                        result.solver_fallback,
                     )
         return result

@@ -485,7 +485,8 @@ class CondensedQP:
 
     def max_violation(self, z: np.ndarray) -> float:
         """Largest violation of the staged rows by ``z`` (scaled units of each row)."""
-        a_cur = sp.csc_matrix((self._a_data, self._A.indices, self._A.indptr), shape=self._A.shape)
+        a_cur = self._A  # its pattern with the staged values (no new matrix a step)
+        np.copyto(a_cur.data, self._a_data)
         resid = self._b - a_cur @ z  # = s: zero on equalities, >= 0 on inequalities
         n_eq = self._n_eq
         eq = float(np.max(np.abs(resid[:n_eq]))) if n_eq else 0.0

@@ -71,6 +71,10 @@ class MPCResult:
         Why the plan is what it is (solver status, "stop", ...).
     fallback : bool
         True when the plan is the braking/hold fallback rather than the optimiser's.
+    solver_fallback : str or None
+        With :attr:`gcs.core.mpc.MPCConfig.solver` ``"daqp"``: why DAQP's answer was not
+        taken (its exit status, e.g. ``"infeasible"``), when Clarabel solved the step
+        again; None when the configured solver's answer stands.
     """
 
     status: MPCStatus
@@ -81,6 +85,7 @@ class MPCResult:
     solve_time_s: float
     reason: str
     fallback: bool
+    solver_fallback: str | None = None
 
     def __post_init__(self) -> None:
         for name in ("plan_states", "plan_inputs", "u0"):
@@ -101,6 +106,7 @@ class MPCResult:
         iterations: int,
         solve_time_s: float,
         reason: str,
+        solver_fallback: str | None = None,
     ) -> MPCResult:
         """The result whose plan is ``(states, inputs)``: ``u0 = inputs[0]``, and
         ``fallback`` set exactly when ``status`` is not ok (the plan is then the fallback's).
@@ -113,6 +119,7 @@ class MPCResult:
         iterations : int
         solve_time_s : float
         reason : str
+        solver_fallback : str or None
         """
         return cls(
             status=status,
@@ -123,6 +130,7 @@ class MPCResult:
             solve_time_s=solve_time_s,
             reason=reason,
             fallback=not status.ok,
+            solver_fallback=solver_fallback,
         )
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 
-from gcs.cli.common import estimator_fields
+from gcs.cli.common import estimator_fields, mission_fields
 from gcs.cli.main import build_parser, main
 
 TERMINAL_COMMANDS = (
@@ -79,6 +79,21 @@ def test_every_mission_command_takes_the_terminal_set_and_the_intruder_model(
     chosen = parser.parse_args([*command, "--intruder-model", "quadrotor12"])
     assert chosen.intruder_model == "quadrotor12"
     assert parser.parse_args(command).intruder_model == "double_integrator"
+
+
+@pytest.mark.parametrize("command", TERMINAL_COMMANDS, ids=" ".join)
+def test_every_mission_command_takes_the_solver_and_clarabel_stays_the_default(
+    command: list[str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 19: ``--solver clarabel|daqp`` wherever a mission is flown; Clarabel unless
+    a user chooses; anything else is refused by name."""
+    parser = build_parser()
+    assert mission_fields(parser.parse_args([*command, "--solver", "daqp"]))["solver"] == "daqp"
+    assert mission_fields(parser.parse_args(command))["solver"] == "clarabel"
+    with pytest.raises(SystemExit) as exc:
+        parser.parse_args([*command, "--solver", "osqp"])
+    assert exc.value.code == 2
+    assert "--solver" in capsys.readouterr().err
 
 
 def test_scenario_flies_the_terminal_set_it_is_given(capsys: pytest.CaptureFixture[str]) -> None:
