@@ -1,4 +1,4 @@
-"""MPC solve times: our persistent Clarabel solver against cvxpy and warm-started OSQP.
+"""MPC solve times: our persistent Clarabel solver and our DAQP path against cvxpy and OSQP.
 
 A closed loop (plant = the model) of ``steps`` steps flies the controlled drone
 back and forth between two points while an elongated intruder ellipsoid sweeps
@@ -7,6 +7,10 @@ during every encounter. The sequence of QP instances (x0, reference, half-space)
 is recorded once, then the SAME sequence is solved by
 
 * ``persistent``: :class:`gcs.core.mpc.AvoidanceMPC` (one Clarabel solver, ``update``);
+* ``daqp``: the same controller with ``solver="daqp"`` (DAQP warm-started on the fully
+  condensed form, :mod:`gcs.core.mpc.dense`; Clarabel for what it does not solve);
+  ``daqp_shifted`` with the working set shifted by one plan step
+  (``daqp_warm_start="shifted"``);
 * ``cvxpy_clarabel``: cvxpy with DPP parameters (x0, reference, half-space
   normals and offsets) -> Clarabel, same tolerances;
 * ``osqp_warm``: OSQP (default tolerances 1e-3) on the identical QP
@@ -15,9 +19,11 @@ is recorded once, then the SAME sequence is solved by
   and pitch torques), warm-started, updating q, l, u and the half-space values of A each
   step;
 
-and each first input is compared with a tight reference (:data:`TIGHT`: Clarabel,
-absolute tolerances 1e-8, relative gap 1e-10, sparse form). The persistent solver runs
-three passes, before, between and after the other methods, pooled (1500 solves). Times
+and each first input is compared with a tight reference (:data:`TIGHT`). The persistent
+solver and the DAQP path run three passes each, before, between and after the other
+methods, pooled (1500 solves each). ``median_vs_persistent`` is a row's median over the
+persistent row's, ``speedup_vs_cvxpy`` the cvxpy row's median over the row's: both from
+the same run. Times
 are wall-clock per step (update + solve); ``cpu_median_ms`` is the same step's thread
 CPU time (the machine is shared: wall-clock p99 includes preemption by other processes,
 CPU time does not). ``ms_per_iter`` is the median of wall time / iterations. A second
@@ -44,26 +50,31 @@ from gcs.core.safety import HalfSpaces, halfspaces
 Instance = tuple[np.ndarray, np.ndarray, HalfSpaces]
 
 TIGHT: dict[str, Any] = {
-    "tol_gap_abs": 1e-12,
-    "tol_feas": 1e-12,
-    "tol_gap_rel": 1e-14,
+    "tol_gap_abs": 1e-11,
+    "tol_feas": 1e-11,
+    "tol_gap_rel": 1e-13,
     "condense_block_steps": 1000,
     "iterative_refinement": True,
     "equilibrate_enable": True,
     "max_step_fraction": 0.99,
 }
-"""The reference solve: Clarabel at gap and feasibility tolerances 1e-12 (relative gap
-1e-14), with Ruiz equilibration, iterative refinement and its default step fraction, on the
+"""The reference solve: Clarabel at gap and feasibility tolerances 1e-11 (relative gap
+1e-13; at 1e-12 / 1e-14 one step of the N = 30 sequence ended AlmostSolved, 8e-5 off),
+with Ruiz equilibration, iterative refinement and its default step fraction, on the
 fully condensed form (block >= N: inputs only, no equality rows for the KKT
 regularisation to perturb). With far goals the relative gap decides when Clarabel stops (at
 1e-8 the first thrust was still 4e-4 N off), and where nearly dependent rows are active
 together the first input moves by 3e-4 when a row moves by 1e-9 (N = 15, the intruder at
 the route): the earlier sparse reference (1e-8 / 1e-10, no refinement) was 4e-5 to 1e-4
-from this one there. DAQP and this reference agree to 5e-9 on the sequences of every
+from this one there. DAQP and this reference agree to 3e-8 on the sequences of every
 horizon 1-30 (tests/gcs/core/test_mpc_daqp.py)."""
 
-TARGETS = {"median_ms": 0.5, "p99_ms": 1.5, "speedup_vs_cvxpy": 7.0, "max_du0": 1e-3}
-"""Targets for the persistent solver on the 12-state model, N = 20."""
+TARGETS = {
+    "persistent": {"median_ms": 0.5, "p99_ms": 1.5, "speedup_vs_cvxpy": 7.0, "max_du0": 1e-3},
+    "daqp": {"median_ms": 0.35, "p99_ms": 1.0, "speedup_vs_cvxpy": 15.0, "max_du0": 1e-5},
+}
+"""Targets per method on the 12-state model, N = 20 (issue 3: persistent Clarabel; issue 19:
+the DAQP path)."""
 
 
 def record_sequence(cfg: MPCConfig, steps: int) -> list[Instance]:
@@ -125,7 +136,7 @@ def _stats(method: str, cfg: MPCConfig, run: Run, u0_ref: np.ndarray) -> dict[st
     }
 
 
-def _run_clarabel(cfg: MPCConfig, seq: list[Instance]) -> Run:
+def _run_controller(cfg: MPCConfig, seq: list[Instance]) -> Run:
     ctrl = AvoidanceMPC(cfg)
     times, cpu, iters, u0s, bad = [], [], [], [], 0
     for x0, x_ref, hs in seq:
@@ -262,6 +273,17 @@ def _run_osqp(cfg: MPCConfig, seq: list[Instance]) -> Run:
     return times, cpu, iters, np.array(u0s), bad
 
 
+def _pooled(runs: list[Run]) -> Run:
+    """The passes of one method as one run."""
+    return (
+        [t for r in runs for t in r[0]],
+        [t for r in runs for t in r[1]],
+        [i for r in runs for i in r[2]],
+        np.concatenate([r[3] for r in runs]),
+        sum(r[4] for r in runs),
+    )
+
+
 def rows_for(
     cfg: MPCConfig, steps: int, cost_model: list[dict[str, Any]] | None = None
 ) -> list[dict[str, Any]]:
@@ -271,31 +293,36 @@ def rows_for(
     appended to it.
     """
     seq = record_sequence(cfg, steps)
-    tight = replace(cfg, max_iter=200, time_limit_s=10.0, **TIGHT)
-    u0_ref = _run_clarabel(tight, seq)[3]
-    # the persistent solver's passes (0.3-0.6 s each) are spread before, between and
-    # after the others (seconds each) and pooled, so a burst of load on this shared
-    # machine cannot land on it alone; its iterations and first inputs are the same in
-    # every pass
-    ours = [_run_clarabel(cfg, seq)]
+    tight = replace(cfg, max_iter=300, time_limit_s=10.0, **TIGHT)
+    u0_ref = _run_controller(tight, seq)[3]
+    # our passes (0.1-0.6 s each) are spread before, between and after the others (seconds
+    # each) and pooled, so a burst of load on this shared machine cannot land on one alone;
+    # iterations and first inputs are the same in every pass
+    ours: dict[str, tuple[MPCConfig, list[Run]]] = {
+        "persistent": (cfg, []),
+        "daqp": (replace(cfg, solver="daqp"), []),
+        "daqp_shifted": (replace(cfg, solver="daqp", daqp_warm_start="shifted"), []),
+    }
+
+    def our_passes() -> None:
+        for method_cfg, runs in ours.values():
+            runs.append(_run_controller(method_cfg, seq))
+
+    our_passes()
     cvx = _run_cvxpy(cfg, seq)
-    ours.append(_run_clarabel(cfg, seq))
+    our_passes()
     osq = _run_osqp(cfg, seq)
-    ours.append(_run_clarabel(cfg, seq))
-    pooled: Run = (
-        [t for r in ours for t in r[0]],
-        [t for r in ours for t in r[1]],
-        [i for r in ours for i in r[2]],
-        np.concatenate([r[3] for r in ours]),
-        sum(r[4] for r in ours),
-    )
-    u0_ref_pooled = np.concatenate([u0_ref] * len(ours))
-    rows = [
-        _stats("persistent", cfg, pooled, u0_ref_pooled),
-        _stats("cvxpy_clarabel", cfg, cvx, u0_ref),
-        _stats("osqp_warm", cfg, osq, u0_ref),
-    ]
-    rows[0]["not_solved"] //= len(ours)
+    our_passes()
+    rows = []
+    for method, (method_cfg, runs) in ours.items():
+        row = _stats(method, method_cfg, _pooled(runs), np.concatenate([u0_ref] * len(runs)))
+        row["not_solved"] //= len(runs)
+        rows.append(row)
+    rows += [_stats("cvxpy_clarabel", cfg, cvx, u0_ref), _stats("osqp_warm", cfg, osq, u0_ref)]
+    cvx_median = rows[3]["median_ms"]
+    for row in rows:
+        row["median_vs_persistent"] = row["median_ms"] / rows[0]["median_ms"]
+        row["speedup_vs_cvxpy"] = cvx_median / row["median_ms"]
     if cost_model is not None:
         cost_model.append(clarabel_cost_model(cfg, seq))
     return rows
@@ -323,27 +350,25 @@ def rows_mpc(steps: int = 500) -> list[dict[str, Any]]:
 
 
 def target_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Pass/fail of the persistent solver against :data:`TARGETS` (12-state, N = 20)."""
+    """Pass/fail of the persistent solver and the DAQP path against :data:`TARGETS`
+    (12-state, N = 20; the speed-up against the cvxpy row of the same run)."""
     sel = {r["method"]: r for r in rows if r["model"] == "quadrotor12" and r["N"] == 20}
-    ours, cvx = sel["persistent"], sel["cvxpy_clarabel"]
-    values = {
-        "median_ms": (ours["median_ms"], "<="),
-        "p99_ms": (ours["p99_ms"], "<="),
-        "speedup_vs_cvxpy": (cvx["median_ms"] / ours["median_ms"], ">="),
-        "max_du0": (ours["max_du0"], "<="),
-    }
     out = []
-    for key, (value, op) in values.items():
-        target = TARGETS[key]
-        ok = value <= target if op == "<=" else value >= target
-        out.append(
-            {
-                "target": key,
-                "value": value,
-                "goal": f"{op} {target:g}",
-                "pass": "PASS" if ok else "FAIL",
-            }
-        )
+    for method, targets in TARGETS.items():
+        row = sel[method]
+        for key, target in targets.items():
+            value = row[key]
+            at_least = key == "speedup_vs_cvxpy"
+            ok = value >= target if at_least else value <= target
+            out.append(
+                {
+                    "method": method,
+                    "target": key,
+                    "value": value,
+                    "goal": f"{'>=' if at_least else '<='} {target:g}",
+                    "pass": "PASS" if ok else "FAIL",
+                }
+            )
     return out
 
 
@@ -363,7 +388,7 @@ def terminal_rows(steps: int = 500) -> list[dict[str, Any]]:
         runs: dict[str, list[Run]] = {"none": [], "stop": []}
         for _ in range(3):
             for terminal in runs:
-                runs[terminal].append(_run_clarabel(replace(base, terminal=terminal), seq))
+                runs[terminal].append(_run_controller(replace(base, terminal=terminal), seq))
         none_median = None
         for terminal, passes in runs.items():
             ms = 1e3 * np.array([t for r in passes for t in r[0]])
@@ -387,7 +412,7 @@ def main(steps: int = 500) -> int:
     """Print the benchmark table, the targets and Clarabel's cost per iteration."""
     rows = rows_mpc(steps)
     emit_table(rows, title=f"MPC solve times, {steps} closed-loop steps (ms)")
-    emit_table(target_rows(rows), title="targets (persistent, quadrotor12, N = 20)")
+    emit_table(target_rows(rows), title="targets (quadrotor12, N = 20)")
     cost = [
         clarabel_cost_model(cfg, record_sequence(cfg, steps))
         for cfg in (MPCConfig(horizon_steps=10), MPCConfig(horizon_steps=20))

@@ -21,8 +21,10 @@ timed three ways:
 * ``mpc_solve``: the recorded QP instances (x0, reference, ten half-space sets)
   solved again in sequence by a fresh persistent :class:`gcs.core.mpc.AvoidanceMPC`.
 
-Wall-clock per step (the machine is shared: p99 includes preemption by other
-processes); ``cpu_p99_ms`` is the same step's thread CPU time.
+The loop is flown once per QP solver (``clarabel``, then ``daqp``: issue 19), each timed
+the same way; ``p99_vs_clarabel`` is a row's p99 over the Clarabel row's of the same
+measurement, same run. Wall-clock per step (the machine is shared: p99 includes preemption
+by other processes); ``cpu_p99_ms`` is the same step's thread CPU time.
 
 Run: ``python -m bench.bench_multi``.
 """
@@ -39,7 +41,7 @@ from gcs import thesis
 from gcs.core.compensation import CommandHistory, SentCommand
 from gcs.core.mission import IntruderMeasurement, MissionConfig, MissionCore, OwnMeasurement
 from gcs.core.models import POS
-from gcs.core.mpc import AvoidanceMPC, MPCStatus
+from gcs.core.mpc import AvoidanceMPC, MPCStatus, SolverName
 from gcs.core.safety import HalfSpaces, halfspaces
 from gcs.experiments.scenarios import fly_intruder
 
@@ -56,12 +58,23 @@ APPROACH_M = 10.0
 """How far off the route each intruder starts, m."""
 
 TARGETS_MS = {
-    "mpc_solve": 3.0,
-    "prediction_halfspaces": 1.0,
-    "prediction_halfspaces_per_intruder": 1.0,
-    "mission_step": 5.0,
+    "clarabel": {
+        "mpc_solve": 3.0,
+        "prediction_halfspaces": 1.0,
+        "prediction_halfspaces_per_intruder": 1.0,
+        "mission_step": 5.0,
+    },
+    "daqp": {
+        "mpc_solve": 1.5,
+        "prediction_halfspaces": 1.0,
+        "prediction_halfspaces_per_intruder": 1.0,
+        "mission_step": 3.0,
+    },
 }
-"""p99 targets of the ten-intruder benchmark, ms."""
+"""p99 targets of the ten-intruder benchmark per solver, ms (issue 19 for DAQP's)."""
+
+SOLVERS = ("clarabel", "daqp")
+"""The QP solvers the loop is flown with, in order."""
 
 
 def _route_point(fraction: float, side_m: float) -> np.ndarray:
@@ -120,9 +133,10 @@ def _predict_and_cut_each(
     return out
 
 
-def run_multi_loop(max_steps: int = 400) -> dict[str, Any]:
-    """The closed loop; returns per-step wall/CPU times (s) of the three measurements."""
-    cfg = MissionConfig(horizon_steps=HORIZON_STEPS, n_intruders=N_INTRUDERS)
+def run_multi_loop(max_steps: int = 400, solver: SolverName = "clarabel") -> dict[str, Any]:
+    """The closed loop on ``solver``; returns per-step wall/CPU times (s) of the four
+    measurements."""
+    cfg = MissionConfig(horizon_steps=HORIZON_STEPS, n_intruders=N_INTRUDERS, solver=solver)
     core = MissionCore(cfg)
     n_h, tau = cfg.horizon_steps, 1
     flights = intruder_flights(max_steps + n_h + tau + 2, cfg.dt_s)
@@ -197,14 +211,27 @@ def run_multi_loop(max_steps: int = 400) -> dict[str, Any]:
 
 
 def rows_multi(max_steps: int = 400) -> list[dict[str, Any]]:
-    """One row per measurement: p50/p99/max wall ms, CPU p50/p99 ms, target and verdict."""
-    run = run_multi_loop(max_steps)
+    """One row per solver and measurement: p50/p99/max wall ms, CPU p50/p99 ms, the p99
+    against Clarabel's, target and verdict."""
+    rows = []
+    clarabel_p99: dict[str, float] = {}
+    for solver in SOLVERS:
+        rows += _rows_of(solver, run_multi_loop(max_steps, solver), clarabel_p99)
+    return rows
+
+
+def _rows_of(
+    solver: SolverName, run: dict[str, Any], clarabel_p99: dict[str, float]
+) -> list[dict[str, Any]]:
     rows = []
     for name, (wall, cpu) in run["times"].items():
         w, c = 1e3 * np.asarray(wall), 1e3 * np.asarray(cpu)
         p99 = float(np.percentile(w, 99))
+        clarabel_p99.setdefault(name, p99)
+        target = TARGETS_MS[solver][name]
         rows.append(
             {
+                "solver": solver,
                 "measure": name,
                 "intruders": N_INTRUDERS,
                 "N": HORIZON_STEPS,
@@ -214,8 +241,9 @@ def rows_multi(max_steps: int = 400) -> list[dict[str, Any]]:
                 "max_ms": float(w.max()),
                 "cpu_p50_ms": float(np.median(c)),
                 "cpu_p99_ms": float(np.percentile(c, 99)),
-                "target_p99_ms": TARGETS_MS[name],
-                "pass": "PASS" if p99 <= TARGETS_MS[name] else "FAIL",
+                "p99_vs_clarabel": p99 / clarabel_p99[name],
+                "target_p99_ms": target,
+                "pass": "PASS" if p99 <= target else "FAIL",
                 "goal_reached": run["goal_reached"],
                 "not_solved": run["not_solved"],
                 "min_separation_m": run["min_separation_m"],

@@ -113,5 +113,5 @@ def run(args: argparse.Namespace) -> int:
         if name == "mpc":
             from bench.bench_mpc import target_rows
 
-            emit_table(target_rows(rows), title="targets (persistent, quadrotor12, N = 20)")
+            emit_table(target_rows(rows), title="targets (quadrotor12, N = 20)")
     return 0

@@ -25,6 +25,8 @@
 #                                 delayed_output (Algorithm 2, for noisy positions)
 #   MISSION_POSITION_NOISE_M []   delayed_output's noise bound, m (empty: the API's 0.05);
 #                                 the matching pair of SIM_POS_NOISE
+#   MISSION_SOLVER [clarabel]     the MPC's QP solver: clarabel or daqp (Clarabel solves again
+#                                 whatever DAQP does not)
 #   CONTROLLED_GCS [gcs:14550]    where the controlled vehicle sends telemetry
 #                                 (proxy:14560 together with --profile proxy)
 #   PROXY_UPLINK_MS / PROXY_DOWNLINK_MS / PROXY_JITTER_MS [100 / 200 / 0]  proxy delays, ms
@@ -140,6 +142,7 @@ services:
               --timeout-s, "${MISSION_TIMEOUT_S:-180}",
               --estimator, "${MISSION_ESTIMATOR:-delayed_state}",
               --position-noise-m, "${MISSION_POSITION_NOISE_M:-}",
+              --solver, "${MISSION_SOLVER:-clarabel}",
               --truth, /logs/controlled-truth.jsonl, --truth, /logs/intruder-truth.jsonl]
     environment:
       - DELAYGCS_API_TOKEN

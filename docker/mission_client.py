@@ -141,6 +141,11 @@ def main(argv: list[str] | None = None) -> int:
         help="delayed_output: the noise bound, m (empty: the API's default); the simulators' "
         "SIM_POS_NOISE of the same value is the matching pair",
     )
+    ap.add_argument(
+        "--solver",
+        default="clarabel",
+        help="the MPC's QP solver: clarabel or daqp (Clarabel solves again what DAQP does not)",
+    )
     args = ap.parse_args(argv)
     api = args.api
     sysids = (args.controlled_sysid, args.intruder_sysid)
@@ -169,6 +174,7 @@ def main(argv: list[str] | None = None) -> int:
         "controlled_sysid": args.controlled_sysid,
         "intruder_sysids": [args.intruder_sysid],
         "estimator": args.estimator,
+        "solver": args.solver,
     }
     if args.position_noise_m.strip():
         request["position_noise_m"] = float(args.position_noise_m)
@@ -180,7 +186,10 @@ def main(argv: list[str] | None = None) -> int:
     req = body["request"]
     noise = req.get("position_noise_m")
     bound = "" if noise is None else f", position noise within {noise:g} m"
-    say(f"started mission {mission_id} ({body['status']}; estimator {req['estimator']}{bound})")
+    say(
+        f"started mission {mission_id} ({body['status']}; estimator {req['estimator']}{bound}; "
+        f"QP solver {req['solver']})"
+    )
 
     end = time.monotonic() + args.timeout_s
     last_step = -1

@@ -240,6 +240,8 @@ class StepRecord:
             "solver": {
                 "status": out.status.name,
                 "solve_time_ms": self.solve_time_ms,
+                "reason": out.result.reason,
+                "solver_fallback": out.result.solver_fallback,
             },
             "delays": asdict(self.delays),
             "frame": None if self.frame is None else self.frame.as_json(),

@@ -60,7 +60,9 @@ def _agree(daqp: AvoidanceMPC, tight: AvoidanceMPC, cases: list) -> int:
     for x0, ref, hs in cases:
         want = tight.solve(x0, ref, hs)
         got = daqp.solve(x0, ref, hs)
-        if want.status.ok:
+        if want.status is MPCStatus.ALMOST_SOLVED:  # the reference itself is not tight here
+            assert got.status is MPCStatus.SOLVED, got.reason
+        elif want.status.ok:
             assert got.status is MPCStatus.SOLVED, got.reason
             assert got.solver_fallback is None, got.reason  # DAQP's own answer
             assert np.abs(got.u0 - want.u0).max() <= AGREE, (got.u0, want.u0)

@@ -154,6 +154,6 @@ def test_the_step_log_line_keeps_its_keys() -> None:
         "uplink_ms",
         "rtt_ms",
     }
-    assert set(line["solver"]) == {"status", "solve_time_ms"}
+    assert set(line["solver"]) == {"status", "solve_time_ms", "reason", "solver_fallback"}
     assert set(line["plan"]) == {"t_unix", "pos_ned_m", "fallback"}
     assert line["step"] == 60 and line["plan"]["t_unix"][0] == pytest.approx(994.0 + 6.1)
