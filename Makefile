@@ -116,6 +116,7 @@ campaign: $(VENV)/.campaign-installed
 	$(VENV)/bin/delaygcs campaign --missions 1000 --workers 1 --out $(OUT)/campaign-1-worker
 	$(VENV)/bin/delaygcs campaign --missions 1000 --workers 2 --estimator delayed_output \
 		--position-noise-m 0.2 --out $(OUT)/campaign-output-noise
+	$(VENV)/bin/delaygcs campaign --missions 1000 --workers 2 --solver daqp --out $(OUT)/campaign-daqp
 
 bench: $(VENV)/.test-installed
 	$(VENV)/bin/delaygcs bench all

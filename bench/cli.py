@@ -4,7 +4,8 @@
 ``prediction`` (:func:`bench.bench_prediction.rows_prediction`), ``intruder_models``
 (:func:`bench.bench_prediction.rows_intruder_models`), ``mpc``
 (:func:`bench.bench_mpc.rows_mpc`), ``terminal`` (:func:`bench.bench_mpc.terminal_rows`),
-``link`` (:func:`bench.bench_link.rows_link`),
+``link`` (:func:`bench.bench_link.rows_link`), ``campaign``
+(:func:`bench.bench_campaign.rows_campaign`),
 ``sim`` (:func:`bench.bench_sim.rows_sim`) or ``all`` (every one, in that order).
 
 Output: one table per benchmark; with ``--json`` a single JSON document on one
@@ -33,6 +34,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "mission": ("bench.bench_mission", "rows_mission"),
     "gcs_cycle": ("bench.bench_gcs_cycle", "rows_gcs_cycle"),
     "multi": ("bench.bench_multi", "rows_multi"),
+    "campaign": ("bench.bench_campaign", "rows_campaign"),
     "api_load": ("bench.bench_api_load", "rows_api_load"),
     "strangers": ("bench.bench_strangers", "rows_strangers"),
 }

@@ -195,7 +195,8 @@ class DenseQP:
         np.take(b, self._upper_src, out=self._bu[self.n_var :])
         np.take(b, self._lower_src, out=self._lower_buf)
         np.multiply(self._lower_buf, self._lower_sign, out=self._bl[self._lower_slice])
-        self._f_w[:] = dtrsv(self._chol, form._q, lower=1)
+        np.copyto(self._f_w, form._q)
+        dtrsv(self._chol, self._f_w, lower=1, overwrite_x=1)  # L^{-1} f, in place
 
     def stage(
         self,
