@@ -282,6 +282,7 @@ def _metrics(
         "terminal": mission_cfg.terminal,
         "solver": mission_cfg.solver,
         "solver_fallbacks": tally.solver_fallbacks,
+        "steps_by_solver": dict(tally.steps_by_solver),
         "intruder_model": mission_cfg.intruder_model,
         "estimator_resets": tally.estimator_resets,
         "collision": bool(min_sep < COLLISION_DISTANCE_M),

@@ -59,6 +59,8 @@ class StepTally:
     solver_fallbacks: int = 0
     """Steps DAQP did not solve, solved again by Clarabel
     (:attr:`gcs.core.mpc.MPCResult.solver_fallback`; only with ``solver="daqp"``)."""
+    steps_by_solver: dict[str, int] = field(default_factory=dict)
+    """Steps by the QP solver whose verdict flew (:attr:`gcs.core.mpc.MPCResult.solver`)."""
 
     @classmethod
     def of(cls, sysids: Iterable[int]) -> StepTally:
@@ -73,6 +75,8 @@ class StepTally:
         self.statuses.append(out.result.status)
         self.estimator_resets += len(out.estimator_resets)
         self.solver_fallbacks += out.result.solver_fallback is not None
+        by = self.steps_by_solver
+        by[out.result.solver] = by.get(out.result.solver, 0) + 1
         by_sysid: dict[int, list[int]] = {}
         for i, ps in enumerate(out.predicted_sets):
             by_sysid.setdefault(ps.sysid, []).append(i)

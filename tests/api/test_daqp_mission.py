@@ -52,6 +52,6 @@ def test_an_avoidance_mission_on_daqp_is_safe_and_says_what_solved_each_step(
     # every step is DAQP's answer or one it handed to Clarabel, saying why
     assert len(by_daqp) + len(handed) == len(solver)
     assert all(s["reason"].startswith(f"daqp: {s['solver_fallback']}; clarabel: ") for s in handed)
-    assert m["solver_fallbacks"] == len(handed) <= m["infeasible_steps"]
+    assert m["solver_fallbacks"] == len(handed)
     assert len(by_daqp) >= 0.9 * len(solver)
     assert_safe(evaluate(steps_log, [truth], DELAY_MS))

@@ -104,7 +104,8 @@ class LinearMPC:
         self._solver = self._make_solver()
 
     # ----------------------------------------------------------------- construction
-    def _settings(self) -> clarabel.DefaultSettings:
+    def _settings(self, time_limit_s: float | None = None) -> clarabel.DefaultSettings:
+        """Clarabel's settings from the config; ``time_limit_s`` overrides its limit."""
         cfg = self.config
         s = clarabel.DefaultSettings()
         s.verbose = False
@@ -113,7 +114,8 @@ class LinearMPC:
         s.chordal_decomposition_enable = False
         s.max_iter = cfg.max_iter
         s.max_step_fraction = cfg.max_step_fraction
-        s.time_limit = math.inf if cfg.time_limit_s is None else cfg.time_limit_s
+        limit = cfg.time_limit_s if time_limit_s is None else time_limit_s
+        s.time_limit = math.inf if limit is None else limit
         s.tol_gap_abs = cfg.tol_gap_abs
         s.tol_gap_rel = cfg.tol_gap_rel
         s.tol_feas = cfg.tol_feas
@@ -183,6 +185,12 @@ class LinearMPC:
         self.solver_fallbacks += 1
         self.solver_fallback_reasons[why] += 1
         _log.info("DAQP did not solve the step (%s): Clarabel solves it again", why)
+        limit = self.config.time_limit_s
+        if limit is not None:
+            # one budget per step: Clarabel gets what DAQP left of it (none after DAQP's own
+            # time limit: Clarabel stops at once, MaxTime, and the fallback flies)
+            left = max(limit - out.solve_time_s, 1e-9)
+            self._solver.update(settings=self._settings(left))
         res = self._solve_clarabel(*self.form.stage(x0, x_ref, u_ref, halfspaces))
         return dataclasses.replace(
             res,
@@ -234,11 +242,15 @@ class LinearMPC:
                     status = MPCStatus.NUMERICAL_ERROR
                     name = f"AlmostSolved with constraint violation {viol:.3g}"
             if status.ok:
-                return MPCResult.from_plan(
-                    status, states, inputs, iterations, solve_time, f"{solver}: {name}"
+                return dataclasses.replace(
+                    MPCResult.from_plan(
+                        status, states, inputs, iterations, solve_time, f"{solver}: {name}"
+                    ),
+                    solver=solver,
                 )
         _log.info("MPC not solved (%s): braking/hold fallback", name)
-        return self._fallback_result(x0, status, f"{solver}: {name}", iterations, solve_time)
+        res = self._fallback_result(x0, status, f"{solver}: {name}", iterations, solve_time)
+        return dataclasses.replace(res, solver=solver)
 
     def qp_data(
         self,

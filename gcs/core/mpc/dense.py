@@ -74,6 +74,8 @@ DAQP_EXIT: dict[int, str] = {
     -4: "iteration limit",
     -5: "nonconvex",
     -6: "overdetermined initial active set",
+    -7: "time limit",
+    -8: "unsupported problem",
 }
 """DAQP's exit flags in words (any other flag is named by its number)."""
 

@@ -318,6 +318,7 @@ class CondensedQP:
         self._b_upd = self._b_upd_idx
         self._b_upd_lists = (self._b_upd_idx.tolist(), self._b_upd_box.tolist())
         self._box_widened = False
+        self._widen_staged = False
         self._q = np.zeros(n_var)
         self._b[self._hs_row0 :] = -np.repeat(self.inactive_offsets(np.zeros(nx)), k)
         self._a_data[self._hs_idx] = -np.einsum(
@@ -419,8 +420,9 @@ class CondensedQP:
         # only outside the box: one small product (x_0 inside is the common case)
         widen = bool((self._box_sel @ x0 - self._box_first).max() > 0.0)
         # the solver's copy of the box rows changes only when they are or were widened
+        # there (what the solver holds is set by update_args, not by a stage qp_data did)
         self._b_upd = self._b_upd_box if (widen or self._box_widened) else self._b_upd_idx
-        self._box_widened = widen
+        self._widen_staged = widen
         if widen:
             xb = x0[self._boxed]
             hi, lo = self._box_hi, self._box_lo
@@ -450,6 +452,7 @@ class CondensedQP:
         """Keyword arguments of ``clarabel.DefaultSolver.update`` for the staged step."""
         # Python lists: PyO3 takes them ~3x faster than numpy arrays (0.02 ms a step)
         b_idx = self._b_upd_lists[1] if self._b_upd is self._b_upd_box else self._b_upd_lists[0]
+        self._box_widened = self._widen_staged  # what the solver holds after this update
         return {
             "q": self._q.tolist(),
             "A": (self._hs_idx_list, self._a_data[self._hs_idx].tolist()),

@@ -75,6 +75,9 @@ class MPCResult:
         With :attr:`gcs.core.mpc.MPCConfig.solver` ``"daqp"``: why DAQP's answer was not
         taken (its exit status, e.g. ``"infeasible"``), when Clarabel solved the step
         again; None when the configured solver's answer stands.
+    solver : str
+        The QP solver whose verdict this is: ``"daqp"`` when DAQP's plan flies (or a
+        decoupled chain made its step unsolvable), ``"clarabel"`` otherwise.
     """
 
     status: MPCStatus
@@ -86,6 +89,7 @@ class MPCResult:
     reason: str
     fallback: bool
     solver_fallback: str | None = None
+    solver: str = "clarabel"
 
     def __post_init__(self) -> None:
         for name in ("plan_states", "plan_inputs", "u0"):

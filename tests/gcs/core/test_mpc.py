@@ -620,3 +620,20 @@ def test_short_horizons_match_cvxpy(model: str, horizon: int) -> None:
         assert res.status is MPCStatus.SOLVED, res.reason
         np.testing.assert_allclose(res.u0, ref.solve(x0, x_ref, hs)[0], rtol=0, atol=1e-4)
         assert max(constraint_violations(ctrl, x0, res, hs).values()) <= TOL
+
+
+def test_qp_data_between_solves_leaves_the_solver_holding_the_right_boxes() -> None:
+    """``qp_data`` stages without updating the solver: a step whose speed box was widened
+    (x_0 beyond it), then ``qp_data`` of a step inside it, then a solve inside it must plan
+    as a fresh controller does (before, the solver kept the widened rows: 3.6 m/s planned
+    against the 3 m/s box)."""
+    cfg = MPCConfig(model="double_integrator3", horizon_steps=10, time_limit_s=None)
+    used, fresh = AvoidanceMPC(cfg), AvoidanceMPC(cfg)
+    fast, slow = np.zeros(6), np.zeros(6)
+    fast[3], slow[3] = 5.0, 2.9
+    ref = used.state_reference(np.array([100.0, 0.0, 0.0]))
+    used.solve(fast, ref, [])
+    used.qp_data(slow, ref)
+    got, want = used.solve(slow, ref, []), fresh.solve(slow, ref, [])
+    assert got.plan_states[1:, 3].max() <= cfg.max_speed_m_s + 1e-6
+    np.testing.assert_allclose(got.u0, want.u0, atol=1e-9)

@@ -23,9 +23,11 @@ AGREE = 1e-5
 """Largest |u0_daqp - u0_tight| accepted, model units (issue 19)."""
 
 
-def _tight(cfg: MPCConfig) -> AvoidanceMPC:
-    """The reference: Clarabel with the benchmark's tight settings (bench/bench_mpc.py)."""
-    return AvoidanceMPC(replace(cfg, solver="clarabel", max_iter=300, time_limit_s=None, **TIGHT))
+def _tight(cfg: MPCConfig, form: int = 1000) -> AvoidanceMPC:
+    """The reference: Clarabel with the benchmark's tight settings (bench/bench_mpc.py; its
+    fully condensed form, or the sparse one with ``form=1``)."""
+    tight = TIGHT | {"condense_block_steps": form}
+    return AvoidanceMPC(replace(cfg, solver="clarabel", max_iter=300, time_limit_s=None, **tight))
 
 
 def _instance(
@@ -54,22 +56,27 @@ def _instance(
 
 
 def _agree(daqp: AvoidanceMPC, tight: AvoidanceMPC, cases: list) -> int:
-    """Solve every case with both; assert the verdicts and first inputs agree. Returns how
-    many cases both solved."""
-    solved = 0
+    """Solve every case with both; assert the verdicts and first inputs agree, and that
+    DAQP handed Clarabel exactly the cases without a plan. Returns how many both solved."""
+    solved = unsolved = 0
+    sparse: AvoidanceMPC | None = None
     for x0, ref, hs in cases:
         want = tight.solve(x0, ref, hs)
         got = daqp.solve(x0, ref, hs)
-        if want.status is MPCStatus.ALMOST_SOLVED:  # the reference itself is not tight here
+        if want.status is MPCStatus.ALMOST_SOLVED:  # not tight here: the sparse form's
+            sparse = sparse or _tight(tight.config, form=1)
+            want = sparse.solve(x0, ref, hs)
+        if want.status.ok:
             assert got.status is MPCStatus.SOLVED, got.reason
-        elif want.status.ok:
-            assert got.status is MPCStatus.SOLVED, got.reason
-            assert got.solver_fallback is None, got.reason  # DAQP's own answer
+            assert (got.solver, got.reason) == ("daqp", "daqp: optimal")  # DAQP's own plan
             assert np.abs(got.u0 - want.u0).max() <= AGREE, (got.u0, want.u0)
             solved += 1
-        else:  # no plan: both fly the same fresh fallback from x0
-            assert not got.status.ok, got.reason
+        else:  # no plan: DAQP says so, Clarabel's verdict and the same fresh fallback fly
+            assert not got.status.ok and got.solver == "clarabel", got.reason
+            assert got.solver_fallback is not None
             np.testing.assert_array_equal(got.u0, want.u0)
+            unsolved += 1
+    assert daqp.solver_fallbacks == unsolved
     return solved
 
 
@@ -96,7 +103,6 @@ def test_daqp_gives_the_tight_first_input_on_the_bench_sequence(model: str) -> N
         seq = record_sequence(cfg, 60)
         daqp = AvoidanceMPC(replace(cfg, solver="daqp"))
         solved[n_h] = _agree(daqp, _tight(cfg), [(x0, ref, [hs]) for x0, ref, hs in seq])
-        assert daqp.solver_fallbacks == 60 - solved[n_h]  # only where no plan exists
     # short horizons often have no plan that meets the boxes; the comparison is never empty
     assert min(solved.values()) >= 1 and sum(solved.values()) >= 0.8 * 60 * len(HORIZONS)
 
@@ -187,6 +193,20 @@ def test_tracking_stop_on_the_daqp_path_is_the_stop_without_it() -> None:
     assert got.status is MPCStatus.STOP and want.status is MPCStatus.STOP
     assert got.solver_fallback == "infeasible"
     np.testing.assert_array_equal(got.plan_inputs, want.plan_inputs)
+
+
+def test_the_time_limit_is_one_budget_for_both_solvers() -> None:
+    """A step's ``time_limit_s`` covers DAQP and Clarabel together: what DAQP leaves of it is
+    Clarabel's, so a step DAQP ran out of time on ends ``TIME_LIMIT`` with the fallback, as
+    a late Clarabel solve does, instead of taking a second full limit (1 us here: the cold
+    first steps take longer, warm ones may not)."""
+    cfg = MPCConfig(horizon_steps=20, solver="daqp", time_limit_s=1e-6)
+    seq = record_sequence(MPCConfig(horizon_steps=20), 30)
+    ctrl = AvoidanceMPC(cfg)
+    results = [ctrl.solve(x0, ref, [hs]) for x0, ref, hs in seq]
+    late = [r for r in results if r.solver_fallback == "time limit"]
+    assert late and all(r.status is MPCStatus.TIME_LIMIT and r.fallback for r in late)
+    assert all(r.solver == "daqp" for r in results if r.status.ok)  # never a second budget
 
 
 def test_clarabel_is_the_default_everywhere() -> None:

@@ -34,7 +34,10 @@ def test_the_thesis_experiments_fly_the_same_on_daqp() -> None:
     for want, got in zip(
         clarabel[0] + clarabel[1], daqp[0] + daqp[1], strict=True
     ):  # avoidance d = 1..4, tracking (1,1), (2,2), (3,1), (1,1) on the other model
-        assert got.metrics["solver"] == "daqp" and want.metrics["solver"] == "clarabel"
+        # DAQP flew every step it did not hand to Clarabel; Clarabel flew all without it
+        by = got.metrics["steps_by_solver"]
+        assert by["daqp"] == got.metrics["steps"] - got.metrics["solver_fallbacks"] > 0, by
+        assert want.metrics["steps_by_solver"] == {"clarabel": want.metrics["steps"]}
         assert got.own_pos_ned_m.shape == want.own_pos_ned_m.shape
         gap = np.linalg.norm(got.own_pos_ned_m - want.own_pos_ned_m, axis=1).max()
         assert gap <= PATH_TOLERANCE_M, (summary_row(want), gap)
@@ -46,6 +49,6 @@ def test_the_thesis_experiments_fly_the_same_on_daqp() -> None:
 def test_scenario_says_which_solver_it_flew(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["scenario", "avoidance", "--solver", "daqp", "--json"]) == 0
     m = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert m["solver"] == "daqp" and m["solver_fallbacks"] <= m["infeasible_steps"]
+    assert m["solver"] == "daqp" and m["steps_by_solver"]["daqp"] > 0
     assert m["goal_reached"] is True and m["collision"] is False
     assert m["min_separation_m"] >= m["safety_radius_m"] and m["containment_rate"] == 1.0
