@@ -69,7 +69,10 @@ def test_intruder_of_another_home_is_predicted_in_the_mission_frame(
     last = json.loads(flight.steps.read_text().splitlines()[-1])
     # the step log says its frame: vehicle 1's own, or the configured one
     assert last["frame"]["owner_sysid"] == (None if configured else 1)
-    assert last["frame"]["source"] == ("configured" if configured else "gps_global_origin")
+    # vehicle 1's frame is anchored by whichever of its GPS_GLOBAL_ORIGIN and HOME_POSITION
+    # (both every 2 s, the same origin) the GCS had heard when the mission began
+    sources = {"configured"} if configured else {"gps_global_origin", "home_position"}
+    assert last["frame"]["source"] in sources, last["frame"]
     metrics = evaluate(flight.steps, [truth_c, truth_i], 100)
     assert_safe(metrics)
     # where the GCS says its own vehicle was is where it was, in the mission frame: the
