@@ -477,10 +477,31 @@ def fly_kinematic(
     acc = np.empty((k, 3))
     pos[0] = as_finite_array(start_pos_ned_m, "start_pos_ned_m", ndim=1)
     vel[0] = 0.0 if start_vel_ned_m_s is None else start_vel_ned_m_s
+    if not np.all(np.isfinite(vel[0])):
+        raise ValueError("fly_kinematic: start_vel_ned_m_s must be finite")
     t = t0_s + dt_s * np.arange(k + 1)
+    # on plain floats (the same operations in the same order as on the 3-vectors, so the
+    # same path to the bit): numpy's per-call cost on 3-element arrays was most of a step
+    n, e, d = (float(x) for x in pos[0])
+    vn, ve, vd = (float(x) for x in vel[0])
+    half_dt2 = 0.5 * dt_s**2
+    times = t.tolist()
+    p_out: list[tuple[float, float, float]] = []
+    v_out: list[tuple[float, float, float]] = []
+    a_out: list[tuple[float, float, float]] = []
     for i in range(k):
-        a = guidance.acceleration(float(t[i]), pos[i], vel[i])
-        acc[i] = a
-        pos[i + 1] = pos[i] + vel[i] * dt_s + 0.5 * dt_s**2 * a
-        vel[i + 1] = vel[i] + a * dt_s
+        an, ae, ad = guidance.acceleration_floats(times[i], n, e, d, vn, ve, vd)
+        a_out.append((an, ae, ad))
+        n, e, d = (
+            n + vn * dt_s + half_dt2 * an,
+            e + ve * dt_s + half_dt2 * ae,
+            d + vd * dt_s + half_dt2 * ad,
+        )
+        vn, ve, vd = vn + an * dt_s, ve + ae * dt_s, vd + ad * dt_s
+        p_out.append((n, e, d))
+        v_out.append((vn, ve, vd))
+    if k:
+        acc[:] = a_out
+        pos[1:] = p_out
+        vel[1:] = v_out
     return t, pos, vel, acc

@@ -118,6 +118,23 @@ def test_kinematic_waypoint_flight_reaches_the_thesis_end_point() -> None:
     assert speed.max() <= IntruderBehaviour().cruise_m_s * 1.05
 
 
+def test_kinematic_flight_integrates_its_accelerations_exactly() -> None:
+    """The float loop of fly_kinematic is the exact ZOH double integrator of the
+    accelerations it reports (p+ = p + v dt + a dt^2 / 2, v+ = v + a dt), from the start
+    velocity given; a non-finite start is refused."""
+    g = IntruderGuidance(IntruderBehaviour(kind="random"), START, np.random.default_rng(3))
+    dt = 0.005
+    v0 = np.array([0.5, -0.2, 0.1])
+    _, pos, vel, acc = fly_kinematic(g, START, 5.0, dt, start_vel_ned_m_s=v0)
+    np.testing.assert_array_equal(vel[0], v0)
+    np.testing.assert_allclose(vel[1:], vel[:-1] + acc * dt, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        pos[1:], pos[:-1] + vel[:-1] * dt + 0.5 * dt**2 * acc, rtol=0, atol=1e-12
+    )
+    with pytest.raises(ValueError, match="start_vel"):
+        fly_kinematic(g, START, 1.0, dt, start_vel_ned_m_s=np.array([np.nan, 0.0, 0.0]))
+
+
 def test_circle_converges_to_its_radius_at_a_capped_speed() -> None:
     center = (5.0, 5.0, -12.0)
     beh = IntruderBehaviour(kind="circle", center_ned_m=center, radius_m=6.0, cruise_m_s=5.0)
