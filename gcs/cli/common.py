@@ -143,8 +143,8 @@ def add_solver_argument(parser: argparse.ArgumentParser) -> None:
         choices=("clarabel", "daqp"),
         default="clarabel",
         help="the MPC's QP solver: clarabel (interior point; the default) or daqp (dual "
-        "active set, warm-started, about 3x faster a step; Clarabel solves again any step "
-        "DAQP does not, and the run counts them)",
+        "active set, warm-started, about 4-5x faster a step in the benchmarks; Clarabel "
+        "solves again any step DAQP does not, and the run counts them)",
     )
 
 

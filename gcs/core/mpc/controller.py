@@ -242,15 +242,19 @@ class LinearMPC:
                     status = MPCStatus.NUMERICAL_ERROR
                     name = f"AlmostSolved with constraint violation {viol:.3g}"
             if status.ok:
-                return dataclasses.replace(
-                    MPCResult.from_plan(
-                        status, states, inputs, iterations, solve_time, f"{solver}: {name}"
-                    ),
+                return MPCResult.from_plan(
+                    status,
+                    states,
+                    inputs,
+                    iterations,
+                    solve_time,
+                    f"{solver}: {name}",
                     solver=solver,
                 )
         _log.info("MPC not solved (%s): braking/hold fallback", name)
-        res = self._fallback_result(x0, status, f"{solver}: {name}", iterations, solve_time)
-        return dataclasses.replace(res, solver=solver)
+        return self._fallback_result(
+            x0, status, f"{solver}: {name}", iterations, solve_time, solver=solver
+        )
 
     def qp_data(
         self,
@@ -306,10 +310,11 @@ class LinearMPC:
         iterations: int,
         solve_time_s: float,
         solver_fallback: str | None = None,
+        solver: str = "clarabel",
     ) -> MPCResult:
         states, inputs = self.fallback_plan(x0)
         return MPCResult.from_plan(
-            status, states, inputs, iterations, solve_time_s, reason, solver_fallback
+            status, states, inputs, iterations, solve_time_s, reason, solver_fallback, solver
         )
 
     def escape_fallback(

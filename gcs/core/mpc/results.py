@@ -111,6 +111,7 @@ class MPCResult:
         solve_time_s: float,
         reason: str,
         solver_fallback: str | None = None,
+        solver: str = "clarabel",
     ) -> MPCResult:
         """The result whose plan is ``(states, inputs)``: ``u0 = inputs[0]``, and
         ``fallback`` set exactly when ``status`` is not ok (the plan is then the fallback's).
@@ -124,6 +125,7 @@ class MPCResult:
         solve_time_s : float
         reason : str
         solver_fallback : str or None
+        solver : str
         """
         return cls(
             status=status,
@@ -135,6 +137,7 @@ class MPCResult:
             reason=reason,
             fallback=not status.ok,
             solver_fallback=solver_fallback,
+            solver=solver,
         )
 
 

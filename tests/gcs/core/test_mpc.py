@@ -8,6 +8,7 @@ import pytest
 
 from gcs.core.mpc import AvoidanceMPC, LinearMPC, MPCConfig, MPCResult, MPCStatus, TrackingMPC
 from gcs.core.safety import HalfSpaces, halfspaces
+from tests.helpers.mpc_instances import random_instance
 
 TOL = 1e-6  # constraint tolerance of our solution (solver tolerances are 3e-7 by default)
 MATCH_TOLS: dict[str, float | None] = {
@@ -60,32 +61,6 @@ class CvxpyReference:
         self.problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-9, tol_gap_rel=1e-11, tol_feas=1e-9)
         assert self.problem.status == cp.OPTIMAL
         return np.asarray(self.u.value)
-
-
-def random_instance(
-    rng: np.random.Generator, ctrl: LinearMPC, n_hs: int
-) -> tuple[np.ndarray, np.ndarray, list[HalfSpaces]]:
-    n_h, nx = ctrl.config.horizon_steps, ctrl.nx
-    x0 = np.zeros(nx)
-    x0[:3] = rng.uniform(-5, 5, 3)
-    x0[3:6] = rng.uniform(-1, 1, 3)
-    if nx == 12:
-        x0[6:9] = rng.uniform(-0.1, 0.1, 3)
-        x0[9:12] = rng.uniform(-0.3, 0.3, 3)
-    direction = rng.normal(size=3)
-    direction /= np.linalg.norm(direction)
-    goal = x0[:3] + rng.uniform(5, 15) * direction
-    x_ref = ctrl.state_reference(goal)
-    hs = []
-    for _ in range(n_hs):
-        # a plane between the drone and its goal (normal facing the drone): active
-        a = -direction + 0.4 * rng.normal(size=3)
-        a /= np.linalg.norm(a)
-        gap = a @ x0[:3] - a @ goal
-        s = rng.uniform(0.2, min(1.5, 0.2 + max(gap, 0.0) * 0.5))
-        offsets = a @ x0[:3] - s + rng.uniform(-0.2, 0.0, n_h)
-        hs.append(HalfSpaces(normals=np.tile(a, (n_h, 1)), offsets=offsets))
-    return x0, x_ref, hs
 
 
 def constraint_violations(

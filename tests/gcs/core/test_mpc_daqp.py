@@ -16,6 +16,7 @@ from bench.bench_mpc import TIGHT, record_sequence
 from gcs.core.mission import MissionConfig
 from gcs.core.mpc import AvoidanceMPC, MPCConfig, MPCStatus, TrackingMPC
 from gcs.core.safety import HalfSpaces
+from tests.helpers.mpc_instances import random_instance
 
 MODELS = ("quadrotor12", "double_integrator3")
 HORIZONS = tuple(range(1, 31))
@@ -28,31 +29,6 @@ def _tight(cfg: MPCConfig, form: int = 1000) -> AvoidanceMPC:
     fully condensed form, or the sparse one with ``form=1``)."""
     tight = TIGHT | {"condense_block_steps": form}
     return AvoidanceMPC(replace(cfg, solver="clarabel", max_iter=300, time_limit_s=None, **tight))
-
-
-def _instance(
-    nx: int, n_h: int, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray, list[HalfSpaces]]:
-    """A moving drone, a goal 5-40 m away and, two times in three, a plane 2-6 m ahead
-    across the way there (tilted at random), which the unconstrained plan would cross."""
-    x0 = np.zeros(nx)
-    x0[:3] = rng.uniform(-10.0, 10.0, 3)
-    x0[3:6] = rng.uniform(-2.0, 2.0, 3)
-    if nx == 12:
-        x0[6:8] = rng.uniform(-0.15, 0.15, 2)
-        x0[9:12] = rng.uniform(-0.5, 0.5, 3)
-    way = rng.normal(size=3)
-    way /= np.linalg.norm(way)
-    goal = x0[:3] + rng.uniform(5.0, 40.0) * way
-    hs: list[HalfSpaces] = []
-    if rng.random() < 2.0 / 3.0:
-        normal = -way + 0.3 * rng.normal(size=3)
-        normal /= np.linalg.norm(normal)
-        offset = float(normal @ x0[:3]) - rng.uniform(2.0, 6.0)
-        hs = [HalfSpaces(normals=np.tile(normal, (n_h, 1)), offsets=np.full(n_h, offset))]
-    ref = np.zeros((n_h + 1, nx))
-    ref[:, :3] = goal
-    return x0, ref, hs
 
 
 def _agree(daqp: AvoidanceMPC, tight: AvoidanceMPC, cases: list) -> int:
@@ -86,7 +62,8 @@ def test_daqp_gives_the_tight_first_input_on_random_instances(model: str, n_h: i
     rng = np.random.default_rng([19, n_h, len(model)])
     cfg = MPCConfig(model=model, horizon_steps=n_h, time_limit_s=None)  # type: ignore[arg-type]
     daqp = AvoidanceMPC(replace(cfg, solver="daqp"))
-    cases = [_instance(daqp.nx, n_h, rng) for _ in range(6)]
+    # two in three with a plane across the way there
+    cases = [random_instance(rng, daqp, n_hs=int(rng.random() < 2 / 3)) for _ in range(6)]
     solved = _agree(daqp, _tight(cfg), cases)
     if n_h >= 5:  # long enough to plan around a plane 2 m ahead from 2 m/s
         assert solved >= 4
@@ -120,7 +97,7 @@ def test_the_terminal_set_holds_on_the_daqp_path() -> None:
     rng = np.random.default_rng(7)
     cfg = MPCConfig(horizon_steps=20, terminal="stop", time_limit_s=None)
     daqp = AvoidanceMPC(replace(cfg, solver="daqp"))
-    cases = [_instance(daqp.nx, 20, rng) for _ in range(8)]
+    cases = [random_instance(rng, daqp, n_hs=1) for _ in range(8)]
     assert _agree(daqp, _tight(cfg), cases) >= 6
     for x0, ref, hs in cases:
         res = daqp.solve(x0, ref, hs)
