@@ -62,11 +62,14 @@ from vehicle_sim.airframe import Airframe
 from vehicle_sim.control_math import govern_collective, quat_from_columns
 from vehicle_sim.intruder import IntruderBehaviour, IntruderGuidance
 from vehicle_sim.physics import (
+    BodyFloats,
     BodyState,
+    body_floats,
+    body_state,
     ground_state,
     hover_state,
     plant_constants,
-    step_body_floats,
+    step_floats,
 )
 
 logger = logging.getLogger(__name__)
@@ -205,6 +208,9 @@ _BRAKE_STOPPED_M_S = 0.2
 
 _T = TypeVar("_T")
 
+_Vec3 = tuple[float, float, float]
+_Quat = tuple[float, float, float, float]
+
 
 class _ReadOnly(Generic[_T]):
     """A public read-only attribute that reads a private one (a one-line property).
@@ -307,25 +313,35 @@ class Autopilot:
         if config.start_in_air:
             if start[2] >= 0:
                 raise ValueError("start_in_air needs start_pos_ned_m with d < 0 (above ground)")
-            self._body = hover_state(start, airframe)
+            body = hover_state(start, airframe)
             self._armed = True
             if self._intruder:
                 self._mode = FlightMode.AUTO
             else:
                 self._mode = FlightMode.HOLD
         else:
-            self._body = ground_state(start[:2])
+            body = ground_state(start[:2])
             self._sp_pos[2] = 0.0
             self._armed = False
             self._mode = FlightMode.STANDBY
-        self._thrust_total_n = float(self._body.motor_thrust_n.sum())
+        self._thrust_total_n = float(body.motor_thrust_n.sum())
+        self._bf = body_floats(body)
+        self._body: BodyState | None = body
 
     # -- read-only state -------------------------------------------------------------------
 
     time_s = _ReadOnly[float]("_time_s")
     """Simulated time since start, s (advanced only by :meth:`step`)."""
-    body = _ReadOnly[BodyState]("_body")
-    """Plant state at ``time_s``."""
+    body_floats = _ReadOnly[BodyFloats]("_bf")
+    """Plant state at ``time_s`` on plain floats (read every tick without building arrays)."""
+
+    @property
+    def body(self) -> BodyState:
+        """Plant state at ``time_s``."""
+        if self._body is None:
+            self._body = body_state(self._bf)
+        return self._body
+
     mode = _ReadOnly[FlightMode]("_mode")
     """Current flight mode."""
     armed = _ReadOnly[bool]("_armed")
@@ -355,7 +371,7 @@ class Autopilot:
     @property
     def landed_state(self) -> LandedState:
         """MAV_LANDED_STATE of the vehicle."""
-        if self._body.on_ground:
+        if self._bf.on_ground:
             return LandedState.ON_GROUND
         if self._mode is FlightMode.TAKEOFF:
             return LandedState.TAKEOFF
@@ -372,8 +388,8 @@ class Autopilot:
         pos: list[float] | None = None
         if self._pos_h_on or self._pos_v_on:
             pos = [
-                self._sp_pos[0] if self._pos_h_on else float(self._body.pos_ned_m[0]),
-                self._sp_pos[1] if self._pos_h_on else float(self._body.pos_ned_m[1]),
+                self._sp_pos[0] if self._pos_h_on else self._bf.pn,
+                self._sp_pos[1] if self._pos_h_on else self._bf.pe,
                 self._sp_pos[2] if self._pos_v_on else 0.0,
             ]
         vel = self._sp_vel if self._vel_on else None
@@ -389,7 +405,8 @@ class Autopilot:
     @property
     def yaw_rad(self) -> float:
         """Current heading, rad (ZYX yaw of the attitude)."""
-        qw, qx, qy, qz = self._body.quat_wxyz.tolist()
+        bf = self._bf
+        qw, qx, qy, qz = bf.qw, bf.qx, bf.qy, bf.qz
         return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
 
     # -- commands --------------------------------------------------------------------------
@@ -398,7 +415,7 @@ class Autopilot:
         """Arm the motors; only on the ground with battery left."""
         if self._armed:
             return CommandResult.ACCEPTED
-        if not self._body.on_ground or self._battery_pct <= 0.0:
+        if not self._bf.on_ground or self._battery_pct <= 0.0:
             return CommandResult.DENIED
         self._armed = True
         if not (self._cfg.guided_on_ground and self._mode is FlightMode.GUIDED):
@@ -412,7 +429,7 @@ class Autopilot:
         """Disarm; refused in the air unless ``force`` (then the vehicle falls)."""
         if not self._armed:
             return CommandResult.ACCEPTED
-        if not self._body.on_ground and not force:
+        if not self._bf.on_ground and not force:
             return CommandResult.DENIED
         self._do_disarm()
         return CommandResult.ACCEPTED
@@ -426,7 +443,7 @@ class Autopilot:
         if mode is FlightMode.HOLD:
             return self.hold()
         if mode is FlightMode.STANDBY:
-            if not self._body.on_ground:
+            if not self._bf.on_ground:
                 return CommandResult.DENIED
             self._mode = FlightMode.STANDBY
             return CommandResult.ACCEPTED
@@ -434,7 +451,7 @@ class Autopilot:
             mode is FlightMode.GUIDED
             and self._cfg.guided_on_ground
             and not self._armed
-            and self._body.on_ground
+            and self._bf.on_ground
             and not self._intruder
         ):
             self._mode = FlightMode.GUIDED  # preselected; motors stay off until armed
@@ -444,7 +461,7 @@ class Autopilot:
         if not self._armed:
             return CommandResult.DENIED
         if mode is FlightMode.BRAKE:
-            if self._body.on_ground:
+            if self._bf.on_ground:
                 return CommandResult.DENIED
             self._enter_brake()
             return CommandResult.ACCEPTED
@@ -467,7 +484,7 @@ class Autopilot:
         if mode is FlightMode.AUTO:
             if not self._intruder or self._guidance is None:
                 return CommandResult.UNSUPPORTED
-            if self._body.on_ground:
+            if self._bf.on_ground:
                 return CommandResult.DENIED
             self._enter_auto()
             return CommandResult.ACCEPTED
@@ -495,7 +512,7 @@ class Autopilot:
         """Descend at the land speed where it is; disarm on touchdown."""
         if not self._armed:
             return CommandResult.DENIED
-        if self._body.on_ground:
+        if self._bf.on_ground:
             self._do_disarm()
             return CommandResult.ACCEPTED
         self._enter_land()
@@ -517,7 +534,7 @@ class Autopilot:
         """
         if self._intruder:
             return CommandResult.DENIED
-        if not self._armed or self._body.on_ground:
+        if not self._armed or self._bf.on_ground:
             return CommandResult.TEMPORARILY_REJECTED
         arr = np.asarray(pos_ned_m, dtype=np.float64)
         if arr.shape != (3,) or np.any(np.isinf(arr)):
@@ -558,22 +575,24 @@ class Autopilot:
     def step(self) -> None:
         """Advance one physics tick: controller, plant, mode logic, failsafes, timeouts."""
         c0, c1, c2, c3 = self._control()
-        body = step_body_floats(self._body, c0, c1, c2, c3, self._plant)
-        self._body = body
-        t0, t1, t2, t3 = body.motor_thrust_n.tolist()
-        total = t0 + t1 + t2 + t3
+        bf = step_floats(self._bf, c0, c1, c2, c3, self._plant)
+        self._bf = bf
+        self._body = None
+        total = bf.t0 + bf.t1 + bf.t2 + bf.t3
         self._thrust_total_n = total
         self._tick += 1
         self._time_s = self._tick * self._dt
         if self._armed:
             drain = 100.0 * total / self._af.params.hover_thrust_n * self._dt
-            self._battery_pct = max(0.0, self._battery_pct - drain / self._af.hover_endurance_s)
+            left = self._battery_pct - drain / self._af.hover_endurance_s
+            self._battery_pct = 0.0 if left < 0.0 else left
         self._update_modes()
 
     # -- mode logic ------------------------------------------------------------------------
 
     def _pos_list(self) -> list[float]:
-        return [float(x) for x in self._body.pos_ned_m.tolist()]
+        bf = self._bf
+        return [bf.pn, bf.pe, bf.pd]
 
     def _reset_integrators(self) -> None:
         self._integ = [0.0, 0.0, 0.0]
@@ -656,12 +675,12 @@ class Autopilot:
 
     def _update_modes(self) -> None:
         t = self._time_s
-        body = self._body
+        body = self._bf
         mode = self._mode
         if mode is FlightMode.TAKEOFF:
             if (
-                abs(float(body.pos_ned_m[2]) - self._takeoff_alt_d) < self._af.takeoff_accept_m
-                and abs(float(body.vel_ned_m_s[2])) < 0.3
+                abs(body.pd - self._takeoff_alt_d) < self._af.takeoff_accept_m
+                and abs(body.vd) < 0.3
             ):
                 if self._intruder:
                     self._enter_auto()
@@ -679,7 +698,7 @@ class Autopilot:
             else:
                 self._landed_since_s = None
         elif mode is FlightMode.BRAKE and not self._brake_stopped:
-            vn, ve, vd = body.vel_ned_m_s.tolist()
+            vn, ve, vd = body.vn, body.ve, body.vd
             if vn * vn + ve * ve + vd * vd < _BRAKE_STOPPED_M_S**2:
                 self._set_hold(self._pos_list())
                 self._brake_stopped = True
@@ -716,6 +735,9 @@ class Autopilot:
 
     # -- controller ------------------------------------------------------------------------
 
+    # The clips below are conditional expressions, the same values as min(max(x, lo), hi)
+    # for lo <= hi (NaN included): the builtins' call cost was a sixth of a tick.
+
     def _control(self) -> tuple[float, float, float, float]:
         """Motor commands for this tick, N (the cascade of the module notes)."""
         if not self._armed:
@@ -723,20 +745,18 @@ class Autopilot:
         if self._mode is FlightMode.STANDBY:
             idle = self._af.idle_thrust_fraction * self._tmax_motor
             return (idle, idle, idle, idle)
-        body = self._body
-        pos = body.pos_ned_m.tolist()
-        vel = body.vel_ned_m_s.tolist()
-        quat = body.quat_wxyz.tolist()
-        rates = body.rates_frd_rad_s.tolist()
+        pn, pe, pd, vn, ve, vd, _, _, _, qw, qx, qy, qz, wx, wy, wz, *_ = self._bf
+        pos = (pn, pe, pd)
+        vel = (vn, ve, vd)
+        quat = (qw, qx, qy, qz)
+        rates = (wx, wy, wz)
         an, ae, ad = self._acceleration_setpoint(pos, vel)
         fn, fe, fd = self._thrust_vector(an, ae, ad, vel)
         total, q_des = self._attitude_setpoint(fn, fe, fd, vel, quat, rates)
         tx, ty, tz = self._rate_torques(q_des, quat, rates)
         return self._mix(total, tx, ty, tz)
 
-    def _acceleration_setpoint(
-        self, pos: list[float], vel: list[float]
-    ) -> tuple[float, float, float]:
+    def _acceleration_setpoint(self, pos: _Vec3, vel: _Vec3) -> tuple[float, float, float]:
         """Steps 1-2: position -> velocity -> acceleration (or the intruder's guidance),
         clipped to the intruder's contract margin."""
         af = self._af
@@ -759,7 +779,8 @@ class Autopilot:
             if sh > af.max_speed_h_m_s:
                 f = af.max_speed_h_m_s / sh
                 vsn, vse = vsn * f, vse * f
-            vsd = min(max(vsd, -af.max_speed_v_m_s), af.max_speed_v_m_s)
+            vmax = af.max_speed_v_m_s
+            vsd = -vmax if vsd < -vmax else (vmax if vsd > vmax else vsd)
             if self._vel_on:
                 en, ee, ed = vsn - vn, vse - ve, vsd - vd
                 ig = self._integ
@@ -767,10 +788,12 @@ class Autopilot:
                 if ki > 0:
                     lim = af.vel_i_limit_m_s2 / ki
                     if not self._sat_h:
-                        ig[0] = min(max(ig[0] + en * dt, -lim), lim)
-                        ig[1] = min(max(ig[1] + ee * dt, -lim), lim)
+                        i0, i1 = ig[0] + en * dt, ig[1] + ee * dt
+                        ig[0] = -lim if i0 < -lim else (lim if i0 > lim else i0)
+                        ig[1] = -lim if i1 < -lim else (lim if i1 > lim else i1)
                     if not self._sat_v:
-                        ig[2] = min(max(ig[2] + ed * dt, -lim), lim)
+                        i2 = ig[2] + ed * dt
+                        ig[2] = -lim if i2 < -lim else (lim if i2 > lim else i2)
                 kv = af.vel_p_1_s
                 an = kv * en + ki * ig[0] + sa[0]
                 ae = kv * ee + ki * ig[1] + sa[1]
@@ -786,7 +809,7 @@ class Autopilot:
         return an, ae, ad
 
     def _thrust_vector(
-        self, an: float, ae: float, ad: float, vel: list[float]
+        self, an: float, ae: float, ad: float, vel: _Vec3
     ) -> tuple[float, float, float]:
         """Step 3: F = m (a - g e_d) + c v, in the tilt cone and the collective range
         (the saturation flags freeze the integrators of step 2)."""
@@ -817,9 +840,9 @@ class Autopilot:
         fn: float,
         fe: float,
         fd: float,
-        vel: list[float],
-        quat: list[float],
-        rates: list[float],
+        vel: _Vec3,
+        quat: _Quat,
+        rates: _Vec3,
     ) -> tuple[float, tuple[float, float, float, float]]:
         """Step 4: the attitude setpoint from b3 and yaw (Lee et al. 2010), and the
         collective on the current body axis (governed for an intruder)."""
@@ -844,9 +867,10 @@ class Autopilot:
         r23 = 2.0 * (qy * qz - qw * qx)
         r33 = 1.0 - 2.0 * (qx * qx + qy * qy)
         total = -(fn * r13 + fe * r23 + fd * r33)
-        total = min(max(total, self._tmin_total), self._tmax_total)
+        tlo, thi = self._tmin_total, self._tmax_total
+        total = tlo if total < tlo else (thi if total > thi else total)
         beh = self._behaviour
-        if beh is not None and not self._body.on_ground:
+        if beh is not None and not self._bf.on_ground:
             total = govern_collective(
                 total,
                 self._thrust_total_n,
@@ -862,8 +886,8 @@ class Autopilot:
     def _rate_torques(
         self,
         q_des: tuple[float, float, float, float],
-        quat: list[float],
-        rates: list[float],
+        quat: _Quat,
+        rates: _Vec3,
     ) -> tuple[float, float, float]:
         """Steps 5-6: attitude error q* (x) q_d -> rate setpoint -> torques with the
         gyroscopic feed-forward."""
@@ -879,10 +903,13 @@ class Autopilot:
             ex, ey, ez = -ex, -ey, -ez
         rmax = af.max_rate_rad_s
         ymax = af.max_yaw_rate_rad_s
-        wsx = min(max(2.0 * af.att_p_1_s * ex, -rmax), rmax)
-        wsy = min(max(2.0 * af.att_p_1_s * ey, -rmax), rmax)
+        wsx = 2.0 * af.att_p_1_s * ex
+        wsy = 2.0 * af.att_p_1_s * ey
         yaw_ff = self._sp_yaw_rate if self._sp_yaw_rate is not None else 0.0
-        wsz = min(max(2.0 * af.yaw_p_1_s * ez + yaw_ff, -ymax), ymax)
+        wsz = 2.0 * af.yaw_p_1_s * ez + yaw_ff
+        wsx = -rmax if wsx < -rmax else (rmax if wsx > rmax else wsx)
+        wsy = -rmax if wsy < -rmax else (rmax if wsy > rmax else wsy)
+        wsz = -ymax if wsz < -ymax else (ymax if wsz > ymax else wsz)
         ix, iy, iz = p.ixx_kg_m2, p.iyy_kg_m2, p.izz_kg_m2
         hx, hy, hz = ix * wx, iy * wy, iz * wz
         tx = ix * af.rate_p_1_s * (wsx - wx) + (wy * hz - wz * hy)

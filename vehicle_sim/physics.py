@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -106,31 +107,74 @@ class BodyState:
         return math.acos(max(-1.0, min(1.0, r33)))
 
 
-def _new_state(
-    pos: list[float],
-    vel: list[float],
-    acc: list[float],
-    quat: list[float],
-    rates: list[float],
-    thrust: list[float],
-    on_ground: bool,
-) -> BodyState:
-    # The step's outputs are finite and shaped by construction: skip __post_init__
-    # (it dominates the cost of a 400 Hz tick) but keep the arrays read-only.
+class BodyFloats(NamedTuple):
+    """:class:`BodyState` on plain floats, its fields in the same order and units: position
+    ``pn, pe, pd`` (local NED, m), velocity ``vn, ve, vd`` (m/s), kinematic acceleration
+    ``an, ae, ad`` (m/s^2), attitude ``qw, qx, qy, qz``, body rates ``wx, wy, wz`` (FRD,
+    rad/s), motor thrusts ``t0 .. t3`` (N) and ``on_ground``.
+
+    The autopilot's tick works on these: building six read-only arrays every tick cost
+    about as much as the tick's arithmetic.
+    """
+
+    pn: float
+    pe: float
+    pd: float
+    vn: float
+    ve: float
+    vd: float
+    an: float
+    ae: float
+    ad: float
+    qw: float
+    qx: float
+    qy: float
+    qz: float
+    wx: float
+    wy: float
+    wz: float
+    t0: float
+    t1: float
+    t2: float
+    t3: float
+    on_ground: bool
+
+
+def body_floats(state: BodyState) -> BodyFloats:
+    """The plain floats of ``state``."""
+    return BodyFloats._make(
+        [
+            *state.pos_ned_m.tolist(),
+            *state.vel_ned_m_s.tolist(),
+            *state.acc_ned_m_s2.tolist(),
+            *state.quat_wxyz.tolist(),
+            *state.rates_frd_rad_s.tolist(),
+            *state.motor_thrust_n.tolist(),
+            state.on_ground,
+        ]
+    )
+
+
+def body_state(f: BodyFloats) -> BodyState:
+    """The :class:`BodyState` of plain floats the plant step produced.
+
+    They are finite and shaped by construction, so ``__post_init__`` is skipped; the
+    arrays are read-only as there.
+    """
     s = object.__new__(BodyState)
     d = s.__dict__
     for name, values in (
-        ("pos_ned_m", pos),
-        ("vel_ned_m_s", vel),
-        ("acc_ned_m_s2", acc),
-        ("quat_wxyz", quat),
-        ("rates_frd_rad_s", rates),
-        ("motor_thrust_n", thrust),
+        ("pos_ned_m", f[0:3]),
+        ("vel_ned_m_s", f[3:6]),
+        ("acc_ned_m_s2", f[6:9]),
+        ("quat_wxyz", f[9:13]),
+        ("rates_frd_rad_s", f[13:16]),
+        ("motor_thrust_n", f[16:20]),
     ):
         arr = np.array(values)
         arr.flags.writeable = False
         d[name] = arr
-    d["on_ground"] = on_ground
+    d["on_ground"] = f.on_ground
     return s
 
 
@@ -215,7 +259,7 @@ def step_body(
     if not (math.isfinite(dt_s) and dt_s > 0):
         raise ValueError(f"dt_s must be finite and > 0, got {dt_s!r}")
     k = plant_constants(airframe, float(dt_s))
-    return step_body_floats(state, cmd[0], cmd[1], cmd[2], cmd[3], k)
+    return body_state(step_floats(body_floats(state), cmd[0], cmd[1], cmd[2], cmd[3], k))
 
 
 @dataclass(frozen=True, slots=True)
@@ -262,15 +306,15 @@ def plant_constants(airframe: Airframe, dt_s: float) -> PlantConstants:
     )
 
 
-def step_body_floats(
-    state: BodyState,
+def step_floats(
+    state: BodyFloats,
     c0: float,
     c1: float,
     c2: float,
     c3: float,
     k: PlantConstants,
-) -> BodyState:
-    """:func:`step_body` on four plain-float commands, without input checks (autopilot path)."""
+) -> BodyFloats:
+    """:func:`step_body` on plain floats, without input checks (the autopilot's path)."""
     p = k.params
     tmax = p.max_thrust_per_motor_n
     c0 = 0.0 if c0 < 0.0 else (tmax if c0 > tmax else c0)
@@ -279,8 +323,9 @@ def step_body_floats(
     c3 = 0.0 if c3 < 0.0 else (tmax if c3 > tmax else c3)
     dt = k.dt_s
 
+    pn0, pe0, pd, vn, ve, vd, _, _, _, qw, qx, qy, qz, wx, wy, wz, t0, t1, t2, t3, _ = state
+
     # 1. motor lag, exact for a held command
-    t0, t1, t2, t3 = state.motor_thrust_n.tolist()
     lam = k.lag
     t0 += (c0 - t0) * lam
     t1 += (c1 - t1) * lam
@@ -294,14 +339,12 @@ def step_body_floats(
     ty = ell * (t0 - t1 + t2 - t3)
     tz = p.yaw_torque_per_thrust_m * (t0 + t1 - t2 - t3)
     ix, iy, iz = p.ixx_kg_m2, p.iyy_kg_m2, p.izz_kg_m2
-    wx, wy, wz = state.rates_frd_rad_s.tolist()
     hx, hy, hz = ix * wx, iy * wy, iz * wz
     wx += dt * (tx - (wy * hz - wz * hy)) / ix
     wy += dt * (ty - (wz * hx - wx * hz)) / iy
     wz += dt * (tz - (wx * hy - wy * hx)) / iz
 
     # 3. attitude: q+ = q (x) exp(w dt / 2)
-    qw, qx, qy, qz = state.quat_wxyz.tolist()
     wn = math.sqrt(wx * wx + wy * wy + wz * wz)
     if wn > 0.0:
         half = 0.5 * wn * dt
@@ -322,8 +365,6 @@ def step_body_floats(
     r33 = 1.0 - 2.0 * (qx * qx + qy * qy)
     tm = total / p.mass_kg
     fn, fe, fd = -tm * r13, -tm * r23, -tm * r33 + p.gravity_m_s2
-    vn, ve, vd = state.vel_ned_m_s.tolist()
-    pn0, pe0, pd = state.pos_ned_m.tolist()
     cv, cf, e, vf = k.cv_s, k.cf_s2, k.decay, k.vf_s
     pn = pn0 + vn * cv + fn * cf
     pe = pe0 + ve * cv + fe * cf
@@ -346,12 +387,26 @@ def step_body_floats(
             qw, qx, qy, qz = math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)
 
     inv_dt = 1.0 / dt
-    return _new_state(
-        [pn, pe, pd],
-        [vn2, ve2, vd2],
-        [(vn2 - vn) * inv_dt, (ve2 - ve) * inv_dt, (vd2 - vd) * inv_dt],
-        [qw, qx, qy, qz],
-        [wx, wy, wz],
-        [t0, t1, t2, t3],
+    return BodyFloats(
+        pn,
+        pe,
+        pd,
+        vn2,
+        ve2,
+        vd2,
+        (vn2 - vn) * inv_dt,
+        (ve2 - ve) * inv_dt,
+        (vd2 - vd) * inv_dt,
+        qw,
+        qx,
+        qy,
+        qz,
+        wx,
+        wy,
+        wz,
+        t0,
+        t1,
+        t2,
+        t3,
         on_ground,
     )

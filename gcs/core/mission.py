@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -318,6 +319,20 @@ class PredictedSet:
     shape_m2: np.ndarray
 
 
+@dataclass(frozen=True, kw_only=True)
+class IntruderSets:
+    """One intruder's predicted position sets at the N plan instants, stacked (what the
+    offline tallies check against the truth without N :class:`PredictedSet` objects)."""
+
+    sysid: int
+    target_steps: np.ndarray
+    """GCS steps of the plan instants 1..N, shape (N,)."""
+    centers_ned_m: np.ndarray
+    """Centres, NED m, shape (N, 3)."""
+    shapes_m2: np.ndarray
+    """Shape matrices, m^2, shape (N, 3, 3)."""
+
+
 @dataclass(frozen=True, kw_only=True, slots=True)
 class EstimatorReset:
     r"""A delayed-output filter that found a measurement outside its predicted set.
@@ -354,7 +369,8 @@ class StepOutput:
     result : MPCResult
     own_predicted : ndarray, shape (nx,)
         Own state predicted to ``effect_step`` (the MPC's x0).
-    predicted_sets : tuple of PredictedSet
+    intruder_sets : tuple of IntruderSets
+        One per intruder: its predicted position sets at the plan instants.
     halfspaces : tuple of HalfSpaces
         One per intruder (N steps each).
     """
@@ -365,7 +381,7 @@ class StepOutput:
     setpoint: Setpoint
     result: MPCResult
     own_predicted: np.ndarray
-    predicted_sets: tuple[PredictedSet, ...]
+    intruder_sets: tuple[IntruderSets, ...]
     halfspaces: tuple[HalfSpaces, ...]
     goal_reached: bool = False
     estimator_resets: tuple[EstimatorReset, ...] = ()
@@ -375,6 +391,21 @@ class StepOutput:
     def status(self) -> MPCStatus:
         """The MPC's status."""
         return self.result.status
+
+    @cached_property
+    def predicted_sets(self) -> tuple[PredictedSet, ...]:
+        """:attr:`intruder_sets` one set at a time, intruder-major (logs and the API)."""
+        return tuple(
+            PredictedSet(
+                sysid=s.sysid,
+                plan_index=j + 1,
+                target_step=int(s.target_steps[j]),
+                center_ned_m=s.centers_ned_m[j],
+                shape_m2=s.shapes_m2[j],
+            )
+            for s in self.intruder_sets
+            for j in range(s.target_steps.shape[0])
+        )
 
 
 @dataclass
@@ -446,6 +477,13 @@ def intruder_prediction_model(
     return a12, w, unmeasured
 
 
+def _position_eigh(shapes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``numpy.linalg.eigh`` of the symmetrised position blocks of state shapes (M, 6, 6), as
+    :func:`gcs.core.safety.halfspaces` symmetrises and decomposes them."""
+    q = shapes[:, :3, :3]
+    return np.linalg.eigh(0.5 * (q + np.swapaxes(q, 1, 2)))
+
+
 class MissionCore:
     """Algorithm 5: the state that persists between control steps, and :meth:`step`.
 
@@ -470,6 +508,7 @@ class MissionCore:
         self._powers = np.eye(6)[None]  # A^n of the intruder model, n = 0 .. len - 1
         self._ds_offsets = np.zeros((1, 6))  # centre of the n-step set of x = 0
         self._ds_shapes = np.zeros((1, 6, 6))  # its (min-trace) shape; n = 0: a point
+        self._ds_eigh = _position_eigh(self._ds_shapes)
         self._ic = InitialConditionPredictor(a_i, None, w)
         self._tracks: dict[int, _IntruderTrack] = {}
         self._outputs: dict[int, DelayedOutputPredictor] = {}
@@ -630,10 +669,11 @@ class MissionCore:
         c0, q0 = self._ds.predict_blocks(np.zeros(6), np.arange(1, n_new + 1))
         self._ds_offsets = np.concatenate([np.zeros((1, 6)), c0])
         self._ds_shapes = np.concatenate([np.zeros((1, 6, 6)), q0])
+        self._ds_eigh = _position_eigh(self._ds_shapes)
 
     def delayed_state_sets(
         self, intruders: Sequence[IntruderMeasurement], target_steps: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, ExactSupport]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, ExactSupport, tuple[np.ndarray, np.ndarray]]:
         r"""All K intruders' delayed-state position sets at once (Alg. 1 / Eq. 2.6, batched).
 
         Every delayed-state intruder shares one model, so the set ``n`` steps after
@@ -658,6 +698,9 @@ class MissionCore:
             Steps after each measurement.
         exact_support : callable normals (K N, 3) -> (K N,)
             Rows ordered intruder-major (row ``i N + j``: intruder i, plan step j).
+        shapes_eigh : (ndarray (K N, 3), ndarray (K N, 3, 3))
+            ``numpy.linalg.eigh`` of the symmetrised position shapes, rows as
+            ``exact_support``'s (from the table: one decomposition per step count).
         """
         x = np.array([m.state for m in intruders], dtype=float).reshape(-1, 6)
         meas_steps = np.array([m.step for m in intruders], dtype=np.intp)
@@ -678,7 +721,8 @@ class MissionCore:
             dist = self._ds.support_many(zero, flat_steps, embed_position_directions(normals, 6))
             return np.asarray(dist + np.einsum("ij,ij->i", normals, point_pos))
 
-        return centers, shapes, steps, support
+        lam, vec = self._ds_eigh
+        return centers, shapes, steps, support, (lam[flat_steps], vec[flat_steps])
 
     def _batched_halfspaces(
         self,
@@ -696,7 +740,7 @@ class MissionCore:
         cfg = self.config
         n_h = target_steps.shape[0]
         k = len(intruders)
-        centers, shapes, _, support = self.delayed_state_sets(intruders, target_steps)
+        centers, shapes, _, support, eig = self.delayed_state_sets(intruders, target_steps)
         travel: np.ndarray | None = None
         if cfg.method == "behind":
             rows = []
@@ -715,6 +759,7 @@ class MissionCore:
             cfg.safety_radius_m,
             cfg.method,
             travel_ned=travel,
+            shapes_eigh=eig,
         )
         sets = [(centers[i], shapes[i]) for i in range(k)]
         return sets, list(split_halfspaces(hs_all, k))
@@ -765,7 +810,6 @@ class MissionCore:
         else:
             prev = self._prev_plan_pos
             p_bar = np.vstack([prev[2:], prev[-1:]])[:n_h]
-        all_sets: list[PredictedSet] = []
         hs_list: list[HalfSpaces] = []
         sets: list[tuple[np.ndarray, np.ndarray]] = []
         if (
@@ -794,17 +838,10 @@ class MissionCore:
                     )
                 )
                 sets.append((centers, shapes))
-        for meas, (centers, shapes) in zip(intruders, sets, strict=True):
-            all_sets += [
-                PredictedSet(
-                    sysid=meas.sysid,
-                    plan_index=j + 1,
-                    target_step=int(target_steps[j]),
-                    center_ned_m=centers[j],
-                    shape_m2=shapes[j],
-                )
-                for j in range(n_h)
-            ]
+        intruder_sets = tuple(
+            IntruderSets(sysid=meas.sysid, target_steps=target_steps, centers_ned_m=c, shapes_m2=q)
+            for meas, (c, q) in zip(intruders, sets, strict=True)
+        )
         if isinstance(self.mpc, TrackingMPC):
             ref = self._tracking_reference(intruders, effect, x0)
             result = self.mpc.solve(x0, ref, hs_list)
@@ -834,7 +871,7 @@ class MissionCore:
             setpoint=setpoint,
             result=result,
             own_predicted=x0,
-            predicted_sets=tuple(all_sets),
+            intruder_sets=intruder_sets,
             halfspaces=tuple(hs_list),
             goal_reached=reached,
             estimator_resets=tuple(self._resets),

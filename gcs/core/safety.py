@@ -104,7 +104,7 @@ class HalfSpaces:
                 f"HalfSpaces.offsets must have shape ({normals.shape[0]},), got {offsets.shape}"
             )
         norms = np.linalg.norm(normals, axis=1)
-        if not np.allclose(norms, 1.0, rtol=0.0, atol=1e-9):
+        if not (np.abs(norms - 1.0) <= 1e-9).all():
             raise ValueError("HalfSpaces.normals must be unit vectors")
         normals = normals.copy()
         offsets = offsets.copy()
@@ -176,6 +176,7 @@ def halfspaces(
     *,
     travel_ned: np.ndarray | None = None,
     default_normal_ned: np.ndarray | None = None,
+    shapes_eigh: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> HalfSpaces:
     r"""Safety half-spaces for N horizon steps, vectorised over the steps.
 
@@ -200,6 +201,10 @@ def halfspaces(
         Intruder's direction of travel (any length); required for ``"behind"``.
     default_normal_ned : ndarray, shape (3,), optional
         Normal used where the rule degenerates; default up, (0, 0, -1).
+    shapes_eigh : (ndarray (N, 3), ndarray (N, 3, 3)), optional
+        ``numpy.linalg.eigh`` of the symmetrised shapes ``(Q + Q^T) / 2``, when the caller
+        keeps it (the delayed-state sets repeat one table of shapes,
+        :meth:`gcs.core.mission.MissionCore.delayed_state_sets`); computed here when None.
 
     Returns
     -------
@@ -221,20 +226,26 @@ def halfspaces(
         raise ValueError(f"radius_m must be finite and >= 0, got {radius_m!r}")
     default = _unit_default(default_normal_ned)
     shapes = 0.5 * (shapes + np.swapaxes(shapes, 1, 2))
+    if shapes_eigh is not None and (
+        np.shape(shapes_eigh[0]) != (n, 3) or np.shape(shapes_eigh[1]) != (n, 3, 3)
+    ):
+        raise ValueError(f"shapes_eigh must have shapes ({n}, 3) and ({n}, 3, 3)")
 
     if method == "tangent":
-        normals = tangent_normals(p_bar, centers, shapes, default)
+        normals = tangent_normals(p_bar, centers, shapes, default, shapes_eigh)
     elif method == "closest":
         normals = _closest_normals(p_bar, centers, shapes, default)
     elif method == "above":
-        normals = principal_axis_normals(shapes, np.broadcast_to(UP_NED, (n, 3)), default)
+        up = np.broadcast_to(UP_NED, (n, 3))
+        normals = principal_axis_normals(shapes, up, default, shapes_eigh)
     elif method == "behind":
         if travel_ned is None:
             raise ValueError('method "behind" needs travel_ned')
         travel = as_finite_array(travel_ned, "travel_ned")
         if travel.shape not in ((3,), (n, 3)):
             raise ValueError(f"travel_ned must have shape (3,) or ({n}, 3), got {travel.shape}")
-        normals = principal_axis_normals(shapes, -np.broadcast_to(travel, (n, 3)), default)
+        toward = -np.broadcast_to(travel, (n, 3))
+        normals = principal_axis_normals(shapes, toward, default, shapes_eigh)
     else:
         raise ValueError(f"unknown method {method!r}; use tangent, closest, above or behind")
 
@@ -249,6 +260,7 @@ def tangent_normals(
     centers_ned_m: np.ndarray,
     shapes_m2: np.ndarray,
     default_normal_ned: np.ndarray,
+    shapes_eigh: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     r"""Unit tangent-plane normals :math:`Q^{+}(\bar p - c)`, batched (see module docstring).
 
@@ -262,13 +274,15 @@ def tangent_normals(
     p_bar_ned_m, centers_ned_m : ndarray, shape (N, 3)
     shapes_m2 : ndarray, shape (N, 3, 3), symmetric PSD
     default_normal_ned : ndarray, shape (3,), unit
+    shapes_eigh : (ndarray (N, 3), ndarray (N, 3, 3)), optional
+        ``numpy.linalg.eigh(shapes_m2)`` if the caller has it.
 
     Returns
     -------
     ndarray, shape (N, 3), unit rows
     """
     d = p_bar_ned_m - centers_ned_m
-    lam, vec = np.linalg.eigh(shapes_m2)
+    lam, vec = np.linalg.eigh(shapes_m2) if shapes_eigh is None else shapes_eigh
     lam_max = np.max(np.abs(lam), axis=1, keepdims=True)
     positive = lam > _REL_EIG_TOL * np.maximum(lam_max, np.finfo(float).tiny)
     coords = np.einsum("nij,ni->nj", vec, d)  # V^T d
@@ -283,7 +297,10 @@ def tangent_normals(
 
 
 def principal_axis_normals(
-    shapes_m2: np.ndarray, toward_ned: np.ndarray, default_normal_ned: np.ndarray
+    shapes_m2: np.ndarray,
+    toward_ned: np.ndarray,
+    default_normal_ned: np.ndarray,
+    shapes_eigh: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Principal axes of ``shapes_m2`` most aligned with ``toward_ned``, signed towards it.
 
@@ -300,12 +317,14 @@ def principal_axis_normals(
         Direction the normal should point into (up for "above", minus travel
         for "behind"); rows of zero length give ``default_normal_ned``.
     default_normal_ned : ndarray, shape (3,), unit
+    shapes_eigh : (ndarray (N, 3), ndarray (N, 3, 3)), optional
+        ``numpy.linalg.eigh(shapes_m2)`` if the caller has it.
 
     Returns
     -------
     ndarray, shape (N, 3), unit rows
     """
-    lam, vec = np.linalg.eigh(shapes_m2)
+    lam, vec = np.linalg.eigh(shapes_m2) if shapes_eigh is None else shapes_eigh
     scale = np.max(np.abs(lam), axis=1, keepdims=True)
     same = np.abs(lam[:, :, None] - lam[:, None, :]) <= _CLUSTER_REL_TOL * np.maximum(
         scale[:, :, None], np.finfo(float).tiny

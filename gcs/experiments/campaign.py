@@ -421,7 +421,7 @@ class _AutopilotPlant:
     nx: int
     ticks: int
     sample_ticks: int
-    fine_pos_ned_m: list[np.ndarray]
+    fine_pos_ned_m: list[tuple[float, float, float]]
 
     def measure(self) -> np.ndarray:
         """What the live runner measures of it (:func:`_own_state`)."""
@@ -441,7 +441,8 @@ class _AutopilotPlant:
         for t in range(1, self.ticks + 1):
             self.pilot.step()
             if t % self.sample_ticks == 0:
-                self.fine_pos_ned_m.append(self.pilot.body.pos_ned_m)
+                bf = self.pilot.body_floats
+                self.fine_pos_ned_m.append((bf.pn, bf.pe, bf.pd))
 
 
 def run_mission(spec: MissionSpec, *, keep_trajectories: bool = True) -> MissionOutcome:
@@ -490,7 +491,7 @@ def run_mission(spec: MissionSpec, *, keep_trajectories: bool = True) -> Mission
         nx=core.nx,
         ticks=ticks,
         sample_ticks=sample_ticks,
-        fine_pos_ned_m=[pilot.body.pos_ned_m],
+        fine_pos_ned_m=[pilot.body_floats[:3]],
     )
     link = LinkSchedule(
         own_newest=own_newest,

@@ -77,18 +77,10 @@ class StepTally:
         self.solver_fallbacks += out.result.solver_fallback is not None
         by = self.steps_by_solver
         by[out.result.solver] = by.get(out.result.solver, 0) + 1
-        by_sysid: dict[int, list[int]] = {}
-        for i, ps in enumerate(out.predicted_sets):
-            by_sysid.setdefault(ps.sysid, []).append(i)
-        for sid, idx in by_sysid.items():
-            sets = [out.predicted_sets[i] for i in idx]
-            steps = np.array([p.target_step for p in sets])
-            inside = contained(
-                np.array([p.center_ned_m for p in sets]),
-                np.array([p.shape_m2 for p in sets]),
-                truth(sid, steps),
-            )
-            self.checked[sid] += len(sets)
+        for sets in out.intruder_sets:
+            sid = sets.sysid
+            inside = contained(sets.centers_ned_m, sets.shapes_m2, truth(sid, sets.target_steps))
+            self.checked[sid] += inside.shape[0]
             self.contained[sid] += int(inside.sum())
         if out.result.status.ok:
             # half-space row j bounds the plan's position j + 1 (plan index 0 is x0)

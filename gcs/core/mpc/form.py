@@ -273,35 +273,32 @@ class CondensedQP:
         rows, cols = np.nonzero(mask)
         a_mat = sp.csc_matrix((a_dense[rows, cols], (rows, cols)), shape=a_dense.shape)
         a_mat.sort_indices()
-        # CSC positions of the half-space coefficients, with (step, slot) and E_j^p column
-        hs_idx: list[int] = []
-        hs_step: list[int] = []
-        hs_slot: list[int] = []
-        hs_e: list[np.ndarray] = []
-        for j in range(n_h):
-            for kk in range(k):
-                row = r + j * k + kk
-                for c in hs_pattern[j]:
-                    start, stop = a_mat.indptr[c], a_mat.indptr[c + 1]
-                    pos = start + int(np.searchsorted(a_mat.indices[start:stop], row))
-                    if pos >= stop or a_mat.indices[pos] != row:
-                        raise RuntimeError("half-space coefficient not found in the CSC pattern")
-                    hs_idx.append(pos)
-                    hs_step.append(j)
-                    hs_slot.append(kk)
-                    hs_e.append(e_mat[j + 1][POS, c])
+        # CSC positions of the half-space coefficients, with (step, slot) and E_j^p column,
+        # in step, slot, column order: CSC data runs by column, then by (sorted) row, so
+        # the key column * n_con + row increases along it and one search finds them all
+        pairs = [(j, kk) for j in range(n_h) for kk in range(k)]
+        sizes = [hs_pattern[j].size for j, _ in pairs]
+        hs_step = np.repeat(np.array([j for j, _ in pairs], dtype=np.int64), sizes)
+        hs_slot = np.repeat(np.array([kk for _, kk in pairs], dtype=np.int64), sizes)
+        hs_col = np.concatenate([hs_pattern[j] for j, _ in pairs] or [np.zeros(0, np.int64)])
+        want = hs_col * self.n_con + (r + hs_step * k + hs_slot)
+        keys = np.repeat(np.arange(n_var), np.diff(a_mat.indptr)) * self.n_con + a_mat.indices
+        hs_idx = np.searchsorted(keys, want)
+        if np.any(hs_idx >= keys.size) or np.any(keys[hs_idx % max(keys.size, 1)] != want):
+            raise RuntimeError("half-space coefficient not found in the CSC pattern")
+        hs_e = e_mat[hs_step + 1, POS, hs_col]  # (count, 3)
         self._A = a_mat
         self._a_data = a_mat.data.copy()
-        self._hs_idx = np.array(hs_idx, dtype=np.int64)
+        self._hs_idx = hs_idx.astype(np.int64)
         self._hs_idx_list = self._hs_idx.tolist()
-        self._hs_e = np.array(hs_e).reshape(-1, 3)
+        self._hs_e = hs_e.reshape(-1, 3)
         self._hs_f = f_mat[1:, POS]  # (N, 3, nx)
         # both models' axes decouple, so every column of E_j^p moves one axis only and a
         # coefficient is a single product -a_d E_j[d, c] (flat index into the normals)
         if not np.all(np.count_nonzero(self._hs_e, axis=1) == 1):
             raise RuntimeError("a column of the condensed positions moves more than one axis")
         axis = np.argmax(self._hs_e != 0.0, axis=1)
-        slots = np.array(hs_step, dtype=np.int64) * k + np.array(hs_slot, dtype=np.int64)
+        slots = hs_step * k + hs_slot
         self._hs_flat = slots * 3 + axis
         self._hs_coef = -self._hs_e[np.arange(axis.size), axis]
         self._normals = np.zeros((n_h, k, 3))
