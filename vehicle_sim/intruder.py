@@ -212,7 +212,7 @@ class IntruderGuidance:
         self._inv_ah2 = 1.0 / behaviour.max_acc_h_m_s2**2
         self._inv_av2 = 1.0 / behaviour.max_acc_v_m_s2**2
         self._t_prev: float | None = None
-        self._acc = [0.0, 0.0, 0.0]
+        self._acc = (0.0, 0.0, 0.0)
         self._index = 0
         path: list[tuple[float, float, float]]
         if behaviour.kind == "waypoints":
@@ -252,7 +252,7 @@ class IntruderGuidance:
     def reset(self, t_s: float) -> None:
         """Restart the jerk limiter from zero acceleration at time ``t_s`` (keeps the path)."""
         self._t_prev = float(t_s)
-        self._acc = [0.0, 0.0, 0.0]
+        self._acc = (0.0, 0.0, 0.0)
 
     def acceleration(
         self, t_s: float, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray
@@ -283,22 +283,19 @@ class IntruderGuidance:
         vn, ve, vd = (float(x) for x in vel_ned_m_s)
         if not all(math.isfinite(x) for x in (t_s, n, e, d, vn, ve, vd)):
             raise ValueError("IntruderGuidance.acceleration: non-finite time, position or velocity")
-        self._accel_floats(float(t_s), n, e, d, vn, ve, vd)
-        return np.array(self._acc)
+        return np.array(self._accel_floats(float(t_s), n, e, d, vn, ve, vd))
 
     def acceleration_floats(
         self, t_s: float, n: float, e: float, d: float, vn: float, ve: float, vd: float
     ) -> tuple[float, float, float]:
         """Same as :meth:`acceleration` on plain floats (the autopilot's per-tick fast path)."""
-        self._accel_floats(t_s, n, e, d, vn, ve, vd)
-        a = self._acc
-        return (a[0], a[1], a[2])
+        return self._accel_floats(t_s, n, e, d, vn, ve, vd)
 
     # -- internals -------------------------------------------------------------------------
 
     def _accel_floats(
         self, t_s: float, n: float, e: float, d: float, vn: float, ve: float, vd: float
-    ) -> None:
+    ) -> tuple[float, float, float]:
         if self._t_prev is None:
             self._t_prev = t_s
         dt = t_s - self._t_prev
@@ -311,7 +308,13 @@ class IntruderGuidance:
             raw = self._random(t_s, n, e, d, vn, ve, vd)
         else:
             raw = self._waypoints(n, e, d, vn, ve, vd)
-        an, ae, ad = self._clip_margin(*raw)
+        an, ae, ad = raw
+        # scaled into the margin ellipsoid
+        r2 = (an * an + ae * ae) * self._inv_ah2 + ad * ad * self._inv_av2
+        m = self._b.margin
+        if r2 > m * m:
+            f = m / math.sqrt(r2)
+            an, ae, ad = an * f, ae * f, ad * f
         # jerk limit: a step of at most j_max dt towards the raw command
         pn, pe, pd = self._acc
         sn, se, sd = an - pn, ae - pe, ad - pd
@@ -320,16 +323,10 @@ class IntruderGuidance:
         if step > max_step:
             f = max_step / step
             sn, se, sd = sn * f, se * f, sd * f
-        self._acc = [pn + sn, pe + se, pd + sd]
+        acc = (pn + sn, pe + se, pd + sd)
+        self._acc = acc
         self._t_prev = t_s
-
-    def _clip_margin(self, an: float, ae: float, ad: float) -> tuple[float, float, float]:
-        r2 = (an * an + ae * ae) * self._inv_ah2 + ad * ad * self._inv_av2
-        m = self._b.margin
-        if r2 > m * m:
-            f = m / math.sqrt(r2)
-            return an * f, ae * f, ad * f
-        return an, ae, ad
+        return acc
 
     def _toward(
         self,

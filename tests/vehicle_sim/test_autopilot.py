@@ -21,7 +21,7 @@ from vehicle_sim.autopilot import (
 )
 from vehicle_sim.control_math import govern_collective
 from vehicle_sim.intruder import IntruderBehaviour, acceleration_bound_ratio
-from vehicle_sim.physics import BodyState, euler_zyx_to_quat, step_body
+from vehicle_sim.physics import BodyState, body_floats, euler_zyx_to_quat, step_body
 
 AF = Airframe()
 DT = AF.dt_s
@@ -66,6 +66,20 @@ def test_time_advances_only_by_step() -> None:
     assert ap.time_s == 0.0
     _run(ap, 1.0)
     assert ap.time_s == pytest.approx(1.0, abs=1e-12)
+
+
+def test_body_and_body_floats_are_the_same_state_every_tick() -> None:
+    ap = _air()
+    ap.set_mode(FlightMode.GUIDED)
+    ap.set_position_target(PositionTarget(pos_ned_m=ALT + np.array([3.0, -2.0, 1.0])))
+    for _ in range(round(2.0 / DT)):
+        before = ap.body
+        ap.step()
+        now = ap.body
+        assert now is not before and ap.body is now  # a new state per tick, built once
+        assert body_floats(now) == ap.body_floats
+    with pytest.raises(AttributeError):
+        ap.body_floats = body_floats(before)  # type: ignore[misc]
 
 
 # Acceptance 1: a 5 m position step in GUIDED. Stated: the 2 % band (0.1 m) is

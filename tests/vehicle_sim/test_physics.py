@@ -11,6 +11,8 @@ from gcs.core.models import QuadrotorParams, quadrotor12, quadrotor12_continuous
 from vehicle_sim.airframe import PITCH_SIGNS, ROLL_SIGNS, YAW_SIGNS, Airframe
 from vehicle_sim.physics import (
     BodyState,
+    body_floats,
+    body_state,
     euler_zyx_to_quat,
     ground_state,
     hover_state,
@@ -236,6 +238,30 @@ def test_body_state_arrays_are_read_only_and_step_is_pure() -> None:
 def test_step_body_rejects_bad_inputs(cmd: np.ndarray, dt: float) -> None:
     with pytest.raises(ValueError):
         step_body(hover_state(np.array([0.0, 0.0, -5.0]), AF), cmd, dt, AF)
+
+
+def test_plain_float_states_are_valid_body_states_and_round_trip() -> None:
+    # body_state skips BodyState's checks: what the step produces must pass them anyway,
+    # in flight, at saturation and on the ground, and the floats must survive the round trip
+    rng = np.random.default_rng(11)
+    s = hover_state(np.array([0.0, 0.0, -0.3]), AF)
+    fields = ("pos_ned_m", "vel_ned_m_s", "acc_ned_m_s2", "quat_wxyz", "rates_frd_rad_s")
+    landed = False
+    for _ in range(3000):
+        cmd = rng.uniform(-0.2, 1.2, 4) * P.max_thrust_per_motor_n
+        s = step_body(s, cmd, AF.dt_s, AF)
+        checked = BodyState(
+            **{f: getattr(s, f) for f in fields},
+            motor_thrust_n=s.motor_thrust_n,
+            on_ground=s.on_ground,
+        )
+        again = body_state(body_floats(checked))
+        for f in (*fields, "motor_thrust_n"):
+            np.testing.assert_array_equal(getattr(again, f), getattr(s, f))
+            assert not getattr(again, f).flags.writeable
+        assert again.on_ground == s.on_ground
+        landed |= s.on_ground
+    assert landed
 
 
 def test_euler_quaternion_round_trip() -> None:

@@ -5,10 +5,12 @@ docstring)."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 from collections import Counter
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import clarabel
 import numpy as np
@@ -25,6 +27,69 @@ from gcs.core.safety import HalfSpaces
 from gcs.validation import as_finite_array
 
 _log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class _Built:
+    """What a controller of one :class:`MPCConfig` is built from, computed once per process
+    (:func:`_built`): the model, weights, LQR, the decoupled chains and pristine forms,
+    which every controller copies (:meth:`CondensedQP.copy`, :meth:`DenseQP.copy`)."""
+
+    a: np.ndarray
+    b: np.ndarray
+    q: np.ndarray
+    r: np.ndarray
+    q_n: np.ndarray
+    lqr_gain: np.ndarray
+    free: list[tuple[np.ndarray, np.ndarray]]
+    qp_inputs: np.ndarray
+    form: CondensedQP
+    dense: DenseQP | None
+
+
+@functools.lru_cache(maxsize=16)
+def _built(cfg: MPCConfig) -> _Built:
+    """The parts of a controller of ``cfg`` that do not change as it solves (a campaign
+    builds thousands of equal controllers; each took milliseconds to build)."""
+    a, b = cfg.system()
+    nx = a.shape[0]
+    q_diag, r_diag = cfg.weights()
+    q, r = np.diag(q_diag), np.diag(r_diag)
+    # LQR gain and cost-to-go, once: terminal weight and fallback feedback.
+    p_are = scipy.linalg.solve_discrete_are(a, b, q + 1e-9 * np.eye(nx), r)
+    p_are = 0.5 * (p_are + p_are.T)
+    q_n_full = np.diag(cfg.terminal_weights) if cfg.terminal_weights is not None else p_are
+    # Q_N in the QP: the DARE of decoupled axis chains is block-diagonal; its
+    # cross-chain entries are rounding (< 1e-14 of the largest) and would only add
+    # structural non-zeros, so entries below 1e-12 of the largest are zero
+    q_n = q_n_full.copy()
+    q_n[np.abs(q_n) < 1e-12 * np.abs(q_n).max()] = 0.0
+    s_mat = r + b.T @ p_are @ b
+    lqr_gain = scipy.linalg.solve(s_mat, b.T @ p_are @ a, assume_a="pos")
+    free = free_chains(a, b, q + np.abs(q_n), r) if cfg.split_free_chains else []
+    split_s = np.concatenate([st for st, _ in free]) if free else np.zeros(0, int)
+    split_u = np.concatenate([u for _, u in free]) if free else np.zeros(0, int)
+    qp_inputs = np.setdiff1d(np.arange(b.shape[1]), split_u)
+    qp_states = np.setdiff1d(np.arange(nx), split_s)
+    for arr in (a, b, q, r, q_n_full, lqr_gain, qp_inputs):
+        arr.flags.writeable = False  # shared by every controller of cfg
+    form_args = (a, b, q, r, q_n, qp_states, qp_inputs)
+    dense = None
+    if cfg.solver == "daqp":
+        full = dataclasses.replace(cfg, condense_block_steps=cfg.horizon_steps)
+        dense = DenseQP(CondensedQP(full, *form_args))
+    return _Built(
+        a=a,
+        b=b,
+        q=q,
+        r=r,
+        q_n=q_n_full,
+        lqr_gain=lqr_gain,
+        free=free,
+        qp_inputs=qp_inputs,
+        form=CondensedQP(cfg, *form_args),
+        dense=dense,
+    )
 
 
 class LinearMPC:
@@ -59,42 +124,19 @@ class LinearMPC:
     def __init__(self, config: MPCConfig | None = None) -> None:
         cfg = config if config is not None else MPCConfig()
         self.config = cfg
-        self.A, self.B = cfg.system()
+        built = _built(cfg)
+        self.A, self.B = built.a, built.b
         self.nx, self.nu = cfg.dims
-        q_diag, r_diag = cfg.weights()
-        self.Q = np.diag(q_diag)
-        self.R = np.diag(r_diag)
-        # LQR gain and cost-to-go, once: terminal weight and fallback feedback.
-        p_are = scipy.linalg.solve_discrete_are(
-            self.A, self.B, self.Q + 1e-9 * np.eye(self.nx), self.R
-        )
-        p_are = 0.5 * (p_are + p_are.T)
-        self.Q_N = np.diag(cfg.terminal_weights) if cfg.terminal_weights is not None else p_are
-        # Q_N in the QP: the DARE of decoupled axis chains is block-diagonal; its
-        # cross-chain entries are rounding (< 1e-14 of the largest) and would only add
-        # structural non-zeros, so entries below 1e-12 of the largest are zero
-        q_n = self.Q_N.copy()
-        q_n[np.abs(q_n) < 1e-12 * np.abs(q_n).max()] = 0.0
-        s_mat = self.R + self.B.T @ p_are @ self.B
-        self._lqr_gain = scipy.linalg.solve(s_mat, self.B.T @ p_are @ self.A, assume_a="pos")
+        self.Q, self.R, self.Q_N = built.q, built.r, built.q_n
+        self._lqr_gain = built.lqr_gain
         self.x_lo, self.x_hi, self.u_lo, self.u_hi = cfg.bounds()
-
-        free = free_chains(self.A, self.B, self.Q + np.abs(q_n), self.R)
-        if not cfg.split_free_chains:
-            free = []
         self._free = [
-            FreeChainQP(self, states, inputs, cfg.box_envelope(states)) for states, inputs in free
+            FreeChainQP(self, states, inputs, cfg.box_envelope(states))
+            for states, inputs in built.free
         ]
-        split_s = np.concatenate([c.states for c in self._free]) if free else np.zeros(0, int)
-        split_u = np.concatenate([c.inputs for c in self._free]) if free else np.zeros(0, int)
-        self._qp_inputs = np.setdiff1d(np.arange(self.nu), split_u)
-        qp_states = np.setdiff1d(np.arange(self.nx), split_s)
-        form_args = (self.A, self.B, self.Q, self.R, q_n, qp_states, self._qp_inputs)
-        self.form = CondensedQP(cfg, *form_args)
-        self.dense: DenseQP | None = None
-        if cfg.solver == "daqp":
-            full = dataclasses.replace(cfg, condense_block_steps=cfg.horizon_steps)
-            self.dense = DenseQP(CondensedQP(full, *form_args))
+        self._qp_inputs = built.qp_inputs
+        self.form = built.form.copy()
+        self.dense = None if built.dense is None else built.dense.copy()
         self.solver_fallbacks = 0
         self.solver_fallback_reasons: Counter[str] = Counter()
         self.n_var, self.n_con = self.form.n_var, self.form.n_con

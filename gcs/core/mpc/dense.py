@@ -47,6 +47,7 @@ receding-horizon shift. After a solve that was not optimal the next one starts c
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -169,10 +170,34 @@ class DenseQP:
         self._warm: WarmStart = cfg.daqp_warm_start
         self._start_cold = True
         self._lam = np.zeros(self.n_rows)
+        self._setup()
+
+    def copy(self) -> DenseQP:
+        """An independent workspace for the same QP (another controller's): the
+        factorisation and fixed rows shared, the form (:meth:`CondensedQP.copy`), the
+        arrays a step writes and the DAQP model new, starting cold as after
+        :meth:`__init__`."""
+        new = copy.copy(self)
+        new.form = self.form.copy()
+        new._m = self._m.copy()
+        new._m_hs = new._m[self._hs0 :].reshape(self._m_hs.shape)
+        new._bu = self._bu.copy()
+        new._bl = self._bl.copy()
+        new._lower_buf = self._lower_buf.copy()
+        new._f_w = self._f_w.copy()
+        new._sense = self._sense_cold.copy()
+        new._start_cold = True
+        new._lam = np.zeros(self.n_rows)
+        new._setup()
+        return new
+
+    def _setup(self) -> None:
+        """A DAQP model on the gathered arrays, with the config's settings."""
+        cfg = self.form.config
         self._model = daqp.Model()
         self._gather()
         flag, _ = self._model.setup(
-            np.eye(n), self._f_w, self._m, self._bu, self._bl, self._sense_cold.copy()
+            np.eye(self.n_var), self._f_w, self._m, self._bu, self._bl, self._sense_cold.copy()
         )
         if flag < 0:
             raise RuntimeError(f"DAQP setup failed (exit flag {flag})")

@@ -9,6 +9,7 @@ writes one step's values into the preallocated arrays; nothing is rebuilt.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -435,6 +436,22 @@ class CondensedQP:
         if u_ref is not None:
             q[self._u_cols] -= self.config.cost_scale * (u_ref[:, self._qp_inputs] @ self._r_qp)
         return x0, x_ref, u_ref
+
+    def copy(self) -> CondensedQP:
+        """An independent form of the same QP, for another controller.
+
+        Everything :meth:`__init__` built is shared (nothing writes it after); the arrays a
+        step stages into (q, b, the A data and pattern, the half-space normals and
+        offsets) are copied, so staging one form never shows in the other.
+        """
+        new = copy.copy(self)
+        new._q = self._q.copy()
+        new._b = self._b.copy()
+        new._a_data = self._a_data.copy()
+        new._A = self._A.copy()
+        new._normals = self._normals.copy()
+        new._offsets = self._offsets.copy()
+        return new
 
     @property
     def cones(self) -> list[clarabel.SupportedConeT]:

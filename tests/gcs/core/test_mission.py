@@ -105,6 +105,13 @@ def test_one_half_space_set_per_intruder_and_one_predicted_set_per_plan_step(n: 
     assert len(out.halfspaces) == n and all(h.n_steps == 9 for h in out.halfspaces)
     assert sorted({p.sysid for p in out.predicted_sets}) == [2 + i for i in range(n)]
     assert len(out.predicted_sets) == 9 * n
+    # the per-set view is the stacked one, intruder-major, set for set
+    assert [s.sysid for s in out.intruder_sets] == [2 + i for i in range(n)]
+    flat = [(s, j) for s in out.intruder_sets for j in range(9)]
+    for p, (s, j) in zip(out.predicted_sets, flat, strict=True):
+        assert (p.sysid, p.plan_index, p.target_step) == (s.sysid, j + 1, s.target_steps[j])
+        np.testing.assert_array_equal(p.center_ned_m, s.centers_ned_m[j])
+        np.testing.assert_array_equal(p.shape_m2, s.shapes_m2[j])
     if out.status.ok:  # the plan keeps out of every intruder's half-spaces
         plan = out.result.plan_states[1:, :3]
         assert all(h.margins(plan).min() >= -1e-5 for h in out.halfspaces)

@@ -612,3 +612,32 @@ def test_qp_data_between_solves_leaves_the_solver_holding_the_right_boxes() -> N
     got, want = used.solve(slow, ref, []), fresh.solve(slow, ref, [])
     assert got.plan_states[1:, 3].max() <= cfg.max_speed_m_s + 1e-6
     np.testing.assert_allclose(got.u0, want.u0, atol=1e-9)
+
+
+@pytest.mark.parametrize("solver", ["clarabel", "daqp"])
+@pytest.mark.parametrize("model", ["quadrotor12", "double_integrator3"])
+def test_controllers_of_one_config_share_their_build_not_their_state(
+    solver: str, model: str
+) -> None:
+    # a campaign builds thousands of equal controllers from one cached build (copied forms):
+    # one solving between another's steps must not change that other's answers
+    from gcs.core.mpc import controller
+
+    rng = np.random.default_rng(23)
+    cfg = MPCConfig(model=model, horizon_steps=12, solver=solver, time_limit_s=None)  # type: ignore[arg-type]
+    a, b = AvoidanceMPC(cfg), AvoidanceMPC(cfg)
+    mine = [random_instance(rng, a, n_hs=1) for _ in range(6)]
+    other = [random_instance(rng, a, n_hs=1) for _ in range(6)]
+    got = []
+    for case, noise in zip(mine, other, strict=True):
+        got.append(a.solve(*case))
+        b.solve(*noise)
+    with pytest.raises(ValueError):
+        a.Q[0, 0] = 0.0  # the shared model cannot be changed through one controller
+    controller._built.cache_clear()
+    alone = AvoidanceMPC(cfg)
+    for case, r in zip(mine, got, strict=True):
+        want = alone.solve(*case)
+        assert (r.status, r.solver) == (want.status, want.solver)
+        np.testing.assert_array_equal(r.u0, want.u0)
+        np.testing.assert_array_equal(r.plan_states, want.plan_states)

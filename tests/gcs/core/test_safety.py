@@ -152,6 +152,27 @@ def test_degenerate_cases_give_the_default_normal_never_nan(method: str) -> None
         np.testing.assert_allclose(hs.normals, np.tile(default, (2, 1)))
 
 
+@pytest.mark.parametrize("method", ["tangent", "above", "behind"])
+def test_a_kept_eigen_decomposition_gives_the_same_halfspaces(method: str) -> None:
+    # the delayed-state sets pass their eigh table (MissionCore.delayed_state_sets):
+    # singular shapes included, the half-spaces must be exactly those computed here
+    rng = np.random.default_rng(5)
+    shapes = random_spd(rng, 12)
+    shapes[::3, :, 2] = shapes[::3, 2, :] = 0.0  # flat discs, no vertical extent
+    shapes[1] = 0.0  # a point
+    centers = rng.normal(size=(12, 3))
+    p_bar = centers + rng.normal(size=(12, 3)) * 3.0
+    args = (p_bar, centers, shapes, ellipsoid_support(centers, shapes), 0.4, method)
+    travel = rng.normal(size=3)
+    plain = halfspaces(*args, travel_ned=travel)
+    eigh = np.linalg.eigh(0.5 * (shapes + np.swapaxes(shapes, 1, 2)))
+    kept = halfspaces(*args, travel_ned=travel, shapes_eigh=(eigh[0], eigh[1]))
+    np.testing.assert_array_equal(kept.normals, plain.normals)
+    np.testing.assert_array_equal(kept.offsets, plain.offsets)
+    with pytest.raises(ValueError, match="shapes_eigh"):
+        halfspaces(*args, travel_ned=travel, shapes_eigh=(eigh[0][:5], eigh[1][:5]))
+
+
 def test_closest_point_normal_gives_the_distance_as_margin() -> None:
     rng = np.random.default_rng(3)
     n = 10
