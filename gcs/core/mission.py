@@ -33,6 +33,7 @@ taken at. The MPC solver is the only state that persists between calls
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import cached_property
@@ -484,6 +485,84 @@ def _position_eigh(shapes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.linalg.eigh(0.5 * (q + np.swapaxes(q, 1, 2)))
 
 
+@dataclass(frozen=True)
+class _Tables:
+    """One snapshot of :class:`_DelayedStateTables`, rows n = 0 .. len - 1."""
+
+    powers: np.ndarray
+    """:math:`A^n`, shape (M, 6, 6)."""
+    offsets: np.ndarray
+    """Centre :math:`o_n` of the n-step set of x = 0, shape (M, 6)."""
+    shapes: np.ndarray
+    """Its min-trace shape :math:`Q_n` (n = 0: a point), shape (M, 6, 6)."""
+    eigh: tuple[np.ndarray, np.ndarray]
+    """:func:`_position_eigh` of ``shapes``."""
+
+
+class _DelayedStateTables:
+    """The parts of the delayed-state sets that do not depend on the measurement, for one
+    intruder model (:meth:`MissionCore.delayed_state_sets`), shared by every
+    :class:`MissionCore` of that model: a campaign builds thousands, and growing them
+    took each a few milliseconds. Growth takes a lock and swaps in a whole new
+    :class:`_Tables`; a reader works on the one snapshot it took."""
+
+    def __init__(self, a: np.ndarray, w: Ellipsoid) -> None:
+        self._a = a
+        self._pred = DelayedStatePredictor(a, None, w)
+        self._lock = threading.Lock()
+        zero = np.zeros((1, 6, 6))
+        self._snap = _Tables(
+            powers=np.eye(6)[None], offsets=np.zeros((1, 6)), shapes=zero, eigh=_position_eigh(zero)
+        )
+
+    def upto(self, n_max: int) -> _Tables:
+        """A snapshot with at least ``n_max + 1`` rows (doubling, so growth is amortised)."""
+        snap = self._snap
+        if n_max < snap.powers.shape[0]:
+            return snap
+        with self._lock:
+            snap = self._snap
+            have = snap.powers.shape[0] - 1
+            if n_max <= have:
+                return snap
+            n_new = max(n_max, 2 * have)
+            powers = [snap.powers[-1]]
+            for _ in range(n_new - have):
+                powers.append(self._a @ powers[-1])
+            c0, q0 = self._pred.predict_blocks(np.zeros(6), np.arange(1, n_new + 1))
+            shapes = np.concatenate([np.zeros((1, 6, 6)), q0])
+            snap = _Tables(
+                powers=np.concatenate([snap.powers, np.array(powers[1:])]),
+                offsets=np.concatenate([np.zeros((1, 6)), c0]),
+                shapes=shapes,
+                eigh=_position_eigh(shapes),
+            )
+            self._snap = snap
+            return snap
+
+    def spread_support(self, steps: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        r""":math:`\rho(l_j \mid X_{n_j}(0))`, the exact support of the ``n_j``-step set of
+        x = 0, for steps the last :meth:`upto` covered (read-only on the predictor)."""
+        return self._pred.support_many_at_zero(steps, directions)
+
+
+_TABLES: dict[bytes, _DelayedStateTables] = {}
+_TABLES_LOCK = threading.Lock()
+
+
+def _shared_tables(a: np.ndarray, w: Ellipsoid) -> _DelayedStateTables:
+    """The one :class:`_DelayedStateTables` of the model ``(a, w)`` in this process, keyed
+    by the model's bytes (at most a few models: one per intruder model and rate)."""
+    key = b"".join(np.ascontiguousarray(m, dtype=float).tobytes() for m in (a, w.center, w.shape))
+    with _TABLES_LOCK:
+        tables = _TABLES.get(key)
+        if tables is None:
+            if len(_TABLES) >= 32:  # bounded, should a caller sweep model parameters
+                _TABLES.pop(next(iter(_TABLES)))
+            tables = _TABLES[key] = _DelayedStateTables(a, w)
+        return tables
+
+
 class MissionCore:
     """Algorithm 5: the state that persists between control steps, and :meth:`step`.
 
@@ -504,12 +583,7 @@ class MissionCore:
         a_i, w, self._unmeasured = intruder_prediction_model(cfg)
         self._a_intruder = a_i
         self._w = w
-        self._ds = DelayedStatePredictor(a_i, None, w)
-        self._powers = np.eye(6)[None]  # A^n of the intruder model, n = 0 .. len - 1
-        self._ds_offsets = np.zeros((1, 6))  # centre of the n-step set of x = 0
-        self._ds_shapes = np.zeros((1, 6, 6))  # its (min-trace) shape; n = 0: a point
-        self._ds_eigh = _position_eigh(self._ds_shapes)
-        self._ic = InitialConditionPredictor(a_i, None, w)
+        self._ds_tables = _shared_tables(a_i, w) if a_i.shape[0] == 6 else None
         self._tracks: dict[int, _IntruderTrack] = {}
         self._outputs: dict[int, DelayedOutputPredictor] = {}
         self._resets: list[EstimatorReset] = []  # this step's (StepOutput.estimator_resets)
@@ -656,20 +730,15 @@ class MissionCore:
 
         return centers, shapes, support_o
 
-    def _ds_tables(self, n_max: int) -> None:
-        """Grow the shared delayed-state tables to ``n_max`` steps (A^n, offsets, shapes)."""
-        have = self._powers.shape[0] - 1
-        if n_max <= have:
-            return
-        n_new = max(n_max, 2 * have)
-        powers = [self._powers[-1]]
-        for _ in range(n_new - have):
-            powers.append(self._a_intruder @ powers[-1])
-        self._powers = np.concatenate([self._powers, np.array(powers[1:])])
-        c0, q0 = self._ds.predict_blocks(np.zeros(6), np.arange(1, n_new + 1))
-        self._ds_offsets = np.concatenate([np.zeros((1, 6)), c0])
-        self._ds_shapes = np.concatenate([np.zeros((1, 6, 6)), q0])
-        self._ds_eigh = _position_eigh(self._ds_shapes)
+    @cached_property
+    def _ds(self) -> DelayedStatePredictor:
+        """The delayed-state predictor of :meth:`intruder_sets` (one intruder at a time)."""
+        return DelayedStatePredictor(self._a_intruder, None, self._w)
+
+    @cached_property
+    def _ic(self) -> InitialConditionPredictor:
+        """The initial-condition predictor (also the quadrotor's unmeasured-state sets)."""
+        return InitialConditionPredictor(self._a_intruder, None, self._w)
 
     def delayed_state_sets(
         self, intruders: Sequence[IntruderMeasurement], target_steps: np.ndarray
@@ -679,11 +748,12 @@ class MissionCore:
         Every delayed-state intruder shares one model, so the set ``n`` steps after
         a measurement ``x`` is :math:`E(A^n x + o_n, Q_n)` with the offset
         :math:`o_n = \sum_{i<n} A^i G w_c` and the shape :math:`Q_n` (min-trace
-        sums) independent of ``x``: both are one table, and the K x N centres are
-        one ``einsum``. The exact support (Le Guernic & Girard 2009) splits the
-        same way, :math:`\rho(l) = l^T A^n x + \rho(l \mid X_n(0))`: one
-        :meth:`gcs.core.prediction.DelayedStatePredictor.support_many` call at
-        :math:`x = 0` over all K x N rows, plus the point term.
+        sums) independent of ``x``: both are one table, shared by every core of the
+        model (:class:`_DelayedStateTables`), and the K x N centres are one ``einsum``.
+        The exact support (Le Guernic & Girard 2009) splits the same way,
+        :math:`\rho(l) = l^T A^n x + \rho(l \mid X_n(0))`: one
+        :meth:`gcs.core.prediction.DelayedStatePredictor.support_many_at_zero` call over
+        all K x N rows, plus the point term.
 
         Parameters
         ----------
@@ -707,21 +777,23 @@ class MissionCore:
         steps = target_steps[None, :] - meas_steps[:, None]
         if np.any(steps < 0):
             raise ValueError("an intruder measurement is newer than the plan instants")
-        self._ds_tables(int(steps.max()) if steps.size else 0)
-        a_n = self._powers[steps]  # (K, N, 6, 6)
-        c6 = np.einsum("knij,kj->kni", a_n, x) + self._ds_offsets[steps]
+        if self._ds_tables is None:
+            raise ValueError("delayed_state_sets needs the 6-state (double integrator) intruder")
+        shared = self._ds_tables
+        tab = shared.upto(int(steps.max()) if steps.size else 0)
+        a_n = tab.powers[steps]  # (K, N, 6, 6)
+        c6 = np.einsum("knij,kj->kni", a_n, x) + tab.offsets[steps]
         centers = c6[:, :, :3]
-        shapes = self._ds_shapes[steps][:, :, :3, :3]
+        shapes = tab.shapes[steps][:, :, :3, :3]
         flat_steps = steps.reshape(-1)
         point = a_n.reshape(-1, 6, 6)[:, :3, :] @ x.repeat(steps.shape[1], axis=0)[:, :, None]
         point_pos = point[:, :, 0]  # (K N, 3): position part of A^n x
-        zero = np.zeros(6)
 
         def support(normals: np.ndarray) -> np.ndarray:
-            dist = self._ds.support_many(zero, flat_steps, embed_position_directions(normals, 6))
+            dist = shared.spread_support(flat_steps, embed_position_directions(normals, 6))
             return np.asarray(dist + np.einsum("ij,ij->i", normals, point_pos))
 
-        lam, vec = self._ds_eigh
+        lam, vec = tab.eigh
         return centers, shapes, steps, support, (lam[flat_steps], vec[flat_steps])
 
     def _batched_halfspaces(

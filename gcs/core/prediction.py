@@ -565,6 +565,27 @@ class DelayedStatePredictor(_PredictorBase):
         st, dirs = self._prop.check_many(steps, directions)
         return self._support_point(x_arr, st, dirs)
 
+    def support_many_at_zero(self, steps: object, directions: object) -> np.ndarray:
+        r""":meth:`support_many` of the measurement :math:`x = 0`: the spread of the sets alone.
+
+        .. math:: \rho(l_j \mid X_{n_j}(0)) = \sum_{i<n_j} \Big(l_j^T A^i G w_c
+                   + \sqrt{l_j^T A^i G Q_W G^T A^{iT} l_j}\Big)
+
+        The exact support of any measurement adds :math:`l_j^T A^{n_j} x`
+        (:meth:`gcs.core.mission.MissionCore.delayed_state_sets` adds it for K intruders at once).
+
+        Parameters
+        ----------
+        steps : array_like of int, shape (N,)
+        directions : array_like, shape (N, dim)
+
+        Returns
+        -------
+        ndarray, shape (N,)
+        """
+        st, dirs = self._prop.check_many(steps, directions)
+        return self._prop.disturbance_support(st, dirs)
+
 
 @dataclass(frozen=True, kw_only=True)
 class OutputFilterState:

@@ -170,3 +170,31 @@ def test_a_measurement_outside_the_output_filters_set_resets_it_and_raises_nothi
     shape = np.asarray(first.shape_m2)
     d = np.asarray(reports[-1]) - np.asarray(first.center_ned_m)
     assert float(d @ np.linalg.pinv(shape) @ d) <= 1.0 + 1e-9  # the report is inside
+
+
+def test_delayed_state_tables_are_shared_and_do_not_depend_on_how_they_grew() -> None:
+    # every MissionCore of one intruder model reads one table (a campaign builds thousands);
+    # grown in steps, at once or from several threads, its rows must be the same numbers
+    import threading
+
+    from gcs.core.mission import _DelayedStateTables, intruder_prediction_model
+
+    a, b = _core(), _core(goal_ned_m=(-5.0, 3.0, -8.0), uplink_steps=3)
+    assert a._ds_tables is b._ds_tables
+    assert _core(intruder_max_acc_h_m_s2=1.0)._ds_tables is not a._ds_tables
+    model, w, _ = intruder_prediction_model(a.config)
+    at_once = _DelayedStateTables(model, w).upto(70)
+    stepped = _DelayedStateTables(model, w)
+    for n in (1, 2, 5, 9, 33, 70):
+        stepped.upto(n)
+    raced = _DelayedStateTables(model, w)
+    threads = [threading.Thread(target=raced.upto, args=(n,)) for n in (70, 3, 40, 12)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for tab in (stepped.upto(70), raced.upto(70)):
+        for name in ("powers", "offsets", "shapes"):
+            got, want = getattr(tab, name), getattr(at_once, name)
+            np.testing.assert_array_equal(got[:71], want[:71])
+        np.testing.assert_array_equal(tab.eigh[1][:71], at_once.eigh[1][:71])

@@ -429,6 +429,11 @@ def test_support_many_matches_support(system: System) -> None:
         init.support_many(x0_set, steps, dirs), loop0, rtol=1e-12, atol=1e-14
     )
     assert pred.support_many(x, np.zeros(0, dtype=int), np.zeros((0, dim))).shape == (0,)
+    # the spread alone (x = 0) and the point term add up to the support of x
+    spread = pred.support_many_at_zero(steps, dirs)
+    np.testing.assert_array_equal(spread, pred.support_many(np.zeros(dim), steps, dirs))
+    point = np.einsum("jn,jn->j", dirs, np.array([np.linalg.matrix_power(a, n) @ x for n in steps]))
+    np.testing.assert_allclose(spread + point, many, rtol=1e-12, atol=1e-12)
 
 
 def test_min_trace_ellipsoids_contain_exact_sets(system: System) -> None:
