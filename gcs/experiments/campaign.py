@@ -40,7 +40,8 @@ Measured: the same 10 Hz setpoint stream (random bang-bang accelerations,
 closed loop, the first 30 missions of seed 0 (intruders 1-3.5 m/s) differ in
 minimum separation by a median 4 mm (at most 0.12 m, where one MPC status
 flipped and the loop took another path), no collision at either rate. An
-autopilot tick costs ~23 us at any rate, so 200 Hz halves the plant's share.
+autopilot tick costs the same at any rate (``delaygcs bench sim``, ``us_per_tick``),
+so 200 Hz halves the plant's share.
 
 Measured per mission: collision (centre distance below
 :data:`gcs.experiments.loop.COLLISION_DISTANCE_M` on a 5 ms grid), containment (the true
