@@ -507,7 +507,6 @@ class _DelayedStateTables:
     :class:`_Tables`; a reader works on the one snapshot it took."""
 
     def __init__(self, a: np.ndarray, w: Ellipsoid) -> None:
-        self._a = a
         self._pred = DelayedStatePredictor(a, None, w)
         self._lock = threading.Lock()
         zero = np.zeros((1, 6, 6))
@@ -526,13 +525,10 @@ class _DelayedStateTables:
             if n_max <= have:
                 return snap
             n_new = max(n_max, 2 * have)
-            powers = [snap.powers[-1]]
-            for _ in range(n_new - have):
-                powers.append(self._a @ powers[-1])
             c0, q0 = self._pred.predict_blocks(np.zeros(6), np.arange(1, n_new + 1))
             shapes = np.concatenate([np.zeros((1, 6, 6)), q0])
             snap = _Tables(
-                powers=np.concatenate([snap.powers, np.array(powers[1:])]),
+                powers=self._pred.powers(n_new),  # its cache: grown by swapping arrays
                 offsets=np.concatenate([np.zeros((1, 6)), c0]),
                 shapes=shapes,
                 eigh=_position_eigh(shapes),

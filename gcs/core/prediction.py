@@ -353,6 +353,14 @@ class _PredictorBase:
         """State dimension ``n``."""
         return self._prop.dim
 
+    def powers(self, n: int) -> np.ndarray:
+        """:math:`A^0 .. A^n`, shape (n + 1, dim, dim): a read-only view of the cache."""
+        prop = self._prop
+        prop._grow(_check_step(n))
+        view = prop._powers[: n + 1].view()
+        view.flags.writeable = False
+        return view
+
     def _support_set(self, x_set: Ellipsoid, steps: np.ndarray, dirs: np.ndarray) -> np.ndarray:
         u = self._prop.transposed(steps, dirs)
         rho = np.asarray(x_set.support(u), dtype=np.float64)

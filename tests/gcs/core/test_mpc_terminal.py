@@ -10,6 +10,7 @@ import pytest
 from gcs.core.mission import MissionConfig
 from gcs.core.mpc import AvoidanceMPC, MPCConfig, MPCStatus, TrackingMPC
 from gcs.core.safety import HalfSpaces
+from tests.helpers.mpc_instances import moving_state
 
 MODELS = ("quadrotor12", "double_integrator3")
 
@@ -17,13 +18,7 @@ MODELS = ("quadrotor12", "double_integrator3")
 def _moving(nx: int, rng: np.random.Generator) -> np.ndarray:
     """A state flying at up to 2.5 m/s per axis, anywhere within 20 m; the quadrotor also
     tilted and rotating (yaw rate too)."""
-    x = np.zeros(nx)
-    x[:3] = rng.uniform(-20.0, 20.0, 3)
-    x[3:6] = rng.uniform(-2.5, 2.5, 3)
-    if nx == 12:
-        x[6:8] = rng.uniform(-0.2, 0.2, 2)
-        x[9:12] = rng.uniform(-1.0, 1.0, 3)
-    return x
+    return moving_state(rng, nx, pos_m=20.0, vel_m_s=2.5, tilt_rad=0.2, rate_rad_s=1.0, yaw=False)
 
 
 @pytest.mark.parametrize("model", MODELS)

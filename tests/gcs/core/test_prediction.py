@@ -434,6 +434,10 @@ def test_support_many_matches_support(system: System) -> None:
     np.testing.assert_array_equal(spread, pred.support_many(np.zeros(dim), steps, dirs))
     point = np.einsum("jn,jn->j", dirs, np.array([np.linalg.matrix_power(a, n) @ x for n in steps]))
     np.testing.assert_allclose(spread + point, many, rtol=1e-12, atol=1e-12)
+    powers = pred.powers(6)
+    assert powers.shape == (7, dim, dim) and not powers.flags.writeable
+    for n in range(7):
+        np.testing.assert_allclose(powers[n], np.linalg.matrix_power(a, n), rtol=1e-12, atol=1e-12)
 
 
 def test_min_trace_ellipsoids_contain_exact_sets(system: System) -> None:
