@@ -38,6 +38,9 @@ class LinkCounters:
     """Reports stamped later than they were received (rejected, module notes (d))."""
     clock_restarts: int = 0
     """Times a run of such reports moved the clock mapping (module notes (d))."""
+    clock_slips: int = 0
+    """Times TIMESYNC replies proved the boot clock slipped and the mapping followed it
+    (module notes (b) 2)."""
 
     @property
     def loss_ratio(self) -> float:

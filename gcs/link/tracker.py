@@ -51,7 +51,21 @@ Delay and clock estimates
        (:meth:`VehicleTracker.set_delay_floors`, default 0). The offset takes the
        earliest, ``ts1 + u_min - tc1``: ages are then never below what the link can
        have taken (with exact floors the offset is exact). Median of the last
-       ``window`` samples.
+       ``window`` samples. A boot clock that *slips* (a simulator starved of CPU pauses
+       its physics and its clock; a clock stepped by the autopilot) is followed at the
+       next reply, not after half a window: each reply bounds the offset to
+       ``[ts1 + min(u_min, rtt) - tc1, t_rx - min(d_min, rtt - min(u_min, rtt)) - tc1]``,
+       which holds the true offset whatever the delays were (given the floors); a reply
+       whose interval lies more than ``clock_slip_tol_s`` beyond the window's (the
+       window's smallest upper end, or its upper end below the window's largest lower
+       end; never so for a steady clock) proves the clock moved, once the next reply
+       confirms it (lies beyond the window the same way and agrees with the first
+       within the tolerance: one reply held up on our side, with floors above the round
+       trip, is not a slip). Then the window restarts from those replies, the downlink
+       and uplink samples measured with the old mapping are dropped, and the slip is
+       counted (``clock_slips``). While a reply waits for its confirmation,
+       :meth:`VehicleTracker.clock_suspect` says so: the ground link asks again at once
+       rather than at its next period.
     3. SYSTEM_TIME's receive time less the largest downlink the round trip and the
        floors allow, ``max(d_min, rtt - u_min)`` (``d_min`` without a round trip).
 
@@ -216,6 +230,10 @@ class TrackerConfig:
         TIMESYNC replies with a larger round trip are discarded (s).
     setpoint_memory : int
         Setpoint markers remembered per vehicle for the uplink estimate.
+    clock_slip_tol_s : float
+        How far a TIMESYNC reply's offset interval may lie beyond the window's before it
+        is a slip of the vehicle's clock (s, module notes (b) 2): above the spread a
+        link's jitter gives the window's largest lower end.
     confirm_samples : int
         A vehicle clock that went back (a reboot) or a position track that jumped (an EKF
         reset) is believed only after this many self-consistent samples in a row with no
@@ -233,6 +251,7 @@ class TrackerConfig:
     shared_clock: bool = True
     unix_agree_tol_s: float = 0.005
     max_rtt_s: float = 10.0
+    clock_slip_tol_s: float = 0.010
     setpoint_memory: int = 256
     confirm_samples: int = 5
     plausible_acc_m_s2: float = 20.0
@@ -246,7 +265,14 @@ class TrackerConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be >= 0, got {v}")
-        for name in ("stale_after_s", "rate_window_s", "max_rtt_s", "unix_agree_tol_s"):
+        names = (
+            "stale_after_s",
+            "rate_window_s",
+            "max_rtt_s",
+            "unix_agree_tol_s",
+            "clock_slip_tol_s",
+        )
+        for name in names:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be > 0, got {v}")
@@ -262,6 +288,20 @@ def _readonly(values: Sequence[float]) -> np.ndarray:
 
 def _median(samples: deque[float]) -> float | None:
     return statistics.median(samples) if samples else None
+
+
+def _offset_bounds(
+    sample: tuple[float, float, float], floors_s: tuple[float, float]
+) -> tuple[float, float]:
+    """The offsets ``[lo, hi]`` (s) one TIMESYNC reply ``(t_send, t_rx, tc1)`` allows with the
+    delay floors ``(uplink, downlink)`` (module notes (b) 2): the vehicle read ``tc1`` no
+    earlier than ``t_send + min(u_min, rtt)`` and no later than ``t_rx`` less the downlink
+    floor, as far as the round trip leaves room for it."""
+    t_send, t_rx, tc1 = sample
+    rtt = t_rx - t_send
+    early = min(floors_s[0], rtt)
+    late = min(floors_s[1], rtt - early)
+    return t_send + early - tc1, t_rx - late - tc1
 
 
 def _plausible(old: LocalPositionNed, new: LocalPositionNed, cfg: TrackerConfig) -> bool:
@@ -304,6 +344,7 @@ class _Vehicle:
         "battery",
         "clock_ahead",
         "clock_restarts",
+        "clock_slips",
         "downlink",
         "duplicates",
         "ext_state",
@@ -330,6 +371,7 @@ class _Vehicle:
         "rtt_last",
         "rx_offsets",
         "seq",
+        "slip_run",
         "status_texts",
         "sys_status",
         "system_time",
@@ -396,6 +438,8 @@ class _Vehicle:
         self.ahead_run: list[tuple[int, float]] = []  # (boot ms, rx s) of reports ahead
         self.clock_ahead = 0
         self.clock_restarts = 0
+        self.clock_slips = 0
+        self.slip_run: list[tuple[float, float, float]] = []  # replies beyond the window
         self.timesync_unmatched = 0
         self.uplink_samples = 0
 
@@ -415,8 +459,45 @@ class _Vehicle:
         self.unix_offset = None
         self.timesync_samples.clear()
         self.timesync_offset = None
+        self.slip_run.clear()
         self.rx_offsets.clear()
         self.ahead_run.clear()
+
+    def slipped(
+        self, sample: tuple[float, float, float], floors_s: tuple[float, float], tol_s: float
+    ) -> bool:
+        """Take one TIMESYNC reply ``(t_send, t_rx, tc1)``, s: whether it confirms that the
+        boot clock slipped against the window (module notes (b) 2), the window then
+        restarted from the replies that showed it."""
+        lo, hi = _offset_bounds(sample, floors_s)
+        if self.unix_offset is not None or not self.timesync_samples:
+            self.slip_run.clear()
+            return False
+        bounds = [_offset_bounds(x, floors_s) for x in self.timesync_samples]
+        lo_w = max(b[0] for b in bounds)
+        hi_w = min(b[1] for b in bounds)
+        side = 1 if lo > hi_w + tol_s else -1 if hi < lo_w - tol_s else 0
+        run = self.slip_run
+        if side == 0:
+            run.clear()
+            return False
+        if run:
+            lo0, hi0 = _offset_bounds(run[0], floors_s)
+            same_side = (lo0 > hi_w + tol_s) if side > 0 else (hi0 < lo_w - tol_s)
+            if not same_side or lo > hi0 + tol_s or hi < lo0 - tol_s:
+                run.clear()  # not the same new clock: start over from this reply
+        run.append(sample)
+        if len(run) < 2:
+            return False
+        self.timesync_samples.clear()
+        self.timesync_samples.extend(run)
+        self.timesync_offset = None
+        run.clear()
+        self.downlink.clear()
+        self.uplink.clear()
+        self.ahead_run.clear()
+        self.clock_slips += 1
+        return True
 
     def causal_offset(self, uplink_floor_s: float, unix_tol_s: float) -> tuple[float, float] | None:
         """The boot offset and how far ahead of its reception a report may seem by the
@@ -550,6 +631,12 @@ class VehicleTracker:
         self._pending_timesync[int(ts1_ns)] = set()
         if len(self._pending_timesync) > 64:
             self._pending_timesync.pop(next(iter(self._pending_timesync)))
+
+    def clock_suspect(self, sysid: int) -> bool:
+        """Whether a TIMESYNC reply of ``sysid`` showed its boot clock slipped and waits for
+        the next reply to confirm it (module notes (b) 2): worth asking again at once."""
+        veh = self._vehicles.get(sysid)
+        return veh is not None and bool(veh.slip_run)
 
     def setpoint_sent(
         self,
@@ -768,7 +855,11 @@ class VehicleTracker:
         veh.rtt_last = rtt
         tc1_s = ev.tc1 * 1e-9
         if 0.0 < tc1_s < _UNIX_EPOCH_2001_S:  # a boot-based clock (PX4, ArduPilot)
-            veh.timesync_samples.append((t_send, ev.rx_time_s, tc1_s))
+            sample = (t_send, ev.rx_time_s, tc1_s)
+            if not veh.slipped(sample, self._floors_s, self.config.clock_slip_tol_s):
+                if veh.slip_run:
+                    return  # beyond the window: kept out of it until confirmed or refuted
+                veh.timesync_samples.append(sample)
             veh.timesync_offset = None
 
     def _on_target(self, veh: _Vehicle, ev: PositionTargetLocalNed) -> None:
@@ -910,6 +1001,7 @@ class VehicleTracker:
             off_route=veh.off_route,
             clock_ahead=veh.clock_ahead,
             clock_restarts=veh.clock_restarts,
+            clock_slips=veh.clock_slips,
         )
         return VehicleSnapshot(
             sysid=sysid,
