@@ -2,7 +2,12 @@
 
 :class:`GroundLink` holds the links (:class:`gcs.link.transport.LinkSet`), one codec
 and one vehicle tracker fed by every datagram, and the GCS heartbeat with a TIMESYNC
-request at 1 Hz to every vehicle heard (vehicles fail safe without our heartbeat).
+request at 1 Hz to every vehicle heard (vehicles fail safe without our heartbeat). A
+vehicle is asked for a TIMESYNC at once, between those, when it is heard again after
+:data:`TIMESYNC_PROBE_GAP_S` of silence (a simulator starved of CPU pauses its clock) and
+while the tracker holds a reply that says its clock slipped
+(:meth:`gcs.link.tracker.VehicleTracker.clock_suspect`): the mapping of its clock then
+follows within round trips, not seconds.
 ``delaygcs run`` makes one for its mission (:meth:`gcs.live.runner.MissionRunner.run`);
 ``delaygcs serve`` makes one for the process and flies every mission on it
 (``api.service``). Whoever else needs the decoded traffic -- a mission's ADS-B table,
@@ -34,6 +39,14 @@ HEARTBEAT_PERIOD_S = 1.0
 TIMESYNC_ANSWER_MIN_S = 0.2
 """Least time between two answers to one vehicle's TIMESYNC requests, s (ArduPilot asks every
 10 s; a flood of requests claiming a sysid gets no more than this)."""
+
+TIMESYNC_PROBE_GAP_S = 0.25
+"""A vehicle heard again after this long without a frame is asked for a TIMESYNC at once, s
+(a vehicle that stopped sending may have stopped its clock)."""
+
+TIMESYNC_PROBE_MIN_S = 0.01
+"""Least time between two such requests to one vehicle, s (the answer to one may ask for the
+next at once: on loopback it comes within milliseconds)."""
 
 GREET_AFTER_S = 2.0
 """A vehicle heard this long is asked for the :attr:`GroundLink.greet_streams` it does not
@@ -99,6 +112,10 @@ class GroundLink:
         )
         self._subscribers: list[Subscriber] = []
         self._timesync_answered: dict[int, float] = {}
+        self._last_heard: dict[int, float] = {}  # sysid -> receive time of its last frame
+        self._probed: dict[int, float] = {}  # sysid -> when it was last asked out of turn
+        self.timesync_probes = 0
+        """TIMESYNC requests sent out of turn (after a silence or a suspected slip)."""
         self._heartbeat: asyncio.Task[None] | None = None
         self._streams: dict[int, dict[int, float]] = {}
         """Stream rates asked of each vehicle (msgid -> Hz), asked again after it restarts."""
@@ -119,6 +136,8 @@ class GroundLink:
                 self.tracker.ingest(ev)
             if isinstance(ev, Timesync) and ev.is_request:
                 self._answer_timesync(ev)
+        for sysid in {ev.sysid for ev in dec.events}:
+            self._probe_clock(sysid, dg.rx_time_s)
         for fn in list(self._subscribers):
             try:
                 fn(dg, dec)
@@ -139,6 +158,26 @@ class GroundLink:
             return True
         self.tracker.off_route(ev)
         return False
+
+    def _probe_clock(self, sysid: int, rx_time_s: float) -> None:
+        """Ask vehicle ``sysid`` for a TIMESYNC out of turn when it was silent for
+        :data:`TIMESYNC_PROBE_GAP_S` or its clock is suspected to have slipped (module notes);
+        at most once per :data:`TIMESYNC_PROBE_MIN_S`, and only of a vehicle."""
+        last = self._last_heard.get(sysid)
+        self._last_heard[sysid] = rx_time_s
+        silent = last is not None and rx_time_s - last >= TIMESYNC_PROBE_GAP_S
+        if not (silent or self.tracker.clock_suspect(sysid)):
+            return
+        probed = self._probed.get(sysid)
+        if probed is not None and rx_time_s - probed < TIMESYNC_PROBE_MIN_S:
+            return
+        if sysid not in self.tracker.vehicles():
+            return
+        self._probed[sysid] = rx_time_s
+        data, ts1 = self.codec.timesync_request(self.clock())
+        self.tracker.timesync_sent(ts1)
+        if self.send(sysid, data):
+            self.timesync_probes += 1
 
     def _answer_timesync(self, ev: Timesync) -> None:
         """Answer a vehicle's TIMESYNC request with our clock, as QGroundControl does (its

@@ -20,6 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.link import framing
 from gcs.link.tlog import TlogWriter
+from gcs.live import ground_link
 from gcs.live.ground_link import VIEW_STREAMS_HZ, GroundLink
 from tests.conftest import LOCALHOST
 from tests.helpers.link import pack_next
@@ -215,3 +216,67 @@ async def _intervals_asked(sock: socket.socket, n: int) -> list[tuple[int, float
             if msg.get_type() == "COMMAND_LONG" and msg.command == 511:
                 asked.append((int(msg.param1), 1e6 / msg.param2))
     return asked
+
+
+def test_a_vehicle_heard_after_a_silence_is_asked_for_its_clock_until_a_slip_is_settled() -> None:
+    """Real UDP, no heartbeat loop (no TIMESYNC of the 1 Hz period): a vehicle heard again
+    after TIMESYNC_PROBE_GAP_S is asked for a TIMESYNC at once; when its answer says its
+    clock slipped, it is asked again at once and the second answer moves the mapping."""
+    vehicle = mavlink2.MAVLink(None, 7, 1)
+    boot_unix = time.time() - 100.0
+    lag_s = 0.0
+
+    def frames() -> bytes:
+        boot_ms = round((time.time() - boot_unix - lag_s) * 1e3)
+        return pack_next(vehicle, vehicle.heartbeat_encode(2, 3, 1, 4, 4, 3)) + pack_next(
+            vehicle, vehicle.local_position_ned_encode(boot_ms, 0.0, 0.0, -10.0, 0, 0, 0)
+        )
+
+    async def answer(sock: socket.socket, addr: Any, parser: Any) -> int:
+        """Answer every TIMESYNC request that arrives within 0.2 s; how many."""
+        n = 0
+        for _ in range(20):
+            await asyncio.sleep(0.01)
+            while True:
+                try:
+                    data, _ = sock.recvfrom(4096)
+                except BlockingIOError:
+                    break
+                for m in parser.parse_buffer(data) or []:
+                    if m.get_type() == "TIMESYNC" and m.tc1 == 0:
+                        tc1 = round((time.time() - boot_unix - lag_s) * 1e9)
+                        sock.sendto(pack_next(vehicle, vehicle.timesync_encode(tc1, m.ts1)), addr)
+                        n += 1
+        return n
+
+    async def fly() -> tuple[list[int], int, int]:
+        nonlocal lag_s
+        ground = GroundLink([f"udpin:{LOCALHOST}:0"])
+        await ground.links.start()
+        (link,) = ground.links.links
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind((LOCALHOST, 0))
+        sock.setblocking(False)
+        parser = mavlink2.MAVLink(None)
+        asked: list[int] = []
+        try:
+            sock.sendto(frames(), link.local_address)
+            asked.append(await answer(sock, link.local_address, parser))  # first heard: none
+            for k in range(6):
+                if k == 5:
+                    lag_s = 0.2  # the vehicle's physics paused for 0.2 s
+                await asyncio.sleep(ground_link.TIMESYNC_PROBE_GAP_S + 0.05)
+                sock.sendto(frames(), link.local_address)
+                asked.append(await answer(sock, link.local_address, parser))
+            sock.sendto(frames(), link.local_address)  # no silence, no suspicion
+            asked.append(await answer(sock, link.local_address, parser))
+            snap = ground.tracker.snapshot(7, time.time())
+        finally:
+            sock.close()
+            await ground.close()
+        return asked, snap.counters.clock_slips, ground.timesync_probes
+
+    asked, slips, probes = asyncio.run(fly())
+    assert asked == [0, 1, 1, 1, 1, 1, 2, 0]
+    assert slips == 1
+    assert probes == 7
