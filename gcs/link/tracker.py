@@ -46,26 +46,14 @@ Delay and clock estimates
        never used (counted, ``unix_disagree``), and three in a row void the mapping an
        earlier one gave.
     2. TIMESYNC, when ``tc1`` is a boot-based clock (PX4, ArduPilot): the vehicle
-       read ``tc1`` between our request's arrival and its reply's departure, i.e. at
-       some ``t`` in ``[ts1 + u_min, t_rx - d_min]`` with the configured delay floors
-       (:meth:`VehicleTracker.set_delay_floors`, default 0). The offset takes the
-       earliest, ``ts1 + u_min - tc1``: ages are then never below what the link can
-       have taken (with exact floors the offset is exact). Median of the last
-       ``window`` samples. A boot clock that *slips* (a simulator starved of CPU pauses
-       its physics and its clock; a clock stepped by the autopilot) is followed at the
-       next reply, not after half a window: each reply bounds the offset to
-       ``[ts1 + min(u_min, rtt) - tc1, t_rx - min(d_min, rtt - min(u_min, rtt)) - tc1]``,
-       which holds the true offset whatever the delays were (given the floors); a reply
-       whose interval lies more than ``clock_slip_tol_s`` beyond the window's (the
-       window's smallest upper end, or its upper end below the window's largest lower
-       end; never so for a steady clock) proves the clock moved, once the next reply
-       confirms it (lies beyond the window the same way and agrees with the first
-       within the tolerance: one reply held up on our side, with floors above the round
-       trip, is not a slip). Then the window restarts from those replies, the downlink
-       and uplink samples measured with the old mapping are dropped, and the slip is
-       counted (``clock_slips``). While a reply waits for its confirmation,
-       :meth:`VehicleTracker.clock_suspect` says so: the ground link asks again at once
-       rather than at its next period.
+       read ``tc1`` between our request's arrival and its reply's departure; the offset
+       puts it at the earliest instant the delay floors allow
+       (:meth:`VehicleTracker.set_delay_floors`, default 0), median of the last
+       ``window`` replies; a boot clock that slips is followed at the next reply
+       (:mod:`gcs.link.boot_clock`; the downlink and uplink samples measured with the old
+       mapping are then dropped, counted ``clock_slips``). While a reply waits for its
+       confirmation, :meth:`VehicleTracker.clock_suspect` says so: the ground link asks
+       again at once rather than at its next period.
     3. SYSTEM_TIME's receive time less the largest downlink the round trip and the
        floors allow, ``max(d_min, rtt - u_min)`` (``d_min`` without a round trip).
 
@@ -133,6 +121,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.geo import Home
+from gcs.link.boot_clock import TimesyncClock
 from gcs.link.events import (
     AdsbVehicle,
     Attitude,
@@ -290,20 +279,6 @@ def _median(samples: deque[float]) -> float | None:
     return statistics.median(samples) if samples else None
 
 
-def _offset_bounds(
-    sample: tuple[float, float, float], floors_s: tuple[float, float]
-) -> tuple[float, float]:
-    """The offsets ``[lo, hi]`` (s) one TIMESYNC reply ``(t_send, t_rx, tc1)`` allows with the
-    delay floors ``(uplink, downlink)`` (module notes (b) 2): the vehicle read ``tc1`` no
-    earlier than ``t_send + min(u_min, rtt)`` and no later than ``t_rx`` less the downlink
-    floor, as far as the round trip leaves room for it."""
-    t_send, t_rx, tc1 = sample
-    rtt = t_rx - t_send
-    early = min(floors_s[0], rtt)
-    late = min(floors_s[1], rtt - early)
-    return t_send + early - tc1, t_rx - late - tc1
-
-
 def _plausible(old: LocalPositionNed, new: LocalPositionNed, cfg: TrackerConfig) -> bool:
     r"""Whether ``new`` lies in the reachable set of ``old`` (module notes (e)).
 
@@ -344,7 +319,6 @@ class _Vehicle:
         "battery",
         "clock_ahead",
         "clock_restarts",
-        "clock_slips",
         "downlink",
         "duplicates",
         "ext_state",
@@ -371,12 +345,10 @@ class _Vehicle:
         "rtt_last",
         "rx_offsets",
         "seq",
-        "slip_run",
         "status_texts",
         "sys_status",
         "system_time",
-        "timesync_offset",
-        "timesync_samples",
+        "timesync",
         "timesync_unmatched",
         "track_resets",
         "unconfirmed_modes",
@@ -415,10 +387,7 @@ class _Vehicle:
         self.rtt: deque[float] = deque(maxlen=w)
         self.rtt_last: float | None = None
         self.unix_offset: float | None = None  # from the newest Unix time that agreed
-        self.timesync_samples: deque[tuple[float, float, float]] = deque(maxlen=w)
-        self.timesync_offset: tuple[float, float, float] | None = None
-        """(uplink floor, offset, the largest min(floor, rtt) of the samples): the cache of
-        :meth:`boot_offset` and the causality slack of :meth:`causal_offset`."""
+        self.timesync = TimesyncClock(w)
         self.rx_offsets: deque[float] = deque(maxlen=w)
         self.unix_disagree = 0
         self.unix_disagree_run = 0
@@ -438,8 +407,6 @@ class _Vehicle:
         self.ahead_run: list[tuple[int, float]] = []  # (boot ms, rx s) of reports ahead
         self.clock_ahead = 0
         self.clock_restarts = 0
-        self.clock_slips = 0
-        self.slip_run: list[tuple[float, float, float]] = []  # replies beyond the window
         self.timesync_unmatched = 0
         self.uplink_samples = 0
 
@@ -457,47 +424,9 @@ class _Vehicle:
     def void_mapping(self) -> None:
         """Forget how the vehicle clock maps to ours; it is measured anew (module notes (b))."""
         self.unix_offset = None
-        self.timesync_samples.clear()
-        self.timesync_offset = None
-        self.slip_run.clear()
+        self.timesync.clear()
         self.rx_offsets.clear()
         self.ahead_run.clear()
-
-    def slipped(
-        self, sample: tuple[float, float, float], floors_s: tuple[float, float], tol_s: float
-    ) -> bool:
-        """Take one TIMESYNC reply ``(t_send, t_rx, tc1)``, s: whether it confirms that the
-        boot clock slipped against the window (module notes (b) 2), the window then
-        restarted from the replies that showed it."""
-        lo, hi = _offset_bounds(sample, floors_s)
-        if self.unix_offset is not None or not self.timesync_samples:
-            self.slip_run.clear()
-            return False
-        bounds = [_offset_bounds(x, floors_s) for x in self.timesync_samples]
-        lo_w = max(b[0] for b in bounds)
-        hi_w = min(b[1] for b in bounds)
-        side = 1 if lo > hi_w + tol_s else -1 if hi < lo_w - tol_s else 0
-        run = self.slip_run
-        if side == 0:
-            run.clear()
-            return False
-        if run:
-            lo0, hi0 = _offset_bounds(run[0], floors_s)
-            same_side = (lo0 > hi_w + tol_s) if side > 0 else (hi0 < lo_w - tol_s)
-            if not same_side or lo > hi0 + tol_s or hi < lo0 - tol_s:
-                run.clear()  # not the same new clock: start over from this reply
-        run.append(sample)
-        if len(run) < 2:
-            return False
-        self.timesync_samples.clear()
-        self.timesync_samples.extend(run)
-        self.timesync_offset = None
-        run.clear()
-        self.downlink.clear()
-        self.uplink.clear()
-        self.ahead_run.clear()
-        self.clock_slips += 1
-        return True
 
     def causal_offset(self, uplink_floor_s: float, unix_tol_s: float) -> tuple[float, float] | None:
         """The boot offset and how far ahead of its reception a report may seem by the
@@ -508,27 +437,17 @@ class _Vehicle:
             return None
         if source == "system_time":
             return offset, unix_tol_s + _AHEAD_MARGIN_S
-        assert self.timesync_offset is not None  # boot_offset just filled it
-        return offset, self.timesync_offset[2] + _AHEAD_MARGIN_S
+        timed = self.timesync.offset(uplink_floor_s)
+        assert timed is not None  # boot_offset just used it
+        return offset, timed[1] + _AHEAD_MARGIN_S
 
     def boot_offset(self, uplink_floor_s: float) -> tuple[float | None, str | None]:
         """The boot clock's offset to ours and its source (module notes (b))."""
         if self.unix_offset is not None:
             return self.unix_offset, "system_time"
-        if self.timesync_samples:
-            cached = self.timesync_offset
-            if cached is None or cached[0] != uplink_floor_s:  # a new sample or new floors
-                # the vehicle read tc1 no earlier than our request could have arrived, and
-                # at most min(floor, rtt) before the instant the offset puts it at
-                early = [
-                    min(uplink_floor_s, t_rx - t_send) for t_send, t_rx, _ in self.timesync_samples
-                ]
-                offset = statistics.median(
-                    t_send + e - tc1
-                    for (t_send, _, tc1), e in zip(self.timesync_samples, early, strict=True)
-                )
-                cached = self.timesync_offset = (uplink_floor_s, offset, max(early))
-            return cached[1], "timesync"
+        timed = self.timesync.offset(uplink_floor_s)
+        if timed is not None:
+            return timed[0], "timesync"
         if self.rx_offsets:
             return statistics.median(self.rx_offsets), "receive_time"
         return None, None
@@ -636,7 +555,7 @@ class VehicleTracker:
         """Whether a TIMESYNC reply of ``sysid`` showed its boot clock slipped and waits for
         the next reply to confirm it (module notes (b) 2): worth asking again at once."""
         veh = self._vehicles.get(sysid)
-        return veh is not None and bool(veh.slip_run)
+        return veh is not None and veh.timesync.suspect
 
     def setpoint_sent(
         self,
@@ -856,11 +775,13 @@ class VehicleTracker:
         tc1_s = ev.tc1 * 1e-9
         if 0.0 < tc1_s < _UNIX_EPOCH_2001_S:  # a boot-based clock (PX4, ArduPilot)
             sample = (t_send, ev.rx_time_s, tc1_s)
-            if not veh.slipped(sample, self._floors_s, self.config.clock_slip_tol_s):
-                if veh.slip_run:
-                    return  # beyond the window: kept out of it until confirmed or refuted
-                veh.timesync_samples.append(sample)
-            veh.timesync_offset = None
+            tol = self.config.clock_slip_tol_s
+            watch = veh.unix_offset is None
+            if veh.timesync.add(sample, self._floors_s, tol, watch=watch):
+                # the samples measured with the old mapping are wrong by the slip
+                veh.downlink.clear()
+                veh.uplink.clear()
+                veh.ahead_run.clear()
 
     def _on_target(self, veh: _Vehicle, ev: PositionTargetLocalNed) -> None:
         if not veh.markers:
@@ -1001,7 +922,7 @@ class VehicleTracker:
             off_route=veh.off_route,
             clock_ahead=veh.clock_ahead,
             clock_restarts=veh.clock_restarts,
-            clock_slips=veh.clock_slips,
+            clock_slips=veh.timesync.slips,
         )
         return VehicleSnapshot(
             sysid=sysid,
