@@ -314,6 +314,14 @@ class MissionCreate(_In):
         description="what the setpoints carry; auto: velocity for ArduPilot, "
         "position + velocity + acceleration otherwise",
     )
+    velocity_lead_steps: int | None = Field(
+        default=None,
+        ge=0,
+        le=60,
+        description="with velocity setpoints, send the plan's velocity this many steps past "
+        "the effect step (ahead of the autopilot's own shaping), at most the horizon; null: "
+        "by autopilot (2 for ArduCopter, 0 otherwise)",
+    )
     guided_limits: bool = Field(
         default=True,
         description="set the autopilot's guided-mode speed and acceleration limits to the "
@@ -386,9 +394,15 @@ class MissionCreate(_In):
             raise ValueError("the controlled vehicle cannot be its own intruder")
         if len(self.intruder_sysids) + self.adsb_intruders > MAX_INTRUDERS:
             raise ValueError(f"at most {MAX_INTRUDERS} intruders (telemetry + ADS-B slots)")
-        short = short_horizon(self.mission_config())
+        mission = self.mission_config()
+        short = short_horizon(mission)
         if short is not None and not self.allow_short_horizon:
             raise ValueError(f"{short}; set allow_short_horizon to fly it anyway")
+        lead = self.velocity_lead_steps
+        if lead is not None and lead > mission.horizon_steps:
+            raise ValueError(
+                f"velocity_lead_steps {lead} is beyond the horizon ({mission.horizon_steps} steps)"
+            )
         return self
 
     def mission_config(self) -> MissionConfig:

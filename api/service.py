@@ -621,6 +621,7 @@ class GcsService(OnGroundLink):
                     alt_m=req.origin.alt_amsl_m,
                 ),
                 setpoint=req.setpoint,
+                velocity_lead_steps=req.velocity_lead_steps,
                 guided_limits=req.guided_limits,
                 goto_start=req.goto_start,
             ),

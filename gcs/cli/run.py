@@ -83,6 +83,39 @@ _LIMIT_OPTIONS: tuple[Option, ...] = (
 """How long a mission may take and hold, and where its logs go: (flag, type, default, help)."""
 
 
+def _add_autopilot_arguments(parser: argparse.ArgumentParser) -> None:
+    """How the vehicle is asked to fly the plan (:mod:`gcs.live.guided`) and to its start."""
+    parser.add_argument(
+        "--setpoint",
+        choices=("auto", "pos_vel_acc", "vel_acc", "vel"),
+        default="auto",
+        help="what the setpoints carry (default auto: velocity for ArduPilot, position + "
+        "velocity + acceleration otherwise)",
+    )
+    parser.add_argument(
+        "--velocity-lead-steps",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with velocity setpoints, send the plan's velocity N steps past the effect step, "
+        "ahead of the autopilot's own shaping (default by autopilot: 2 for ArduCopter, else 0)",
+    )
+    parser.add_argument(
+        "--no-guided-limits",
+        action="store_true",
+        help="leave the autopilot's guided-mode speed and acceleration limits alone "
+        "(default: set to the plan's for the mission, its own put back after)",
+    )
+    parser.add_argument(
+        "--goto-start",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="after take-off fly to the mission's start and hold there before the intruders "
+        "are waited for (an autopilot takes off where it stands); default: on for the "
+        "thesis geometry (avoidance to the thesis goal), off otherwise",
+    )
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``delaygcs run``."""
     from gcs import thesis
@@ -159,27 +192,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the mission frame's origin (deg, deg, m AMSL, e.g. --origin -35.36,149.16,584); "
         "default the controlled vehicle's own EKF origin",
     )
-    parser.add_argument(
-        "--setpoint",
-        choices=("auto", "pos_vel_acc", "vel_acc", "vel"),
-        default="auto",
-        help="what the setpoints carry (default auto: velocity for ArduPilot, position + "
-        "velocity + acceleration otherwise)",
-    )
-    parser.add_argument(
-        "--no-guided-limits",
-        action="store_true",
-        help="leave the autopilot's guided-mode speed and acceleration limits alone "
-        "(default: set to the plan's for the mission, its own put back after)",
-    )
-    parser.add_argument(
-        "--goto-start",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="after take-off fly to the mission's start and hold there before the intruders "
-        "are waited for (an autopilot takes off where it stands); default: on for the "
-        "thesis geometry (avoidance to the thesis goal), off otherwise",
-    )
+    _add_autopilot_arguments(parser)
     add_options(parser, _LIMIT_OPTIONS)
     parser.add_argument(
         "--signing-key-file",
@@ -245,6 +258,7 @@ def run(args: argparse.Namespace) -> int:
             log_dir=args.log_dir,
             origin=None if args.origin is None else _origin(*args.origin),
             setpoint=args.setpoint,
+            velocity_lead_steps=args.velocity_lead_steps,
             guided_limits=not args.no_guided_limits,
             goto_start=args.goto_start,
         )

@@ -125,6 +125,10 @@ class RunnerConfig:
     setpoint: SetpointChoice = "auto"
     """What the plan's setpoints carry: ``pos_vel_acc``, ``vel_acc``, ``vel``, or ``auto`` (by
     autopilot, :func:`gcs.live.guided.setpoint_content`)."""
+    velocity_lead_steps: int | None = None
+    """With ``vel`` setpoints, take the velocity from this many plan steps past the effect
+    step, ahead of the autopilot's own shaping; None (default): by autopilot
+    (:func:`gcs.live.guided.velocity_lead_steps`: 2 for ArduCopter, 0 otherwise)."""
     guided_limits: bool = True
     """Set the autopilot's own guided-mode limits to the plan's for the mission (ArduPilot:
     :func:`gcs.live.guided.arducopter_limits`) and put its values back after."""
@@ -160,6 +164,13 @@ class RunnerConfig:
             raise ValueError(f"RunnerConfig: repeated intruder sysid in {self.intruder_sysids}")
         if self.adsb_intruders < 0:
             raise ValueError("RunnerConfig: adsb_intruders must be >= 0")
+        if self.velocity_lead_steps is not None and not (
+            0 <= self.velocity_lead_steps <= self.mission.horizon_steps
+        ):
+            raise ValueError(
+                "RunnerConfig: velocity_lead_steps must be within 0..the horizon "
+                f"({self.mission.horizon_steps}), got {self.velocity_lead_steps}"
+            )
         if len(self.intruder_sysids) + self.adsb_intruders > MAX_INTRUDERS:
             raise ValueError(
                 f"RunnerConfig: at most {MAX_INTRUDERS} intruders (sysids + ADS-B slots)"
@@ -239,6 +250,9 @@ class MissionSummary:
     """Longest the controlled vehicle went without a heartbeat during the loop, s."""
     setpoint: str | None = None
     """The setpoint content flown (:data:`gcs.live.guided.SetpointContent`)."""
+    velocity_lead_steps: int = 0
+    """The velocity lead flown with ``vel`` setpoints, steps
+    (:attr:`RunnerConfig.velocity_lead_steps`)."""
     tracking: dict[str, float | int | None] = field(default_factory=dict)
     """How closely the vehicle flew its commands (:class:`gcs.live.tracking.TrackingSummary`)."""
     autopilot_params: dict[str, dict[str, float | bool | None]] = field(default_factory=dict)

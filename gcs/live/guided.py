@@ -56,6 +56,18 @@ setpoints, limits                           max m/s
 ``vel`` with these limits: 4.33 through ``delaygcs proxy`` at 150/300 ms, 4.37 through the
 HTTP API (``vel_acc``: 4.52, and 4.62 and 4.77; a jerk twice as high, 37.8 m/s³, gave
 4.62 directly).
+
+Velocity lead
+-------------
+Sent the plan's velocity at the effect step (:math:`x_0`), ArduCopter reaches it a jerk
+ramp late, and every replan starts again from the late measured state: the plan's full
+braking (2 m/s² per axis, from 27.6 s on) came out at about 1 m/s², and the vehicle
+passed the goal and stopped 3.6 m beyond it, back in the goal tolerance 5 s later (the
+mission above, flown directly). :func:`velocity_lead_steps` sends instead the plan's
+velocity the ramp later (2 steps); measured on the same mission (direct / through the
+proxy at 150/300 ms / through the HTTP API): farthest from the goal after first
+entering its tolerance 0.94 / 0.86 / 0.96 m, goal reached after 27.7-27.8 s instead of
+33.3, largest true horizontal speed 4.40 / 4.38 / 4.41 m/s (cap 4.24, acceptance 4.67).
 """
 
 from __future__ import annotations
@@ -64,8 +76,10 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from gcs.core.models import VEL
 from gcs.core.mpc.config import MPCConfig
 
 SetpointContent = Literal["pos_vel_acc", "vel_acc", "vel"]
@@ -167,6 +181,45 @@ def guided_limits(autopilot: int, mpc: MPCConfig) -> tuple[ParamSetting, ...]:
     if autopilot == mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA:
         return arducopter_limits(mpc)
     return ()
+
+
+def velocity_lead_steps(autopilot: int, content: SetpointContent, mpc: MPCConfig) -> int:
+    r"""How many plan steps past the effect step the velocity of a ``vel`` setpoint is taken.
+
+    ArduCopter shapes a velocity target with a jerk-limited path: it reaches a new
+    acceleration :math:`a` only after :math:`a / J` (``PSC_JERK_XY`` of
+    :func:`arducopter_limits`). Sent the plan's velocity at the effect step
+    (:math:`x_0`), it gets there that much late; every replan starts from the late
+    measured state again, so a planned full braking :math:`a_{max}` came out as about
+    :math:`a_{max} / 2` (module docstring, "Velocity lead") and the vehicle overshot the
+    goal. The velocity the plan has :math:`a / J` later is what it should be told:
+
+    .. math:: L = \left\lceil \frac{\sqrt2\,a_{max}}{J\,\Delta t} \right\rceil
+
+    (2 steps at 2 m/s² a step of 0.1 s, :math:`J` = 18.9 m/s³). Zero for the other
+    contents (their acceleration feed-forward needs none) and other autopilots (PX4 and
+    the simulator follow the velocity as sent).
+    """
+    if content != "vel" or autopilot != mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return 0
+    a_h = math.sqrt(2.0) * mpc.max_acc_m_s2
+    jerk = _jerk_m_s3(a_h, math.sqrt(2.0) * mpc.max_speed_m_s)
+    return math.ceil(a_h / jerk / mpc.dt_s - 1e-9)
+
+
+def sent_velocity(
+    plan_states: np.ndarray, content: SetpointContent, lead_steps: int, cap_m_s: float
+) -> np.ndarray:
+    """The velocity a setpoint of ``content`` carries for a plan (states ``(N + 1, nx)``,
+    :data:`gcs.core.models.VEL`), m/s: the plan's at the effect step (:math:`x_0`), or with ``vel``
+    the plan's ``lead_steps`` later (:func:`velocity_lead_steps`, at most :math:`x_N`).
+    Without a position it is the whole command: held to the plan's box (``cap_m_s`` per
+    axis), as :math:`x_0`, a prediction from the measured state, may be over it."""
+    lead = lead_steps if content == "vel" else 0
+    vel = np.asarray(plan_states[min(lead, plan_states.shape[0] - 1), VEL], dtype=float)
+    if content == "pos_vel_acc":
+        return vel.copy()
+    return np.clip(vel, -cap_m_s, cap_m_s)
 
 
 def setpoint_content(autopilot: int, choice: SetpointChoice = "auto") -> SetpointContent:

@@ -118,7 +118,12 @@ from gcs.live.config import (
 from gcs.live.goto import GotoLeader
 from gcs.live.grid import delay_steps, forward_filled, measurement_step
 from gcs.live.ground_link import GroundLink
-from gcs.live.guided import SetpointContent, setpoint_content
+from gcs.live.guided import (
+    SetpointContent,
+    sent_velocity,
+    setpoint_content,
+    velocity_lead_steps,
+)
 from gcs.live.loop_state import LoopState
 from gcs.live.outcome import SeparationTally
 from gcs.live.records import (
@@ -207,6 +212,7 @@ class MissionRunner(VehicleRequests):
         """The plan's per-axis speed cap, m/s."""
         self._content: SetpointContent = "pos_vel_acc"
         """What the plan's setpoints carry (chosen at setup, :mod:`gcs.live.guided`)."""
+        self._vel_lead_steps = 0  # chosen at setup (gcs.live.guided.velocity_lead_steps)
         self._params: dict[str, dict[str, float | bool | None]] = {}
         """Autopilot parameters set for the mission (:attr:`MissionSummary.autopilot_params`)."""
         self._param_types: dict[str, int] = {}
@@ -330,6 +336,11 @@ class MissionRunner(VehicleRequests):
         autopilot = snap.autopilot
         px4 = autopilot == mavlink2.MAV_AUTOPILOT_PX4
         self._content = setpoint_content(autopilot, cfg.setpoint)
+        self._vel_lead_steps = (
+            velocity_lead_steps(autopilot, self._content, self.mission_config.mpc_config())
+            if cfg.velocity_lead_steps is None
+            else cfg.velocity_lead_steps
+        )
         if cfg.guided_limits:  # before GUIDED starts its controllers, which read them
             await self._apply_guided_limits(ctrl, autopilot)
         pos = snap.pos_ned_m
@@ -724,14 +735,11 @@ class MissionRunner(VehicleRequests):
             )
         else:
             sp = out.setpoint
-            vel = sp.vel_ned_m_s
-            if self._content != "pos_vel_acc":
-                # the velocity is the whole command then: never beyond the plan's box (x_0 is
-                # a prediction from the measured state, which may be over it; x_1.. are not)
-                vel = np.clip(vel, -self._speed_cap_m_s, self._speed_cap_m_s)
             command = CommandSent(
                 pos_ned_m=sp.pos_ned_m,
-                vel_ned_m_s=vel,
+                vel_ned_m_s=sent_velocity(
+                    out.result.plan_states, self._content, self._vel_lead_steps, self._speed_cap_m_s
+                ),
                 acc_ned_m_s2=sp.acc_ned_m_s2,
                 u=out.u,
                 source="mpc",
@@ -745,7 +753,9 @@ class MissionRunner(VehicleRequests):
         )
         loop.tau_u_max = max(loop.tau_u_max, tau_u)
         loop.tracking.measured(own_step, own_pv[:3], own_pv[3:6])
-        loop.tracking.commanded(out.effect_step, command.pos_ned_m, command.vel_ned_m_s)
+        # the vehicle should be at x_0 at the effect step (a led velocity is sent ahead of it)
+        x0_vel = command.vel_ned_m_s if command.source == "hold" else out.setpoint.vel_ned_m_s
+        loop.tracking.commanded(out.effect_step, command.pos_ned_m, x0_vel)
         return StepRecord(
             t_unix=now,
             t_origin=loop.t_origin,
@@ -881,6 +891,7 @@ class MissionRunner(VehicleRequests):
             resumes=sup.resumes,
             longest_silence_s=sup.longest_silence_s,
             setpoint=self._content,
+            velocity_lead_steps=self._vel_lead_steps if self._content == "vel" else 0,
             tracking=loop.tracking.summary().as_dict(),
             autopilot_params=self._params,
             spoof_suspected=dict(loop.rejected),

@@ -14,6 +14,7 @@ from gcs.live.guided import (
     arducopter_limits,
     guided_limits,
     setpoint_content,
+    velocity_lead_steps,
 )
 
 ARDUPILOT = mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA
@@ -62,3 +63,30 @@ def test_setpoint_content(autopilot: int, choice: str, content: str) -> None:
 def test_param_setting_validates(name: str, value: float) -> None:
     with pytest.raises(ValueError):
         ParamSetting(name=name, value=value, unit="", why="")
+
+
+@pytest.mark.parametrize(
+    ("v_max", "a_max", "dt_s"),
+    [(3.0, 2.0, 0.1), (1.5, 0.7, 0.1), (10.0, 5.0, 0.05), (3.0, 2.0, 0.2)],
+)
+def test_velocity_lead_covers_the_jerk_ramp_of_the_limits_set(
+    v_max: float, a_max: float, dt_s: float
+) -> None:
+    """The lead is the fewest whole steps within which ArduCopter, at the jerk the mission
+    sets, ramps up to the plan's full horizontal acceleration."""
+    mpc = MPCConfig(model="double_integrator3", max_speed_m_s=v_max, max_acc_m_s2=a_max, dt_s=dt_s)
+    jerk = {s.name: s.value for s in arducopter_limits(mpc)}["PSC_JERK_XY"]
+    ramp_s = math.sqrt(2) * a_max / jerk
+    lead = velocity_lead_steps(ARDUPILOT, "vel", mpc)
+    assert lead * dt_s >= ramp_s - 1e-9
+    assert (lead - 1) * dt_s < ramp_s
+
+
+@pytest.mark.parametrize(
+    ("autopilot", "content"), [(PX4, "vel"), (ARDUPILOT, "vel_acc"), (ARDUPILOT, "pos_vel_acc")]
+)
+def test_no_velocity_lead_where_the_setpoint_is_followed_as_sent(
+    autopilot: int, content: str
+) -> None:
+    mpc = MPCConfig(model="double_integrator3")
+    assert velocity_lead_steps(autopilot, content, mpc) == 0  # type: ignore[arg-type]
