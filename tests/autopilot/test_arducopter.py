@@ -261,6 +261,13 @@ def collect(
     frame = mission_frame_origin(steps)
     if frame is not None:
         truth = dataclasses.replace(truth, origin=frame)
+    # kept beside the step log, for a failure to be looked into afterwards
+    np.savez(
+        out_dir / "truth_own.npz",
+        t_unix=truth.t_unix,
+        pos_ned_m=truth.pos_ned_m,
+        vel_ned_m_s=truth.vel_ned_m_s,
+    )
     recs = [r for r in read_jsonl(out_dir / "truth_intruder.jsonl") if r.get("sysid") == 2]
     return Flight(
         summary=summary,
