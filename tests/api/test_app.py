@@ -84,6 +84,8 @@ def test_no_token_configured_means_open(live_server: Callable[..., LiveServer]) 
         ({**MISSION, "uplink_ms": -1}, "uplink_ms"),
         ({**MISSION, "stale_limit_s": 0.5}, "stale_limit_s"),  # below a heartbeat period
         ({**MISSION, "stale_limit_s": "soon"}, "stale_limit_s"),
+        ({**MISSION, "velocity_lead_steps": -1}, "velocity_lead_steps"),
+        ({**MISSION, "velocity_lead_steps": 16}, "beyond the horizon"),  # horizon 15
         ({**MISSION, "surprise": 1}, "surprise"),
     ],
 )

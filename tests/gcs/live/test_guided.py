@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -13,6 +14,7 @@ from gcs.live.guided import (
     ParamSetting,
     arducopter_limits,
     guided_limits,
+    sent_velocity,
     setpoint_content,
     velocity_lead_steps,
 )
@@ -90,3 +92,15 @@ def test_no_velocity_lead_where_the_setpoint_is_followed_as_sent(
 ) -> None:
     mpc = MPCConfig(model="double_integrator3")
     assert velocity_lead_steps(autopilot, content, mpc) == 0  # type: ignore[arg-type]
+
+
+def test_sent_velocity_is_the_plans_led_one_within_the_box() -> None:
+    """``vel``: the plan's velocity ``lead`` steps on (at most its last), held to the box;
+    the other contents: x_0's (``vel_acc`` held to the box too, ``pos_vel_acc`` as planned)."""
+    plan = np.zeros((4, 6))
+    plan[:, 3] = [3.5, 2.0, 1.0, 0.5]  # x_0 over the 3 m/s box: a prediction may be
+    assert sent_velocity(plan, "vel", 2, 3.0)[0] == 1.0
+    assert sent_velocity(plan, "vel", 9, 3.0)[0] == 0.5
+    assert sent_velocity(plan, "vel", 0, 3.0)[0] == 3.0
+    assert sent_velocity(plan, "vel_acc", 2, 3.0)[0] == 3.0
+    assert sent_velocity(plan, "pos_vel_acc", 2, 3.0)[0] == 3.5
