@@ -64,12 +64,13 @@ lint: $(VENV)/.test-installed
 	$(VENV)/bin/mypy gcs vehicle_sim api
 
 # $(call suite,PYTHON): the whole test suite. Most tests wait on real time (UDP, simulators,
-# uvicorn), so three workers share the two cores well; the timing-sensitive ones (marked
+# uvicorn), so five workers share the two cores (three left them about half idle: 448 s
+# against 351 s with five, same tests passing); the timing-sensitive ones (marked
 # serial) run afterwards with nothing else: one by one, then the autopilot SITL flights side
 # by side (each waits ~40 s for ArduCopter's EKF, and three light flights leave the cores
 # idle enough for their timing checks).
 define suite
-	$(1) -m pytest -q -n 3 --dist loadfile -m "not serial"
+	$(1) -m pytest -q -n 5 --dist loadfile -m "not serial"
 	$(1) -m pytest -q -m "serial and not autopilot"
 	$(1) -m pytest -q -n 3 --dist load -m "serial and autopilot"
 endef
