@@ -551,6 +551,11 @@ class VehicleTracker:
         if len(self._pending_timesync) > 64:
             self._pending_timesync.pop(next(iter(self._pending_timesync)))
 
+    def timesync_answered(self, ts1_ns: int, sysid: int) -> bool:
+        """Whether ``sysid`` replied to our TIMESYNC request ``ts1_ns`` (False for a request
+        no longer remembered: the 64 newest are)."""
+        return sysid in self._pending_timesync.get(int(ts1_ns), ())
+
     def clock_suspect(self, sysid: int) -> bool:
         """Whether a TIMESYNC reply of ``sysid`` showed its boot clock slipped and waits for
         the next reply to confirm it (module notes (b) 2): worth asking again at once."""

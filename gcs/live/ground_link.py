@@ -44,9 +44,11 @@ TIMESYNC_PROBE_GAP_S = 0.25
 """A vehicle heard again after this long without a frame is asked for a TIMESYNC at once, s
 (a vehicle that stopped sending may have stopped its clock)."""
 
-TIMESYNC_PROBE_MIN_S = 0.01
-"""Least time between two such requests to one vehicle, s (the answer to one may ask for the
-next at once: on loopback it comes within milliseconds)."""
+TIMESYNC_PROBE_WAIT_S = 1.0
+"""How long such a request may go unanswered before the next one is sent, s: one at a time
+per vehicle, so a slow link (a round trip of 0.45 s at 150/300 ms) is not flooded with a
+request per frame; the answer to one may ask for the next at once (on loopback it comes
+within milliseconds)."""
 
 GREET_AFTER_S = 2.0
 """A vehicle heard this long is asked for the :attr:`GroundLink.greet_streams` it does not
@@ -113,7 +115,8 @@ class GroundLink:
         self._subscribers: list[Subscriber] = []
         self._timesync_answered: dict[int, float] = {}
         self._last_heard: dict[int, float] = {}  # sysid -> receive time of its last frame
-        self._probed: dict[int, float] = {}  # sysid -> when it was last asked out of turn
+        self._probed: dict[int, tuple[float, int]] = {}  # sysid -> (when, ts1) of the last
+        # request out of turn
         self.timesync_probes = 0
         """TIMESYNC requests sent out of turn (after a silence or a suspected slip)."""
         self._heartbeat: asyncio.Task[None] | None = None
@@ -131,12 +134,14 @@ class GroundLink:
         dec = self.codec.decode_datagram(
             dg.data, rx_time_s=dg.rx_time_s, peer=dg.addr, framing=dg.split()
         )
+        heard: set[int] = set()
         for ev in dec.events:
             if self._believed(ev, dg):
                 self.tracker.ingest(ev)
+                heard.add(ev.sysid)
             if isinstance(ev, Timesync) and ev.is_request:
                 self._answer_timesync(ev)
-        for sysid in {ev.sysid for ev in dec.events}:
+        for sysid in heard:
             self._probe_clock(sysid, dg.rx_time_s)
         for fn in list(self._subscribers):
             try:
@@ -162,19 +167,23 @@ class GroundLink:
     def _probe_clock(self, sysid: int, rx_time_s: float) -> None:
         """Ask vehicle ``sysid`` for a TIMESYNC out of turn when it was silent for
         :data:`TIMESYNC_PROBE_GAP_S` or its clock is suspected to have slipped (module notes);
-        at most once per :data:`TIMESYNC_PROBE_MIN_S`, and only of a vehicle."""
+        only of a vehicle, and one request at a time (:data:`TIMESYNC_PROBE_WAIT_S`)."""
         last = self._last_heard.get(sysid)
         self._last_heard[sysid] = rx_time_s
         silent = last is not None and rx_time_s - last >= TIMESYNC_PROBE_GAP_S
         if not (silent or self.tracker.clock_suspect(sysid)):
             return
         probed = self._probed.get(sysid)
-        if probed is not None and rx_time_s - probed < TIMESYNC_PROBE_MIN_S:
-            return
+        if (
+            probed is not None
+            and rx_time_s - probed[0] < TIMESYNC_PROBE_WAIT_S
+            and not self.tracker.timesync_answered(probed[1], sysid)
+        ):
+            return  # the last one is still on its way
         if sysid not in self.tracker.vehicles():
             return
-        self._probed[sysid] = rx_time_s
         data, ts1 = self.codec.timesync_request(self.clock())
+        self._probed[sysid] = (rx_time_s, ts1)
         self.tracker.timesync_sent(ts1)
         if self.send(sysid, data):
             self.timesync_probes += 1

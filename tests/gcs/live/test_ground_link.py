@@ -218,10 +218,12 @@ async def _intervals_asked(sock: socket.socket, n: int) -> list[tuple[int, float
     return asked
 
 
+@pytest.mark.serial  # its silences and their absence are real time: no CPU contention
 def test_a_vehicle_heard_after_a_silence_is_asked_for_its_clock_until_a_slip_is_settled() -> None:
     """Real UDP, no heartbeat loop (no TIMESYNC of the 1 Hz period): a vehicle heard again
     after TIMESYNC_PROBE_GAP_S is asked for a TIMESYNC at once; when its answer says its
-    clock slipped, it is asked again at once and the second answer moves the mapping."""
+    clock slipped, it is asked again at once and the second answer moves the mapping; a
+    request not answered is not repeated within TIMESYNC_PROBE_WAIT_S."""
     vehicle = mavlink2.MAVLink(None, 7, 1)
     boot_unix = time.time() - 100.0
     lag_s = 0.0
@@ -232,10 +234,10 @@ def test_a_vehicle_heard_after_a_silence_is_asked_for_its_clock_until_a_slip_is_
             vehicle, vehicle.local_position_ned_encode(boot_ms, 0.0, 0.0, -10.0, 0, 0, 0)
         )
 
-    async def answer(sock: socket.socket, addr: Any, parser: Any) -> int:
-        """Answer every TIMESYNC request that arrives within 0.2 s; how many."""
+    async def answer(sock: socket.socket, addr: Any, parser: Any, *, answering: bool = True) -> int:
+        """Answer every TIMESYNC request that arrives within 0.1 s; how many (asked)."""
         n = 0
-        for _ in range(20):
+        for _ in range(10):
             await asyncio.sleep(0.01)
             while True:
                 try:
@@ -244,9 +246,11 @@ def test_a_vehicle_heard_after_a_silence_is_asked_for_its_clock_until_a_slip_is_
                     break
                 for m in parser.parse_buffer(data) or []:
                     if m.get_type() == "TIMESYNC" and m.tc1 == 0:
+                        n += 1
+                        if not answering:
+                            continue
                         tc1 = round((time.time() - boot_unix - lag_s) * 1e9)
                         sock.sendto(pack_next(vehicle, vehicle.timesync_encode(tc1, m.ts1)), addr)
-                        n += 1
         return n
 
     async def fly() -> tuple[list[int], int, int]:
@@ -271,12 +275,17 @@ def test_a_vehicle_heard_after_a_silence_is_asked_for_its_clock_until_a_slip_is_
             sock.sendto(frames(), link.local_address)  # no silence, no suspicion
             asked.append(await answer(sock, link.local_address, parser))
             snap = ground.tracker.snapshot(7, time.time())
+            # unanswered: after two more silences within TIMESYNC_PROBE_WAIT_S, one request
+            for _ in range(2):
+                await asyncio.sleep(ground_link.TIMESYNC_PROBE_GAP_S + 0.05)
+                sock.sendto(frames(), link.local_address)
+                asked.append(await answer(sock, link.local_address, parser, answering=False))
         finally:
             sock.close()
             await ground.close()
         return asked, snap.counters.clock_slips, ground.timesync_probes
 
     asked, slips, probes = asyncio.run(fly())
-    assert asked == [0, 1, 1, 1, 1, 1, 2, 0]
+    assert asked == [0, 1, 1, 1, 1, 1, 2, 0, 1, 0]
     assert slips == 1
-    assert probes == 7
+    assert probes == 8
