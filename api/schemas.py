@@ -455,6 +455,9 @@ class MissionMetrics(_Out):
     setpoint: str | None = Field(
         default=None, description="the setpoint content flown (pos_vel_acc, vel_acc, vel)"
     )
+    velocity_lead_steps: int = Field(
+        default=0, description="with vel setpoints, the plan steps their velocity led by"
+    )
     tracking: dict[str, float | int | None] = Field(
         default_factory=dict,
         description="how closely the vehicle flew its commands (speed against the plan's cap, "

@@ -748,6 +748,7 @@ class GcsService(OnGroundLink):
                     infeasible_steps=summary.infeasible_steps,
                     goal_reached=summary.goal_reached,
                     setpoint=summary.setpoint,
+                    velocity_lead_steps=summary.velocity_lead_steps,
                     tracking=summary.tracking,
                     autopilot_params=summary.autopilot_params,
                     spoof_suspected=summary.spoof_suspected,

@@ -164,12 +164,15 @@ class RunnerConfig:
             raise ValueError(f"RunnerConfig: repeated intruder sysid in {self.intruder_sysids}")
         if self.adsb_intruders < 0:
             raise ValueError("RunnerConfig: adsb_intruders must be >= 0")
-        if self.velocity_lead_steps is not None and not (
-            0 <= self.velocity_lead_steps <= self.mission.horizon_steps
+        lead = self.velocity_lead_steps
+        if lead is not None and (
+            not isinstance(lead, int)
+            or isinstance(lead, bool)
+            or not 0 <= lead <= self.mission.horizon_steps
         ):
             raise ValueError(
-                "RunnerConfig: velocity_lead_steps must be within 0..the horizon "
-                f"({self.mission.horizon_steps}), got {self.velocity_lead_steps}"
+                "RunnerConfig: velocity_lead_steps must be a whole number of steps within "
+                f"0..the horizon ({self.mission.horizon_steps}), got {lead!r}"
             )
         if len(self.intruder_sysids) + self.adsb_intruders > MAX_INTRUDERS:
             raise ValueError(

@@ -67,7 +67,9 @@ mission above, flown directly). :func:`velocity_lead_steps` sends instead the pl
 velocity the ramp later (2 steps); measured on the same mission (direct / through the
 proxy at 150/300 ms / through the HTTP API): farthest from the goal after first
 entering its tolerance 0.94 / 0.86 / 0.96 m, goal reached after 27.7-27.8 s instead of
-33.3, largest true horizontal speed 4.40 / 4.38 / 4.41 m/s (cap 4.24, acceptance 4.67).
+33.3, largest true horizontal speed 4.40 / 4.38 / 4.41 m/s (cap 4.24, acceptance 4.67);
+0.83-1.02 m and 4.38-4.41 m/s in twelve such flights (four runs of the three; in one
+of them a busy loop took a core).
 """
 
 from __future__ import annotations

@@ -336,11 +336,9 @@ class MissionRunner(VehicleRequests):
         autopilot = snap.autopilot
         px4 = autopilot == mavlink2.MAV_AUTOPILOT_PX4
         self._content = setpoint_content(autopilot, cfg.setpoint)
-        self._vel_lead_steps = (
-            velocity_lead_steps(autopilot, self._content, self.mission_config.mpc_config())
-            if cfg.velocity_lead_steps is None
-            else cfg.velocity_lead_steps
-        )
+        lead, mission = cfg.velocity_lead_steps, self.mission_config
+        auto = velocity_lead_steps(autopilot, self._content, mission.mpc_config())
+        self._vel_lead_steps = min(auto if lead is None else lead, mission.horizon_steps)
         if cfg.guided_limits:  # before GUIDED starts its controllers, which read them
             await self._apply_guided_limits(ctrl, autopilot)
         pos = snap.pos_ned_m
@@ -754,7 +752,9 @@ class MissionRunner(VehicleRequests):
         loop.tau_u_max = max(loop.tau_u_max, tau_u)
         loop.tracking.measured(own_step, own_pv[:3], own_pv[3:6])
         # the vehicle should be at x_0 at the effect step (a led velocity is sent ahead of it)
-        x0_vel = command.vel_ned_m_s if command.source == "hold" else out.setpoint.vel_ned_m_s
+        x0_vel = command.vel_ned_m_s
+        if command.source != "hold":
+            x0_vel = sent_velocity(out.result.plan_states, self._content, 0, self._speed_cap_m_s)
         loop.tracking.commanded(out.effect_step, command.pos_ned_m, x0_vel)
         return StepRecord(
             t_unix=now,

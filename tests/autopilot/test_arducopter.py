@@ -22,12 +22,13 @@ acceptance as it is written (points 2 and 3):
 * horizontal speed never above the plan's cap by more than 10 % (the cap: 3 m/s per axis,
   so sqrt(2) 3 m/s horizontally);
 * goal reached without oscillation: within the goal tolerance for 2 s, at most 5 s after
-  first entering it;
+  first entering it, and never farther from the goal after that first entry than 3 goal
+  tolerances (1.5 m; the velocity lead's, :func:`gcs.live.guided.velocity_lead_steps`);
 * true closest pass >= the safety radius.
 
 All checks are evaluated and the failed ones are listed together. The vehicle flies the
 plan because the GCS sets ArduCopter's own guided-mode limits to the plan's and sends
-velocity setpoints (:mod:`gcs.live.guided`); the summary's ``tracking``
+velocity setpoints, led by its jerk ramp (:mod:`gcs.live.guided`); the summary's ``tracking``
 (:mod:`gcs.live.tracking`) is printed beside the truth's figures.
 """
 
@@ -83,6 +84,9 @@ OWN_ERROR_MAX_M = 0.5
 SPEED_OVER_CAP = 0.10
 SETTLE_HOLD_S = 2.0
 SETTLE_WITHIN_S = 5.0
+# the velocity lead's (gcs.live.guided.velocity_lead_steps): without it the vehicle stopped
+# 3.6 m past the goal
+GOAL_OVERSHOOT_MAX_M = 3.0 * MISSION.goal_tolerance_m
 
 SITL_SETUP_S = 20.0
 """About how long ``delaygcs run`` takes to bring SITL to the mission's start (GUIDED, arm,
@@ -473,6 +477,15 @@ def evaluate_flight(title: str, fl: Flight) -> list[Check]:
             f"(max dist after entry {overshoot:.2f} m)",
             f"stay within {SETTLE_WITHIN_S:g} s, tol {MISSION.goal_tolerance_m:g} m",
             within is not None and within <= SETTLE_WITHIN_S,
+        )
+    )
+
+    checks.append(
+        Check(
+            "goal: farthest after first entry",
+            f"{overshoot:.2f} m (velocity lead {s.get('velocity_lead_steps')} steps)",
+            f"<= {GOAL_OVERSHOOT_MAX_M:g} m",
+            bool(overshoot <= GOAL_OVERSHOOT_MAX_M),
         )
     )
 

@@ -48,3 +48,10 @@ def test_run_refuses_a_short_horizon_with_a_message_and_exit_2() -> None:
     )
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert "stopping time" in proc.stdout + proc.stderr
+
+
+@pytest.mark.parametrize("lead", [-1, 16, 2.5, True])
+def test_a_velocity_lead_is_whole_steps_within_the_horizon(lead: object) -> None:
+    with pytest.raises(ValueError, match="velocity_lead_steps"):
+        RunnerConfig(velocity_lead_steps=lead)  # type: ignore[arg-type]
+    assert RunnerConfig(velocity_lead_steps=15).velocity_lead_steps == 15  # the horizon

@@ -157,6 +157,8 @@ def test_ardupilot_avoidance_through_the_proxy_is_safe_and_logged(
     )
     summary = summary_of(run, 95)
     assert summary["status"] == "goal_reached", summary
+    # ArduPilot: velocity setpoints, led by the jerk ramp (gcs.live.guided.velocity_lead_steps)
+    assert (summary["setpoint"], summary["velocity_lead_steps"]) == ("vel", 2)
     metrics = evaluate(flight.steps, [truth_c, truth_i], 200)
     assert_safe(metrics)
     assert metrics["min_separation_m"] >= COLLISION_DISTANCE_M
