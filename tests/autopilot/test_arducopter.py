@@ -212,6 +212,7 @@ def fly_api(
         "mission_time_s": (m["ended_unix"] or 0.0) - (m["started_unix"] or 0.0),
         "min_separation_m": metrics["min_separation_m"],
         "setpoint": metrics["setpoint"],
+        "velocity_lead_steps": metrics["velocity_lead_steps"],
         "tracking": metrics["tracking"],
         "autopilot_params": metrics["autopilot_params"],
     }
