@@ -19,7 +19,10 @@ What is tracked, per system id
 - Newest LOCAL_POSITION_NED and ATTITUDE with vehicle time and receive time.
   An older packet (reordered on the link) never replaces a newer one: the
   vehicle timestamps are compared (``time_boot_ms``), except for a jump back
-  of more than ``reboot_jump_ms``, which is a reboot and resets the state.
+  that no reordering explains, which is a reboot and resets the state: more than
+  ``reboot_jump_ms``, or a frame that would have been on its way longer than
+  ``max_reorder_s`` (received that long after the newer one, less its stamp's lead; a
+  vehicle that restarts after a few seconds of uptime).
 - Loss from the 8-bit frame sequence per (sysid, compid): a forward jump of
   ``d`` in 1..128 counts ``d - 1`` lost frames; a backward jump is a late
   (reordered) frame and takes one back from "lost".
@@ -209,6 +212,10 @@ class TrackerConfig:
         Length of the message-rate counting window (s).
     reboot_jump_ms : int
         A vehicle clock that goes back by more than this is a reboot (ms).
+    max_reorder_s : float
+        A frame stamped ``J`` before the newest one and received ``G`` after it would
+        have been on its way at least ``G + J`` longer than that one; beyond this (s) it
+        is no reordered frame but a clock that went back, a reboot.
     shared_clock : bool
         The vehicle's Unix time (SYSTEM_TIME) may be our clock (same machine or
         synchronised clocks); it is used only while it agrees with ours within the
@@ -237,6 +244,7 @@ class TrackerConfig:
     window: int = 16
     rate_window_s: float = 1.0
     reboot_jump_ms: int = 10_000
+    max_reorder_s: float = 2.0
     shared_clock: bool = True
     unix_agree_tol_s: float = 0.005
     max_rtt_s: float = 10.0
@@ -258,6 +266,7 @@ class TrackerConfig:
             "stale_after_s",
             "rate_window_s",
             "max_rtt_s",
+            "max_reorder_s",
             "unix_agree_tol_s",
             "clock_slip_tol_s",
         )
@@ -604,7 +613,8 @@ class VehicleTracker:
                 return False
             veh.reboot_run.clear()  # the old clock goes on: no reboot
             return True
-        if old_ms - new_ms > cfg.reboot_jump_ms:
+        jump_ms = old_ms - new_ms
+        if jump_ms > cfg.reboot_jump_ms or max(rx_gap_s, 0.0) + 1e-3 * jump_ms > cfg.max_reorder_s:
             run = veh.reboot_run
             if run and not run[-1] - 100 <= new_ms <= run[-1] + 2000:
                 run.clear()  # not the same new clock

@@ -27,6 +27,7 @@ from gcs.link.tracker import TrackerConfig, VehicleTracker
 
 PEER = ("127.0.0.1", 14_551)
 REBOOT_JUMP_MS = TrackerConfig().reboot_jump_ms
+MAX_REORDER_S = TrackerConfig().max_reorder_s
 T0_UNIX = 1_765_000_000.0
 ENC = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
 REASONS = {
@@ -171,16 +172,25 @@ def test_tracker_keeps_the_newest_finite_state(
     codec = MavlinkCodec()
     tracker = VehicleTracker(TrackerConfig(plausible_acc_m_s2=1e30, confirm_samples=1))
     newest: tuple[int, tuple[float, float, float]] | None = None
+    newest_i = 0
     for i, (t_ms, pos) in enumerate(stream):
         d = _decode_checked(codec, _position(1, t_ms, pos, v1), T0_UNIX + 0.01 * i)
         tracker.ingest_all(d.events)
         wire = tuple(float(np.float32(p)) for p in pos)
         if all(math.isfinite(p) for p in wire):
             assert len(d.events) == 1
-            # newer replaces; back by <= reboot_jump_ms is a reordered packet (ignored);
-            # back by more is a reboot (replaces, the tracker's documented rule)
-            if newest is None or t_ms > newest[0] or newest[0] - t_ms > REBOOT_JUMP_MS:
+            # newer replaces; back by <= reboot_jump_ms is a reordered packet (ignored)
+            # unless it would have been on its way longer than max_reorder_s; back by more
+            # is a reboot (replaces, the tracker's documented rule)
+            in_flight_s = 0.01 * (i - newest_i) + 1e-3 * (newest[0] - t_ms) if newest else 0.0
+            if (
+                newest is None
+                or t_ms > newest[0]
+                or newest[0] - t_ms > REBOOT_JUMP_MS
+                or in_flight_s > MAX_REORDER_S
+            ):
                 newest = (t_ms, wire)  # type: ignore[assignment]
+                newest_i = i
         else:
             assert [r.reason for r in d.rejections] == ["invalid_value"]
     if newest is None:

@@ -305,6 +305,25 @@ def test_reboot_resets_instead_of_freezing(tracker: VehicleTracker) -> None:
     assert snap.counters.unconfirmed_reboots == n - 1
 
 
+def test_a_restart_after_a_few_seconds_of_uptime_is_a_reboot(tracker: VehicleTracker) -> None:
+    """A clock back by less than reboot_jump_ms is still a reboot when no reordering explains
+    it: stamped 3 s before the newest frame and received 1 s after it, it would have been on
+    its way 4 s longer (max_reorder_s 2). A frame 1.5 s older received 0.2 s later could be a
+    reordered one: ignored."""
+    f = Feed(tracker)
+    f.position(T0, boot_ms=3_000, pos=(5.0, 0.0, 0.0))
+    f.position(T0 + 0.2, boot_ms=1_500, pos=(4.0, 0.0, 0.0))
+    snap = tracker.snapshot(1, T0 + 0.3)
+    assert snap.state_time_boot_ms == 3_000 and snap.counters.ignored_old == 1
+    n = tracker.config.confirm_samples
+    for i in range(n):  # restarted, heard again 1 s after its last frame
+        assert tracker.snapshot(1, T0 + 1).counters.reboots == 0
+        f.position(T0 + 1 + 0.02 * i, boot_ms=10 + 20 * i, pos=(0.0, 0.0, 0.0))
+    snap = tracker.snapshot(1, T0 + 2)
+    assert snap.counters.reboots == 1
+    assert snap.state_time_boot_ms == 10 + 20 * (n - 1)
+
+
 @pytest.mark.parametrize(
     ("stale_after_s", "dt", "stale"), [(3.0, 2.9, False), (3.0, 3.1, True), (1.0, 1.5, True)]
 )
