@@ -560,6 +560,11 @@ class VehicleTracker:
         if len(self._pending_timesync) > 64:
             self._pending_timesync.pop(next(iter(self._pending_timesync)))
 
+    def last_heard(self, sysid: int) -> float | None:
+        """Receive time of the newest event of ``sysid`` taken in (None: never heard)."""
+        veh = self._vehicles.get(sysid)
+        return None if veh is None else veh.last_any_rx_s
+
     def timesync_answered(self, ts1_ns: int, sysid: int) -> bool:
         """Whether ``sysid`` replied to our TIMESYNC request ``ts1_ns`` (False for a request
         no longer remembered: the 64 newest are)."""

@@ -114,7 +114,6 @@ class GroundLink:
         )
         self._subscribers: list[Subscriber] = []
         self._timesync_answered: dict[int, float] = {}
-        self._last_heard: dict[int, float] = {}  # sysid -> receive time of its last frame
         self._probed: dict[int, tuple[float, int]] = {}  # sysid -> (when, ts1) of the last
         # request out of turn
         self.timesync_probes = 0
@@ -134,15 +133,15 @@ class GroundLink:
         dec = self.codec.decode_datagram(
             dg.data, rx_time_s=dg.rx_time_s, peer=dg.addr, framing=dg.split()
         )
-        heard: set[int] = set()
+        heard_before: dict[int, float | None] = {}  # sysid -> its newest frame before this one
         for ev in dec.events:
             if self._believed(ev, dg):
+                heard_before.setdefault(ev.sysid, self.tracker.last_heard(ev.sysid))
                 self.tracker.ingest(ev)
-                heard.add(ev.sysid)
             if isinstance(ev, Timesync) and ev.is_request:
                 self._answer_timesync(ev)
-        for sysid in heard:
-            self._probe_clock(sysid, dg.rx_time_s)
+        for sysid, last in heard_before.items():
+            self._probe_clock(sysid, last, dg.rx_time_s)
         for fn in list(self._subscribers):
             try:
                 fn(dg, dec)
@@ -164,12 +163,10 @@ class GroundLink:
         self.tracker.off_route(ev)
         return False
 
-    def _probe_clock(self, sysid: int, rx_time_s: float) -> None:
-        """Ask vehicle ``sysid`` for a TIMESYNC out of turn when it was silent for
-        :data:`TIMESYNC_PROBE_GAP_S` or its clock is suspected to have slipped (module notes);
-        only of a vehicle, and one request at a time (:data:`TIMESYNC_PROBE_WAIT_S`)."""
-        last = self._last_heard.get(sysid)
-        self._last_heard[sysid] = rx_time_s
+    def _probe_clock(self, sysid: int, last: float | None, rx_time_s: float) -> None:
+        """Ask vehicle ``sysid`` (heard before at ``last``) for a TIMESYNC out of turn when it
+        was silent for :data:`TIMESYNC_PROBE_GAP_S` or its clock is suspected to have slipped
+        (module notes); only of a vehicle, one request at a time (:data:`TIMESYNC_PROBE_WAIT_S`)."""
         silent = last is not None and rx_time_s - last >= TIMESYNC_PROBE_GAP_S
         if not (silent or self.tracker.clock_suspect(sysid)):
             return
