@@ -204,9 +204,8 @@ def velocity_lead_steps(autopilot: int, content: SetpointContent, mpc: MPCConfig
     """
     if content != "vel" or autopilot != mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA:
         return 0
-    a_h = math.sqrt(2.0) * mpc.max_acc_m_s2
-    jerk = _jerk_m_s3(a_h, math.sqrt(2.0) * mpc.max_speed_m_s)
-    return math.ceil(a_h / jerk / mpc.dt_s - 1e-9)
+    jerk = next(p.value for p in arducopter_limits(mpc) if p.name == "PSC_JERK_XY")
+    return math.ceil(math.sqrt(2.0) * mpc.max_acc_m_s2 / jerk / mpc.dt_s - 1e-9)
 
 
 def sent_velocity(
