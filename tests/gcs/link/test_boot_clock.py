@@ -19,6 +19,16 @@ def reply(
     return (t_send, t_read + down, t_read - offset_s)
 
 
+def steady_clock(
+    rng: np.random.Generator, window: int, floors_s: tuple[float, float]
+) -> TimesyncClock:
+    """A clock whose window is full of replies of the true offset, one a second from 10 s."""
+    clock = TimesyncClock(window)
+    for i in range(window):
+        clock.add(reply(rng, 10.0 + i, TRUE_OFFSET_S, floors_s), floors_s, 0.01)
+    return clock
+
+
 def test_every_reply_bounds_the_true_offset() -> None:
     """Whatever the delays above the floors, the true offset lies in a reply's bounds."""
     rng = np.random.default_rng(0)
@@ -47,9 +57,7 @@ def test_a_steady_clock_is_never_suspect_and_its_offset_within_the_floor_error()
 def test_a_slip_is_held_back_then_confirmed_and_the_window_restarts() -> None:
     rng = np.random.default_rng(2)
     floors = (0.0, 0.0)
-    clock = TimesyncClock(16)
-    for i in range(16):
-        clock.add(reply(rng, 10.0 + i, TRUE_OFFSET_S, floors), floors, 0.01)
+    clock = steady_clock(rng, 16, floors)
     slipped = TRUE_OFFSET_S + 0.2  # the boot clock paused for 0.2 s
     assert not clock.add(reply(rng, 30.0, slipped, floors), floors, 0.01)
     assert clock.suspect and len(clock.samples) == 16  # held back, out of the window
@@ -62,8 +70,6 @@ def test_a_slip_is_held_back_then_confirmed_and_the_window_restarts() -> None:
 def test_without_watching_a_reply_beyond_the_window_is_just_kept() -> None:
     rng = np.random.default_rng(3)
     floors = (0.0, 0.0)
-    clock = TimesyncClock(4)
-    for i in range(4):
-        clock.add(reply(rng, 10.0 + i, TRUE_OFFSET_S, floors), floors, 0.01)
+    clock = steady_clock(rng, 4, floors)
     assert not clock.add(reply(rng, 20.0, TRUE_OFFSET_S + 1.0, floors), floors, 0.01, watch=False)
     assert not clock.suspect and clock.samples[-1][0] == 20.0

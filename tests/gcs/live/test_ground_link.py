@@ -82,18 +82,25 @@ def test_each_datagram_is_cut_once_for_routes_codec_and_every_tlog(
     assert cuts == [len(d) for d in datagrams]  # one cut per datagram, nothing else
 
 
+async def _ground_and_vehicle_socket() -> tuple[GroundLink, Any, socket.socket]:
+    """A started ground link on one udpin link, the link, and a non-blocking vehicle socket
+    on loopback."""
+    ground = GroundLink([f"udpin:{LOCALHOST}:0"])
+    await ground.links.start()
+    (link,) = ground.links.links
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind((LOCALHOST, 0))
+    sock.setblocking(False)
+    return ground, link, sock
+
+
 def test_a_vehicle_s_timesync_request_is_answered_with_our_clock() -> None:
     """As QGroundControl does: tc1 our time (ns), ts1 echoed; a second request within
     TIMESYNC_ANSWER_MIN_S of the first is not answered (a flood gets no more)."""
     vehicle = mavlink2.MAVLink(None, 7, 1)
 
     async def ask() -> list[Any]:
-        ground = GroundLink([f"udpin:{LOCALHOST}:0"])
-        await ground.links.start()
-        (link,) = ground.links.links
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        sock.bind((LOCALHOST, 0))
-        sock.setblocking(False)
+        ground, link, sock = await _ground_and_vehicle_socket()
         parser, replies = mavlink2.MAVLink(None), []  # our codec drops frames from sysid 255
         try:
             hb = pack_next(vehicle, vehicle.heartbeat_encode(2, 12, 1 | 128, 6 << 16, 4, 3))
@@ -255,12 +262,7 @@ def test_a_vehicle_heard_after_a_silence_is_asked_for_its_clock_until_a_slip_is_
 
     async def fly() -> tuple[list[int], int, int]:
         nonlocal lag_s
-        ground = GroundLink([f"udpin:{LOCALHOST}:0"])
-        await ground.links.start()
-        (link,) = ground.links.links
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        sock.bind((LOCALHOST, 0))
-        sock.setblocking(False)
+        ground, link, sock = await _ground_and_vehicle_socket()
         parser = mavlink2.MAVLink(None)
         asked: list[int] = []
         try:
